@@ -1,0 +1,35 @@
+# The README's two commands: `make demo` and `make test` (plus `make bench`).
+# Each creates .venv with python3 -m venv if it is missing and installs requirements.txt
+# (the only place dependencies are pinned) and the package itself (editable). A stamp file
+# keeps a re-run from reinstalling while requirements.txt / setup.py / setup.cfg are unchanged.
+
+PYTHON ?= python3
+VENV ?= .venv
+STAMP := $(VENV)/.dlmioc_ros-install.stamp
+PYTEST_ARGS ?=
+DEMO_ARGS ?=
+
+.PHONY: demo test bench venv clean
+
+demo: $(STAMP)
+	$(VENV)/bin/plan_demo $(DEMO_ARGS)
+
+# pytest's exit code is make's: failures, errors and "no tests collected" (5) all fail.
+test: $(STAMP)
+	$(VENV)/bin/python -m pytest $(PYTEST_ARGS)
+
+bench: $(STAMP)
+	$(VENV)/bin/python benchmarks/plan_speed.py
+
+venv: $(STAMP)
+
+$(VENV)/bin/python:
+	$(PYTHON) -m venv $(VENV)
+
+$(STAMP): requirements.txt setup.py setup.cfg | $(VENV)/bin/python
+	$(VENV)/bin/python -m pip install -r requirements.txt
+	$(VENV)/bin/python -m pip install -e .
+	touch $@
+
+clean:
+	rm -rf $(VENV) build install log *.egg-info .pytest_cache

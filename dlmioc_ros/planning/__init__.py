@@ -1,0 +1,43 @@
+"""Motion optimizer (ROS-free): context types, cost weights / θ encoding, AL + banded Gauss-Newton solver."""
+
+from dlmioc_ros.planning.objective import TERM_NAMES
+from dlmioc_ros.planning.optimizer import MotionOptimizer, PlanResult, WarmStart
+from dlmioc_ros.planning.options import PlannerOptions
+from dlmioc_ros.planning.parameters import (
+    DEFAULT_EXPOSED,
+    CostWeights,
+    ParameterSpace,
+    ParameterSpec,
+    parameter_registry,
+)
+from dlmioc_ros.planning.scene import (
+    Cylinder,
+    GraspObject,
+    JointGoal,
+    Obstacle,
+    PlanningContext,
+    PlanningError,
+    PositionGoal,
+    Sphere,
+)
+
+__all__ = [
+    "DEFAULT_EXPOSED",
+    "TERM_NAMES",
+    "CostWeights",
+    "Cylinder",
+    "GraspObject",
+    "JointGoal",
+    "MotionOptimizer",
+    "Obstacle",
+    "ParameterSpace",
+    "ParameterSpec",
+    "PlanResult",
+    "PlannerOptions",
+    "PlanningContext",
+    "PlanningError",
+    "PositionGoal",
+    "Sphere",
+    "WarmStart",
+    "parameter_registry",
+]

@@ -1,0 +1,100 @@
+"""Block-banded Gauss-Newton systems of second-order-Markov trajectories.
+
+A trajectory q_0..q_T (q_0 fixed) with terms that couple at most three consecutive configurations
+has a Hessian whose (t, s) blocks vanish for |t − s| > 2: block bandwidth 2, scalar lower bandwidth
+3n − 1.  We accumulate the lower blocks ``H[t, t-k]`` (k = 0, 1, 2) and solve with LAPACK's banded
+Cholesky (scipy.linalg.cholesky_banded / cho_solve_banded) in O(T n³), never densely.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+from scipy.linalg import LinAlgError, cho_solve_banded, cholesky_banded
+
+__all__ = ["BlockSystem", "BandedIndex"]
+
+
+class BandedIndex:
+    """Maps the lower blocks of a (T × T blocks of n × n) matrix to LAPACK lower banded storage."""
+
+    def __init__(self, n_steps: int, n_joints: int) -> None:
+        self.n_steps = n_steps
+        self.n_joints = n_joints
+        n = n_joints
+        self.bandwidth = 3 * n - 1
+        dim = n_steps * n
+        src, dst = [], []
+        # Entry (t, k, i, j) of the block array sits at row t*n+i, column (t-k)*n+j.
+        blocks = np.arange(n_steps * 3 * n * n).reshape(n_steps, 3, n, n)
+        for k in range(3):
+            for i in range(n):
+                for j in range(n):
+                    d = k * n + i - j
+                    if d < 0 or d > self.bandwidth:
+                        continue
+                    t = np.arange(k, n_steps)
+                    col = (t - k) * n + j
+                    src.append(blocks[t, k, i, j])
+                    dst.append(d * dim + col)
+        self._src = np.concatenate(src)
+        self._dst = np.concatenate(dst)
+        self.shape = (self.bandwidth + 1, dim)
+
+    def to_banded(self, blocks: np.ndarray) -> np.ndarray:
+        """(T, 3, n, n) lower blocks -> (3n, T n) lower banded storage."""
+        banded = np.zeros(self.shape)
+        banded.flat[self._dst] = blocks.reshape(-1)[self._src]
+        return banded
+
+
+class BlockSystem:
+    """Gradient and Gauss-Newton Hessian of a scalar objective over q_0..q_T, accumulated by terms.
+
+    Arrays cover t = 0..T; rows for the fixed q_0 are dropped when solving.
+    ``grad`` is (T+1, n); ``blocks[t, k]`` is the Hessian block (t, t−k), (T+1, 3, n, n).
+    """
+
+    def __init__(self, n_steps: int, n_joints: int) -> None:
+        self.grad = np.zeros((n_steps + 1, n_joints))
+        self.blocks = np.zeros((n_steps + 1, 3, n_joints, n_joints))
+
+    def add_residuals(self, rows: np.ndarray, residual: np.ndarray, jacobians: Sequence[tuple[int, np.ndarray]]) -> None:
+        """Add Σ‖r‖² for residuals r_s (S, m) that depend on q_{rows[s]+offset}.
+
+        ``jacobians`` lists (offset, J) with J (S, m, n) = ∂r_s / ∂q_{rows[s]+offset}; offsets must
+        lie within a window of three steps.  ``rows`` must be unique (no repeated time index).
+        """
+        for offset, jac in jacobians:
+            self.grad[rows + offset] += 2.0 * np.einsum("smn,sm->sn", jac, residual)
+        # Lower storage keeps block (hi, lo) of each pair; its transpose (lo, hi) is implied.
+        for a, (off_a, jac_a) in enumerate(jacobians):
+            for off_b, jac_b in jacobians[a:]:
+                (hi, j_hi), (lo, j_lo) = sorted(((off_a, jac_a), (off_b, jac_b)), key=lambda p: -p[0])
+                block = np.einsum("smi,smj->sij", j_hi, j_lo)
+                if hi == lo:
+                    self.blocks[rows + hi, 0] += 2.0 * block
+                else:
+                    self.blocks[rows + hi, hi - lo] += 2.0 * block
+
+    def add_diagonal(self, grad: np.ndarray, hess_diag: np.ndarray) -> None:
+        """Add a separable term: gradient (T+1, n) and Hessian diagonal (T+1, n)."""
+        self.grad += grad
+        idx = np.arange(self.grad.shape[1])
+        self.blocks[:, 0, idx, idx] += hess_diag
+
+    def solve(self, index: BandedIndex, damping: float) -> np.ndarray | None:
+        """Newton step −H⁻¹ g over q_1..q_T with Levenberg damping; ``None`` if H is not PD."""
+        # Row 0 is the fixed q_0; blocks coupling to it fall outside BandedIndex (t − k < 0).
+        blocks = self.blocks[1:].copy()
+        n = blocks.shape[-1]
+        idx = np.arange(n)
+        blocks[:, 0, idx, idx] += damping
+        banded = index.to_banded(blocks)
+        try:
+            factor = cholesky_banded(banded, lower=True, check_finite=False)
+        except LinAlgError:
+            return None
+        step = cho_solve_banded((factor, True), -self.grad[1:].reshape(-1), check_finite=False)
+        return step.reshape(-1, n)

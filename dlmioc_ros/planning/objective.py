@@ -1,0 +1,399 @@
+"""Cost terms and constraints of one motion-optimization problem (paper §IV), with derivatives.
+
+A ``Problem`` binds a model, options, context γ and raw weights.  ``evaluate(Q)`` returns every term's
+cost, the constraint values and — when asked — the gradient, Gauss-Newton Hessian blocks and
+per-step constraint Jacobians.  Trajectories ``Q`` are (T+1, n) with row 0 = q_0 (fixed).
+
+Running costs are time integrals (Σ_t … dt) so that weights mean the same at any horizon.
+Velocities are backward differences (q_t − q_{t−1}) / dt, t = 1..T; accelerations central
+differences at t = 0..T with rest padding q_{−1} = q_0 and q_{T+1} = q_T (rest-to-rest motion).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from scipy.interpolate import CubicSpline
+
+from dlmioc_ros.planning.banded import BlockSystem
+from dlmioc_ros.planning.geometry import cylindrical_coordinates, signed_distance
+from dlmioc_ros.planning.options import PlannerOptions
+from dlmioc_ros.planning.parameters import CostWeights
+from dlmioc_ros.planning.scene import GraspObject, JointGoal, PlanningContext, PlanningError, PositionGoal
+from dlmioc_ros.robot.model import ArmModel
+
+__all__ = ["Problem", "Evaluation", "TERM_NAMES", "GraspProfile"]
+
+TERM_NAMES = (
+    "joint_velocity",
+    "joint_acceleration",
+    "task_velocity",
+    "cylinder_radial",
+    "cylinder_angular",
+    "joint_limit",
+    "posture",
+    "orientation",
+    "terminal_posture",
+    "grasp",
+)
+
+
+@dataclass
+class Evaluation:
+    """Objective and constraints at one trajectory.
+
+    Attributes:
+        terms: cost of every term (weighted), by name.
+        eq: (m_e,) equality constraint values at t = T (goal); zero when met.
+        ineq: (T, m_i) inequality values per step t = 1..T; ≤ 0 when met.
+        system: gradient / GN Hessian of the objective (None without derivatives).
+        eq_jac: (m_e, n) ∂eq/∂q_T.
+        ineq_jac: (T, m_i, n) ∂ineq_t/∂q_t.
+    """
+
+    terms: dict[str, float]
+    eq: np.ndarray
+    ineq: np.ndarray
+    system: BlockSystem | None = None
+    eq_jac: np.ndarray | None = None
+    ineq_jac: np.ndarray | None = None
+
+    @property
+    def cost(self) -> float:
+        return float(sum(self.terms.values()))
+
+
+class GraspProfile:
+    """Surface-width features f_w(z) = (r/r_ref, r', r'' r_ref) of a rotationally symmetric object.
+
+    A cubic spline through the sampled profile gives the features and their z-derivatives.
+    """
+
+    def __init__(self, obj: GraspObject) -> None:
+        self.obj = obj
+        self.r_ref = float(np.max(obj.profile_radii))
+        self.spline = CubicSpline(obj.profile_heights, obj.profile_radii, bc_type="natural")
+
+    def features(self, z: float) -> tuple[np.ndarray, np.ndarray]:
+        """Features (3,) and d features / dz (3,) at height z (clamped to the sampled range)."""
+        lo, hi = self.obj.profile_heights[0], self.obj.profile_heights[-1]
+        zc = min(max(z, lo), hi)
+        inside = 1.0 if lo < z < hi else 0.0
+        d = [float(self.spline(zc, nu)) for nu in range(4)]
+        f = np.array([d[0] / self.r_ref, d[1], d[2] * self.r_ref])
+        df = inside * np.array([d[1] / self.r_ref, d[2], d[3] * self.r_ref])
+        return f, df
+
+
+class Problem:
+    """One motion-optimization problem: model + options + context γ + raw weights."""
+
+    def __init__(self, model: ArmModel, options: PlannerOptions, context: PlanningContext, weights: CostWeights) -> None:
+        n = model.n_joints
+        if context.q_start.shape != (n,):
+            raise PlanningError(f"q_start must have shape ({n},) for joints {list(model.joint_names)}, got {context.q_start.shape}")
+        if weights.joint_velocity.shape != (n,):
+            raise PlanningError(f"weights are for {weights.joint_velocity.shape[0]} joints, the model has {n}")
+        if isinstance(context.goal, JointGoal) and context.goal.positions.shape != (n,):
+            raise PlanningError(f"JointGoal.positions must have shape ({n},), got {context.goal.positions.shape}")
+        self.model = model
+        self.options = options
+        self.context = context
+        self.weights = weights
+        self.n = n
+        self.T = options.horizon
+        self.dt = options.duration / options.horizon
+        self.q_default = model.default_posture
+
+        # Frames evaluated in one kinematics pass: key points, then goal / orientation / grasp frames.
+        frames: list[int] = list(model.key_point_frame_ids)
+
+        def slot(fid: int) -> int:
+            if fid not in frames:
+                frames.append(fid)
+            return frames.index(fid)
+
+        names = model.key_point_names
+        self.task_slots = np.array([names.index(k) for k in self._resolve(options.task_key_points, names)], dtype=int)
+        self.collision_slots = np.array(
+            [names.index(k) for k in self._resolve(options.collision_key_points, names)], dtype=int
+        )
+        self.collision_radii = model.key_point_radii[self.collision_slots]
+        self.goal_slot = None
+        if isinstance(context.goal, PositionGoal):
+            frame = context.goal.frame or model.end_effector
+            self.goal_slot = slot(model.frame_id(frame))
+        self.orientation_slot = slot(model.frame_id(options.orientation_frame or model.end_effector))
+        self.ee_slot = slot(model.end_effector_frame_id)
+        self.frames = frames
+        self.orientation_axis = np.asarray(options.orientation_axis, dtype=float)
+        self.orientation_direction = np.asarray(options.orientation_direction, dtype=float)
+        self.obstacles = context.obstacles
+        self.grasp = GraspProfile(context.grasp_object) if context.grasp_object is not None else None
+        self.n_eq = 0 if context.goal is None else (n if isinstance(context.goal, JointGoal) else 3 + (3 if context.goal.orientation is not None else 0))
+        self.n_ineq = 2 * n + len(self.collision_slots) * len(self.obstacles)
+
+    @staticmethod
+    def _resolve(selection: tuple[str, ...] | None, names: tuple[str, ...]) -> tuple[str, ...]:
+        if selection is None:
+            return names
+        unknown = [k for k in selection if k not in names]
+        if unknown:
+            raise PlanningError(f"key points {unknown} are not among the model's key points {list(names)}")
+        return selection
+
+    # ------------------------------------------------------------------ evaluation
+    def evaluate(self, Q: np.ndarray, *, derivatives: bool) -> Evaluation:
+        T, n, dt, w = self.T, self.n, self.dt, self.weights
+        pos, rot, jac = self.model.kinematics(Q, self.frames, jacobians=derivatives)
+        system = BlockSystem(T, n) if derivatives else None
+        terms: dict[str, float] = {}
+        rows = np.arange(1, T + 1)
+
+        # Joint velocity: Σ_t w_j dt ((q_t − q_{t−1})/dt)²  -> residual sqrt(w_j/dt) Δq.
+        dq = np.diff(Q, axis=0)
+        c_vel = np.sqrt(w.joint_velocity / dt)
+        terms["joint_velocity"] = float(np.sum((c_vel * dq) ** 2))
+        # Joint acceleration with rest padding: Σ_{t=0..T} w_j dt (Δ²q_t / dt²)².
+        padded = np.vstack([Q[:1], Q, Q[-1:]])
+        ddq = padded[2:] - 2.0 * padded[1:-1] + padded[:-2]
+        c_acc = np.sqrt(w.joint_acceleration / dt**3)
+        terms["joint_acceleration"] = float(np.sum((c_acc * ddq) ** 2))
+        if system is not None:
+            self._add_joint_smoothness(system, dq, ddq, c_vel, c_acc)
+
+        # Joint-limit proximity: Σ_t w dt max(0, q − (q_max − ε), (q_min + ε) − q)².
+        eps = self.options.joint_limit_margin
+        over = Q[1:] - (self.model.upper - eps)
+        under = (self.model.lower + eps) - Q[1:]
+        viol = np.maximum(np.maximum(over, under), 0.0)
+        c_jl = w.joint_limit * dt
+        terms["joint_limit"] = float(c_jl * np.sum(viol**2))
+        if system is not None and c_jl > 0:
+            sign = np.where(over > under, 1.0, -1.0) * (viol > 0)
+            grad = np.zeros_like(Q)
+            hdiag = np.zeros_like(Q)
+            grad[1:] = 2.0 * c_jl * viol * sign
+            hdiag[1:] = 2.0 * c_jl * (viol > 0)
+            system.add_diagonal(grad, hdiag)
+
+        # Running and terminal posture potentials.
+        dev = Q[1:] - self.q_default
+        c_post = 0.5 * w.posture * dt
+        terms["posture"] = float(c_post * np.sum(dev**2))
+        dev_t = Q[-1] - self.q_default
+        terms["terminal_posture"] = float(0.5 * w.terminal_posture * np.sum(dev_t**2))
+        if system is not None:
+            grad = np.zeros_like(Q)
+            hdiag = np.zeros_like(Q)
+            grad[1:] = 2.0 * c_post * dev
+            hdiag[1:] = 2.0 * c_post
+            grad[-1] += w.terminal_posture * dev_t
+            hdiag[-1] += w.terminal_posture
+            system.add_diagonal(grad, hdiag)
+
+        self._task_velocity(pos, jac, system, terms, rows)
+        self._orientation(rot, jac, system, terms, rows)
+        self._grasp(pos, jac, system, terms)
+
+        eq, eq_jac = self._goal(Q, pos, rot, jac)
+        ineq, ineq_jac = self._inequalities(Q, pos, jac)
+        return Evaluation(terms=terms, eq=eq, ineq=ineq, system=system, eq_jac=eq_jac, ineq_jac=ineq_jac)
+
+    def _add_joint_smoothness(self, system: BlockSystem, dq: np.ndarray, ddq: np.ndarray, c_vel: np.ndarray, c_acc: np.ndarray) -> None:
+        """Exact gradient and (constant) Hessian of the quadratic joint-space smoothness terms."""
+        T = self.T
+        # Velocity: r_t = c (q_t − q_{t−1}), t = 1..T.
+        wv = c_vel**2
+        g = np.zeros((T + 1, self.n))
+        g[1:] += 2.0 * wv * dq
+        g[:-1] -= 2.0 * wv * dq
+        diag = np.zeros((T + 1, self.n))
+        diag[1:] += 2.0 * wv
+        diag[:-1] += 2.0 * wv
+        idx = np.arange(self.n)
+        system.blocks[1:, 1, idx, idx] -= 2.0 * wv
+        # Acceleration: r_t = c (q_{t+1} − 2 q_t + q_{t−1}) on the padded sequence; padding maps
+        # q_{−1} -> q_0 and q_{T+1} -> q_T, so the coefficient rows are (for t = 0..T, columns q_0..q_T):
+        # t = 0: q_1 − q_0; 0 < t < T: q_{t+1} − 2q_t + q_{t−1}; t = T: q_{T−1} − q_T.
+        wa = c_acc**2
+        coeff = np.zeros((T + 1, 3))  # coefficients of q_{t−1}, q_t, q_{t+1} in residual t
+        coeff[:, 0], coeff[:, 1], coeff[:, 2] = 1.0, -2.0, 1.0
+        coeff[0, 0], coeff[0, 1] = 0.0, -1.0
+        coeff[T, 2], coeff[T, 1] = 0.0, -1.0
+        for a in range(3):
+            cols = np.arange(T + 1) + a - 1
+            valid = (cols >= 0) & (cols <= T)
+            g[cols[valid]] += 2.0 * wa * coeff[valid, a, None] * ddq[valid]
+            for b in range(a + 1):
+                # Block (t+a−1, t+b−1), lower triangle since a >= b.
+                k = a - b
+                ok = valid & (np.arange(T + 1) + b - 1 >= 0)
+                val = 2.0 * wa * (coeff[ok, a] * coeff[ok, b])[:, None]
+                if k == 0:
+                    diag[cols[ok]] += val
+                else:
+                    system.blocks[cols[ok][:, None], k, idx[None, :], idx[None, :]] += val
+        system.grad += g
+        system.blocks[:, 0, idx, idx] += diag
+
+    def _task_velocity(self, pos, jac, system, terms, rows) -> None:
+        """½ Σ_t Σ_k ‖d/dt φ(x_k)‖² dt with φ = ambient coordinates ⊕ weighted cylindrical ones."""
+        w, dt = self.weights, self.dt
+        X = pos[:, self.task_slots]  # (T+1, K, 3)
+        JX = jac[:, self.task_slots, :3] if jac is not None else None  # (T+1, K, 3, n)
+        c_amb = np.sqrt(w.task_velocity / (2.0 * dt))
+        dX = X[1:] - X[:-1]
+        terms["task_velocity"] = float(np.sum((c_amb * dX) ** 2))
+        if system is not None and c_amb > 0:
+            S, K = dX.shape[0], dX.shape[1]
+            system.add_residuals(
+                rows,
+                (c_amb * dX).reshape(S, K * 3),
+                [(0, (c_amb * JX[1:]).reshape(S, K * 3, -1)), (-1, (-c_amb * JX[:-1]).reshape(S, K * 3, -1))],
+            )
+        c_rad = np.sqrt(w.cylinder_radial / (2.0 * dt))
+        c_ang = np.sqrt(w.cylinder_angular / (2.0 * dt))
+        terms["cylinder_radial"] = 0.0
+        terms["cylinder_angular"] = 0.0
+        if not self.obstacles or (c_rad == 0 and c_ang == 0):
+            return
+        ell2 = self.options.obstacle_influence**2
+        for obstacle in self.obstacles:
+            rho, theta, g_rho, g_theta = cylindrical_coordinates(X, obstacle)
+            s, g_s = signed_distance(X, obstacle)
+            s_pos = np.maximum(s, 0.0)
+            # Proximity weight m = exp(−s₊² / 4ℓ²) (its square is the metric weight exp(−s₊²/2ℓ²)).
+            m = np.exp(-(s_pos**2) / (4.0 * ell2))
+            g_m = (-m * s_pos / (2.0 * ell2))[..., None] * g_s
+            m_bar = 0.5 * (m[1:] + m[:-1])
+            d_rho = rho[1:] - rho[:-1]
+            rho_bar = 0.5 * (rho[1:] + rho[:-1])
+            d_theta = np.angle(np.exp(1j * (theta[1:] - theta[:-1])))  # wrapped to (−π, π]
+            r_rad = c_rad * m_bar * d_rho
+            r_ang = c_ang * m_bar * rho_bar * d_theta
+            terms["cylinder_radial"] += float(np.sum(r_rad**2))
+            terms["cylinder_angular"] += float(np.sum(r_ang**2))
+            if system is None:
+                continue
+            hm_t, hm_p = 0.5 * g_m[1:], 0.5 * g_m[:-1]
+            dr_t = c_rad * (hm_t * d_rho[..., None] + m_bar[..., None] * g_rho[1:])
+            dr_p = c_rad * (hm_p * d_rho[..., None] - m_bar[..., None] * g_rho[:-1])
+            da_t = c_ang * (
+                (hm_t * rho_bar[..., None] + 0.5 * m_bar[..., None] * g_rho[1:]) * d_theta[..., None]
+                + (m_bar * rho_bar)[..., None] * g_theta[1:]
+            )
+            da_p = c_ang * (
+                (hm_p * rho_bar[..., None] + 0.5 * m_bar[..., None] * g_rho[:-1]) * d_theta[..., None]
+                - (m_bar * rho_bar)[..., None] * g_theta[:-1]
+            )
+            residual = np.concatenate([r_rad, r_ang], axis=1)  # (T, 2K)
+            j_t = np.concatenate([np.einsum("skc,skcn->skn", dr_t, JX[1:]), np.einsum("skc,skcn->skn", da_t, JX[1:])], axis=1)
+            j_p = np.concatenate([np.einsum("skc,skcn->skn", dr_p, JX[:-1]), np.einsum("skc,skcn->skn", da_p, JX[:-1])], axis=1)
+            system.add_residuals(rows, residual, [(0, j_t), (-1, j_p)])
+
+    def _orientation(self, rot, jac, system, terms, rows) -> None:
+        """½ Σ_t w dt ‖n − R_t a‖²: pull a body axis a towards a world direction n."""
+        w = self.weights.orientation
+        if w == 0.0:
+            terms["orientation"] = 0.0
+            return
+        c = np.sqrt(0.5 * w * self.dt)
+        axis_world = rot[1:, self.orientation_slot] @ self.orientation_axis  # (T, 3)
+        residual = c * (self.orientation_direction - axis_world)
+        terms["orientation"] = float(np.sum(residual**2))
+        if system is not None:
+            # d(R a) = ω × (R a) = −[R a]× J_ω dq, so ∂r/∂q = c [R a]× J_ω.
+            j_omega = jac[1:, self.orientation_slot, 3:]
+            j = c * np.cross(axis_world[:, :, None], j_omega, axisa=1, axisb=1, axisc=1)
+            system.add_residuals(rows, residual, [(0, j)])
+
+    def _grasp(self, pos, jac, system, terms) -> None:
+        """Terminal grasp potential of the palm against the object (paper V-E)."""
+        if self.grasp is None:
+            terms["grasp"] = 0.0
+            return
+        w = self.weights
+        obj = self.grasp.obj
+        p = pos[-1, self.ee_slot]
+        rel = p - obj.base
+        z = float(rel @ obj.axis)
+        horizontal = rel - z * obj.axis
+        cost = 0.5 * w.grasp_axis * float(horizontal @ horizontal)
+        # Height cost g(z): centre-of-mass pull, soft barriers at the ends, surface-width cost.
+        ell = self.options.grasp_end_length
+        beta = 1.0 / self.options.grasp_surface_length**2
+        dz_c = z - obj.center_of_mass_height
+        g = 0.5 * w.grasp_center * dz_c**2
+        g1 = w.grasp_center * dz_c
+        g2 = w.grasp_center
+        for sgn, dist in ((1.0, z), (-1.0, obj.height - z)):
+            e = np.exp(-dist / ell)
+            g += w.grasp_ends * e
+            g1 += -sgn * w.grasp_ends * e / ell
+            g2 += w.grasp_ends * e / ell**2
+        if w.grasp_surface_scale > 0:
+            f, df = self.grasp.features(z)
+            expo = float(np.clip(w.grasp_surface @ f, -50.0, 50.0))
+            bump = np.exp(-0.5 * beta * dz_c**2)
+            a = np.exp(expo) - 1.0
+            da = np.exp(expo) * float(w.grasp_surface @ df)
+            g += w.grasp_surface_scale * a * bump
+            g1 += w.grasp_surface_scale * (da - a * beta * dz_c) * bump
+            # Second derivative is only used for the Newton model; drop the curvature of f_w.
+            g2 += w.grasp_surface_scale * abs(a) * beta * bump
+        terms["grasp"] = cost + g
+        if system is None:
+            return
+        J = jac[-1, self.ee_slot, :3]  # (3, n)
+        P = np.eye(3) - np.outer(obj.axis, obj.axis)
+        jh = P @ J
+        jz = obj.axis @ J
+        system.grad[-1] += w.grasp_axis * jh.T @ horizontal + g1 * jz
+        system.blocks[-1, 0] += w.grasp_axis * jh.T @ jh + max(g2, 0.0) * np.outer(jz, jz)
+
+    def _goal(self, Q, pos, rot, jac) -> tuple[np.ndarray, np.ndarray | None]:
+        goal = self.context.goal
+        if goal is None:
+            return np.zeros(0), (np.zeros((0, self.n)) if jac is not None else None)
+        if isinstance(goal, JointGoal):
+            return Q[-1] - goal.positions, (np.eye(self.n) if jac is not None else None)
+        h = [pos[-1, self.goal_slot] - goal.position]
+        j = [jac[-1, self.goal_slot, :3]] if jac is not None else []
+        if goal.orientation is not None:
+            R = rot[-1, self.goal_slot]
+            R_err = goal.orientation.T @ R
+            h.append(pin.log3(R_err))
+            if jac is not None:
+                # log3 derivative times the body angular velocity Jacobian Rᵀ J_ω.
+                j.append(pin.Jlog3(R_err) @ R.T @ jac[-1, self.goal_slot, 3:])
+        return np.concatenate(h), (np.vstack(j) if jac is not None else None)
+
+    def _inequalities(self, Q, pos, jac) -> tuple[np.ndarray, np.ndarray | None]:
+        """Per step t = 1..T: joint limits (2n) and obstacle clearance per (key point, obstacle)."""
+        n, T = self.n, self.T
+        q = Q[1:]
+        parts = [q - self.model.upper, self.model.lower - q]
+        jparts = []
+        if jac is not None:
+            eye = np.broadcast_to(np.eye(n), (T, n, n))
+            jparts = [eye, -eye]
+        if self.obstacles:
+            X = pos[1:, self.collision_slots]  # (T, K, 3)
+            margin = self.options.obstacle_margin + self.collision_radii
+            for obstacle in self.obstacles:
+                s, g_s = signed_distance(X, obstacle)
+                parts.append(margin - s)
+                if jac is not None:
+                    jparts.append(-np.einsum("tkc,tkcn->tkn", g_s, jac[1:, self.collision_slots, :3]))
+        ineq = np.concatenate(parts, axis=1)
+        return ineq, (np.concatenate(jparts, axis=1) if jac is not None else None)
+
+    def obstacle_clearance(self, Q: np.ndarray) -> float:
+        """Smallest (surface distance − key-point radius) over all steps, key points and obstacles."""
+        if not self.obstacles:
+            return float("inf")
+        pos = self.model.kinematics(Q, self.frames, jacobians=False)[0][:, self.collision_slots]
+        return float(min(np.min(signed_distance(pos, o)[0] - self.collision_radii) for o in self.obstacles))

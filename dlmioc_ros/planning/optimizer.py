@@ -1,0 +1,311 @@
+"""RIEMO-style motion optimizer: augmented Lagrangian outer loop, banded Gauss-Newton inner loop.
+
+    min_ξ Σ_t c_t(q_t, q̇_t, q̈_t; θ)   s.t.  g_t(q_t) ≤ 0 (joint limits, obstacles),  h(q_T) = 0 (goal)
+
+The inner loop minimizes the augmented Lagrangian with Gauss-Newton steps on the block-banded
+system (banded Cholesky) and an Armijo backtracking line search; the outer loop updates the
+multipliers (PHR rule) and grows the penalty when the violation stalls.  A ``WarmStart`` — the
+previous trajectory, its multipliers and penalty — lets a nearby problem (the tuner's next θ) start
+close to its solution.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dlmioc_ros.planning.banded import BandedIndex
+from dlmioc_ros.planning.geometry import signed_distance
+from dlmioc_ros.planning.objective import Evaluation, Problem
+from dlmioc_ros.planning.options import PlannerOptions
+from dlmioc_ros.planning.parameters import CostWeights
+from dlmioc_ros.planning.scene import JointGoal, PlanningContext, PositionGoal
+from dlmioc_ros.robot.model import ArmModel
+
+__all__ = ["MotionOptimizer", "PlanResult", "WarmStart"]
+
+
+@dataclass(frozen=True)
+class WarmStart:
+    """State to restart a solve from.
+
+    Attributes:
+        trajectory: (T+1, n) previous solution, row 0 = its q_0 (replaced by the new start).
+        eq_multipliers: (m_e,) goal-constraint multipliers.
+        ineq_multipliers: (T, m_i) inequality multipliers (≥ 0).
+        penalty: augmented-Lagrangian penalty μ at the end of that solve.
+    """
+
+    trajectory: np.ndarray
+    eq_multipliers: np.ndarray
+    ineq_multipliers: np.ndarray
+    penalty: float
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """Outcome of one solve (shaped after scipy.optimize.OptimizeResult).
+
+    Attributes:
+        trajectory: (T+1, n) joint positions in radians, row 0 = q_start; model joint order.
+        dt: time step in seconds.
+        success: the plan meets the goal and every constraint within ``success_tolerance``.
+        status: ``converged``, ``iteration_limit``, ``time_limit``, ``infeasible``,
+            ``invalid_start``, ``unreachable_goal``, ``goal_in_collision`` or ``numerical_failure``.
+        message: human-readable explanation.
+        cost: total objective (sum of ``term_costs``).
+        term_costs: weighted cost of every term by name.
+        goal_error: goal-constraint violation (max abs, m or rad; 0 without a goal).
+        max_violation: worst constraint violation over goal, joint limits and obstacles.
+        min_clearance: smallest key-point clearance to an obstacle in metres (inf: no obstacles).
+        iterations: Gauss-Newton steps in total.
+        outer_iterations: multiplier updates.
+        solve_time: wall-clock seconds.
+        warm_start: state for a warm-started solve of a nearby problem (None after input errors).
+    """
+
+    trajectory: np.ndarray
+    dt: float
+    success: bool
+    status: str
+    message: str
+    cost: float
+    term_costs: dict[str, float]
+    goal_error: float
+    max_violation: float
+    min_clearance: float
+    iterations: int
+    outer_iterations: int
+    solve_time: float
+    warm_start: WarmStart | None = field(default=None, repr=False)
+
+    @property
+    def time_from_start(self) -> np.ndarray:
+        """(T+1,) seconds of each row of ``trajectory``."""
+        return np.arange(self.trajectory.shape[0]) * self.dt
+
+
+class MotionOptimizer:
+    """Plans trajectories for one arm model; reusable across contexts and weights."""
+
+    def __init__(self, model: ArmModel, options: PlannerOptions | None = None) -> None:
+        self.model = model
+        self.options = options or PlannerOptions()
+        self._index = BandedIndex(self.options.horizon, model.n_joints)
+        self._reach_origin, self._reach_chain = _reach_bound(model)
+
+    # ------------------------------------------------------------------ public
+    def solve(self, context: PlanningContext, weights: CostWeights, *, warm_start: WarmStart | None = None) -> PlanResult:
+        """Plan for context γ with raw weights (``ParameterSpace.decode(θ)``).
+
+        Raises ``PlanningError`` (a ValueError) for malformed input; returns ``success=False``
+        with a status for infeasible problems (start out of limits, unreachable goal, …).
+        """
+        start = time.perf_counter()
+        problem = Problem(self.model, self.options, context, weights)
+        failure = self._precheck(problem)
+        if failure is not None:
+            status, message = failure
+            return self._result(problem, np.tile(context.q_start, (problem.T + 1, 1)), None, status, message, 0, 0, start, None)
+        Q, lam_eq, lam_in, mu = self._initial_state(problem, warm_start)
+        return self._augmented_lagrangian(problem, Q, lam_eq, lam_in, mu, start)
+
+    # ------------------------------------------------------------------ checks
+    def _precheck(self, problem: Problem) -> tuple[str, str] | None:
+        model, ctx = self.model, problem.context
+        q0 = ctx.q_start
+        if not model.within_limits(q0, tolerance=1e-6):
+            bad = [model.joint_names[i] for i in np.flatnonzero((q0 < model.lower - 1e-6) | (q0 > model.upper + 1e-6))]
+            return "invalid_start", f"start configuration outside the joint limits of {bad}"
+        goal = ctx.goal
+        if isinstance(goal, JointGoal):
+            if not model.within_limits(goal.positions, tolerance=1e-9):
+                return "unreachable_goal", "joint goal outside the joint limits"
+        elif isinstance(goal, PositionGoal):
+            frame = goal.frame or model.end_effector
+            reach = self._reach_chain + _frame_offset(model, frame)
+            distance = float(np.linalg.norm(goal.position - self._reach_origin))
+            if distance > reach:
+                return "unreachable_goal", f"goal is {distance:.3f} m from the arm base, beyond its reach of {reach:.3f} m"
+            names = model.key_point_names
+            radius = model.key_point_radii[names.index(frame)] if frame in names else 0.0
+            for i, obstacle in enumerate(ctx.obstacles):
+                clearance = float(signed_distance(goal.position[None], obstacle)[0][0]) - radius
+                if clearance < self.options.obstacle_margin:
+                    return "goal_in_collision", (
+                        f"goal lies {clearance:.3f} m from obstacle {i}, inside the margin of {self.options.obstacle_margin} m"
+                    )
+        return None
+
+    def _initial_state(self, problem: Problem, warm: WarmStart | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        T, n = problem.T, problem.n
+        q0 = problem.context.q_start
+        lam_eq = np.zeros(problem.n_eq)
+        lam_in = np.zeros((T, problem.n_ineq))
+        mu = self.options.penalty_initial
+        if warm is not None and warm.trajectory.shape == (T + 1, n) and np.all(np.isfinite(warm.trajectory)):
+            Q = warm.trajectory.copy()
+            # Shift the old path so that it leaves from the new start, fading the shift to zero at T.
+            fade = np.linspace(1.0, 0.0, T + 1)[:, None]
+            Q += fade * (q0 - Q[0])
+            Q = np.clip(Q, self.model.lower, self.model.upper)
+            Q[0] = q0
+            if warm.eq_multipliers.shape == lam_eq.shape and warm.ineq_multipliers.shape == lam_in.shape:
+                lam_eq = warm.eq_multipliers.copy()
+                lam_in = warm.ineq_multipliers.copy()
+                mu = float(warm.penalty)
+            return Q, lam_eq, lam_in, mu
+        goal = problem.context.goal
+        if isinstance(goal, JointGoal):
+            alpha = np.linspace(0.0, 1.0, T + 1)[:, None]
+            return q0 + alpha * (goal.positions - q0), lam_eq, lam_in, mu
+        return np.tile(q0, (T + 1, 1)), lam_eq, lam_in, mu
+
+    # ------------------------------------------------------------------ solver
+    def _merit(self, ev: Evaluation, lam_eq: np.ndarray, lam_in: np.ndarray, mu: float) -> float:
+        """Augmented Lagrangian value (PHR form for inequalities)."""
+        h, g = ev.eq, ev.ineq
+        value = ev.cost + float(lam_eq @ h) + 0.5 * mu * float(h @ h)
+        shifted = np.maximum(g + lam_in / mu, 0.0)
+        value += 0.5 * mu * float(np.sum(shifted**2) - np.sum((lam_in / mu) ** 2))
+        return value
+
+    def _add_constraints(self, ev: Evaluation, lam_eq: np.ndarray, lam_in: np.ndarray, mu: float) -> None:
+        system = ev.system
+        if ev.eq.size:
+            system.grad[-1] += ev.eq_jac.T @ (lam_eq + mu * ev.eq)
+            system.blocks[-1, 0] += mu * ev.eq_jac.T @ ev.eq_jac
+        active = np.maximum(ev.ineq + lam_in / mu, 0.0)  # (T, m_i)
+        on = active > 0.0
+        if np.any(on):
+            J = ev.ineq_jac  # (T, m_i, n)
+            system.grad[1:] += mu * np.einsum("tmn,tm->tn", J, active)
+            Jw = J * on[:, :, None]
+            system.blocks[1:, 0] += mu * np.einsum("tmi,tmj->tij", Jw, J)
+
+    def _augmented_lagrangian(self, problem: Problem, Q, lam_eq, lam_in, mu, start) -> PlanResult:
+        opts = self.options
+        total_steps = 0
+        damping = 1e-6
+        prev_violation = np.inf
+        status, message = "iteration_limit", f"no convergence within {opts.max_outer_iterations} outer iterations"
+        ev = problem.evaluate(Q, derivatives=False)
+        outer = 0
+        for outer in range(1, opts.max_outer_iterations + 1):
+            inner_converged = False
+            for _ in range(opts.max_inner_iterations):
+                ev = problem.evaluate(Q, derivatives=True)
+                merit = self._merit(ev, lam_eq, lam_in, mu)
+                self._add_constraints(ev, lam_eq, lam_in, mu)
+                step = None
+                while step is None:
+                    step = ev.system.solve(self._index, damping)
+                    if step is None:
+                        damping = max(damping * 10.0, 1e-6)
+                        if damping > 1e6:
+                            return self._result(problem, Q, ev, "numerical_failure", "Gauss-Newton system is not positive definite", total_steps, outer, start, (lam_eq, lam_in, mu))
+                slope = float(np.sum(ev.system.grad[1:] * step))
+                alpha, accepted = 1.0, False
+                for _ in range(12):
+                    trial = Q.copy()
+                    trial[1:] += alpha * step
+                    trial_ev = problem.evaluate(trial, derivatives=False)
+                    trial_merit = self._merit(trial_ev, lam_eq, lam_in, mu)
+                    if np.isfinite(trial_merit) and trial_merit <= merit + 1e-4 * alpha * slope:
+                        accepted = True
+                        break
+                    alpha *= 0.5
+                total_steps += 1
+                if not accepted:
+                    # No descent along the GN direction: more damping bends it towards the gradient.
+                    damping = min(damping * 100.0, 1e6)
+                    inner_converged = float(np.max(np.abs(step))) < opts.step_tolerance
+                    ev = problem.evaluate(Q, derivatives=False)
+                    if inner_converged:
+                        break
+                    continue
+                damping = max(damping / 3.0, 1e-9) if alpha == 1.0 else min(damping * 3.0, 1e6)
+                Q = trial
+                ev = trial_ev
+                small_step = alpha * float(np.max(np.abs(step))) < opts.step_tolerance
+                small_gain = merit - trial_merit < 1e-9 * (1.0 + abs(merit))
+                if small_step or small_gain:
+                    inner_converged = True
+                    break
+            violation = _violation(ev)
+            if violation <= opts.constraint_tolerance and inner_converged:
+                status, message = "converged", "constraints met and the augmented Lagrangian is stationary"
+                break
+            if time.perf_counter() - start > opts.max_solve_time:
+                status, message = "time_limit", f"stopped after {opts.max_solve_time} s"
+                break
+            # PHR multiplier update; grow μ if the violation did not shrink by 4×.
+            lam_eq = lam_eq + mu * ev.eq
+            lam_in = np.maximum(lam_in + mu * ev.ineq, 0.0)
+            if violation > 0.25 * prev_violation:
+                mu = min(mu * opts.penalty_growth, opts.penalty_max)
+            prev_violation = violation
+        return self._result(problem, Q, ev, status, message, total_steps, outer, start, (lam_eq, lam_in, mu))
+
+    def _result(self, problem, Q, ev, status, message, steps, outer, start, multipliers) -> PlanResult:
+        if ev is None:
+            ev = problem.evaluate(Q, derivatives=False)
+        goal_error = float(np.max(np.abs(ev.eq))) if ev.eq.size else 0.0
+        violation = _violation(ev)
+        success = status not in _INPUT_FAILURES and violation <= self.options.success_tolerance
+        if status not in _INPUT_FAILURES and not success and status == "converged":
+            status = "infeasible"
+        if status in ("iteration_limit", "time_limit") and not success:
+            message += f"; constraint violation {violation:.2e}"
+        elif status in ("iteration_limit", "time_limit"):
+            message += f"; the plan is feasible (violation {violation:.2e})"
+        warm = None
+        if multipliers is not None:
+            lam_eq, lam_in, mu = multipliers
+            warm = WarmStart(trajectory=Q.copy(), eq_multipliers=lam_eq.copy(), ineq_multipliers=lam_in.copy(), penalty=mu)
+        return PlanResult(
+            trajectory=Q,
+            dt=problem.dt,
+            success=bool(success),
+            status=status,
+            message=message,
+            cost=ev.cost,
+            term_costs=dict(ev.terms),
+            goal_error=goal_error,
+            max_violation=violation,
+            min_clearance=problem.obstacle_clearance(Q),
+            iterations=steps,
+            outer_iterations=outer,
+            solve_time=time.perf_counter() - start,
+            warm_start=warm,
+        )
+
+
+_INPUT_FAILURES = ("invalid_start", "unreachable_goal", "goal_in_collision", "numerical_failure")
+
+
+def _violation(ev: Evaluation) -> float:
+    eq = float(np.max(np.abs(ev.eq))) if ev.eq.size else 0.0
+    ineq = float(np.max(ev.ineq)) if ev.ineq.size else 0.0
+    return max(eq, ineq, 0.0)
+
+
+def _reach_bound(model: ArmModel) -> tuple[np.ndarray, float]:
+    """Origin of the first joint and the chain length after it (an upper bound on reach)."""
+    pm = model.model
+    origin = np.array(pm.jointPlacements[1].translation)
+    chain = 0.0
+    for jid in range(2, pm.njoints):
+        chain += float(np.linalg.norm(pm.jointPlacements[jid].translation))
+        if "P" in pm.joints[jid].shortname().replace("JointModel", "")[:1]:
+            chain += float(max(abs(pm.lowerPositionLimit[pm.joints[jid].idx_q]), abs(pm.upperPositionLimit[pm.joints[jid].idx_q])))
+    return origin, chain
+
+
+def _frame_offset(model: ArmModel, frame: str) -> float:
+    """Distance of a frame from its parent joint (constant for a rigid attachment)."""
+    pm = model.model
+    fid = model.frame_id(frame)
+    return float(np.linalg.norm(pm.frames[fid].placement.translation))

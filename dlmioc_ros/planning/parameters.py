@@ -1,0 +1,234 @@
+"""Policy parameters θ: named cost weights, their normalization factors and the |θ| encoding.
+
+The paper's encoding: every search dimension lives in a domain like [0, 10]; the planner uses the raw
+weight ``|θ_i| * factor_i``.  The factors were set by hand so that θ_i = 5 (mid-domain) gives a smooth,
+plausible reach in free space; the absolute value keeps every weight non-negative without bounds.
+
+The registry lists every weight the optimizer knows.  A ``ParameterSpace`` exposes a chosen subset
+(up to ~25) to the tuner; the others keep their default raw values.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from dlmioc_ros.planning.scene import PlanningError
+
+__all__ = ["CostWeights", "ParameterSpec", "ParameterSpace", "parameter_registry", "DEFAULT_EXPOSED"]
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """One entry of θ.
+
+    Attributes:
+        name: unique name, e.g. ``joint_velocity/lwr_a1_joint``.
+        meaning: one line for humans.
+        factor: normalization factor; raw weight = |θ| × factor.
+        default_raw: raw weight used when the entry is not exposed to the tuner.
+    """
+
+    name: str
+    meaning: str
+    factor: float
+    default_raw: float
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.factor) and self.factor > 0):
+            raise ValueError(f"ParameterSpec.factor of {self.name!r} must be > 0, got {self.factor!r}")
+        if not (np.isfinite(self.default_raw) and self.default_raw >= 0):
+            raise ValueError(f"ParameterSpec.default_raw of {self.name!r} must be >= 0, got {self.default_raw!r}")
+
+
+@dataclass(frozen=True)
+class CostWeights:
+    """Raw (decoded) weights of every cost term; all >= 0.
+
+    Attributes:
+        joint_velocity: (n,) per-joint weight of Σ_t q̇_j² dt  [1/(rad/s)² per s].
+        joint_acceleration: (n,) per-joint weight of Σ_t q̈_j² dt.
+        task_velocity: weight of the ambient Euclidean part of ½ Σ_t Σ_k ‖d/dt φ(x_k)‖² dt.
+        cylinder_radial: weight of the radial velocity in each obstacle's cylindrical frame.
+        cylinder_angular: weight of the angular (tangential) velocity in that frame.
+        joint_limit: weight of the joint-limit proximity penalty (margin ε from the options).
+        posture: weight of ½ Σ_t ‖q_t − q_default‖² dt.
+        orientation: weight of ½ Σ_t ‖n − R(q_t) a‖² dt (body axis a towards world direction n).
+        terminal_posture: weight of ½ ‖q_T − q_default‖² at t = T.
+        grasp_axis: weight of the pull of the palm to the object's axis in the horizontal plane.
+        grasp_center: weight of the quadratic pull to the object's centre-of-mass height.
+        grasp_ends: weight of the barriers away from the object's top and bottom.
+        grasp_surface: (3,) α of the surface-width feature cost exp(αᵀ f_w(z)) − 1.
+        grasp_surface_scale: overall weight of that surface cost.
+    """
+
+    joint_velocity: np.ndarray
+    joint_acceleration: np.ndarray
+    task_velocity: float = 0.0
+    cylinder_radial: float = 0.0
+    cylinder_angular: float = 0.0
+    joint_limit: float = 0.0
+    posture: float = 0.0
+    orientation: float = 0.0
+    terminal_posture: float = 0.0
+    grasp_axis: float = 0.0
+    grasp_center: float = 0.0
+    grasp_ends: float = 0.0
+    grasp_surface: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    grasp_surface_scale: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("joint_velocity", "joint_acceleration", "grasp_surface"):
+            arr = np.array(getattr(self, name), dtype=float)
+            if arr.ndim != 1 or not np.all(np.isfinite(arr)):
+                raise PlanningError(f"CostWeights.{name} must be a finite 1-D array, got shape {arr.shape}")
+            if name != "grasp_surface" and np.any(arr < 0):
+                raise PlanningError(f"CostWeights.{name} must be >= 0")
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+        if self.joint_velocity.shape != self.joint_acceleration.shape:
+            raise PlanningError(
+                f"CostWeights.joint_velocity {self.joint_velocity.shape} and joint_acceleration "
+                f"{self.joint_acceleration.shape} must have the same shape"
+            )
+        if self.grasp_surface.shape != (3,):
+            raise PlanningError(f"CostWeights.grasp_surface must have shape (3,), got {self.grasp_surface.shape}")
+        for name in _SCALAR_FIELDS:
+            value = float(getattr(self, name))
+            if not (np.isfinite(value) and value >= 0):
+                raise PlanningError(f"CostWeights.{name} must be finite and >= 0, got {value!r}")
+            object.__setattr__(self, name, value)
+
+
+_SCALAR_FIELDS = (
+    "task_velocity",
+    "cylinder_radial",
+    "cylinder_angular",
+    "joint_limit",
+    "posture",
+    "orientation",
+    "terminal_posture",
+    "grasp_axis",
+    "grasp_center",
+    "grasp_ends",
+    "grasp_surface_scale",
+)
+
+# (name, meaning, factor, default raw).  Factors: θ = 5 gives the hand-tuned raw weight.
+_SCALAR_SPECS: tuple[tuple[str, str, float, float], ...] = (
+    ("task_velocity", "task-space (Euclidean) velocity of the key points", 0.4, 2.0),
+    ("cylinder_radial", "radial velocity near obstacles (cylindrical metric)", 0.4, 2.0),
+    ("cylinder_angular", "angular velocity near obstacles (cylindrical metric)", 0.4, 2.0),
+    ("joint_limit", "joint-limit proximity penalty", 20.0, 100.0),
+    ("posture", "running posture potential towards q_default", 0.02, 0.1),
+    ("orientation", "orientation potential (body axis towards a world direction)", 0.1, 0.0),
+    ("terminal_posture", "terminal posture potential at t = T", 0.1, 0.5),
+    ("grasp_axis", "terminal pull of the palm to the object axis", 20.0, 100.0),
+    ("grasp_center", "terminal pull to the object's centre-of-mass height", 2.0, 10.0),
+    ("grasp_ends", "terminal barriers away from the object's top and bottom", 2.0, 10.0),
+    ("grasp_surface_scale", "weight of the surface-width grasp cost", 2.0, 0.0),
+)
+_SURFACE_FEATURES = ("width", "width_slope", "width_curvature")
+
+
+def parameter_registry(joint_names: Sequence[str]) -> tuple[ParameterSpec, ...]:
+    """Every θ entry the optimizer understands, for an arm with these joints."""
+    specs: list[ParameterSpec] = []
+    for joint in joint_names:
+        specs.append(ParameterSpec(f"joint_velocity/{joint}", f"velocity penalty of {joint}", 0.2, 1.0))
+    for joint in joint_names:
+        specs.append(ParameterSpec(f"joint_acceleration/{joint}", f"acceleration penalty of {joint}", 0.002, 0.01))
+    for name, meaning, factor, default in _SCALAR_SPECS:
+        specs.append(ParameterSpec(name, meaning, factor, default))
+    for feature in _SURFACE_FEATURES:
+        # α enters non-linearly (inside an exponential); |θ| × factor keeps it >= 0.
+        specs.append(ParameterSpec(f"grasp_surface/{feature}", f"α for the surface {feature} feature", 0.2, 0.0))
+    return tuple(specs)
+
+
+# A reasonable default policy: what shapes a reach (joint-space vs task-space, obstacles, posture).
+DEFAULT_EXPOSED: tuple[str, ...] = (
+    "task_velocity",
+    "cylinder_radial",
+    "cylinder_angular",
+    "posture",
+    "terminal_posture",
+)
+
+
+class ParameterSpace:
+    """The θ the tuner searches: an ordered subset of the registry, the rest at default raw values.
+
+    ``decode(theta)`` maps a search vector (any real numbers, typically in [0, 10]) to raw weights
+    ``|θ| × factor``; ``encode(weights)`` is its inverse for non-negative θ.
+    """
+
+    def __init__(
+        self,
+        joint_names: Sequence[str],
+        exposed: Sequence[str] | None = None,
+        *,
+        defaults: Mapping[str, float] | None = None,
+    ) -> None:
+        registry = parameter_registry(joint_names)
+        self.joint_names = tuple(joint_names)
+        self.registry: dict[str, ParameterSpec] = {spec.name: spec for spec in registry}
+        if exposed is None:
+            exposed = tuple(f"joint_velocity/{j}" for j in joint_names) + DEFAULT_EXPOSED
+        unknown = [name for name in exposed if name not in self.registry]
+        if unknown:
+            raise PlanningError(f"unknown parameters {unknown}; known: {list(self.registry)}")
+        if len(set(exposed)) != len(exposed):
+            raise PlanningError(f"exposed parameters contain duplicates: {list(exposed)}")
+        if not exposed:
+            raise PlanningError("a ParameterSpace needs at least one exposed parameter")
+        self.names: tuple[str, ...] = tuple(exposed)
+        self.factors = np.array([self.registry[name].factor for name in self.names])
+        self._raw_defaults = {spec.name: spec.default_raw for spec in registry}
+        for name, value in (defaults or {}).items():
+            if name not in self.registry:
+                raise PlanningError(f"unknown parameter {name!r} in defaults")
+            if not (np.isfinite(value) and value >= 0):
+                raise PlanningError(f"default raw weight of {name!r} must be finite and >= 0, got {value!r}")
+            self._raw_defaults[name] = float(value)
+
+    @property
+    def dim(self) -> int:
+        return len(self.names)
+
+    def raw_values(self, theta: np.ndarray) -> dict[str, float]:
+        """All raw weights by name for a search vector θ (shape (dim,))."""
+        theta = np.asarray(theta, dtype=float)
+        if theta.shape != (self.dim,):
+            raise PlanningError(f"theta must have shape ({self.dim},) for {list(self.names)}, got {theta.shape}")
+        if not np.all(np.isfinite(theta)):
+            raise PlanningError(f"theta contains NaN or inf: {theta}")
+        raw = dict(self._raw_defaults)
+        raw.update(zip(self.names, np.abs(theta) * self.factors))
+        return raw
+
+    def decode(self, theta: np.ndarray) -> CostWeights:
+        raw = self.raw_values(theta)
+        return CostWeights(
+            joint_velocity=np.array([raw[f"joint_velocity/{j}"] for j in self.joint_names]),
+            joint_acceleration=np.array([raw[f"joint_acceleration/{j}"] for j in self.joint_names]),
+            grasp_surface=np.array([raw[f"grasp_surface/{f}"] for f in _SURFACE_FEATURES]),
+            **{name: raw[name] for name in _SCALAR_FIELDS},
+        )
+
+    def encode(self, raw: Mapping[str, float]) -> np.ndarray:
+        """θ (non-negative) for raw weights of the exposed names (missing names: their defaults)."""
+        values = [raw.get(name, self._raw_defaults[name]) for name in self.names]
+        return np.asarray(values, dtype=float) / self.factors
+
+    def default_theta(self) -> np.ndarray:
+        return self.encode({})
+
+    def describe(self) -> list[dict[str, object]]:
+        """Rows of (index, name, meaning, factor) for reports and READMEs."""
+        return [
+            {"index": i, "name": n, "meaning": self.registry[n].meaning, "factor": self.registry[n].factor}
+            for i, n in enumerate(self.names)
+        ]

@@ -1,0 +1,296 @@
+"""Arm model: URDF / robot_description -> Pinocchio, key points, whole-trajectory kinematics.
+
+No rclpy here: the nodes hand this module a file path or an XML string.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+import pinocchio as pin
+
+__all__ = [
+    "ArmModel",
+    "KeyPoint",
+    "RobotModelError",
+    "TrajectoryKinematics",
+    "bundled_urdf_path",
+    "default_lwr_model",
+    "LWR_KEY_POINTS",
+    "LWR_DEFAULT_POSTURE",
+]
+
+
+class RobotModelError(Exception):
+    """The robot description cannot be loaded or a frame / joint does not exist."""
+
+
+@dataclass(frozen=True)
+class KeyPoint:
+    """A point on the robot body used by costs, losses and obstacle constraints.
+
+    Attributes:
+        frame: name of a Pinocchio frame (URDF link or joint) whose origin is the point.
+        radius: collision radius in metres of a sphere around the point; obstacle
+            constraints keep ``distance - radius >= margin``.
+    """
+
+    frame: str
+    radius: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not self.frame:
+            raise ValueError("KeyPoint.frame must be a non-empty frame name")
+        if not (np.isfinite(self.radius) and self.radius >= 0.0):
+            raise ValueError(f"KeyPoint.radius must be finite and >= 0, got {self.radius!r}")
+
+
+# Key points of the bundled LWR: spheres that cover the links for obstacle avoidance.
+LWR_KEY_POINTS: tuple[KeyPoint, ...] = (
+    KeyPoint("lwr_upper_arm_mid", 0.07),
+    KeyPoint("lwr_elbow", 0.07),
+    KeyPoint("lwr_forearm_mid", 0.065),
+    KeyPoint("lwr_wrist", 0.065),
+    KeyPoint("lwr_palm", 0.05),
+    KeyPoint("lwr_fingertip", 0.04),
+)
+# A relaxed, elbow-up posture well inside the joint limits (radians, joint order a1..a7).
+LWR_DEFAULT_POSTURE: tuple[float, ...] = (0.0, -0.5, 0.0, 1.2, 0.0, -0.6, 0.0)
+
+
+@dataclass(frozen=True)
+class TrajectoryKinematics:
+    """Key-point kinematics of T configurations, all in the model's world frame.
+
+    Attributes:
+        positions: (T, K, 3) key-point positions in metres.
+        jacobians: (T, K, 3, n) translational Jacobians d position / d q (metres per radian),
+            ``None`` when only positions were asked for.
+    """
+
+    positions: np.ndarray
+    jacobians: np.ndarray | None
+
+
+class ArmModel:
+    """A fixed-base serial arm loaded into Pinocchio with a chosen set of key points.
+
+    The active joints and their order come from the model (``joint_names``); arrays of
+    configurations are (n,) or (T, n) in that order, in radians.  Only single-DoF joints
+    (revolute, prismatic) are supported; other joints can be locked with ``locked_joints``.
+    """
+
+    def __init__(
+        self,
+        model: pin.Model,
+        *,
+        key_points: Sequence[KeyPoint],
+        end_effector: str,
+        default_posture: Sequence[float] | None = None,
+    ) -> None:
+        if model.nq != model.nv:
+            raise RobotModelError(
+                f"only single-DoF joints are supported (nq={model.nq}, nv={model.nv}); "
+                "lock continuous or floating joints with locked_joints"
+            )
+        if model.nq == 0:
+            raise RobotModelError("the model has no active joints")
+        self.model = model
+        self.data = model.createData()  # created once; every call below reuses it
+        self.joint_names: tuple[str, ...] = tuple(model.names[1:])
+        self.n_joints: int = model.nq
+        lower = np.array(model.lowerPositionLimit, dtype=float)
+        upper = np.array(model.upperPositionLimit, dtype=float)
+        if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper)) and np.all(lower < upper)):
+            raise RobotModelError("every active joint needs finite position limits with lower < upper")
+        self.lower = lower
+        self.upper = upper
+        self.velocity_limit = np.array(model.velocityLimit, dtype=float)
+        if not key_points:
+            raise RobotModelError("at least one key point is required")
+        self.key_points: tuple[KeyPoint, ...] = tuple(key_points)
+        self.key_point_names: tuple[str, ...] = tuple(kp.frame for kp in self.key_points)
+        self.key_point_radii = np.array([kp.radius for kp in self.key_points], dtype=float)
+        self._kp_ids = [self.frame_id(kp.frame) for kp in self.key_points]
+        self.end_effector = end_effector
+        self._ee_id = self.frame_id(end_effector)
+        if default_posture is None:
+            posture = 0.5 * (lower + upper)
+        else:
+            posture = np.asarray(default_posture, dtype=float)
+            if posture.shape != (self.n_joints,):
+                raise ValueError(
+                    f"default_posture must have shape ({self.n_joints},), got {posture.shape}"
+                )
+        self.default_posture = posture
+
+    # ----------------------------------------------------------------- construction
+    @classmethod
+    def from_urdf_file(
+        cls,
+        path: str | Path,
+        *,
+        key_points: Sequence[KeyPoint],
+        end_effector: str,
+        default_posture: Sequence[float] | None = None,
+        locked_joints: Mapping[str, float] | None = None,
+    ) -> "ArmModel":
+        path = Path(path)
+        if not path.is_file():
+            raise RobotModelError(f"URDF file not found: {path}")
+        return cls.from_urdf_string(
+            path.read_text(),
+            key_points=key_points,
+            end_effector=end_effector,
+            default_posture=default_posture,
+            locked_joints=locked_joints,
+        )
+
+    @classmethod
+    def from_urdf_string(
+        cls,
+        xml: str,
+        *,
+        key_points: Sequence[KeyPoint],
+        end_effector: str,
+        default_posture: Sequence[float] | None = None,
+        locked_joints: Mapping[str, float] | None = None,
+    ) -> "ArmModel":
+        """Load from a ``robot_description`` XML string (robot_state_publisher's convention)."""
+        if not xml or not xml.strip():
+            raise RobotModelError("robot_description is empty")
+        try:
+            model = pin.buildModelFromXML(xml)
+        except (RuntimeError, ValueError) as err:
+            raise RobotModelError(f"cannot parse robot description: {err}") from err
+        if locked_joints:
+            model = _lock_joints(model, locked_joints)
+        return cls(model, key_points=key_points, end_effector=end_effector, default_posture=default_posture)
+
+    # ----------------------------------------------------------------- lookups
+    def frame_id(self, name: str) -> int:
+        """Pinocchio frame index of ``name``; raises RobotModelError for unknown frames."""
+        if not self.model.existFrame(name):
+            raise RobotModelError(f"unknown frame {name!r} in robot model {self.model.name!r}")
+        return int(self.model.getFrameId(name))
+
+    def joint_indices(self, names: Sequence[str]) -> np.ndarray:
+        """Positions of ``names`` in ``joint_names``; raises RobotModelError for unknown joints."""
+        index = {name: i for i, name in enumerate(self.joint_names)}
+        missing = [name for name in names if name not in index]
+        if missing:
+            raise RobotModelError(f"unknown joints {missing}; the model has {list(self.joint_names)}")
+        return np.array([index[name] for name in names], dtype=int)
+
+    def within_limits(self, q: np.ndarray, *, tolerance: float = 0.0) -> bool:
+        q = np.asarray(q, dtype=float)
+        return bool(np.all(q >= self.lower - tolerance) and np.all(q <= self.upper + tolerance))
+
+    def _as_trajectory(self, q: np.ndarray) -> np.ndarray:
+        q = np.asarray(q, dtype=float)
+        if q.ndim == 1:
+            q = q[None, :]
+        if q.ndim != 2 or q.shape[1] != self.n_joints:
+            raise ValueError(f"configurations must have shape (T, {self.n_joints}), got {q.shape}")
+        return q
+
+    # ----------------------------------------------------------------- kinematics
+    def key_point_kinematics(self, q: np.ndarray, *, jacobians: bool = True) -> TrajectoryKinematics:
+        """Key-point positions (and translational Jacobians) for T configurations (T, n)."""
+        pos, _, jac = self.kinematics(q, self._kp_ids, jacobians=jacobians)
+        return TrajectoryKinematics(positions=pos, jacobians=None if jac is None else jac[:, :, :3])
+
+    def key_point_positions(self, q: np.ndarray) -> np.ndarray:
+        """(T, K, 3) key-point positions for configurations (T, n) (or (K, 3) for one (n,))."""
+        q_arr = np.asarray(q, dtype=float)
+        pos = self.key_point_kinematics(q_arr, jacobians=False).positions
+        return pos[0] if q_arr.ndim == 1 else pos
+
+    def frame_pose(
+        self, q: np.ndarray, frame: str | int, *, jacobian: bool = False
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """World pose of one frame over T configurations.
+
+        Returns positions (T, 3), rotations (T, 3, 3) and, if asked, the (T, 6, n) Jacobian in
+        LOCAL_WORLD_ALIGNED (rows 0-2 linear, 3-5 angular, world axes).
+        """
+        fid = self.frame_id(frame) if isinstance(frame, str) else int(frame)
+        pos, rot, jac = self.kinematics(q, [fid], jacobians=jacobian)
+        return pos[:, 0], rot[:, 0], None if jac is None else jac[:, 0]
+
+    def end_effector_positions(self, q: np.ndarray) -> np.ndarray:
+        """(T, 3) end-effector positions for configurations (T, n)."""
+        return self.frame_pose(q, self._ee_id)[0]
+
+    def kinematics(
+        self, q: np.ndarray, frames: Sequence[int], *, jacobians: bool
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Poses of several frames at once: the planner's hot path.
+
+        Returns positions (T, F, 3), rotations (T, F, 3, 3) and, if asked, Jacobians
+        (T, F, 6, n) in LOCAL_WORLD_ALIGNED.  One forward pass per configuration serves all frames.
+        """
+        traj = self._as_trajectory(q)
+        model, data = self.model, self.data
+        n_t, n_f = traj.shape[0], len(frames)
+        pos = np.empty((n_t, n_f, 3))
+        rot = np.empty((n_t, n_f, 3, 3))
+        jac = np.empty((n_t, n_f, 6, self.n_joints)) if jacobians else None
+        world = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        for t in range(n_t):
+            if jac is not None:
+                pin.computeJointJacobians(model, data, traj[t])
+            else:
+                pin.forwardKinematics(model, data, traj[t])
+            for f, fid in enumerate(frames):
+                placement = pin.updateFramePlacement(model, data, fid)
+                pos[t, f] = placement.translation
+                rot[t, f] = placement.rotation
+                if jac is not None:
+                    jac[t, f] = pin.getFrameJacobian(model, data, fid, world)
+        return pos, rot, jac
+
+    @property
+    def key_point_frame_ids(self) -> tuple[int, ...]:
+        return tuple(self._kp_ids)
+
+    @property
+    def end_effector_frame_id(self) -> int:
+        return self._ee_id
+
+
+def _lock_joints(model: pin.Model, locked: Mapping[str, float]) -> pin.Model:
+    """Reduce ``model`` by fixing the named joints at the given positions (radians / metres)."""
+    q_ref = pin.neutral(model)
+    ids = []
+    for name, value in locked.items():
+        if not model.existJointName(name):
+            raise RobotModelError(f"cannot lock unknown joint {name!r}")
+        jid = model.getJointId(name)
+        if model.joints[jid].nq != 1:
+            raise RobotModelError(f"can only lock single-DoF joints, {name!r} has nq={model.joints[jid].nq}")
+        q_ref[model.joints[jid].idx_q] = float(value)
+        ids.append(jid)
+    return pin.buildReducedModel(model, ids, q_ref)
+
+
+def bundled_urdf_path(name: str = "kuka_lwr4.urdf") -> Path:
+    """Path of a URDF shipped in ``dlmioc_ros/robots``."""
+    path = Path(str(resources.files("dlmioc_ros") / "robots" / name))
+    if not path.is_file():
+        raise RobotModelError(f"no bundled URDF named {name!r}")
+    return path
+
+
+def default_lwr_model(*, key_points: Sequence[KeyPoint] = LWR_KEY_POINTS) -> ArmModel:
+    """The bundled 7-DoF KUKA LWR 4+ arm with its default key points, end effector the palm."""
+    return ArmModel.from_urdf_file(
+        bundled_urdf_path(),
+        key_points=key_points,
+        end_effector="lwr_palm",
+        default_posture=LWR_DEFAULT_POSTURE,
+    )

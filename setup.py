@@ -1,0 +1,58 @@
+"""Build script of the dlmioc_ros ament_python package.
+
+Two ways it is used:
+
+* ``pip install -e .`` (``make demo`` / ``make test``): console scripts land in ``.venv/bin``.
+* ``colcon build``: ``setup.cfg`` sends console scripts to ``<install>/lib/dlmioc_ros``,
+  where ``ros2 run dlmioc_ros <name>`` finds them.
+"""
+
+from setuptools import find_packages, setup
+
+PACKAGE_NAME = 'dlmioc_ros'
+
+# One entry per executable: ``name -> 'module:function'``. To add a node, add a line here
+# (e.g. ``'planner': 'dlmioc_ros.nodes.planner:main'``); tests/test_package_build.py reads
+# this dict (by parsing this file, without running it) and checks that colcon installs each one.
+CONSOLE_SCRIPTS = {
+    'plan_demo': 'dlmioc_ros.cli.plan_demo:main',
+}
+
+# Dependencies are pinned in requirements.txt only, which is installed before this package.
+# install_requires is left empty on purpose:
+# * rclpy and the message packages come from the ROS distro (here from the ros-jazzy-* wheels,
+#   whose distribution names differ from the import names), as is usual for ament_python
+#   packages; listing them would make pip try to resolve names that the distro provides.
+# * pin/cma/numpy/scipy/rosbags/... are declared (and pinned) in requirements.txt and, for
+#   rosdep/colcon, as exec_depend in package.xml; repeating them here unpinned would add
+#   nothing but a second place to keep in sync.
+INSTALL_REQUIRES: list[str] = []
+
+setup(
+    name=PACKAGE_NAME,
+    version='0.1.0',
+    packages=find_packages(
+        include=[PACKAGE_NAME, f'{PACKAGE_NAME}.*', 'msg_adapters', 'msg_adapters.*'],
+        exclude=['tests', 'tests.*', 'benchmarks', 'benchmarks.*', 'experiments', 'experiments.*'],
+    ),
+    # Bundled robot models, read with importlib.resources.files('dlmioc_ros') / 'robots'.
+    # Given relative to the top package so it works whether or not robots/ has __init__.py.
+    package_data={PACKAGE_NAME: ['robots/*.urdf']},
+    data_files=[
+        ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE_NAME}']),
+        (f'share/{PACKAGE_NAME}', ['package.xml']),
+    ],
+    install_requires=INSTALL_REQUIRES,
+    python_requires='>=3.10',
+    zip_safe=False,
+    maintainer='dlmioc_ros maintainers',
+    maintainer_email='dlmioc-ros@example.com',
+    description=(
+        'Tunes the cost weights of a trajectory optimizer from demonstrations '
+        '(Direct Loss Minimization IOC with CMA-ES), with ROS 2 Jazzy nodes.'
+    ),
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [f'{name} = {target}' for name, target in CONSOLE_SCRIPTS.items()],
+    },
+)
