@@ -29,6 +29,7 @@ from dlmioc_ros.robot import ArmModel
 
 __all__ = [
     "DEFAULT_LIMIT_TOLERANCE",
+    "DEMO_TYPES",
     "MAX_DEMO_SAMPLES",
     "Demonstration",
     "DemoReference",

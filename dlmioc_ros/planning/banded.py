@@ -56,9 +56,9 @@ class BlockSystem:
     ``grad`` is (T+1, n); ``blocks[t, k]`` is the Hessian block (t, t−k), (T+1, 3, n, n).
     """
 
-    def __init__(self, n_steps: int, n_joints: int) -> None:
+    def __init__(self, n_steps: int, n_joints: int, *, blocks: np.ndarray | None = None) -> None:
         self.grad = np.zeros((n_steps + 1, n_joints))
-        self.blocks = np.zeros((n_steps + 1, 3, n_joints, n_joints))
+        self.blocks = np.zeros((n_steps + 1, 3, n_joints, n_joints)) if blocks is None else blocks
 
     def add_residuals(self, rows: np.ndarray, residual: np.ndarray, jacobians: Sequence[tuple[int, np.ndarray]]) -> None:
         """Add Σ‖r‖² for residuals r_s (S, m) that depend on q_{rows[s]+offset}.
@@ -66,17 +66,14 @@ class BlockSystem:
         ``jacobians`` lists (offset, J) with J (S, m, n) = ∂r_s / ∂q_{rows[s]+offset}; offsets must
         lie within a window of three steps.  ``rows`` must be unique (no repeated time index).
         """
+        r_row = residual[:, None, :]
         for offset, jac in jacobians:
-            self.grad[rows + offset] += 2.0 * np.einsum("smn,sm->sn", jac, residual)
+            self.grad[rows + offset] += 2.0 * (r_row @ jac)[:, 0]
         # Lower storage keeps block (hi, lo) of each pair; its transpose (lo, hi) is implied.
         for a, (off_a, jac_a) in enumerate(jacobians):
             for off_b, jac_b in jacobians[a:]:
                 (hi, j_hi), (lo, j_lo) = sorted(((off_a, jac_a), (off_b, jac_b)), key=lambda p: -p[0])
-                block = np.einsum("smi,smj->sij", j_hi, j_lo)
-                if hi == lo:
-                    self.blocks[rows + hi, 0] += 2.0 * block
-                else:
-                    self.blocks[rows + hi, hi - lo] += 2.0 * block
+                self.blocks[rows + hi, hi - lo] += 2.0 * (j_hi.transpose(0, 2, 1) @ j_lo)
 
     def add_diagonal(self, grad: np.ndarray, hess_diag: np.ndarray) -> None:
         """Add a separable term: gradient (T+1, n) and Hessian diagonal (T+1, n)."""
@@ -84,17 +81,31 @@ class BlockSystem:
         idx = np.arange(self.grad.shape[1])
         self.blocks[:, 0, idx, idx] += hess_diag
 
-    def solve(self, index: BandedIndex, damping: float) -> np.ndarray | None:
-        """Newton step −H⁻¹ g over q_1..q_T with Levenberg damping; ``None`` if H is not PD."""
+    def solve(
+        self,
+        index: BandedIndex,
+        damping: float,
+        *,
+        extra_grad: np.ndarray | None = None,
+        extra_diagonal_blocks: np.ndarray | None = None,
+    ) -> np.ndarray | None:
+        """Newton step −H⁻¹ g over q_1..q_T with Levenberg damping; ``None`` if H is not PD.
+
+        ``extra_grad`` (T+1, n) and ``extra_diagonal_blocks`` (T+1, n, n) are added for this solve
+        only (the augmented-Lagrangian terms, which change with the multipliers).
+        """
         # Row 0 is the fixed q_0; blocks coupling to it fall outside BandedIndex (t − k < 0).
         blocks = self.blocks[1:].copy()
+        grad = self.grad[1:] if extra_grad is None else self.grad[1:] + extra_grad[1:]
+        if extra_diagonal_blocks is not None:
+            blocks[:, 0] += extra_diagonal_blocks[1:]
         n = blocks.shape[-1]
         idx = np.arange(n)
         blocks[:, 0, idx, idx] += damping
         banded = index.to_banded(blocks)
         try:
             factor = cholesky_banded(banded, lower=True, check_finite=False)
-        except LinAlgError:
+        except (LinAlgError, ValueError):
             return None
-        step = cho_solve_banded((factor, True), -self.grad[1:].reshape(-1), check_finite=False)
+        step = cho_solve_banded((factor, True), -grad.reshape(-1), check_finite=False)
         return step.reshape(-1, n)

@@ -64,18 +64,20 @@ def obstacle_axis_frame(obstacle: Obstacle) -> tuple[np.ndarray, np.ndarray, np.
 
 
 def cylindrical_coordinates(
-    points: np.ndarray, obstacle: Obstacle
+    points: np.ndarray, frame: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Radius ρ and angle ϑ of points around the obstacle axis, and their gradients.
+    """Radius ρ and angle ϑ of points around an obstacle axis, and their gradients.
 
+    ``frame`` is ``obstacle_axis_frame(obstacle)`` (computed once per problem).
     Returns ρ (...,), ϑ (...,) in (−π, π], ∇ρ = e_r (..., 3) and ∇ϑ = e_ϑ / ρ (..., 3).
     """
-    center, axis, b1, b2 = obstacle_axis_frame(obstacle)
+    center, axis, b1, b2 = frame
     diff = points - center
     perp = diff - (diff @ axis)[..., None] * axis
-    rho = np.sqrt(np.sum(perp * perp, axis=-1))
+    u, v = perp @ b1, perp @ b2
+    rho = np.sqrt(u * u + v * v)
     safe_rho = np.maximum(rho, 1e-9)
+    # In the (b1, b2) basis e_r = (u, v)/ρ and e_ϑ = axis × e_r = (−v, u)/ρ.
     e_r = perp / safe_rho[..., None]
-    e_theta = np.cross(axis, e_r)
-    theta = np.arctan2(perp @ b2, perp @ b1)
-    return rho, theta, e_r, e_theta / safe_rho[..., None]
+    grad_theta = (u[..., None] * b2 - v[..., None] * b1) / (safe_rho**2)[..., None]
+    return rho, np.arctan2(v, u), e_r, grad_theta

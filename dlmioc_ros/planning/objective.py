@@ -13,12 +13,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from functools import lru_cache
+
 import numpy as np
 import pinocchio as pin
 from scipy.interpolate import CubicSpline
 
 from dlmioc_ros.planning.banded import BlockSystem
-from dlmioc_ros.planning.geometry import cylindrical_coordinates, signed_distance
+from dlmioc_ros.planning.geometry import cylindrical_coordinates, obstacle_axis_frame, signed_distance
 from dlmioc_ros.planning.options import PlannerOptions
 from dlmioc_ros.planning.parameters import CostWeights
 from dlmioc_ros.planning.scene import GraspObject, JointGoal, PlanningContext, PlanningError, PositionGoal
@@ -128,10 +130,25 @@ class Problem:
         self.orientation_slot = slot(model.frame_id(options.orientation_frame or model.end_effector))
         self.ee_slot = slot(model.end_effector_frame_id)
         self.frames = frames
+        # Rotations cost a binding call per step and frame: read them only where a term needs them.
+        rotation_slots = []
+        if weights.orientation > 0:
+            rotation_slots.append(self.orientation_slot)
+        if isinstance(context.goal, PositionGoal) and context.goal.orientation is not None and self.goal_slot not in rotation_slots:
+            rotation_slots.append(self.goal_slot)
+        self.rotation_slots = tuple(rotation_slots)
         self.orientation_axis = np.asarray(options.orientation_axis, dtype=float)
         self.orientation_direction = np.asarray(options.orientation_direction, dtype=float)
         self.obstacles = context.obstacles
         self.grasp = GraspProfile(context.grasp_object) if context.grasp_object is not None else None
+        unit_vel, unit_acc = _unit_smoothness_bands(self.T)
+        c_vel2 = weights.joint_velocity / self.dt
+        c_acc2 = weights.joint_acceleration / self.dt**3
+        self._smooth_diag = unit_vel[:, :, None] * c_vel2 + unit_acc[:, :, None] * c_acc2
+        self._smooth_blocks = np.zeros((self.T + 1, 3, n, n))
+        idx = np.arange(n)
+        self._smooth_blocks[:, :, idx, idx] = self._smooth_diag
+        self._obstacle_frames = [obstacle_axis_frame(o) for o in context.obstacles]
         self.n_eq = 0 if context.goal is None else (n if isinstance(context.goal, JointGoal) else 3 + (3 if context.goal.orientation is not None else 0))
         self.n_ineq = 2 * n + len(self.collision_slots) * len(self.obstacles)
 
@@ -147,8 +164,8 @@ class Problem:
     # ------------------------------------------------------------------ evaluation
     def evaluate(self, Q: np.ndarray, *, derivatives: bool) -> Evaluation:
         T, n, dt, w = self.T, self.n, self.dt, self.weights
-        pos, rot, jac = self.model.kinematics(Q, self.frames, jacobians=derivatives)
-        system = BlockSystem(T, n) if derivatives else None
+        pos, rot, jac = self.model.kinematics(Q, self.frames, jacobians=derivatives, rotations=self.rotation_slots)
+        system = BlockSystem(T, n, blocks=self._smooth_blocks.copy()) if derivatives else None
         terms: dict[str, float] = {}
         rows = np.arange(1, T + 1)
 
@@ -162,7 +179,7 @@ class Problem:
         c_acc = np.sqrt(w.joint_acceleration / dt**3)
         terms["joint_acceleration"] = float(np.sum((c_acc * ddq) ** 2))
         if system is not None:
-            self._add_joint_smoothness(system, dq, ddq, c_vel, c_acc)
+            system.grad += self._smoothness_gradient(Q)
 
         # Joint-limit proximity: Σ_t w dt max(0, q − (q_max − ε), (q_min + ε) − q)².
         eps = self.options.joint_limit_margin
@@ -202,42 +219,15 @@ class Problem:
         ineq, ineq_jac = self._inequalities(Q, pos, jac)
         return Evaluation(terms=terms, eq=eq, ineq=ineq, system=system, eq_jac=eq_jac, ineq_jac=ineq_jac)
 
-    def _add_joint_smoothness(self, system: BlockSystem, dq: np.ndarray, ddq: np.ndarray, c_vel: np.ndarray, c_acc: np.ndarray) -> None:
-        """Exact gradient and (constant) Hessian of the quadratic joint-space smoothness terms."""
-        T = self.T
-        # Velocity: r_t = c (q_t − q_{t−1}), t = 1..T.
-        wv = c_vel**2
-        g = np.zeros((T + 1, self.n))
-        g[1:] += 2.0 * wv * dq
-        g[:-1] -= 2.0 * wv * dq
-        diag = np.zeros((T + 1, self.n))
-        diag[1:] += 2.0 * wv
-        diag[:-1] += 2.0 * wv
-        idx = np.arange(self.n)
-        system.blocks[1:, 1, idx, idx] -= 2.0 * wv
-        # Acceleration: r_t = c (q_{t+1} − 2 q_t + q_{t−1}) on the padded sequence; padding maps
-        # q_{−1} -> q_0 and q_{T+1} -> q_T, so the coefficient rows are (for t = 0..T, columns q_0..q_T):
-        # t = 0: q_1 − q_0; 0 < t < T: q_{t+1} − 2q_t + q_{t−1}; t = T: q_{T−1} − q_T.
-        wa = c_acc**2
-        coeff = np.zeros((T + 1, 3))  # coefficients of q_{t−1}, q_t, q_{t+1} in residual t
-        coeff[:, 0], coeff[:, 1], coeff[:, 2] = 1.0, -2.0, 1.0
-        coeff[0, 0], coeff[0, 1] = 0.0, -1.0
-        coeff[T, 2], coeff[T, 1] = 0.0, -1.0
-        for a in range(3):
-            cols = np.arange(T + 1) + a - 1
-            valid = (cols >= 0) & (cols <= T)
-            g[cols[valid]] += 2.0 * wa * coeff[valid, a, None] * ddq[valid]
-            for b in range(a + 1):
-                # Block (t+a−1, t+b−1), lower triangle since a >= b.
-                k = a - b
-                ok = valid & (np.arange(T + 1) + b - 1 >= 0)
-                val = 2.0 * wa * (coeff[ok, a] * coeff[ok, b])[:, None]
-                if k == 0:
-                    diag[cols[ok]] += val
-                else:
-                    system.blocks[cols[ok][:, None], k, idx[None, :], idx[None, :]] += val
-        system.grad += g
-        system.blocks[:, 0, idx, idx] += diag
+    def _smoothness_gradient(self, Q: np.ndarray) -> np.ndarray:
+        """Gradient H Q of the quadratic joint smoothness terms (their Hessian H is constant)."""
+        D = self._smooth_diag  # (T+1, 3, n): D[t, k] = diagonal of block (t, t−k)
+        g = D[:, 0] * Q
+        g[1:] += D[1:, 1] * Q[:-1]
+        g[:-1] += D[1:, 1] * Q[1:]
+        g[2:] += D[2:, 2] * Q[:-2]
+        g[:-2] += D[2:, 2] * Q[2:]
+        return g
 
     def _task_velocity(self, pos, jac, system, terms, rows) -> None:
         """½ Σ_t Σ_k ‖d/dt φ(x_k)‖² dt with φ = ambient coordinates ⊕ weighted cylindrical ones."""
@@ -261,8 +251,8 @@ class Problem:
         if not self.obstacles or (c_rad == 0 and c_ang == 0):
             return
         ell2 = self.options.obstacle_influence**2
-        for obstacle in self.obstacles:
-            rho, theta, g_rho, g_theta = cylindrical_coordinates(X, obstacle)
+        for obstacle, frame in zip(self.obstacles, self._obstacle_frames):
+            rho, theta, g_rho, g_theta = cylindrical_coordinates(X, frame)
             s, g_s = signed_distance(X, obstacle)
             s_pos = np.maximum(s, 0.0)
             # Proximity weight m = exp(−s₊² / 4ℓ²) (its square is the metric weight exp(−s₊²/2ℓ²)).
@@ -290,8 +280,9 @@ class Problem:
                 - (m_bar * rho_bar)[..., None] * g_theta[:-1]
             )
             residual = np.concatenate([r_rad, r_ang], axis=1)  # (T, 2K)
-            j_t = np.concatenate([np.einsum("skc,skcn->skn", dr_t, JX[1:]), np.einsum("skc,skcn->skn", da_t, JX[1:])], axis=1)
-            j_p = np.concatenate([np.einsum("skc,skcn->skn", dr_p, JX[:-1]), np.einsum("skc,skcn->skn", da_p, JX[:-1])], axis=1)
+            # Chain rule through the key-point Jacobians: (S, 2K, 3) @ (S, 2K, 3, n) row by row.
+            j_t = _rows_times(np.concatenate([dr_t, da_t], axis=1), np.concatenate([JX[1:], JX[1:]], axis=1))
+            j_p = _rows_times(np.concatenate([dr_p, da_p], axis=1), np.concatenate([JX[:-1], JX[:-1]], axis=1))
             system.add_residuals(rows, residual, [(0, j_t), (-1, j_p)])
 
     def _orientation(self, rot, jac, system, terms, rows) -> None:
@@ -301,7 +292,7 @@ class Problem:
             terms["orientation"] = 0.0
             return
         c = np.sqrt(0.5 * w * self.dt)
-        axis_world = rot[1:, self.orientation_slot] @ self.orientation_axis  # (T, 3)
+        axis_world = rot[1:, self.rotation_slots.index(self.orientation_slot)] @ self.orientation_axis  # (T, 3)
         residual = c * (self.orientation_direction - axis_world)
         terms["orientation"] = float(np.sum(residual**2))
         if system is not None:
@@ -363,7 +354,7 @@ class Problem:
         h = [pos[-1, self.goal_slot] - goal.position]
         j = [jac[-1, self.goal_slot, :3]] if jac is not None else []
         if goal.orientation is not None:
-            R = rot[-1, self.goal_slot]
+            R = rot[-1, self.rotation_slots.index(self.goal_slot)]
             R_err = goal.orientation.T @ R
             h.append(pin.log3(R_err))
             if jac is not None:
@@ -387,7 +378,7 @@ class Problem:
                 s, g_s = signed_distance(X, obstacle)
                 parts.append(margin - s)
                 if jac is not None:
-                    jparts.append(-np.einsum("tkc,tkcn->tkn", g_s, jac[1:, self.collision_slots, :3]))
+                    jparts.append(-_rows_times(g_s, jac[1:, self.collision_slots, :3]))
         ineq = np.concatenate(parts, axis=1)
         return ineq, (np.concatenate(jparts, axis=1) if jac is not None else None)
 
@@ -397,3 +388,34 @@ class Problem:
             return float("inf")
         pos = self.model.kinematics(Q, self.frames, jacobians=False)[0][:, self.collision_slots]
         return float(min(np.min(signed_distance(pos, o)[0] - self.collision_radii) for o in self.obstacles))
+
+
+@lru_cache(maxsize=32)
+def _unit_smoothness_bands(T: int) -> tuple[np.ndarray, np.ndarray]:
+    """Band diagonals (T+1, 3) of 2AᵀA for unit-weight velocity and acceleration residuals.
+
+    Velocity rows: q_t − q_{t−1}, t = 1..T.  Acceleration rows: q_{t+1} − 2q_t + q_{t−1},
+    t = 0..T, on the rest-padded sequence (q_{−1} = q_0, q_{T+1} = q_T).  Entry [t, k] is
+    H[t, t−k].  Built densely once per horizon: clear and exact.
+    """
+    A_v = np.zeros((T, T + 1))
+    A_v[np.arange(T), np.arange(1, T + 1)] = 1.0
+    A_v[np.arange(T), np.arange(T)] = -1.0
+    A_a = np.zeros((T + 1, T + 1))
+    for t in range(T + 1):
+        for offset, coeff in ((-1, 1.0), (0, -2.0), (1, 1.0)):
+            A_a[t, min(max(t + offset, 0), T)] += coeff
+    bands = []
+    for A in (A_v, A_a):
+        H = 2.0 * A.T @ A
+        band = np.zeros((T + 1, 3))
+        for k in range(3):
+            band[k:, k] = np.diagonal(H, -k)
+        band.setflags(write=False)
+        bands.append(band)
+    return bands[0], bands[1]
+
+
+def _rows_times(vectors: np.ndarray, jacobians: np.ndarray) -> np.ndarray:
+    """(..., 3) row vectors times (..., 3, n) Jacobians -> (..., n); matmul beats einsum here."""
+    return (vectors[..., None, :] @ jacobians)[..., 0, :]

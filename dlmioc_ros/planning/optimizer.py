@@ -159,9 +159,34 @@ class MotionOptimizer:
             return Q, lam_eq, lam_in, mu
         goal = problem.context.goal
         if isinstance(goal, JointGoal):
-            alpha = np.linspace(0.0, 1.0, T + 1)[:, None]
-            return q0 + alpha * (goal.positions - q0), lam_eq, lam_in, mu
-        return np.tile(q0, (T + 1, 1)), lam_eq, lam_in, mu
+            q_end = goal.positions
+        elif isinstance(goal, PositionGoal) and self.options.initialization == "ik":
+            q_end = self._inverse_kinematics(problem, goal)
+        else:
+            return np.tile(q0, (T + 1, 1)), lam_eq, lam_in, mu
+        alpha = np.linspace(0.0, 1.0, T + 1)[:, None]
+        return q0 + alpha * (q_end - q0), lam_eq, lam_in, mu
+
+    def _inverse_kinematics(self, problem: Problem, goal: PositionGoal) -> np.ndarray:
+        """A few damped least-squares steps from q_0 towards the goal position (initial guess only).
+
+        Position only, joint limits by clipping, obstacles ignored: the optimizer does the rest.
+        The posture term pulls the null space towards q_default so the guess stays natural.
+        """
+        model = self.model
+        fid = model.frame_id(goal.frame or model.end_effector)
+        q = problem.context.q_start.copy()
+        for _ in range(15):
+            pos, _, jac = model.kinematics(q, [fid], jacobians=True)
+            err = goal.position - pos[0, 0]
+            if float(np.linalg.norm(err)) < 1e-3:
+                break
+            J = jac[0, 0, :3]
+            step = J.T @ np.linalg.solve(J @ J.T + 1e-2 * np.eye(3), err)
+            null = np.eye(model.n_joints) - np.linalg.pinv(J) @ J
+            step += 0.1 * null @ (model.default_posture - q)
+            q = np.clip(q + step, model.lower, model.upper)
+        return q
 
     # ------------------------------------------------------------------ solver
     def _merit(self, ev: Evaluation, lam_eq: np.ndarray, lam_in: np.ndarray, mu: float) -> float:
@@ -172,18 +197,21 @@ class MotionOptimizer:
         value += 0.5 * mu * float(np.sum(shifted**2) - np.sum((lam_in / mu) ** 2))
         return value
 
-    def _add_constraints(self, ev: Evaluation, lam_eq: np.ndarray, lam_in: np.ndarray, mu: float) -> None:
-        system = ev.system
+    def _constraint_terms(self, ev: Evaluation, lam_eq: np.ndarray, lam_in: np.ndarray, mu: float) -> tuple[np.ndarray, np.ndarray]:
+        """Gradient (T+1, n) and diagonal Hessian blocks (T+1, n, n) of the AL constraint terms."""
+        T, n = ev.ineq.shape[0], ev.ineq_jac.shape[-1]
+        grad = np.zeros((T + 1, n))
+        blocks = np.zeros((T + 1, n, n))
         if ev.eq.size:
-            system.grad[-1] += ev.eq_jac.T @ (lam_eq + mu * ev.eq)
-            system.blocks[-1, 0] += mu * ev.eq_jac.T @ ev.eq_jac
+            grad[-1] += ev.eq_jac.T @ (lam_eq + mu * ev.eq)
+            blocks[-1] += mu * ev.eq_jac.T @ ev.eq_jac
         active = np.maximum(ev.ineq + lam_in / mu, 0.0)  # (T, m_i)
-        on = active > 0.0
-        if np.any(on):
-            J = ev.ineq_jac  # (T, m_i, n)
-            system.grad[1:] += mu * np.einsum("tmn,tm->tn", J, active)
-            Jw = J * on[:, :, None]
-            system.blocks[1:, 0] += mu * np.einsum("tmi,tmj->tij", Jw, J)
+        if np.any(active > 0.0):
+            J = ev.ineq_jac  # (T, m_i, n); only active rows contribute
+            grad[1:] += mu * (active[:, None, :] @ J)[:, 0]
+            Jw = J * (active > 0.0)[:, :, None]
+            blocks[1:] += mu * (Jw.transpose(0, 2, 1) @ J)
+        return grad, blocks
 
     def _augmented_lagrangian(self, problem: Problem, Q, lam_eq, lam_in, mu, start) -> PlanResult:
         opts = self.options
@@ -191,44 +219,44 @@ class MotionOptimizer:
         damping = 1e-6
         prev_violation = np.inf
         status, message = "iteration_limit", f"no convergence within {opts.max_outer_iterations} outer iterations"
-        ev = problem.evaluate(Q, derivatives=False)
+        # ``ev`` always describes Q; it carries derivatives when the last accepted trial had them.
+        ev = problem.evaluate(Q, derivatives=True)
         outer = 0
         for outer in range(1, opts.max_outer_iterations + 1):
             inner_converged = False
             for _ in range(opts.max_inner_iterations):
-                ev = problem.evaluate(Q, derivatives=True)
+                if ev.system is None:
+                    ev = problem.evaluate(Q, derivatives=True)
                 merit = self._merit(ev, lam_eq, lam_in, mu)
-                self._add_constraints(ev, lam_eq, lam_in, mu)
-                step = None
+                extra_grad, extra_blocks = self._constraint_terms(ev, lam_eq, lam_in, mu)
+                step = ev.system.solve(self._index, damping, extra_grad=extra_grad, extra_diagonal_blocks=extra_blocks)
                 while step is None:
-                    step = ev.system.solve(self._index, damping)
-                    if step is None:
-                        damping = max(damping * 10.0, 1e-6)
-                        if damping > 1e6:
-                            return self._result(problem, Q, ev, "numerical_failure", "Gauss-Newton system is not positive definite", total_steps, outer, start, (lam_eq, lam_in, mu))
-                slope = float(np.sum(ev.system.grad[1:] * step))
-                alpha, accepted = 1.0, False
-                for _ in range(12):
+                    damping = max(damping * 10.0, 1e-6)
+                    if damping > 1e6:
+                        return self._result(problem, Q, ev, "numerical_failure", "Gauss-Newton system is not positive definite", total_steps, outer, start, (lam_eq, lam_in, mu))
+                    step = ev.system.solve(self._index, damping, extra_grad=extra_grad, extra_diagonal_blocks=extra_blocks)
+                slope = float(np.sum((ev.system.grad[1:] + extra_grad[1:]) * step))
+                total_steps += 1
+                # Backtracking (Armijo).  The full step is evaluated with derivatives: it is
+                # accepted almost always and then serves as the next linearization point.
+                alpha, trial_ev, trial = 1.0, None, None
+                for attempt in range(12):
                     trial = Q.copy()
                     trial[1:] += alpha * step
-                    trial_ev = problem.evaluate(trial, derivatives=False)
+                    trial_ev = problem.evaluate(trial, derivatives=attempt == 0)
                     trial_merit = self._merit(trial_ev, lam_eq, lam_in, mu)
                     if np.isfinite(trial_merit) and trial_merit <= merit + 1e-4 * alpha * slope:
-                        accepted = True
                         break
                     alpha *= 0.5
-                total_steps += 1
-                if not accepted:
+                else:
                     # No descent along the GN direction: more damping bends it towards the gradient.
                     damping = min(damping * 100.0, 1e6)
-                    inner_converged = float(np.max(np.abs(step))) < opts.step_tolerance
-                    ev = problem.evaluate(Q, derivatives=False)
-                    if inner_converged:
+                    if float(np.max(np.abs(step))) < opts.step_tolerance:
+                        inner_converged = True
                         break
                     continue
                 damping = max(damping / 3.0, 1e-9) if alpha == 1.0 else min(damping * 3.0, 1e6)
-                Q = trial
-                ev = trial_ev
+                Q, ev = trial, trial_ev
                 small_step = alpha * float(np.max(np.abs(step))) < opts.step_tolerance
                 small_gain = merit - trial_merit < 1e-9 * (1.0 + abs(merit))
                 if small_step or small_gain:

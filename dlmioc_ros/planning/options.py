@@ -36,6 +36,8 @@ class PlannerOptions:
         penalty_growth: factor by which μ grows when the violation does not shrink fast enough.
         penalty_max: cap on μ.
         max_solve_time: wall-clock budget per solve in seconds (never hang).
+        initialization: cold start for position goals: ``"ik"`` interpolates in joint space
+            towards a damped-least-squares IK solution, ``"constant"`` repeats q_0.
     """
 
     horizon: int = 20
@@ -51,14 +53,15 @@ class PlannerOptions:
     grasp_end_length: float = 0.03
     grasp_surface_length: float = 0.1
     max_outer_iterations: int = 30
-    max_inner_iterations: int = 6
+    max_inner_iterations: int = 4
     constraint_tolerance: float = 1e-4
     success_tolerance: float = 1e-3
-    step_tolerance: float = 1e-5
+    step_tolerance: float = 1e-3
     penalty_initial: float = 100.0
     penalty_growth: float = 10.0
     penalty_max: float = 1e8
     max_solve_time: float = 10.0
+    initialization: str = "ik"
 
     def __post_init__(self) -> None:
         if not (isinstance(self.horizon, int) and 3 <= self.horizon <= 1000):
@@ -95,6 +98,8 @@ class PlannerOptions:
             if len(vec) != 3 or not math.isfinite(norm) or norm < 1e-9:
                 raise PlanningError(f"PlannerOptions.{name} must be a non-zero 3-vector, got {vec!r}")
             object.__setattr__(self, name, tuple(v / norm for v in vec))
+        if self.initialization not in ("ik", "constant"):
+            raise PlanningError(f"PlannerOptions.initialization must be 'ik' or 'constant', got {self.initialization!r}")
         for name in ("task_key_points", "collision_key_points"):
             value = getattr(self, name)
             if value is not None:

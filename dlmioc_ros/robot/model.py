@@ -101,6 +101,7 @@ class ArmModel:
             raise RobotModelError("the model has no active joints")
         self.model = model
         self.data = model.createData()  # created once; every call below reuses it
+        self._mask_cache: dict[tuple[int, ...], np.ndarray] = {}
         self.joint_names: tuple[str, ...] = tuple(model.names[1:])
         self.n_joints: int = model.nq
         lower = np.array(model.lowerPositionLimit, dtype=float)
@@ -219,7 +220,7 @@ class ArmModel:
         LOCAL_WORLD_ALIGNED (rows 0-2 linear, 3-5 angular, world axes).
         """
         fid = self.frame_id(frame) if isinstance(frame, str) else int(frame)
-        pos, rot, jac = self.kinematics(q, [fid], jacobians=jacobian)
+        pos, rot, jac = self.kinematics(q, [fid], jacobians=jacobian, rotations=(0,))
         return pos[:, 0], rot[:, 0], None if jac is None else jac[:, 0]
 
     def end_effector_positions(self, q: np.ndarray) -> np.ndarray:
@@ -227,32 +228,62 @@ class ArmModel:
         return self.frame_pose(q, self._ee_id)[0]
 
     def kinematics(
-        self, q: np.ndarray, frames: Sequence[int], *, jacobians: bool
+        self, q: np.ndarray, frames: Sequence[int], *, jacobians: bool, rotations: Sequence[int] = ()
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """Poses of several frames at once: the planner's hot path.
 
-        Returns positions (T, F, 3), rotations (T, F, 3, 3) and, if asked, Jacobians
-        (T, F, 6, n) in LOCAL_WORLD_ALIGNED.  One forward pass per configuration serves all frames.
+        Returns positions (T, F, 3), rotations (T, R, 3, 3) of the frames ``frames[i]`` for i in
+        ``rotations`` (each binding call counts here), and, if asked, Jacobians
+        (T, F, 6, n) in LOCAL_WORLD_ALIGNED (rows 0-2 linear, 3-5 angular, world axes).
+
+        Per configuration one Pinocchio pass computes the joint Jacobians in the WORLD frame;
+        the frame Jacobians follow in numpy for all T at once (v_p = v_O + ω × p, masked by each
+        frame's supporting joints) — reading F frame Jacobians one by one through the Python
+        bindings costs several times more than the kinematics itself.
         """
         traj = self._as_trajectory(q)
         model, data = self.model, self.data
         n_t, n_f = traj.shape[0], len(frames)
         pos = np.empty((n_t, n_f, 3))
-        rot = np.empty((n_t, n_f, 3, 3))
-        jac = np.empty((n_t, n_f, 6, self.n_joints)) if jacobians else None
-        world = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        rot = np.empty((n_t, len(rotations), 3, 3))
+        rotation_slot = {f: r for r, f in enumerate(rotations)}
+        joint_jac = np.empty((n_t, 6, self.n_joints)) if jacobians else None
         for t in range(n_t):
-            if jac is not None:
-                pin.computeJointJacobians(model, data, traj[t])
+            if joint_jac is not None:
+                pin.computeJointJacobians(model, data, traj[t])  # also runs forward kinematics
+                joint_jac[t] = data.J
             else:
                 pin.forwardKinematics(model, data, traj[t])
             for f, fid in enumerate(frames):
                 placement = pin.updateFramePlacement(model, data, fid)
                 pos[t, f] = placement.translation
-                rot[t, f] = placement.rotation
-                if jac is not None:
-                    jac[t, f] = pin.getFrameJacobian(model, data, fid, world)
+                if f in rotation_slot:
+                    rot[t, rotation_slot[f]] = placement.rotation
+        if joint_jac is None:
+            return pos, rot, None
+        mask = self._support_mask(tuple(frames))  # (F, n)
+        v = joint_jac[:, None, :3, :]  # (T, 1, 3, n) linear velocity at the world origin
+        w = joint_jac[:, None, 3:, :]
+        p = pos[:, :, :, None]  # (T, F, 3, 1)
+        jac = np.empty((n_t, n_f, 6, self.n_joints))
+        jac[:, :, 0] = v[:, :, 0] + w[:, :, 1] * p[:, :, 2] - w[:, :, 2] * p[:, :, 1]
+        jac[:, :, 1] = v[:, :, 1] + w[:, :, 2] * p[:, :, 0] - w[:, :, 0] * p[:, :, 2]
+        jac[:, :, 2] = v[:, :, 2] + w[:, :, 0] * p[:, :, 1] - w[:, :, 1] * p[:, :, 0]
+        jac[:, :, 3:] = w
+        jac *= mask[None, :, None, :]
         return pos, rot, jac
+
+    def _support_mask(self, frames: tuple[int, ...]) -> np.ndarray:
+        """(F, n) 1 where joint j moves frame f (j supports the frame's parent joint), else 0."""
+        mask = self._mask_cache.get(frames)
+        if mask is None:
+            mask = np.zeros((len(frames), self.n_joints))
+            for f, fid in enumerate(frames):
+                for jid in self.model.supports[self.model.frames[fid].parentJoint]:
+                    if jid > 0:
+                        mask[f, self.model.joints[jid].idx_v] = 1.0
+            self._mask_cache[frames] = mask
+        return mask
 
     @property
     def key_point_frame_ids(self) -> tuple[int, ...]:

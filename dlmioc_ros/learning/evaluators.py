@@ -1,0 +1,254 @@
+"""Evaluators: where a generation's plans are computed.
+
+A tuner generation is population × demos independent plans.  It is handed to an ``Evaluator`` as
+one batch of ``PlanJob``s; the evaluator returns one result per job, in job order.  Three places:
+
+* ``SerialEvaluator``: in this process, one ``MotionOptimizer``.
+* ``ProcessPoolEvaluator``: a process pool over the machine's cores.  Workers build their own
+  optimizer from a picklable ``PlannerSpec`` (URDF XML + key points + options): Pinocchio objects
+  are never pickled.
+* remote planner nodes (``dlmioc_ros.nodes``) implement the same protocol over topics.
+
+A result is anything with the ``PlanResultLike`` attributes; ``planning.PlanResult`` is one.  A
+solver crash inside a job (a numerical exception) becomes a ``FailedPlan`` so that one bad θ costs
+the failure penalty instead of ending the run; malformed input (``PlanningError``) still raises.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from typing import Protocol, Sequence, runtime_checkable
+
+import numpy as np
+
+from dlmioc_ros.learning.errors import LearningError
+from dlmioc_ros.planning import CostWeights, MotionOptimizer, PlannerOptions, PlanningContext, PlanningError, WarmStart
+from dlmioc_ros.robot import LWR_DEFAULT_POSTURE, LWR_KEY_POINTS, ArmModel, KeyPoint, bundled_urdf_path
+
+__all__ = [
+    "Evaluator",
+    "FailedPlan",
+    "PlanJob",
+    "PlanResultLike",
+    "PlannerSpec",
+    "ProcessPoolEvaluator",
+    "SerialEvaluator",
+    "solve_job",
+]
+
+_log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class PlanJob:
+    """One plan to compute.
+
+    Attributes:
+        demo_key: key of the demonstration whose context is planned (for warm starts and logs).
+        candidate: index of the candidate θ in its generation.
+        context: planning context γ of that demo.
+        theta: (d,) search vector of the candidate (as CMA proposed it; the cost uses |θ|).
+        weights: raw cost weights ``ParameterSpace.decode(theta)``.
+        warm_start: previous solution for the same context, or ``None``.
+    """
+
+    demo_key: str
+    candidate: int
+    context: PlanningContext
+    theta: np.ndarray
+    weights: CostWeights
+    warm_start: WarmStart | None = None
+
+
+@runtime_checkable
+class PlanResultLike(Protocol):
+    """What the tuner reads from a plan result (``planning.PlanResult`` satisfies it)."""
+
+    trajectory: np.ndarray | None
+    dt: float
+    success: bool
+    status: str
+    message: str
+    max_violation: float
+    solve_time: float
+    warm_start: WarmStart | None
+
+
+@dataclass(frozen=True)
+class FailedPlan:
+    """A job whose solve raised: no trajectory, counted as a failed plan.
+
+    Attributes:
+        status: ``"exception"``.
+        message: the exception's type and text.
+    """
+
+    status: str
+    message: str
+    trajectory: None = None
+    dt: float = math.nan
+    success: bool = False
+    max_violation: float = math.inf
+    solve_time: float = 0.0
+    warm_start: None = None
+
+
+class Evaluator(Protocol):
+    """Computes a batch of plans; returns one result per job, in job order.
+
+    Attributes:
+        horizon: the planner's T; every trajectory has T + 1 rows.
+    """
+
+    horizon: int
+
+    def evaluate(self, jobs: Sequence[PlanJob]) -> list[PlanResultLike]: ...
+
+    def close(self) -> None: ...
+
+
+def solve_job(optimizer: MotionOptimizer, job: PlanJob) -> PlanResultLike:
+    """Solve one job; a numerical exception in the solver becomes a ``FailedPlan``."""
+    try:
+        return optimizer.solve(job.context, job.weights, warm_start=job.warm_start)
+    except PlanningError:
+        raise  # malformed input is a bug upstream, not a bad θ
+    except (ArithmeticError, np.linalg.LinAlgError, RuntimeError) as err:
+        message = f"{type(err).__name__}: {err}"
+        _log.warning("plan for demo %s, candidate %d raised %s", job.demo_key, job.candidate, message)
+        return FailedPlan(status="exception", message=message)
+
+
+@dataclass(frozen=True)
+class PlannerSpec:
+    """Everything a worker process needs to build its own planner (plain, picklable values).
+
+    Attributes:
+        urdf_xml: the robot description XML.
+        key_points: key points of the arm model.
+        end_effector: end-effector frame name.
+        default_posture: (n,) q_default in radians, model joint order, or ``None``.
+        options: planner options (horizon, duration, ...).
+    """
+
+    urdf_xml: str
+    key_points: tuple[KeyPoint, ...]
+    end_effector: str
+    default_posture: tuple[float, ...] | None
+    options: PlannerOptions
+
+    def __post_init__(self) -> None:
+        if not self.urdf_xml.strip():
+            raise LearningError("PlannerSpec.urdf_xml is empty")
+        object.__setattr__(self, "key_points", tuple(self.key_points))
+        if self.default_posture is not None:
+            object.__setattr__(self, "default_posture", tuple(float(v) for v in self.default_posture))
+        if not isinstance(self.options, PlannerOptions):
+            raise LearningError(f"PlannerSpec.options must be PlannerOptions, got {type(self.options).__name__}")
+
+    @classmethod
+    def bundled_lwr(cls, options: PlannerOptions) -> "PlannerSpec":
+        """The bundled KUKA LWR with its default key points and posture (``default_lwr_model``)."""
+        return cls(
+            urdf_xml=bundled_urdf_path().read_text(),
+            key_points=LWR_KEY_POINTS,
+            end_effector="lwr_palm",
+            default_posture=LWR_DEFAULT_POSTURE,
+            options=options,
+        )
+
+    def build_model(self) -> ArmModel:
+        return ArmModel.from_urdf_string(
+            self.urdf_xml,
+            key_points=self.key_points,
+            end_effector=self.end_effector,
+            default_posture=self.default_posture,
+        )
+
+    def build_optimizer(self) -> MotionOptimizer:
+        return MotionOptimizer(self.build_model(), self.options)
+
+
+class SerialEvaluator:
+    """Plans every job in this process, one after the other."""
+
+    def __init__(self, optimizer: MotionOptimizer) -> None:
+        self.optimizer = optimizer
+        self.horizon = int(optimizer.options.horizon)
+
+    def evaluate(self, jobs: Sequence[PlanJob]) -> list[PlanResultLike]:
+        return [solve_job(self.optimizer, job) for job in jobs]
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self) -> "SerialEvaluator":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+_WORKER_OPTIMIZER: MotionOptimizer | None = None
+
+
+def _init_worker(spec: PlannerSpec) -> None:
+    global _WORKER_OPTIMIZER
+    _WORKER_OPTIMIZER = spec.build_optimizer()
+
+
+def _solve_in_worker(job: PlanJob) -> PlanResultLike:
+    if _WORKER_OPTIMIZER is None:
+        raise LearningError("worker planner not initialized")
+    return solve_job(_WORKER_OPTIMIZER, job)
+
+
+class ProcessPoolEvaluator:
+    """Plans jobs in a pool of worker processes, each with its own optimizer.
+
+    Args:
+        spec: how workers build their planner.
+        workers: number of processes; ``None`` = the CPUs this process may use.
+        start_method: multiprocessing start method; ``"spawn"`` by default so that workers never
+            inherit a forked copy of threaded BLAS or Pinocchio state.
+    """
+
+    def __init__(self, spec: PlannerSpec, *, workers: int | None = None, start_method: str = "spawn") -> None:
+        if workers is None:
+            workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        if workers < 1:
+            raise LearningError(f"ProcessPoolEvaluator.workers must be >= 1, got {workers}")
+        self.spec = spec
+        self.workers = workers
+        self.horizon = int(spec.options.horizon)
+        self._pool: ProcessPoolExecutor | None = ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=multiprocessing.get_context(start_method),
+            initializer=_init_worker,
+            initargs=(spec,),
+        )
+
+    def evaluate(self, jobs: Sequence[PlanJob]) -> list[PlanResultLike]:
+        if self._pool is None:
+            raise LearningError("ProcessPoolEvaluator is closed")
+        if not jobs:
+            return []
+        # Small chunks balance uneven solve times (10-150 ms) at ~0.1 ms IPC cost per job.
+        chunksize = max(1, len(jobs) // (8 * self.workers))
+        return list(self._pool.map(_solve_in_worker, jobs, chunksize=chunksize))
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def __enter__(self) -> "ProcessPoolEvaluator":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

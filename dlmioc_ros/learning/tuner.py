@@ -1,0 +1,655 @@
+"""The tuner: Direct Loss Minimization IOC as policy search with CMA-ES (ask/tell over pycma).
+
+Paper IV: search domain [0, 10] per dimension (configurable), x0 uniform in the domain, σ0 = a fifth
+of the domain's range, identity initial covariance, otherwise Hansen's defaults; the cost is
+evaluated on |θ| (``ParameterSpace.decode``).  Optional IPOP / BIPOP restarts.
+
+One generation = population × demos plans, handed as one batch to an ``Evaluator``.  Each plan is
+warm-started from the previous generation's best candidate's solution for the same demo.  Demos can
+be added and removed between generations (life-long learning) and temporary loss terms decay away
+(advice); the tuner keeps going.  After every ask and every tell the whole state is checkpointed
+atomically, so a killed tuner loses at most the generation in flight and a resumed run continues
+bit-identically.
+
+Randomness: the tuner draws x0 and restart settings from the ``np.random.Generator`` it is given,
+and CMA samples from a child Generator seeded from it and installed as pycma's ``randn`` option.
+pycma's own ``seed`` option is left unused on purpose: it seeds the *global* ``np.random`` state,
+which is neither ours to touch nor part of ``es.pickle_dumps()`` (so a resume would diverge).
+"""
+
+from __future__ import annotations
+
+import math
+import pickle
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Literal, Mapping, Sequence
+
+import cma
+import numpy as np
+
+from dlmioc_ros.learning.checkpoint import load_checkpoint, save_checkpoint
+from dlmioc_ros.learning.demos import DEFAULT_LIMIT_TOLERANCE, DEMO_TYPES, DemoReference, Demonstration
+from dlmioc_ros.learning.errors import LearningError
+from dlmioc_ros.learning.evaluators import Evaluator, PlanJob, PlanResultLike
+from dlmioc_ros.learning.losses import DEFAULT_DROP_FRACTION, DEFAULT_HALF_LIFE, CompositeLoss, LossReport, LossTerm
+from dlmioc_ros.planning import ParameterSpace, WarmStart
+from dlmioc_ros.robot import ArmModel
+
+__all__ = [
+    "BestPolicy",
+    "GenerationRecord",
+    "ReferenceCache",
+    "Tuner",
+    "TunerOptions",
+    "TunerResult",
+    "evaluate_policies",
+]
+
+# Options the tuner sets itself: seeding/sampling (see the module docstring) and silence.
+_RESERVED_CMA_OPTIONS = frozenset({"seed", "randn", "verbose", "verb_log", "verb_disp", "signals_filename", "popsize"})
+
+
+class _GeneratorNormal:
+    """pycma's ``randn(lam, N)`` drawn from our Generator; pickled with the CMA state."""
+
+    def __init__(self, rng: np.random.Generator) -> None:
+        self.rng = rng
+
+    def __call__(self, *shape: int) -> np.ndarray:
+        return self.rng.standard_normal(shape)
+
+
+@dataclass(frozen=True, kw_only=True)
+class TunerOptions:
+    """CMA-ES setup of the tuner.
+
+    Attributes:
+        domain: (low, high) of every search dimension; x0 ~ U(domain), σ0 = (high − low) / 5.
+        population_size: λ; ``None`` = Hansen's default 4 + ⌊3 ln d⌋.
+        restarts: ``"none"``, ``"ipop"`` (double λ each restart) or ``"bipop"`` (Hansen 2009:
+            alternate doubled-λ runs with small-λ, small-σ runs by spent budget).
+        max_restarts: restarts allowed after the first run.
+        warm_start: warm-start each plan from the previous best candidate's plan for the demo.
+        limit_tolerance: how far (rad) demos may exceed the joint limits before being rejected.
+        cma_options: extra pycma options (e.g. ``tolfun``); seeding, verbosity and ``popsize`` are
+            the tuner's and cannot be overridden here.
+    """
+
+    domain: tuple[float, float] = (0.0, 10.0)
+    population_size: int | None = None
+    restarts: Literal["none", "ipop", "bipop"] = "none"
+    max_restarts: int = 9
+    warm_start: bool = True
+    limit_tolerance: float = DEFAULT_LIMIT_TOLERANCE
+    cma_options: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        low, high = (float(v) for v in self.domain)
+        if not (math.isfinite(low) and math.isfinite(high) and low < high):
+            raise LearningError(f"TunerOptions.domain must be finite (low, high) with low < high, got {self.domain!r}")
+        object.__setattr__(self, "domain", (low, high))
+        if self.population_size is not None and not (isinstance(self.population_size, int) and self.population_size >= 2):
+            raise LearningError(f"TunerOptions.population_size must be an int >= 2, got {self.population_size!r}")
+        if self.restarts not in ("none", "ipop", "bipop"):
+            raise LearningError(f"TunerOptions.restarts must be 'none', 'ipop' or 'bipop', got {self.restarts!r}")
+        if not (isinstance(self.max_restarts, int) and self.max_restarts >= 0):
+            raise LearningError(f"TunerOptions.max_restarts must be an int >= 0, got {self.max_restarts!r}")
+        if not (math.isfinite(self.limit_tolerance) and self.limit_tolerance >= 0):
+            raise LearningError(f"TunerOptions.limit_tolerance must be >= 0 rad, got {self.limit_tolerance!r}")
+        reserved = sorted(_RESERVED_CMA_OPTIONS.intersection(self.cma_options))
+        if reserved:
+            raise LearningError(f"TunerOptions.cma_options must not set {reserved}; the tuner sets them")
+        object.__setattr__(self, "cma_options", dict(self.cma_options))
+
+    @property
+    def sigma0(self) -> float:
+        return (self.domain[1] - self.domain[0]) / 5.0
+
+
+@dataclass(frozen=True)
+class BestPolicy:
+    """The best policy found since the demo set or the permanent loss last changed.
+
+    Attributes:
+        theta: (d,) |θ| of the best candidate (the cost uses |θ|).
+        loss: its permanent loss (temporary terms left out, they decay away).
+        generation: generation it was found in.
+        terms: mean contribution of each term over the demos.
+    """
+
+    theta: np.ndarray
+    loss: float
+    generation: int
+    terms: Mapping[str, float]
+
+
+@dataclass(frozen=True)
+class GenerationRecord:
+    """One row of the tuner's history.
+
+    Attributes:
+        generation: 0-based generation counter over all restarts.
+        restart: index of the CMA run (0 = first).
+        population: candidates in this generation.
+        demos: demonstrations the generation was evaluated on.
+        epoch: objective epoch; it increments when demos or permanent loss terms change.
+        best_loss: lowest loss handed to CMA (incl. temporary terms).
+        median_loss: median of those losses.
+        best_permanent: permanent loss of that best candidate.
+        best_so_far: permanent loss of ``Tuner.best`` after this generation.
+        evaluations: plans computed so far (cumulative).
+        failed_plans: failed plans in this generation.
+        sigma: CMA step size after the update.
+        wall_time: seconds this generation took.
+        elapsed: tuner seconds so far (cumulative, across resumes).
+        terms: mean contribution of each term for the generation's best candidate.
+    """
+
+    generation: int
+    restart: int
+    population: int
+    demos: int
+    epoch: int
+    best_loss: float
+    median_loss: float
+    best_permanent: float
+    best_so_far: float
+    evaluations: int
+    failed_plans: int
+    sigma: float
+    wall_time: float
+    elapsed: float
+    terms: Mapping[str, float]
+
+
+@dataclass(frozen=True)
+class TunerResult:
+    """Outcome of ``Tuner.run``.
+
+    Attributes:
+        theta: (d,) best |θ|, ``names`` order; ``None`` before any generation.
+        names: parameter names of θ.
+        raw_weights: raw weight of each exposed parameter (|θ| × factor).
+        loss: permanent loss of the best θ on the demos of its epoch.
+        generations: generations run in total.
+        evaluations: plans computed in total.
+        failed_plans: failed plans in total.
+        elapsed: tuner wall time in seconds.
+        stop: why ``run`` returned (reason → value).
+        history: one record per generation.
+    """
+
+    theta: np.ndarray | None
+    names: tuple[str, ...]
+    raw_weights: Mapping[str, float]
+    loss: float
+    generations: int
+    evaluations: int
+    failed_plans: int
+    elapsed: float
+    stop: Mapping[str, Any]
+    history: tuple[GenerationRecord, ...]
+
+
+class ReferenceCache:
+    """``DemoReference``s by (demo key, rows), built once per demo and horizon."""
+
+    def __init__(self, model: ArmModel) -> None:
+        self.model = model
+        self._cache: dict[tuple[str, int], tuple[Demonstration, DemoReference]] = {}
+
+    def get(self, key: str, demo: Demonstration, rows: int) -> DemoReference:
+        hit = self._cache.get((key, rows))
+        if hit is None or hit[0] is not demo:
+            hit = (demo, demo.reference(self.model, rows))
+            self._cache[(key, rows)] = hit
+        return hit[1]
+
+    def drop(self, key: str) -> None:
+        for cached in [k for k in self._cache if k[0] == key]:
+            del self._cache[cached]
+
+
+def evaluate_policies(
+    thetas: Sequence[np.ndarray],
+    demos: Mapping[str, Demonstration],
+    *,
+    space: ParameterSpace,
+    loss: CompositeLoss,
+    model: ArmModel,
+    evaluator: Evaluator,
+    warm_starts: Mapping[str, WarmStart] | None = None,
+    generation: int = 0,
+    references: ReferenceCache | None = None,
+) -> tuple[list[LossReport], list[list[PlanResultLike]]]:
+    """Plan every θ on every demo's context in one batch and score the plans.
+
+    Returns one ``LossReport`` per θ and the plan results as ``results[i][j]`` for θ i and the
+    j-th demo of ``demos``.
+    """
+    if not demos:
+        raise LearningError("cannot evaluate policies without demonstrations")
+    warm_starts = warm_starts or {}
+    references = references or ReferenceCache(model)
+    rows = int(evaluator.horizon) + 1
+    keys = list(demos)
+    jobs = []
+    for i, theta in enumerate(thetas):
+        theta = np.asarray(theta, dtype=float)
+        weights = space.decode(theta)
+        for key in keys:
+            jobs.append(PlanJob(key, i, demos[key].context, theta, weights, warm_starts.get(key)))
+    results = evaluator.evaluate(jobs)
+    if len(results) != len(jobs):
+        raise LearningError(f"the evaluator returned {len(results)} results for {len(jobs)} jobs")
+    reports: list[LossReport] = []
+    grid: list[list[PlanResultLike]] = []
+    for i in range(len(thetas)):
+        row = results[i * len(keys) : (i + 1) * len(keys)]
+        per_demo = {
+            key: loss.evaluate(
+                references.get(key, demos[key], rows),
+                model=model,
+                trajectory=res.trajectory,
+                dt=res.dt,
+                success=res.success,
+                generation=generation,
+            )
+            for key, res in zip(keys, row)
+        }
+        reports.append(LossReport.combine(per_demo))
+        grid.append(list(row))
+    return reports, grid
+
+
+class Tuner:
+    """Ask/tell CMA-ES over θ with a demo set, a composite loss and a pluggable evaluator.
+
+    Args:
+        space: the θ being searched (names, factors, |θ| decoding).
+        loss: composite loss; its terms must be picklable for checkpoints.
+        evaluator: computes plan batches (serial, process pool, remote).
+        model: the arm (demo validation, loss kinematics); the same the planner uses.
+        rng: the only source of randomness (x0, restarts, CMA sampling).
+        options: CMA setup.
+        demos: initial demonstrations (a mapping key → demo, or a sequence: keys are generated).
+        checkpoint: file the state is written to after every ask and tell (``None``: no checkpoints).
+    """
+
+    def __init__(
+        self,
+        space: ParameterSpace,
+        loss: CompositeLoss,
+        evaluator: Evaluator,
+        *,
+        model: ArmModel,
+        rng: np.random.Generator,
+        options: TunerOptions | None = None,
+        demos: Mapping[str, Demonstration] | Sequence[Demonstration] = (),
+        checkpoint: str | Path | None = None,
+    ) -> None:
+        if not isinstance(rng, np.random.Generator):
+            raise LearningError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+        if not isinstance(loss, CompositeLoss):
+            raise LearningError(f"loss must be a CompositeLoss, got {type(loss).__name__}")
+        self._bind(model, evaluator, checkpoint)
+        self.space = space
+        self.loss = loss
+        self.rng = rng
+        self.options = options or TunerOptions()
+        self.demos: dict[str, Demonstration] = {}
+        self.warm_starts: dict[str, WarmStart] = {}
+        self.pending: list[np.ndarray] | None = None
+        self.generation = 0
+        self.evaluations = 0
+        self.failed_plans = 0
+        self.elapsed = 0.0
+        self.epoch = 0
+        self.best: BestPolicy | None = None
+        self.history: list[GenerationRecord] = []
+        self._next_id = 0
+        self._restart = 0
+        self._popsize0 = 0
+        self._large_popsize = 0
+        self._budget = {"large": 0, "small": 0}
+        self._regime = "large"
+        self._start_cma(self.options.population_size, self.options.sigma0)
+        self._popsize0 = self._large_popsize = int(self.es.popsize)
+        items = demos.items() if isinstance(demos, Mapping) else ((None, d) for d in demos)
+        for key, demo in items:
+            self.add_demo(demo, key=key)
+        self.save_checkpoint()
+
+    def _bind(self, model: ArmModel, evaluator: Evaluator, checkpoint: str | Path | None) -> None:
+        self.model = model
+        self.evaluator = evaluator
+        self.checkpoint_path = Path(checkpoint) if checkpoint is not None else None
+        self._references = ReferenceCache(model)
+
+    # ------------------------------------------------------------------ CMA runs
+    def _start_cma(self, popsize: int | None, sigma0: float) -> None:
+        low, high = self.options.domain
+        x0 = self.rng.uniform(low, high, self.space.dim)
+        seed = int(self.rng.integers(2**63 - 1))  # derived from our Generator, see module docstring
+        opts: dict[str, Any] = {
+            "randn": _GeneratorNormal(np.random.default_rng(seed)),
+            "seed": np.nan,  # pycma: "do nothing" with the global np.random state
+            "verbose": -9,
+            "verb_log": 0,
+            "verb_disp": 0,
+            "signals_filename": "",  # never read cma_signals.in from the working directory
+        }
+        if popsize is not None:
+            opts["popsize"] = int(popsize)
+        opts.update(self.options.cma_options)
+        self.es = cma.CMAEvolutionStrategy(x0, sigma0, opts)
+
+    def can_restart(self) -> bool:
+        return self.options.restarts != "none" and self._restart < self.options.max_restarts
+
+    def _restart_cma(self) -> None:
+        self._restart += 1
+        sigma0 = self.options.sigma0
+        if self.options.restarts == "ipop" or self._budget["small"] >= self._budget["large"]:
+            self._large_popsize *= 2
+            self._regime = "large"
+            self._start_cma(self._large_popsize, sigma0)
+            return
+        u = float(self.rng.uniform())
+        popsize = max(2, int(self._popsize0 * (0.5 * self._large_popsize / self._popsize0) ** (u * u)))
+        self._regime = "small"
+        self._start_cma(popsize, sigma0 * 10.0 ** (-2.0 * u))
+
+    def restart(self) -> None:
+        """Start a new CMA run now (e.g. after new demos changed the objective a lot)."""
+        self.pending = None
+        self._restart_cma()
+        self.save_checkpoint()
+
+    def stop(self) -> dict[str, Any]:
+        """CMA's termination reasons of the current run (empty while it is running)."""
+        return dict(self.es.stop())
+
+    # ------------------------------------------------------------------ demos and terms
+    def add_demo(self, demo: Demonstration, *, key: str | None = None) -> str:
+        """Validate a demo against the model, add it and return its key."""
+        if not isinstance(demo, DEMO_TYPES):
+            raise LearningError(f"not a demonstration: {type(demo).__name__}")
+        conformed = demo.conform(self.model, limit_tolerance=self.options.limit_tolerance)
+        if key is None:
+            while f"demo{self._next_id:03d}" in self.demos:
+                self._next_id += 1
+            key = f"demo{self._next_id:03d}"
+            self._next_id += 1
+        if key in self.demos:
+            raise LearningError(f"a demo with key {key!r} exists already")
+        reference = self._references.get(key, conformed, int(self.evaluator.horizon) + 1)
+        if not self.loss.applicable(reference):
+            self._references.drop(key)
+            raise LearningError(
+                f"no permanent term of the loss {list(self.loss.names)} applies to a {type(demo).__name__}"
+            )
+        self.demos[key] = conformed
+        self._objective_changed()
+        return key
+
+    def remove_demo(self, key: str) -> Demonstration:
+        if key not in self.demos:
+            raise LearningError(f"no demo with key {key!r}; demos are {list(self.demos)}")
+        self._references.drop(key)
+        self.warm_starts.pop(key, None)
+        demo = self.demos.pop(key)
+        self._objective_changed()
+        return demo
+
+    def add_term(self, term: LossTerm, weight: float = 1.0, *, label: str | None = None) -> None:
+        """Add a permanent loss term (changes the objective: starts a new epoch)."""
+        self.loss = self.loss.with_term(term, weight, label=label)
+        self._objective_changed()
+
+    def add_temporary_term(
+        self,
+        term: LossTerm,
+        weight: float,
+        *,
+        half_life: float = DEFAULT_HALF_LIFE,
+        drop_fraction: float = DEFAULT_DROP_FRACTION,
+        label: str | None = None,
+    ) -> None:
+        """Advice: a term whose weight halves every ``half_life`` generations and is then dropped."""
+        self.loss = self.loss.with_term(
+            term, weight, half_life=half_life, generation=self.generation, drop_fraction=drop_fraction, label=label
+        )
+
+    def remove_term(self, name: str) -> None:
+        temporary = next((t.temporary for t in self.loss.terms if t.name == name), False)
+        self.loss = self.loss.without(name)
+        if not temporary:
+            self._objective_changed()
+
+    def _objective_changed(self) -> None:
+        # Losses of different objectives are not comparable: the best θ restarts with the epoch.
+        self.epoch += 1
+        self.best = None
+
+    # ------------------------------------------------------------------ ask / tell
+    def ask(self) -> list[np.ndarray]:
+        """The current generation's candidates (the same ones again until they are told)."""
+        if self.pending is None:
+            if self.es.stop() and self.can_restart():
+                self._restart_cma()
+            self.pending = [np.array(x, dtype=float) for x in self.es.ask()]
+            self.save_checkpoint()
+        return [x.copy() for x in self.pending]
+
+    def _check_told(self, candidates: Sequence[np.ndarray], losses: Sequence[float]) -> list[float]:
+        if self.pending is None:
+            raise LearningError("tell() without a pending ask()")
+        if len(candidates) != len(self.pending) or not all(
+            np.array_equal(np.asarray(c, dtype=float), p) for c, p in zip(candidates, self.pending)
+        ):
+            raise LearningError("tell() must get the candidates of the last ask(), in order")
+        values = [float(v) for v in losses]
+        if len(values) != len(self.pending) or not all(math.isfinite(v) for v in values):
+            raise LearningError(f"tell() needs {len(self.pending)} finite losses, got {values}")
+        return values
+
+    def _tell(self, values: Sequence[float]) -> None:
+        self.es.tell(self.pending, list(values))
+        self._budget[self._regime] += len(self.pending)
+        self.pending = None
+
+    def tell(self, candidates: Sequence[np.ndarray], losses: Sequence[float]) -> None:
+        """Report externally computed losses for the last ask() (no history row is written)."""
+        self._tell(self._check_told(candidates, losses))
+        self.generation += 1
+        self.loss = self.loss.pruned(self.generation)
+        self.save_checkpoint()
+
+    # ------------------------------------------------------------------ generations
+    def evaluate(self, theta: np.ndarray, demos: Mapping[str, Demonstration] | None = None) -> LossReport:
+        """Loss of one θ on the tuner's demos (or others), with the current warm starts."""
+        demos = self.demos if demos is None else demos
+        reports, _ = evaluate_policies(
+            [np.asarray(theta, dtype=float)], demos, space=self.space, loss=self.loss, model=self.model,
+            evaluator=self.evaluator, warm_starts=self.warm_starts if demos is self.demos else None,
+            generation=self.generation, references=self._references if demos is self.demos else None,
+        )
+        return reports[0]
+
+    def run_generation(self) -> GenerationRecord:
+        """Ask, plan population × demos in one batch, score, tell, checkpoint."""
+        if not self.demos:
+            raise LearningError("the tuner has no demonstrations; add_demo() first")
+        start = time.perf_counter()
+        candidates = self.ask()
+        reports, results = evaluate_policies(
+            candidates, self.demos, space=self.space, loss=self.loss, model=self.model,
+            evaluator=self.evaluator, warm_starts=self.warm_starts if self.options.warm_start else None,
+            generation=self.generation, references=self._references,
+        )
+        values = [r.total for r in reports]
+        self._tell(values)
+        self.evaluations += len(candidates) * len(self.demos)
+        failed = sum(r.failures for r in reports)
+        self.failed_plans += failed
+        i_best = int(np.argmin(values))
+        if self.options.warm_start:
+            for key, res in zip(self.demos, results[i_best]):
+                if res.success and res.warm_start is not None:
+                    self.warm_starts[key] = res.warm_start
+        best_report = reports[i_best]
+        if self.best is None or best_report.permanent < self.best.loss:
+            self.best = BestPolicy(np.abs(candidates[i_best]), best_report.permanent, self.generation, dict(best_report.terms))
+        wall = time.perf_counter() - start
+        self.elapsed += wall
+        record = GenerationRecord(
+            generation=self.generation,
+            restart=self._restart,
+            population=len(candidates),
+            demos=len(self.demos),
+            epoch=self.epoch,
+            best_loss=values[i_best],
+            median_loss=float(np.median(values)),
+            best_permanent=best_report.permanent,
+            best_so_far=self.best.loss,
+            evaluations=self.evaluations,
+            failed_plans=failed,
+            sigma=float(self.es.sigma),
+            wall_time=wall,
+            elapsed=self.elapsed,
+            terms=dict(best_report.terms),
+        )
+        self.history.append(record)
+        self.generation += 1
+        self.loss = self.loss.pruned(self.generation)
+        self.save_checkpoint()
+        return record
+
+    def run(
+        self,
+        *,
+        max_generations: int | None = None,
+        max_evaluations: int | None = None,
+        max_time: float | None = None,
+        target_loss: float | None = None,
+        callback: Callable[[GenerationRecord], bool | None] | None = None,
+    ) -> TunerResult:
+        """Run generations until a budget is spent, the target is met or CMA stops for good.
+
+        Budgets count from the start of the tuner (``generation``, ``evaluations``, ``elapsed``),
+        so a resumed tuner given the same budgets ends where an uninterrupted one would.
+        ``callback(record)`` returning True stops the run.
+        """
+        while True:
+            stop: dict[str, Any] = {}
+            if max_generations is not None and self.generation >= max_generations:
+                stop["max_generations"] = max_generations
+            if max_evaluations is not None and self.evaluations >= max_evaluations:
+                stop["max_evaluations"] = max_evaluations
+            if max_time is not None and self.elapsed >= max_time:
+                stop["max_time"] = max_time
+            if target_loss is not None and self.best is not None and self.best.loss <= target_loss:
+                stop["target_loss"] = target_loss
+            if self.pending is None and self.es.stop() and not self.can_restart():
+                stop.update({f"cma_{k}": v for k, v in self.es.stop().items()})
+            if stop:
+                return self.result(stop)
+            record = self.run_generation()
+            if callback is not None and callback(record):
+                return self.result({"callback": record.generation})
+
+    def result(self, stop: Mapping[str, Any] | None = None) -> TunerResult:
+        theta = None if self.best is None else self.best.theta.copy()
+        raw = {} if theta is None else dict(zip(self.space.names, (theta * self.space.factors).tolist()))
+        return TunerResult(
+            theta=theta,
+            names=self.space.names,
+            raw_weights=raw,
+            loss=math.inf if self.best is None else self.best.loss,
+            generations=self.generation,
+            evaluations=self.evaluations,
+            failed_plans=self.failed_plans,
+            elapsed=self.elapsed,
+            stop=dict(stop or {}),
+            history=tuple(self.history),
+        )
+
+    # ------------------------------------------------------------------ checkpoints
+    def state(self) -> dict[str, Any]:
+        """Everything needed to continue this run (see ``checkpoint``)."""
+        return {
+            "es": self.es.pickle_dumps(),
+            "rng": self.rng,
+            "pending": self.pending,
+            "space": self.space,
+            "loss": self.loss,
+            "options": self.options,
+            "demos": self.demos,
+            "next_id": self._next_id,
+            "warm_starts": self.warm_starts,
+            "best": self.best,
+            "history": self.history,
+            "generation": self.generation,
+            "evaluations": self.evaluations,
+            "failed_plans": self.failed_plans,
+            "elapsed": self.elapsed,
+            "epoch": self.epoch,
+            "restarts": {
+                "restart": self._restart,
+                "popsize0": self._popsize0,
+                "large_popsize": self._large_popsize,
+                "budget": dict(self._budget),
+                "regime": self._regime,
+            },
+        }
+
+    def save_checkpoint(self) -> None:
+        if self.checkpoint_path is not None:
+            save_checkpoint(self.checkpoint_path, self.state())
+
+    @classmethod
+    def resume(
+        cls,
+        path: str | Path,
+        *,
+        model: ArmModel,
+        evaluator: Evaluator,
+        checkpoint: str | Path | None = None,
+    ) -> "Tuner":
+        """Continue a run from its checkpoint; new checkpoints go to ``checkpoint`` (default: ``path``)."""
+        state = load_checkpoint(path)
+        tuner = cls.__new__(cls)
+        tuner._bind(model, evaluator, path if checkpoint is None else checkpoint)
+        try:
+            tuner.es = pickle.loads(state["es"])
+            tuner.rng = state["rng"]
+            tuner.pending = state["pending"]
+            tuner.space = state["space"]
+            tuner.loss = state["loss"]
+            tuner.options = state["options"]
+            tuner.demos = dict(state["demos"])
+            tuner._next_id = int(state["next_id"])
+            tuner.warm_starts = dict(state["warm_starts"])
+            tuner.best = state["best"]
+            tuner.history = list(state["history"])
+            tuner.generation = int(state["generation"])
+            tuner.evaluations = int(state["evaluations"])
+            tuner.failed_plans = int(state["failed_plans"])
+            tuner.elapsed = float(state["elapsed"])
+            tuner.epoch = int(state["epoch"])
+            restarts = state["restarts"]
+            tuner._restart = int(restarts["restart"])
+            tuner._popsize0 = int(restarts["popsize0"])
+            tuner._large_popsize = int(restarts["large_popsize"])
+            tuner._budget = dict(restarts["budget"])
+            tuner._regime = str(restarts["regime"])
+        except KeyError as err:
+            raise LearningError(f"checkpoint {path} lacks {err}") from err
+        if tuple(tuner.space.joint_names) != tuple(model.joint_names):
+            raise LearningError(
+                f"checkpoint {path} was written for joints {list(tuner.space.joint_names)}, the model has {list(model.joint_names)}"
+            )
+        return tuner
