@@ -149,6 +149,8 @@ class Problem:
         idx = np.arange(n)
         self._smooth_blocks[:, :, idx, idx] = self._smooth_diag
         self._obstacle_frames = [obstacle_axis_frame(o) for o in context.obstacles]
+        eye = np.eye(n)
+        self._limit_jacobian = np.broadcast_to(np.concatenate([eye, -eye]), (self.T, 2 * n, n))
         self.n_eq = 0 if context.goal is None else (n if isinstance(context.goal, JointGoal) else 3 + (3 if context.goal.orientation is not None else 0))
         self.n_ineq = 2 * n + len(self.collision_slots) * len(self.obstacles)
 
@@ -237,53 +239,61 @@ class Problem:
         c_amb = np.sqrt(w.task_velocity / (2.0 * dt))
         dX = X[1:] - X[:-1]
         terms["task_velocity"] = float(np.sum((c_amb * dX) ** 2))
+        # Residuals of all parts are stacked and added to the system in one call (fewer, larger
+        # matrix products): per segment t, rows depend on q_t (offset 0) and q_{t−1} (offset −1).
+        S, K = dX.shape[0], dX.shape[1]
+        res_parts: list[np.ndarray] = []
+        jt_parts: list[np.ndarray] = []
+        jp_parts: list[np.ndarray] = []
         if system is not None and c_amb > 0:
-            S, K = dX.shape[0], dX.shape[1]
-            system.add_residuals(
-                rows,
-                (c_amb * dX).reshape(S, K * 3),
-                [(0, (c_amb * JX[1:]).reshape(S, K * 3, -1)), (-1, (-c_amb * JX[:-1]).reshape(S, K * 3, -1))],
-            )
+            res_parts.append((c_amb * dX).reshape(S, K * 3))
+            jt_parts.append((c_amb * JX[1:]).reshape(S, K * 3, -1))
+            jp_parts.append((-c_amb * JX[:-1]).reshape(S, K * 3, -1))
         c_rad = np.sqrt(w.cylinder_radial / (2.0 * dt))
         c_ang = np.sqrt(w.cylinder_angular / (2.0 * dt))
         terms["cylinder_radial"] = 0.0
         terms["cylinder_angular"] = 0.0
-        if not self.obstacles or (c_rad == 0 and c_ang == 0):
-            return
-        ell2 = self.options.obstacle_influence**2
-        for obstacle, frame in zip(self.obstacles, self._obstacle_frames):
-            rho, theta, g_rho, g_theta = cylindrical_coordinates(X, frame)
-            s, g_s = signed_distance(X, obstacle)
-            s_pos = np.maximum(s, 0.0)
-            # Proximity weight m = exp(−s₊² / 4ℓ²) (its square is the metric weight exp(−s₊²/2ℓ²)).
-            m = np.exp(-(s_pos**2) / (4.0 * ell2))
-            g_m = (-m * s_pos / (2.0 * ell2))[..., None] * g_s
-            m_bar = 0.5 * (m[1:] + m[:-1])
-            d_rho = rho[1:] - rho[:-1]
-            rho_bar = 0.5 * (rho[1:] + rho[:-1])
-            d_theta = np.angle(np.exp(1j * (theta[1:] - theta[:-1])))  # wrapped to (−π, π]
-            r_rad = c_rad * m_bar * d_rho
-            r_ang = c_ang * m_bar * rho_bar * d_theta
-            terms["cylinder_radial"] += float(np.sum(r_rad**2))
-            terms["cylinder_angular"] += float(np.sum(r_ang**2))
-            if system is None:
-                continue
-            hm_t, hm_p = 0.5 * g_m[1:], 0.5 * g_m[:-1]
-            dr_t = c_rad * (hm_t * d_rho[..., None] + m_bar[..., None] * g_rho[1:])
-            dr_p = c_rad * (hm_p * d_rho[..., None] - m_bar[..., None] * g_rho[:-1])
-            da_t = c_ang * (
-                (hm_t * rho_bar[..., None] + 0.5 * m_bar[..., None] * g_rho[1:]) * d_theta[..., None]
-                + (m_bar * rho_bar)[..., None] * g_theta[1:]
+        if self.obstacles and (c_rad > 0 or c_ang > 0):
+            ell2 = self.options.obstacle_influence**2
+            JX2 = np.concatenate([JX, JX], axis=1) if JX is not None else None  # radial and angular rows
+            for obstacle, frame in zip(self.obstacles, self._obstacle_frames):
+                rho, theta, g_rho, g_theta = cylindrical_coordinates(X, frame)
+                s, g_s = signed_distance(X, obstacle)
+                s_pos = np.maximum(s, 0.0)
+                # Proximity weight m = exp(−s₊² / 4ℓ²) (its square is the metric weight exp(−s₊²/2ℓ²)).
+                m = np.exp(-(s_pos**2) / (4.0 * ell2))
+                g_m = (-m * s_pos / (2.0 * ell2))[..., None] * g_s
+                m_bar = 0.5 * (m[1:] + m[:-1])
+                d_rho = rho[1:] - rho[:-1]
+                rho_bar = 0.5 * (rho[1:] + rho[:-1])
+                d_theta = np.angle(np.exp(1j * (theta[1:] - theta[:-1])))  # wrapped to (−π, π]
+                r_rad = c_rad * m_bar * d_rho
+                r_ang = c_ang * m_bar * rho_bar * d_theta
+                terms["cylinder_radial"] += float(np.sum(r_rad**2))
+                terms["cylinder_angular"] += float(np.sum(r_ang**2))
+                if system is None:
+                    continue
+                hm_t, hm_p = 0.5 * g_m[1:], 0.5 * g_m[:-1]
+                dr_t = c_rad * (hm_t * d_rho[..., None] + m_bar[..., None] * g_rho[1:])
+                dr_p = c_rad * (hm_p * d_rho[..., None] - m_bar[..., None] * g_rho[:-1])
+                da_t = c_ang * (
+                    (hm_t * rho_bar[..., None] + 0.5 * m_bar[..., None] * g_rho[1:]) * d_theta[..., None]
+                    + (m_bar * rho_bar)[..., None] * g_theta[1:]
+                )
+                da_p = c_ang * (
+                    (hm_p * rho_bar[..., None] + 0.5 * m_bar[..., None] * g_rho[:-1]) * d_theta[..., None]
+                    - (m_bar * rho_bar)[..., None] * g_theta[:-1]
+                )
+                res_parts.append(np.concatenate([r_rad, r_ang], axis=1))  # (T, 2K)
+                # Chain rule through the key-point Jacobians: (S, 2K, 3) @ (S, 2K, 3, n) row by row.
+                jt_parts.append(_rows_times(np.concatenate([dr_t, da_t], axis=1), JX2[1:]))
+                jp_parts.append(_rows_times(np.concatenate([dr_p, da_p], axis=1), JX2[:-1]))
+        if res_parts:
+            system.add_residuals(
+                rows,
+                np.concatenate(res_parts, axis=1),
+                [(0, np.concatenate(jt_parts, axis=1)), (-1, np.concatenate(jp_parts, axis=1))],
             )
-            da_p = c_ang * (
-                (hm_p * rho_bar[..., None] + 0.5 * m_bar[..., None] * g_rho[:-1]) * d_theta[..., None]
-                - (m_bar * rho_bar)[..., None] * g_theta[:-1]
-            )
-            residual = np.concatenate([r_rad, r_ang], axis=1)  # (T, 2K)
-            # Chain rule through the key-point Jacobians: (S, 2K, 3) @ (S, 2K, 3, n) row by row.
-            j_t = _rows_times(np.concatenate([dr_t, da_t], axis=1), np.concatenate([JX[1:], JX[1:]], axis=1))
-            j_p = _rows_times(np.concatenate([dr_p, da_p], axis=1), np.concatenate([JX[:-1], JX[:-1]], axis=1))
-            system.add_residuals(rows, residual, [(0, j_t), (-1, j_p)])
 
     def _orientation(self, rot, jac, system, terms, rows) -> None:
         """½ Σ_t w dt ‖n − R_t a‖²: pull a body axis a towards a world direction n."""
@@ -369,8 +379,7 @@ class Problem:
         parts = [q - self.model.upper, self.model.lower - q]
         jparts = []
         if jac is not None:
-            eye = np.broadcast_to(np.eye(n), (T, n, n))
-            jparts = [eye, -eye]
+            jparts = [self._limit_jacobian]
         if self.obstacles:
             X = pos[1:, self.collision_slots]  # (T, K, 3)
             margin = self.options.obstacle_margin + self.collision_radii

@@ -1,0 +1,175 @@
+"""Synthetic problems with a known answer: random reach contexts and demos made from oracle plans.
+
+Used by the ground-truth recovery benchmark and the tests: plan with a hidden θ*, turn the plans
+into demonstrations of each kind, corrupt them like a human teacher would, learn θ back.
+
+Noise model of full joint demos: a temporally smooth joint-space perturbation (white noise
+low-pass filtered with a Gaussian kernel, a few bumps per motion, faded in from zero at the start
+so that the demo leaves from the context's q_start), scaled so that the RMS key-point
+displacement is ``key_point_noise`` metres.  Smooth rather than white noise: a hand-guided arm
+wobbles, it does not jitter, and white noise would also inflate the joint-space arc length that
+resampling relies on.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+from dlmioc_ros.learning.demos import FinalConfigurationDemo, JointTrajectoryDemo, SketchDemo, resample_path
+from dlmioc_ros.learning.errors import LearningError
+from dlmioc_ros.planning import PlanningContext, PositionGoal, Sphere
+from dlmioc_ros.robot import ArmModel
+
+__all__ = [
+    "noisy_final_configuration_demo",
+    "noisy_joint_demo",
+    "random_reach_contexts",
+    "sketch_demo",
+    "smooth_noise",
+]
+
+
+def random_reach_contexts(
+    model: ArmModel,
+    rng: np.random.Generator,
+    count: int,
+    *,
+    start_spread: float = 0.35,
+    goal_spread: float = 0.7,
+    obstacle: bool = True,
+    obstacle_radius: tuple[float, float] = (0.05, 0.08),
+    clearance: float = 0.06,
+    min_distance: float = 0.25,
+) -> list[PlanningContext]:
+    """Reaches from a perturbed default posture to the end-effector position of a random posture.
+
+    Goals are reachable by construction (forward kinematics of a configuration within limits).
+    With ``obstacle`` a sphere sits near the middle of the straight start→goal line, pushed aside
+    by its radius plus a random offset, so that plans must bend around it; spheres that would
+    touch a key point of the start or goal configuration are redrawn.
+
+    Args:
+        start_spread: half-width in radians of the uniform start perturbation around q_default.
+        goal_spread: half-width in radians of the goal-posture perturbation.
+        obstacle_radius: (min, max) sphere radius in metres.
+        clearance: metres the sphere keeps from every key-point sphere at start and goal.
+        min_distance: minimum start→goal end-effector distance in metres.
+    """
+    if count < 1:
+        raise LearningError(f"count must be >= 1, got {count}")
+    q_default = np.asarray(model.default_posture, dtype=float)
+    margin = 0.15  # keep starts and goal postures off the joint limits
+    lower, upper = model.lower + margin, model.upper - margin
+    radii = model.key_point_radii
+    contexts: list[PlanningContext] = []
+    for _ in range(1000 * count):
+        if len(contexts) == count:
+            break
+        q0 = np.clip(q_default + rng.uniform(-start_spread, start_spread, model.n_joints), lower, upper)
+        qg = np.clip(q_default + rng.uniform(-goal_spread, goal_spread, model.n_joints), lower, upper)
+        kp0, kpg = model.key_point_positions(np.stack([q0, qg]))
+        ee0, eeg = model.end_effector_positions(np.stack([q0, qg]))
+        if np.linalg.norm(eeg - ee0) < min_distance or eeg[2] < 0.15 or kpg[:, 2].min() < 0.05:
+            continue
+        obstacles: tuple[Sphere, ...] = ()
+        if obstacle:
+            radius = rng.uniform(*obstacle_radius)
+            direction = eeg - ee0
+            side = np.cross(direction, rng.normal(size=3))
+            side /= np.linalg.norm(side)
+            centre = 0.5 * (ee0 + eeg) + side * (radius + rng.uniform(0.0, 0.06))
+            points = np.concatenate([kp0, kpg])
+            gaps = np.linalg.norm(points - centre, axis=1) - radius - np.concatenate([radii, radii])
+            if gaps.min() < clearance:
+                continue
+            obstacles = (Sphere(centre, radius),)
+        contexts.append(PlanningContext(q_start=q0, goal=PositionGoal(eeg), obstacles=obstacles))
+    if len(contexts) < count:
+        raise LearningError(f"could only draw {len(contexts)} of {count} contexts; relax the settings")
+    return contexts
+
+
+def smooth_noise(rng: np.random.Generator, rows: int, width: int, *, correlation: float = 0.15) -> np.ndarray:
+    """(rows, width) zero-mean noise, Gaussian-filtered with σ = correlation × rows samples, unit RMS."""
+    sigma = max(1.0, correlation * rows)
+    half = int(math.ceil(3 * sigma))
+    kernel = np.exp(-0.5 * (np.arange(-half, half + 1) / sigma) ** 2)
+    white = rng.standard_normal((rows + 2 * half, width))
+    smooth = np.stack([np.convolve(white[:, j], kernel, mode="valid") for j in range(width)], axis=1)
+    smooth -= smooth.mean(axis=0)
+    rms = float(np.sqrt(np.mean(smooth**2)))
+    return smooth / rms if rms > 0 else smooth
+
+
+def noisy_joint_demo(
+    model: ArmModel,
+    context: PlanningContext,
+    trajectory: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    key_point_noise: float = 0.02,
+    samples: int | None = None,
+    joint_names: Sequence[str] | None = None,
+) -> JointTrajectoryDemo:
+    """A full joint demo from a planned trajectory (T + 1, n): resampled, smooth noise, named joints.
+
+    Args:
+        key_point_noise: RMS key-point displacement of the noise in metres (0: none).
+        samples: rows of the demo (default 3 × the plan's), to exercise resampling.
+        joint_names: column order of the demo (default: a random permutation of the model's), to
+            exercise name-based reordering.
+    """
+    trajectory = np.asarray(trajectory, dtype=float)
+    rows = samples or 3 * trajectory.shape[0]
+    q = resample_path(trajectory, rows)
+    if key_point_noise > 0:
+        noise = smooth_noise(rng, rows, model.n_joints)
+        noise *= np.minimum(1.0, np.linspace(0.0, 5.0, rows))[:, None]  # fade in from q_start
+        base = model.key_point_positions(q)
+        for _ in range(2):  # scale is nearly linear in the noise; two passes hit the target
+            shift = model.key_point_positions(q + noise) - base
+            rms = float(np.sqrt(np.mean(np.sum(shift**2, axis=2))))
+            noise *= key_point_noise / max(rms, 1e-12)
+        q = np.clip(q + noise, model.lower, model.upper)
+    if joint_names is None:
+        order = rng.permutation(model.n_joints)
+    else:
+        order = model.joint_indices(joint_names)
+    return JointTrajectoryDemo(
+        context=context, positions=q[:, order], joint_names=tuple(model.joint_names[i] for i in order)
+    )
+
+
+def sketch_demo(
+    model: ArmModel,
+    context: PlanningContext,
+    trajectory: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    points: int = 12,
+    noise: float = 0.0,
+) -> SketchDemo:
+    """A sketch from a plan's end-effector trace: ``points`` points along it plus isotropic noise (m)."""
+    trace = model.end_effector_positions(np.asarray(trajectory, dtype=float))
+    sketch = resample_path(trace, points)
+    if noise > 0:
+        sketch = sketch + rng.normal(scale=noise, size=sketch.shape)
+    return SketchDemo(context=context, points=sketch)
+
+
+def noisy_final_configuration_demo(
+    model: ArmModel,
+    context: PlanningContext,
+    trajectory: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    joint_noise: float = 0.0,
+) -> FinalConfigurationDemo:
+    """The last row of a plan plus Gaussian joint noise (radians), clipped to the limits."""
+    q = np.asarray(trajectory, dtype=float)[-1]
+    if joint_noise > 0:
+        q = np.clip(q + rng.normal(scale=joint_noise, size=q.shape), model.lower, model.upper)
+    return FinalConfigurationDemo(context=context, positions=q, joint_names=model.joint_names)
