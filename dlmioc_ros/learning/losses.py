@@ -79,6 +79,11 @@ class PlanFeatures:
         return self.model.key_point_positions(self.trajectory)
 
     @cached_property
+    def path_key_points(self) -> np.ndarray:
+        """(T + 1, K, 3) key points of the trajectory resampled equidistantly along its joint path."""
+        return self.model.key_point_positions(resample_path(self.trajectory, self.rows))
+
+    @cached_property
     def end_effector(self) -> np.ndarray:
         """(T + 1, 3) end-effector positions (a key point's column when the ee is one)."""
         names = self.model.key_point_names
@@ -111,9 +116,22 @@ def _check_rows(reference: DemoReference, plan: PlanFeatures, term: str) -> None
 class KeyPointImitation:
     """Paper Eq. 8: Σ_{t=1..T} Σ_k ‖φ_k(q_demo,t) − φ_k(q_t)‖², metres².
 
-    t = 0 is left out: the planner holds q_0 at the context's start, so a demo's noisy first
-    sample would only add a constant.
+    The demo has lost its timing (it was resampled equidistantly along its joint-space path), so
+    by default the plan is resampled the same way before the comparison (``timing="path"``):
+    otherwise the planner's slow-in/slow-out velocity profile alone leaves a residual that no θ
+    can remove, even for a demo made from that very plan.  ``timing="time"`` compares row t with
+    row t (the paper's literal form).  t = 0 is left out: the planner holds q_0 at the context's
+    start, so a demo's noisy first sample would only add a constant.
+
+    Attributes:
+        timing: ``"path"`` or ``"time"``.
     """
+
+    timing: Literal["path", "time"] = "path"
+
+    def __post_init__(self) -> None:
+        if self.timing not in ("path", "time"):
+            raise LearningError(f"KeyPointImitation.timing must be 'path' or 'time', got {self.timing!r}")
 
     @property
     def name(self) -> str:
@@ -124,7 +142,8 @@ class KeyPointImitation:
 
     def value(self, reference: DemoReference, plan: PlanFeatures) -> float:
         _check_rows(reference, plan, self.name)
-        diff = reference.key_points[1:] - plan.key_points[1:]
+        planned = plan.path_key_points if self.timing == "path" else plan.key_points
+        diff = reference.key_points[1:] - planned[1:]
         return float(np.sum(diff * diff))
 
 

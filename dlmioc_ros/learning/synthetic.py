@@ -41,20 +41,24 @@ def random_reach_contexts(
     goal_spread: float = 0.7,
     obstacle: bool = True,
     obstacle_radius: tuple[float, float] = (0.05, 0.08),
+    obstacle_offset: tuple[float, float] = (0.03, 0.10),
     clearance: float = 0.06,
     min_distance: float = 0.25,
 ) -> list[PlanningContext]:
     """Reaches from a perturbed default posture to the end-effector position of a random posture.
 
     Goals are reachable by construction (forward kinematics of a configuration within limits).
-    With ``obstacle`` a sphere sits near the middle of the straight start→goal line, pushed aside
-    by its radius plus a random offset, so that plans must bend around it; spheres that would
-    touch a key point of the start or goal configuration are redrawn.
+    With ``obstacle`` a sphere sits beside the middle of the straight start→goal line, its surface
+    ``obstacle_offset`` metres from the line: close enough that the arm must bend away from it,
+    not on the line, where plans would flip between passing above and below (a discontinuity no
+    weight change resolves smoothly).  Spheres that would touch a key point of the start or goal
+    configuration are redrawn.
 
     Args:
         start_spread: half-width in radians of the uniform start perturbation around q_default.
         goal_spread: half-width in radians of the goal-posture perturbation.
         obstacle_radius: (min, max) sphere radius in metres.
+        obstacle_offset: (min, max) distance in metres of the sphere surface from the line.
         clearance: metres the sphere keeps from every key-point sphere at start and goal.
         min_distance: minimum start→goal end-effector distance in metres.
     """
@@ -80,7 +84,7 @@ def random_reach_contexts(
             direction = eeg - ee0
             side = np.cross(direction, rng.normal(size=3))
             side /= np.linalg.norm(side)
-            centre = 0.5 * (ee0 + eeg) + side * (radius + rng.uniform(0.0, 0.06))
+            centre = 0.5 * (ee0 + eeg) + side * (radius + rng.uniform(*obstacle_offset))
             points = np.concatenate([kp0, kpg])
             gaps = np.linalg.norm(points - centre, axis=1) - radius - np.concatenate([radii, radii])
             if gaps.min() < clearance:

@@ -1,6 +1,7 @@
 """Robot model: URDF or robot_description -> Pinocchio, key points, whole-trajectory kinematics."""
 
 from dlmioc_ros.robot.model import (
+    LWR_BARRETT_KEY_POINTS,
     LWR_DEFAULT_POSTURE,
     LWR_KEY_POINTS,
     ArmModel,
@@ -8,10 +9,12 @@ from dlmioc_ros.robot.model import (
     RobotModelError,
     TrajectoryKinematics,
     bundled_urdf_path,
+    default_lwr_barrett_model,
     default_lwr_model,
 )
 
 __all__ = [
+    "LWR_BARRETT_KEY_POINTS",
     "LWR_DEFAULT_POSTURE",
     "LWR_KEY_POINTS",
     "ArmModel",
@@ -19,5 +22,6 @@ __all__ = [
     "RobotModelError",
     "TrajectoryKinematics",
     "bundled_urdf_path",
+    "default_lwr_barrett_model",
     "default_lwr_model",
 ]

@@ -19,7 +19,9 @@ __all__ = [
     "RobotModelError",
     "TrajectoryKinematics",
     "bundled_urdf_path",
+    "default_lwr_barrett_model",
     "default_lwr_model",
+    "LWR_BARRETT_KEY_POINTS",
     "LWR_KEY_POINTS",
     "LWR_DEFAULT_POSTURE",
 ]
@@ -325,3 +327,22 @@ def default_lwr_model(*, key_points: Sequence[KeyPoint] = LWR_KEY_POINTS) -> Arm
         end_effector="lwr_palm",
         default_posture=LWR_DEFAULT_POSTURE,
     )
+
+
+# Key points of the Barrett-hand variant: the arm's, then the three finger tips.
+LWR_BARRETT_KEY_POINTS: tuple[KeyPoint, ...] = LWR_KEY_POINTS[:5] + (
+    KeyPoint("bh_f1_tip", 0.02),
+    KeyPoint("bh_f2_tip", 0.02),
+    KeyPoint("bh_f3_tip", 0.02),
+)
+# Hand rest posture by joint name: fingers half closed, finger 1 spread to a three-finger grip.
+_BARRETT_REST = {"bh_spread_joint": 0.5, "bh_f1_flex_joint": 0.8, "bh_f2_flex_joint": 0.8, "bh_f3_flex_joint": 0.8}
+
+
+def default_lwr_barrett_model(*, key_points: Sequence[KeyPoint] = LWR_BARRETT_KEY_POINTS) -> ArmModel:
+    """The bundled LWR 4+ with a 4-DoF Barrett-style hand (11 joints, the paper's arm)."""
+    xml = bundled_urdf_path("kuka_lwr4_barrett.urdf").read_text()
+    probe = pin.buildModelFromXML(xml)
+    rest = dict(zip((f"lwr_a{i}_joint" for i in range(1, 8)), LWR_DEFAULT_POSTURE)) | _BARRETT_REST
+    posture = [rest[name] for name in probe.names[1:]]  # joint order comes from the model
+    return ArmModel.from_urdf_string(xml, key_points=key_points, end_effector="lwr_palm", default_posture=posture)

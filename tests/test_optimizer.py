@@ -1,0 +1,355 @@
+"""MotionOptimizer on the bundled LWR: goals, limits, obstacles, weights, warm starts, bad input;
+ParameterSpace and PlannerOptions validation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from dlmioc_ros.planning import (
+    CostWeights,
+    JointGoal,
+    MotionOptimizer,
+    ParameterSpace,
+    PlannerOptions,
+    PlanningContext,
+    PlanningError,
+    PositionGoal,
+    Sphere,
+    parameter_registry,
+)
+from dlmioc_ros.planning.geometry import signed_distance
+from dlmioc_ros.robot import LWR_DEFAULT_POSTURE, RobotModelError, default_lwr_model
+
+T = 20
+Q_START = np.array(LWR_DEFAULT_POSTURE)
+GOAL = np.array([0.45, 0.45, 0.35])
+# In the way of the obstacle-free plan (which passes 9 cm inside it, see test below).
+SPHERE = Sphere(center=[0.6, 0.25, 0.45], radius=0.08)
+FAILURE_TIME = 1.0  # input failures answer at once: this only guards against a hang
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return default_lwr_model()
+
+
+@pytest.fixture(scope="module")
+def options():
+    return PlannerOptions(horizon=T)
+
+
+@pytest.fixture(scope="module")
+def optimizer(arm, options):
+    return MotionOptimizer(arm, options)
+
+
+@pytest.fixture(scope="module")
+def space(arm):
+    return ParameterSpace(arm.joint_names)
+
+
+@pytest.fixture(scope="module")
+def weights(space):
+    return space.decode(np.full(space.dim, 5.0))
+
+
+def palm_pose(arm, q):
+    p, R, _ = arm.frame_pose(q, "lwr_palm")
+    return p[0], R[0]
+
+
+def key_point_clearance(arm, trajectory, obstacle) -> float:
+    X = arm.key_point_positions(trajectory)
+    return float(np.min(signed_distance(X, obstacle)[0] - arm.key_point_radii))
+
+
+def assert_within_limits(arm, trajectory, tol=1e-6):
+    assert np.all(trajectory >= arm.lower - tol), np.min(trajectory - arm.lower, axis=0)
+    assert np.all(trajectory <= arm.upper + tol), np.min(arm.upper - trajectory, axis=0)
+
+
+# ---------------------------------------------------------------------------- goals
+def test_position_goal_around_a_sphere(arm, optimizer, options, weights):
+    free = optimizer.solve(PlanningContext(q_start=Q_START, goal=PositionGoal(position=GOAL)), weights)
+    assert free.success
+    assert key_point_clearance(arm, free.trajectory, SPHERE) < -0.02  # the sphere is in the way
+
+    res = optimizer.solve(PlanningContext(q_start=Q_START, goal=PositionGoal(position=GOAL), obstacles=(SPHERE,)), weights)
+    assert res.success and res.status == "converged", res.message
+    assert res.trajectory.shape == (T + 1, 7)
+    np.testing.assert_array_equal(res.trajectory[0], Q_START)
+    assert np.linalg.norm(palm_pose(arm, res.trajectory[-1])[0] - GOAL) < 1e-3
+    assert res.goal_error < 1e-3
+    assert_within_limits(arm, res.trajectory)
+    assert res.min_clearance >= options.obstacle_margin - 1e-3
+    assert key_point_clearance(arm, res.trajectory, SPHERE) >= options.obstacle_margin - 1e-3
+    assert abs(key_point_clearance(arm, res.trajectory, SPHERE) - res.min_clearance) < 1e-12
+    assert res.max_violation <= options.success_tolerance
+    np.testing.assert_allclose(res.time_from_start, np.arange(T + 1) * options.duration / T)
+    assert res.cost == pytest.approx(sum(res.term_costs.values()))
+    assert np.all(np.isfinite(res.trajectory))
+
+
+def test_pose_goal_with_orientation(arm, optimizer, weights):
+    q_target = np.array([0.3, 0.4, -0.2, 1.3, 0.2, -0.4, 0.3])
+    position, rotation = palm_pose(arm, q_target)
+    goal = PositionGoal(position=position, orientation=rotation)
+    res = optimizer.solve(PlanningContext(q_start=Q_START, goal=goal, obstacles=(SPHERE,)), weights)
+    assert res.success, res.message
+    p, R = palm_pose(arm, res.trajectory[-1])
+    assert np.linalg.norm(p - position) < 1e-3
+    assert np.linalg.norm(pin.log3(rotation.T @ R)) < 1e-3
+    # The start pose is far from the goal pose: the orientation was actually achieved by the plan.
+    assert np.linalg.norm(pin.log3(rotation.T @ palm_pose(arm, Q_START)[1])) > 0.3
+    assert_within_limits(arm, res.trajectory)
+
+
+def test_joint_goal(arm, optimizer, weights):
+    q_goal = np.array([0.8, 0.2, -0.3, 1.0, 0.4, -0.8, 0.5])
+    res = optimizer.solve(PlanningContext(q_start=Q_START, goal=JointGoal(positions=q_goal)), weights)
+    assert res.success, res.message
+    assert np.max(np.abs(res.trajectory[-1] - q_goal)) < 1e-3
+    np.testing.assert_array_equal(res.trajectory[0], Q_START)
+    assert_within_limits(arm, res.trajectory)
+
+
+def test_raising_one_joint_velocity_weight_reduces_its_share(arm, optimizer, space):
+    context = PlanningContext(q_start=Q_START, goal=PositionGoal(position=GOAL))
+    theta = np.full(space.dim, 5.0)
+    a1 = space.names.index("joint_velocity/lwr_a1_joint")
+    heavy = theta.copy()
+    heavy[a1] *= 20.0
+
+    def share(res):
+        motion = np.sum(np.abs(np.diff(res.trajectory, axis=0)), axis=0)
+        return motion / motion.sum()
+
+    base = optimizer.solve(context, space.decode(theta))
+    stiff = optimizer.solve(context, space.decode(heavy))
+    assert base.success and stiff.success
+    s_base, s_stiff = share(base)[0], share(stiff)[0]
+    # Reaching 45° around the base needs a1; with the default weights it carries ~1/3 of the motion.
+    assert s_base > 0.2
+    assert s_stiff < 0.5 * s_base, (s_base, s_stiff)
+    assert np.linalg.norm(palm_pose(arm, stiff.trajectory[-1])[0] - GOAL) < 1e-3
+
+
+@pytest.mark.parametrize("with_obstacle", [False, True])
+def test_warm_start_converges_in_fewer_iterations(optimizer, space, with_obstacle):
+    obstacles = (SPHERE,) if with_obstacle else ()
+    context = PlanningContext(q_start=Q_START, goal=PositionGoal(position=GOAL), obstacles=obstacles)
+    theta = np.full(space.dim, 5.0)
+    previous = optimizer.solve(context, space.decode(theta))
+    assert previous.warm_start is not None
+    rng = np.random.default_rng(99)
+    for _ in range(3):
+        near = theta * (1.0 + 0.05 * rng.standard_normal(space.dim))
+        cold = optimizer.solve(context, space.decode(near))
+        warm = optimizer.solve(context, space.decode(near), warm_start=previous.warm_start)
+        assert cold.success and warm.success
+        assert warm.iterations < cold.iterations, (warm.iterations, cold.iterations)
+        # Same problem, same answer (up to the solver tolerance).
+        assert np.max(np.abs(warm.trajectory - cold.trajectory)) < 1e-2
+
+
+def test_same_input_gives_bitwise_identical_output(arm, options, weights):
+    context = PlanningContext(q_start=Q_START, goal=PositionGoal(position=GOAL), obstacles=(SPHERE,))
+    first = MotionOptimizer(arm, options).solve(context, weights)
+    again = MotionOptimizer(arm, options).solve(context, weights)
+    reused = MotionOptimizer(arm, options)
+    reused.solve(PlanningContext(q_start=Q_START, goal=JointGoal(positions=np.zeros(7))), weights)  # other state
+    third = reused.solve(context, weights)
+    for res in (again, third):
+        assert np.array_equal(res.trajectory, first.trajectory)
+        assert res.iterations == first.iterations and res.cost == first.cost
+
+
+# ---------------------------------------------------------------------------- bad input
+def test_nan_start_is_a_planning_error():
+    q = Q_START.copy()
+    q[2] = np.nan
+    with pytest.raises(PlanningError):
+        PlanningContext(q_start=q, goal=PositionGoal(position=GOAL))
+    with pytest.raises(ValueError):  # PlanningError is a ValueError
+        PlanningContext(q_start=Q_START, goal=PositionGoal(position=[0.4, np.inf, 0.3]))
+
+
+def test_wrong_start_length_is_a_planning_error(optimizer, weights):
+    with pytest.raises(PlanningError):
+        optimizer.solve(PlanningContext(q_start=np.zeros(6), goal=PositionGoal(position=GOAL)), weights)
+
+
+def assert_quick_failure(res, status):
+    assert res.success is False
+    assert res.status == status, res.message
+    assert res.solve_time < FAILURE_TIME
+    assert res.message
+    assert res.warm_start is None
+
+
+def test_out_of_limit_start(arm, optimizer, weights):
+    q = Q_START.copy()
+    q[1] = arm.upper[1] + 0.05
+    res = optimizer.solve(PlanningContext(q_start=q, goal=PositionGoal(position=GOAL)), weights)
+    assert_quick_failure(res, "invalid_start")
+    assert "lwr_a2_joint" in res.message
+    np.testing.assert_array_equal(res.trajectory, np.tile(q, (T + 1, 1)))
+
+
+def test_unknown_goal_frame(optimizer, weights):
+    with pytest.raises((RobotModelError, ValueError)):
+        optimizer.solve(PlanningContext(q_start=Q_START, goal=PositionGoal(position=GOAL, frame="lwr_gripper")), weights)
+
+
+def test_unreachable_goal(optimizer, weights):
+    res = optimizer.solve(PlanningContext(q_start=Q_START, goal=PositionGoal(position=[3.0, 0.0, 0.3])), weights)
+    assert_quick_failure(res, "unreachable_goal")
+    res = optimizer.solve(PlanningContext(q_start=Q_START, goal=JointGoal(positions=np.full(7, 3.1))), weights)
+    assert_quick_failure(res, "unreachable_goal")
+
+
+def test_goal_in_collision(optimizer, weights):
+    goal = PositionGoal(position=SPHERE.center + [0.0, 0.0, 0.03])
+    res = optimizer.solve(PlanningContext(q_start=Q_START, goal=goal, obstacles=(SPHERE,)), weights)
+    assert_quick_failure(res, "goal_in_collision")
+
+
+def test_wrong_theta_length(space):
+    with pytest.raises(PlanningError):
+        space.decode(np.ones(space.dim + 1))
+    with pytest.raises(PlanningError):
+        space.decode(np.ones((space.dim, 1)))
+    theta = np.ones(space.dim)
+    theta[0] = np.nan
+    with pytest.raises(PlanningError):
+        space.decode(theta)
+
+
+@pytest.mark.parametrize("goal", [[0.0, 0.0, 0.31], [0.02, 0.0, 0.45]], ids=["at_shoulder", "inside_column"])
+def test_goal_inside_reach_but_infeasible_fails_in_time(arm, optimizer, options, weights, goal):
+    # Within the reach bound, but the palm cannot get to the shoulder / into the arm's own column
+    # without bending a2 / a4 / a6 past their ±120° limits.
+    res = optimizer.solve(PlanningContext(q_start=Q_START, goal=PositionGoal(position=goal)), weights)
+    assert res.success is False
+    assert res.status not in ("unreachable_goal", "invalid_start", "goal_in_collision")
+    assert res.solve_time < options.max_solve_time + 0.5
+    assert res.goal_error > 0.05
+    assert_within_limits(arm, res.trajectory, tol=1e-3)
+
+
+def test_time_budget_is_respected(arm, weights):
+    opts = PlannerOptions(horizon=T, max_solve_time=0.02)
+    res = MotionOptimizer(arm, opts).solve(PlanningContext(q_start=Q_START, goal=PositionGoal(position=[0.0, 0.0, 0.31])), weights)
+    assert res.success is False and res.status == "time_limit", res.status
+    assert res.solve_time < 0.5
+
+
+# ---------------------------------------------------------------------------- ParameterSpace
+def test_decode_uses_absolute_theta_times_factor(arm, space, rng):
+    theta = rng.uniform(-10.0, 10.0, space.dim)
+    raw = space.raw_values(theta)
+    for name, value, factor in zip(space.names, theta, space.factors):
+        assert raw[name] == pytest.approx(abs(value) * factor, rel=1e-15)
+        assert factor == space.registry[name].factor
+    w = space.decode(theta)
+    assert isinstance(w, CostWeights)
+    for j, joint in enumerate(arm.joint_names):
+        assert w.joint_velocity[j] == pytest.approx(abs(theta[space.names.index(f"joint_velocity/{joint}")]) * 0.2)
+    assert w.task_velocity == pytest.approx(abs(theta[space.names.index("task_velocity")]) * 0.4)
+    # Non-exposed entries keep their default raw weights.
+    assert w.joint_limit == 100.0 and w.grasp_axis == 100.0
+    np.testing.assert_allclose(w.joint_acceleration, 0.01)
+    # The sign of θ does not matter.
+    w_neg = space.decode(-theta)
+    np.testing.assert_array_equal(w_neg.joint_velocity, w.joint_velocity)
+    assert w_neg.posture == w.posture
+
+
+def test_encode_decode_round_trip(arm, rng):
+    names = ("joint_velocity/lwr_a3_joint", "posture", "grasp_surface/width", "joint_limit", "joint_acceleration/lwr_a1_joint")
+    space = ParameterSpace(arm.joint_names, names)
+    theta = rng.uniform(0.0, 10.0, space.dim)
+    raw = space.raw_values(theta)
+    np.testing.assert_allclose(space.encode(raw), theta, rtol=1e-14)
+    w = space.decode(theta)
+    assert w.posture == pytest.approx(raw["posture"])
+    assert w.grasp_surface[0] == pytest.approx(raw["grasp_surface/width"])
+    # θ = 5 gives the hand-tuned raw defaults for entries with a default > 0.
+    full = ParameterSpace(arm.joint_names, [s.name for s in parameter_registry(arm.joint_names)])
+    default = full.default_theta()
+    for name, value in zip(full.names, default):
+        if full.registry[name].default_raw > 0:
+            assert value == pytest.approx(5.0), name
+    np.testing.assert_allclose(full.encode(full.raw_values(default)), default)
+
+
+def test_parameter_space_rejects_bad_names(arm):
+    with pytest.raises(PlanningError):
+        ParameterSpace(arm.joint_names, ["posture", "no_such_weight"])
+    with pytest.raises(PlanningError):
+        ParameterSpace(arm.joint_names, ["joint_velocity/lwr_a9_joint"])
+    with pytest.raises(PlanningError):
+        ParameterSpace(arm.joint_names, ["posture", "posture"])
+    with pytest.raises(PlanningError):
+        ParameterSpace(arm.joint_names, [])
+    with pytest.raises(PlanningError):
+        ParameterSpace(arm.joint_names, defaults={"nope": 1.0})
+    with pytest.raises(PlanningError):
+        ParameterSpace(arm.joint_names, defaults={"posture": -1.0})
+    with pytest.raises(PlanningError):
+        ParameterSpace(arm.joint_names, defaults={"posture": float("nan")})
+
+
+def test_cost_weights_reject_bad_values():
+    good = dict(joint_velocity=np.ones(7), joint_acceleration=np.ones(7))
+    CostWeights(**good)
+    for bad in (
+        dict(joint_velocity=-np.ones(7)),
+        dict(joint_acceleration=np.full(7, np.nan)),
+        dict(joint_acceleration=np.ones(6)),
+        dict(posture=-0.1),
+        dict(orientation=float("inf")),
+        dict(grasp_surface=np.ones(2)),
+    ):
+        with pytest.raises(PlanningError):
+            CostWeights(**{**good, **bad})
+
+
+# ---------------------------------------------------------------------------- PlannerOptions
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        dict(horizon=0),
+        dict(horizon=2),
+        dict(horizon=1001),
+        dict(horizon=20.0),
+        dict(duration=-1.0),
+        dict(duration=0.0),
+        dict(duration=float("nan")),
+        dict(duration=float("inf")),
+        dict(joint_limit_margin=float("nan")),
+        dict(joint_limit_margin=-0.1),
+        dict(obstacle_margin=-0.01),
+        dict(obstacle_influence=0.0),
+        dict(max_solve_time=float("nan")),
+        dict(penalty_growth=1.0),
+        dict(penalty_growth=float("nan")),
+        dict(max_outer_iterations=0),
+        dict(max_inner_iterations=2.5),
+        dict(orientation_axis=(0.0, 0.0, 0.0)),
+        dict(orientation_direction=(1.0, 0.0)),
+        dict(orientation_direction=(float("nan"), 0.0, 1.0)),
+    ],
+)
+def test_planner_options_reject_bad_values(kwargs):
+    with pytest.raises(PlanningError):
+        PlannerOptions(**kwargs)
+
+
+def test_planner_options_normalize_and_derive():
+    opts = PlannerOptions(horizon=40, duration=3.0, orientation_axis=(0.0, 0.0, 2.0), task_key_points=["lwr_palm"])
+    assert opts.dt == pytest.approx(0.075)
+    assert opts.orientation_axis == (0.0, 0.0, 1.0)
+    assert opts.task_key_points == ("lwr_palm",)
