@@ -94,7 +94,6 @@ class MotionOptimizer:
         self.model = model
         self.options = options or PlannerOptions()
         self._index = BandedIndex(self.options.horizon, model.n_joints)
-        self._reach_origin, self._reach_chain = _reach_bound(model)
 
     # ------------------------------------------------------------------ public
     def solve(self, context: PlanningContext, weights: CostWeights, *, warm_start: WarmStart | None = None) -> PlanResult:
@@ -125,8 +124,8 @@ class MotionOptimizer:
                 return "unreachable_goal", "joint goal outside the joint limits"
         elif isinstance(goal, PositionGoal):
             frame = goal.frame or model.end_effector
-            reach = self._reach_chain + _frame_offset(model, frame)
-            distance = float(np.linalg.norm(goal.position - self._reach_origin))
+            origin, reach = _reach_bound(model, frame)
+            distance = float(np.linalg.norm(goal.position - origin))
             if distance > reach:
                 return "unreachable_goal", f"goal is {distance:.3f} m from the arm base, beyond its reach of {reach:.3f} m"
             names = model.key_point_names
@@ -320,20 +319,24 @@ def _violation(ev: Evaluation) -> float:
     return max(eq, ineq, 0.0)
 
 
-def _reach_bound(model: ArmModel) -> tuple[np.ndarray, float]:
-    """Origin of the first joint and the chain length after it (an upper bound on reach)."""
-    pm = model.model
-    origin = np.array(pm.jointPlacements[1].translation)
-    chain = 0.0
-    for jid in range(2, pm.njoints):
-        chain += float(np.linalg.norm(pm.jointPlacements[jid].translation))
-        if "P" in pm.joints[jid].shortname().replace("JointModel", "")[:1]:
-            chain += float(max(abs(pm.lowerPositionLimit[pm.joints[jid].idx_q]), abs(pm.upperPositionLimit[pm.joints[jid].idx_q])))
-    return origin, chain
+def _reach_bound(model: ArmModel, frame: str) -> tuple[np.ndarray, float]:
+    """A fixed point of the chain and an upper bound on the distance ``frame`` can get from it.
 
-
-def _frame_offset(model: ArmModel, frame: str) -> float:
-    """Distance of a frame from its parent joint (constant for a rigid attachment)."""
+    The origin of the first moving joint on the frame's chain stays put (its parent is fixed);
+    every later joint origin and the frame itself sit at constant distances along the chain, so
+    their sum bounds the reach (plus the travel of prismatic joints).
+    """
     pm = model.model
     fid = model.frame_id(frame)
-    return float(np.linalg.norm(pm.frames[fid].placement.translation))
+    chain_joints = [j for j in pm.supports[pm.frames[fid].parentJoint] if j > 0]
+    if not chain_joints:
+        return np.zeros(3), float("inf")
+    origin = np.array(pm.jointPlacements[chain_joints[0]].translation)
+    reach = float(np.linalg.norm(pm.frames[fid].placement.translation))
+    for jid in chain_joints:
+        if jid != chain_joints[0]:
+            reach += float(np.linalg.norm(pm.jointPlacements[jid].translation))
+        if pm.joints[jid].shortname().startswith("JointModelP"):  # prismatic: add its travel
+            idx = pm.joints[jid].idx_q
+            reach += float(max(abs(pm.lowerPositionLimit[idx]), abs(pm.upperPositionLimit[idx])))
+    return origin, reach
