@@ -1,1 +1,85 @@
-"""Pure conversions between ROS messages and dlmioc_ros core types; filled by the node-suite issue."""
+"""Pure conversions between ROS messages and dlmioc_ros core types; no node, no ``rclpy.init``.
+
+Readers take messages by field name (duck typing), so one function serves an rclpy subscription's
+message and a rosbags-deserialized one.  Builders take a :class:`MessageTypes` namespace —
+:func:`rclpy_types` for publishing, :func:`rosbags_types` for writing bags — and fill every field.
+Joint arrays are always mapped by joint name, never by position.  Every problem with an input
+raises :class:`AdapterError` (a ``ValueError``) naming the field, the shape and the joints.
+
+Modules: ``types`` (namespaces), ``stamps`` (Time/Duration/Header), ``joints`` (JointState,
+JointTrajectory), ``geometry`` (Path, PointStamped, PoseStamped goal, MarkerArray obstacles),
+``params`` (θ as Float64MultiArray), ``diagnostics`` (DiagnosticArray), ``errors``.
+"""
+
+from msg_adapters.diagnostics import LEVELS, DiagnosticReading, diagnostic_status, diagnostics
+from msg_adapters.errors import MAX_JOINTS, MAX_MARKERS, MAX_PARAMETERS, MAX_POINTS, MAX_VALUES, AdapterError
+from msg_adapters.geometry import (
+    SPHERE_SCALE_TOLERANCE,
+    marker_array_obstacles,
+    matrix_to_quaternion,
+    obstacles_to_marker_array,
+    path_points,
+    point_stamped_array,
+    point_to_point_stamped,
+    points_to_path,
+    pose_goal,
+    position_goal_to_pose_stamped,
+    quaternion_to_matrix,
+)
+from msg_adapters.joints import (
+    check_joint_limits,
+    joint_state_positions,
+    joint_trajectory_arrays,
+    positions_to_joint_state,
+    trajectory_to_joint_trajectory,
+)
+from msg_adapters.params import multiarray_theta, theta_to_multiarray
+from msg_adapters.stamps import (
+    duration_to_seconds,
+    make_header,
+    make_time,
+    seconds_to_duration,
+    seconds_to_time,
+    time_to_seconds,
+)
+from msg_adapters.types import MessageTypes, rclpy_types, rosbags_types
+
+__all__ = [
+    "AdapterError",
+    "DiagnosticReading",
+    "LEVELS",
+    "MAX_JOINTS",
+    "MAX_MARKERS",
+    "MAX_PARAMETERS",
+    "MAX_POINTS",
+    "MAX_VALUES",
+    "MessageTypes",
+    "SPHERE_SCALE_TOLERANCE",
+    "check_joint_limits",
+    "diagnostic_status",
+    "diagnostics",
+    "duration_to_seconds",
+    "joint_state_positions",
+    "joint_trajectory_arrays",
+    "make_header",
+    "make_time",
+    "marker_array_obstacles",
+    "matrix_to_quaternion",
+    "multiarray_theta",
+    "obstacles_to_marker_array",
+    "path_points",
+    "point_stamped_array",
+    "point_to_point_stamped",
+    "points_to_path",
+    "pose_goal",
+    "position_goal_to_pose_stamped",
+    "positions_to_joint_state",
+    "quaternion_to_matrix",
+    "rclpy_types",
+    "rosbags_types",
+    "seconds_to_duration",
+    "seconds_to_time",
+    "theta_to_multiarray",
+    "time_to_seconds",
+    "trajectory_to_joint_trajectory",
+]

@@ -214,6 +214,10 @@ def test_goal_in_collision(optimizer, weights):
     goal = PositionGoal(position=SPHERE.center + [0.0, 0.0, 0.03])
     res = optimizer.solve(PlanningContext(q_start=Q_START, goal=goal, obstacles=(SPHERE,)), weights)
     assert_quick_failure(res, "goal_in_collision")
+    # Outside the sphere but closer than palm radius (0.05) + margin (0.02) to its surface.
+    goal = PositionGoal(position=SPHERE.center + [0.0, 0.0, SPHERE.radius + 0.06])
+    res = optimizer.solve(PlanningContext(q_start=Q_START, goal=goal, obstacles=(SPHERE,)), weights)
+    assert_quick_failure(res, "goal_in_collision")
 
 
 def test_wrong_theta_length(space):
@@ -236,7 +240,11 @@ def test_goal_inside_reach_but_infeasible_fails_in_time(arm, optimizer, options,
     assert res.status not in ("unreachable_goal", "invalid_start", "goal_in_collision")
     assert res.solve_time < options.max_solve_time + 0.5
     assert res.goal_error > 0.05
-    assert_within_limits(arm, res.trajectory, tol=1e-3)
+    # A failed plan may trade goal error against limits; the report must cover both.
+    limit_excess = max(float(np.max(res.trajectory - arm.upper)), float(np.max(arm.lower - res.trajectory)), 0.0)
+    assert res.max_violation >= max(res.goal_error, limit_excess) - 1e-12
+    p = arm.frame_pose(res.trajectory[-1], "lwr_palm")[0][0]
+    assert res.goal_error == pytest.approx(float(np.max(np.abs(p - goal))), abs=1e-12)
 
 
 def test_time_budget_is_respected(arm, weights):
@@ -353,3 +361,26 @@ def test_planner_options_normalize_and_derive():
     assert opts.dt == pytest.approx(0.075)
     assert opts.orientation_axis == (0.0, 0.0, 1.0)
     assert opts.task_key_points == ("lwr_palm",)
+
+
+# ---------------------------------------------------------------------------- edge cases
+@pytest.mark.parametrize("selection", ["collision_key_points", "task_key_points"])
+def test_empty_key_point_selection_is_handled(arm, weights, selection):
+    opts = PlannerOptions(horizon=T, **{selection: ()})
+    context = PlanningContext(q_start=Q_START, goal=PositionGoal(position=GOAL), obstacles=(SPHERE,))
+    res = MotionOptimizer(arm, opts).solve(context, weights)
+    assert res.success
+
+
+def test_start_in_collision_is_not_a_success(arm, optimizer, options, weights):
+    blocking = Sphere(center=[0.7, 0.0, 0.5], radius=0.08)  # around the forearm/wrist at q_start
+    assert key_point_clearance(arm, Q_START[None], blocking) < 0
+    res = optimizer.solve(PlanningContext(q_start=Q_START, goal=PositionGoal(position=GOAL), obstacles=(blocking,)), weights)
+    assert not (res.success and res.min_clearance < options.obstacle_margin - 1e-3), (res.status, res.min_clearance)
+    assert res.status == "start_in_collision" and res.solve_time < 1.0
+
+
+def test_goal_for_a_frame_on_the_fixed_base_is_unreachable(arm, optimizer, weights):
+    context = PlanningContext(q_start=Q_START, goal=PositionGoal(position=[0.2, 0.2, 0.6], frame="lwr_base_link"))
+    res = optimizer.solve(context, weights)
+    assert res.status == "unreachable_goal" and not res.success and res.solve_time < 1.0

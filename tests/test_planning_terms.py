@@ -288,6 +288,42 @@ def test_linear_term_hessian_is_exact(arm, trajectory, case):
     np.testing.assert_allclose(quad, e[1:].reshape(-1) @ H @ e[1:].reshape(-1), rtol=1e-9)
 
 
+def _fd_hessian_of_gradient(problem, Q, h):
+    cols = []
+    for col in range(T * N):
+        t, i = divmod(col, N)
+        plus, minus = Q.copy(), Q.copy()
+        plus[t + 1, i] += h
+        minus[t + 1, i] -= h
+        g_plus = problem.evaluate(plus, derivatives=True).system.grad[1:].reshape(-1)
+        g_minus = problem.evaluate(minus, derivatives=True).system.grad[1:].reshape(-1)
+        cols.append((g_plus - g_minus) / (2 * h))
+    return np.stack(cols, axis=1)
+
+
+@pytest.mark.parametrize("case", ["task_velocity", "cylinder_radial", "cylinder_angular"])
+def test_gauss_newton_hessian_is_exact_at_zero_residual(arm, trajectory, case):
+    """At rest (Q constant) the velocity residuals vanish, so GN = exact Hessian (FD of the gradient)."""
+    Q = np.tile(trajectory[6], (T + 1, 1))
+    problem = make_problem(arm, Q, isolated_weights(case))
+    ev = problem.evaluate(Q, derivatives=True)
+    assert ev.terms[CASES[case][1]] == 0.0
+    H = dense_hessian(ev.system)[N:, N:]
+    fd = _fd_hessian_of_gradient(problem, Q, 1e-6)
+    scale = np.abs(fd).max()
+    assert scale > 1e-3
+    np.testing.assert_allclose(H, fd, atol=1e-5 * scale)
+
+
+def test_joint_limit_hessian_is_exact(arm, trajectory):
+    """The limit penalty is piecewise quadratic: away from the margin boundary GN is exact."""
+    problem = make_problem(arm, trajectory, isolated_weights("joint_limit"))
+    H = dense_hessian(problem.evaluate(trajectory, derivatives=True).system)[N:, N:]
+    fd = _fd_hessian_of_gradient(problem, trajectory, 1e-6)
+    assert np.count_nonzero(np.abs(np.diag(fd)) > 1.0) >= 4  # active at several steps
+    np.testing.assert_allclose(H, fd, atol=1e-6 * np.abs(fd).max())
+
+
 def test_block_system_solve_matches_dense_solve(arm, trajectory):
     """The GN step over q_1..q_T (row 0 dropped) equals a dense solve of the same system."""
     problem = make_problem(arm, trajectory, CostWeights(**all_weights()))

@@ -44,15 +44,21 @@ def main(args: Sequence[str] | None = None) -> int:
     opts = build_parser().parse_args(args)
     try:
         model = load_model(opts)
-    except (RobotModelError, ValueError) as err:
+    except ValueError as err:  # RobotModelError is one
         print(f"plan_demo: {err}", file=sys.stderr)
         return 2
-    optimizer = MotionOptimizer(model, PlannerOptions(horizon=opts.horizon, duration=opts.duration))
-    space = ParameterSpace(model.joint_names)
-    theta = np.full(space.dim, opts.theta)
+    try:
+        optimizer = MotionOptimizer(model, PlannerOptions(horizon=opts.horizon, duration=opts.duration))
+        space = ParameterSpace(model.joint_names)
+        theta = np.full(space.dim, opts.theta)
+        space.decode(theta)  # rejects NaN / inf before any solve
+        goal = PositionGoal(position=opts.goal)
+    except ValueError as err:
+        print(f"plan_demo: {err}", file=sys.stderr)
+        return 2
     start = np.clip(model.default_posture, model.lower, model.upper)
     obstacles = (Sphere(center=[0.6, 0.25, 0.45], radius=0.08),) if opts.urdf is None else ()
-    context = PlanningContext(q_start=start, goal=PositionGoal(position=opts.goal), obstacles=obstacles)
+    context = PlanningContext(q_start=start, goal=goal, obstacles=obstacles)
     cold = optimizer.solve(context, space.decode(theta))
     rng = np.random.default_rng(opts.seed)
     theta_near = theta * (1.0 + 0.05 * rng.standard_normal(space.dim))

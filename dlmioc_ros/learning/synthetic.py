@@ -3,12 +3,14 @@
 Used by the ground-truth recovery benchmark and the tests: plan with a hidden θ*, turn the plans
 into demonstrations of each kind, corrupt them like a human teacher would, learn θ back.
 
-Noise model of full joint demos: a temporally smooth joint-space perturbation (white noise
-low-pass filtered with a Gaussian kernel, a few bumps per motion, faded in from zero at the start
-so that the demo leaves from the context's q_start), scaled so that the RMS key-point
-displacement is ``key_point_noise`` metres.  Smooth rather than white noise: a hand-guided arm
-wobbles, it does not jitter, and white noise would also inflate the joint-space arc length that
-resampling relies on.
+Noise model of full joint demos: a temporally correlated joint-space perturbation (white noise
+low-pass filtered with a Gaussian kernel of σ = 5 % of the motion by default, i.e. several wobbles
+per joint and motion; faded in from zero at the start so that the demo leaves from the context's
+q_start), scaled so that the RMS key-point displacement is ``key_point_noise`` metres.  Correlated
+rather than white: a hand-guided arm wobbles rather than jitters, and white noise would inflate
+the joint-space arc length that resampling relies on.  The correlation length matters for
+learning: the longer it is, the fewer independent noise directions a demo has and the more of
+the noise a θ can fit (overfitting), so held-out losses rise with it.
 """
 
 from __future__ import annotations
@@ -96,13 +98,19 @@ def random_reach_contexts(
     return contexts
 
 
-def smooth_noise(rng: np.random.Generator, rows: int, width: int, *, correlation: float = 0.15) -> np.ndarray:
-    """(rows, width) zero-mean noise, Gaussian-filtered with σ = correlation × rows samples, unit RMS."""
-    sigma = max(1.0, correlation * rows)
-    half = int(math.ceil(3 * sigma))
-    kernel = np.exp(-0.5 * (np.arange(-half, half + 1) / sigma) ** 2)
-    white = rng.standard_normal((rows + 2 * half, width))
-    smooth = np.stack([np.convolve(white[:, j], kernel, mode="valid") for j in range(width)], axis=1)
+def smooth_noise(rng: np.random.Generator, rows: int, width: int, *, correlation: float = 0.05) -> np.ndarray:
+    """(rows, width) zero-mean noise with unit RMS, Gaussian-filtered with σ = correlation × rows
+    samples (``correlation=0``: white, independent samples)."""
+    if correlation < 0:
+        raise LearningError(f"correlation must be >= 0, got {correlation!r}")
+    sigma = correlation * rows
+    if sigma <= 0:
+        smooth = rng.standard_normal((rows, width))
+    else:
+        half = int(math.ceil(3 * sigma))
+        kernel = np.exp(-0.5 * (np.arange(-half, half + 1) / sigma) ** 2)
+        white = rng.standard_normal((rows + 2 * half, width))
+        smooth = np.stack([np.convolve(white[:, j], kernel, mode="valid") for j in range(width)], axis=1)
     smooth -= smooth.mean(axis=0)
     rms = float(np.sqrt(np.mean(smooth**2)))
     return smooth / rms if rms > 0 else smooth
@@ -117,6 +125,7 @@ def noisy_joint_demo(
     key_point_noise: float = 0.02,
     samples: int | None = None,
     joint_names: Sequence[str] | None = None,
+    correlation: float = 0.05,
 ) -> JointTrajectoryDemo:
     """A full joint demo from a planned trajectory (T + 1, n): resampled, smooth noise, named joints.
 
@@ -125,12 +134,13 @@ def noisy_joint_demo(
         samples: rows of the demo (default 3 × the plan's), to exercise resampling.
         joint_names: column order of the demo (default: a random permutation of the model's), to
             exercise name-based reordering.
+        correlation: noise correlation length as a fraction of the demo's samples.
     """
     trajectory = np.asarray(trajectory, dtype=float)
     rows = samples or 3 * trajectory.shape[0]
     q = resample_path(trajectory, rows)
     if key_point_noise > 0:
-        noise = smooth_noise(rng, rows, model.n_joints)
+        noise = smooth_noise(rng, rows, model.n_joints, correlation=correlation)
         noise *= np.minimum(1.0, np.linspace(0.0, 5.0, rows))[:, None]  # fade in from q_start
         base = model.key_point_positions(q)
         for _ in range(2):  # scale is nearly linear in the noise; two passes hit the target

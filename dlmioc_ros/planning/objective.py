@@ -154,6 +154,10 @@ class Problem:
         self.n_eq = 0 if context.goal is None else (n if isinstance(context.goal, JointGoal) else 3 + (3 if context.goal.orientation is not None else 0))
         self.n_ineq = 2 * n + len(self.collision_slots) * len(self.obstacles)
 
+    def start_clearance(self) -> float:
+        """Smallest key-point clearance (m) at q_0; negative means the start penetrates an obstacle."""
+        return self.obstacle_clearance(self.context.q_start[None, :])
+
     @staticmethod
     def _resolve(selection: tuple[str, ...] | None, names: tuple[str, ...]) -> tuple[str, ...]:
         if selection is None:
@@ -245,6 +249,9 @@ class Problem:
         res_parts: list[np.ndarray] = []
         jt_parts: list[np.ndarray] = []
         jp_parts: list[np.ndarray] = []
+        if K == 0:
+            terms["cylinder_radial"] = terms["cylinder_angular"] = 0.0
+            return
         if system is not None and c_amb > 0:
             res_parts.append((c_amb * dX).reshape(S, K * 3))
             jt_parts.append((c_amb * JX[1:]).reshape(S, K * 3, -1))
@@ -380,7 +387,7 @@ class Problem:
         jparts = []
         if jac is not None:
             jparts = [self._limit_jacobian]
-        if self.obstacles:
+        if self.obstacles and self.collision_slots.size:
             X = pos[1:, self.collision_slots]  # (T, K, 3)
             margin = self.options.obstacle_margin + self.collision_radii
             for obstacle in self.obstacles:
@@ -393,7 +400,7 @@ class Problem:
 
     def obstacle_clearance(self, Q: np.ndarray) -> float:
         """Smallest (surface distance − key-point radius) over all steps, key points and obstacles."""
-        if not self.obstacles:
+        if not self.obstacles or self.collision_slots.size == 0:
             return float("inf")
         pos = self.model.kinematics(Q, self.frames, jacobians=False)[0][:, self.collision_slots]
         return float(min(np.min(signed_distance(pos, o)[0] - self.collision_radii) for o in self.obstacles))

@@ -15,6 +15,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+import pinocchio as pin
 
 from dlmioc_ros.planning.banded import BandedIndex
 from dlmioc_ros.planning.geometry import signed_distance
@@ -53,7 +54,8 @@ class PlanResult:
         dt: time step in seconds.
         success: the plan meets the goal and every constraint within ``success_tolerance``.
         status: ``converged``, ``iteration_limit``, ``time_limit``, ``infeasible``,
-            ``invalid_start``, ``unreachable_goal``, ``goal_in_collision`` or ``numerical_failure``.
+            ``invalid_start``, ``start_in_collision``, ``unreachable_goal``, ``goal_in_collision``
+            or ``numerical_failure``.
         message: human-readable explanation.
         cost: total objective (sum of ``term_costs``).
         term_costs: weighted cost of every term by name.
@@ -118,6 +120,10 @@ class MotionOptimizer:
         if not model.within_limits(q0, tolerance=1e-6):
             bad = [model.joint_names[i] for i in np.flatnonzero((q0 < model.lower - 1e-6) | (q0 > model.upper + 1e-6))]
             return "invalid_start", f"start configuration outside the joint limits of {bad}"
+        start_clearance = problem.start_clearance()
+        if start_clearance < 0.0:
+            # Within the margin is fine (the plan moves out); penetration means a wrong world model.
+            return "start_in_collision", f"start configuration penetrates an obstacle by {-start_clearance:.3f} m"
         goal = ctx.goal
         if isinstance(goal, JointGoal):
             if not model.within_limits(goal.positions, tolerance=1e-9):
@@ -310,7 +316,7 @@ class MotionOptimizer:
         )
 
 
-_INPUT_FAILURES = ("invalid_start", "unreachable_goal", "goal_in_collision", "numerical_failure")
+_INPUT_FAILURES = ("invalid_start", "start_in_collision", "unreachable_goal", "goal_in_collision", "numerical_failure")
 
 
 def _violation(ev: Evaluation) -> float:
@@ -329,8 +335,9 @@ def _reach_bound(model: ArmModel, frame: str) -> tuple[np.ndarray, float]:
     pm = model.model
     fid = model.frame_id(frame)
     chain_joints = [j for j in pm.supports[pm.frames[fid].parentJoint] if j > 0]
-    if not chain_joints:
-        return np.zeros(3), float("inf")
+    if not chain_joints:  # a frame on the fixed base reaches only where it already is
+        pos = model.kinematics(pin.neutral(pm), [fid], jacobians=False)[0][0, 0]
+        return pos, 1e-9
     origin = np.array(pm.jointPlacements[chain_joints[0]].translation)
     reach = float(np.linalg.norm(pm.frames[fid].placement.translation))
     for jid in chain_joints:

@@ -27,8 +27,11 @@ __all__ = [
 ]
 
 
-class RobotModelError(Exception):
-    """The robot description cannot be loaded or a frame / joint does not exist."""
+class RobotModelError(ValueError):
+    """The robot description cannot be loaded or a frame / joint does not exist.
+
+    A ValueError, so callers that reject bad input catch it with the planner's errors.
+    """
 
 
 @dataclass(frozen=True)
