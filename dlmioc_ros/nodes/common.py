@@ -1,0 +1,157 @@
+"""What every dlmioc_ros node shares: model/planner parameters, QoS profiles, the spin lifecycle.
+
+Nodes are thin: parameters -> a frozen config -> core objects; messages -> ``msg_adapters`` -> core.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.executors import ExternalShutdownException, Executor, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+
+from dlmioc_ros.learning import PlannerSpec
+from dlmioc_ros.planning import DEFAULT_EXPOSED, ParameterSpace, PlannerOptions
+from dlmioc_ros.robot import LWR_DEFAULT_POSTURE, LWR_KEY_POINTS, KeyPoint, bundled_urdf_path
+
+__all__ = [
+    "LATCHED_QOS",
+    "RELIABLE_QOS",
+    "SENSOR_QOS",
+    "ModelConfig",
+    "declare",
+    "declare_model_parameters",
+    "read_model_config",
+    "reject_non_finite",
+    "run_node",
+]
+
+# θ and the scene: the latest value matters and late joiners must get it (like robot_description).
+LATCHED_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
+# Requests, results and demos: nothing may be dropped; a deep queue absorbs a generation's burst.
+RELIABLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.RELIABLE)
+# Joint states: best-effort subscription matches both reliable and best-effort publishers.
+SENSOR_QOS = qos_profile_sensor_data
+
+_DEFAULT_EXPOSED = tuple(f"joint_velocity/lwr_a{i}_joint" for i in range(1, 8)) + DEFAULT_EXPOSED
+
+
+def declare(
+    node: Node,
+    name: str,
+    default: object,
+    description: str,
+    *,
+    read_only: bool = False,
+    float_range: tuple[float, float] | None = None,
+    int_range: tuple[int, int] | None = None,
+) -> None:
+    """Declare one parameter with a full ``ParameterDescriptor``."""
+    descriptor = ParameterDescriptor(description=description, read_only=read_only)
+    if float_range is not None:
+        descriptor.floating_point_range = [FloatingPointRange(from_value=float(float_range[0]), to_value=float(float_range[1]), step=0.0)]
+    if int_range is not None:
+        descriptor.integer_range = [IntegerRange(from_value=int(int_range[0]), to_value=int(int_range[1]), step=0)]
+    if isinstance(default, (list, tuple)) and not default:
+        # An empty list has no type: say it is a string array so overrides type-check.
+        descriptor.type = ParameterType.PARAMETER_STRING_ARRAY
+    node.declare_parameter(name, default, descriptor)
+
+
+def declare_model_parameters(node: Node) -> None:
+    """Robot model, key points, planner horizon and the θ layout (read-only: fixed at start)."""
+    declare(node, "robot_description", "", "URDF XML of the arm (robot_state_publisher convention); wins over urdf_path", read_only=True)
+    declare(node, "urdf_path", "", "URDF file of the arm; empty = the bundled KUKA LWR 4+", read_only=True)
+    declare(node, "end_effector", "lwr_palm", "end-effector frame (goal and sketch frame)", read_only=True)
+    declare(node, "key_points", [kp.frame for kp in LWR_KEY_POINTS], "key-point frames for costs, losses and obstacle checks", read_only=True)
+    declare(node, "key_point_radii", [kp.radius for kp in LWR_KEY_POINTS], "collision radius in m of each key point", read_only=True)
+    declare(node, "default_posture", list(LWR_DEFAULT_POSTURE), "q_default in rad, model joint order; empty = mid-range", read_only=True)
+    declare(node, "horizon", 20, "optimized steps T per plan", read_only=True, int_range=(3, 1000))
+    declare(node, "duration", 2.0, "motion duration in s", read_only=True, float_range=(0.1, 120.0))
+    declare(node, "exposed_parameters", list(_DEFAULT_EXPOSED), "θ entries the tuner searches, in order", read_only=True)
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """The model/planner part of a node's parameters, validated.
+
+    Attributes:
+        spec: picklable planner specification (URDF XML, key points, end effector, options).
+        exposed: θ entry names in order.
+    """
+
+    spec: PlannerSpec
+    exposed: tuple[str, ...]
+
+    def parameter_space(self, joint_names: Sequence[str]) -> ParameterSpace:
+        return ParameterSpace(joint_names, self.exposed)
+
+
+def read_model_config(node: Node) -> ModelConfig:
+    """Read the parameters of ``declare_model_parameters``; raises ValueError naming the bad one."""
+    get = lambda name: node.get_parameter(name).value  # noqa: E731 - tiny local accessor
+    xml = get("robot_description") or ""
+    path = get("urdf_path") or ""
+    if not xml.strip():
+        try:
+            xml = (open(path).read() if path else bundled_urdf_path().read_text())
+        except OSError as err:
+            raise ValueError(f"parameter urdf_path: cannot read {path!r}: {err}") from err
+    frames = list(get("key_points") or [])
+    radii = list(get("key_point_radii") or [])
+    if not frames:
+        raise ValueError("parameter key_points must name at least one frame")
+    if len(radii) != len(frames):
+        raise ValueError(f"parameter key_point_radii has {len(radii)} entries for {len(frames)} key_points")
+    posture = list(get("default_posture") or [])
+    spec = PlannerSpec(
+        urdf_xml=xml,
+        key_points=tuple(KeyPoint(f, float(r)) for f, r in zip(frames, radii)),
+        end_effector=str(get("end_effector")),
+        default_posture=tuple(posture) if posture else None,
+        options=PlannerOptions(horizon=int(get("horizon")), duration=float(get("duration"))),
+    )
+    exposed = tuple(get("exposed_parameters") or [])
+    if not exposed:
+        raise ValueError("parameter exposed_parameters must list at least one θ entry")
+    return ModelConfig(spec=spec, exposed=exposed)
+
+
+def reject_non_finite(params: Sequence[rclpy.parameter.Parameter]) -> SetParametersResult:
+    """On-set callback part: reject NaN / inf for double parameters (a range alone lets NaN in)."""
+    for param in params:
+        value = param.value
+        if isinstance(value, float) and not math.isfinite(value):
+            return SetParametersResult(successful=False, reason=f"parameter {param.name} must be finite, got {value}")
+        if isinstance(value, (list, tuple)) and any(isinstance(v, float) and not math.isfinite(v) for v in value):
+            return SetParametersResult(successful=False, reason=f"parameter {param.name} contains NaN or inf")
+    return SetParametersResult(successful=True)
+
+
+def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, *, executor: Executor | None = None) -> int:
+    """Jazzy lifecycle: init, build, spin until Ctrl-C / shutdown, destroy, try_shutdown."""
+    rclpy.init(args=args)
+    node: Node | None = None
+    try:
+        node = make_node()
+        runner = executor or SingleThreadedExecutor()
+        runner.add_node(node)
+        runner.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as err:
+        # Bad parameters at start-up: say which and exit non-zero instead of a traceback.
+        (node.get_logger() if node else rclpy.logging.get_logger("dlmioc_ros")).fatal(str(err))
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
