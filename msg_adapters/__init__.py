@@ -8,8 +8,15 @@ raises :class:`AdapterError` (a ``ValueError``) naming the field, the shape and 
 
 Modules: ``types`` (namespaces), ``stamps`` (Time/Duration/Header), ``joints`` (JointState,
 JointTrajectory), ``geometry`` (Path, PointStamped, PoseStamped goal, MarkerArray obstacles),
-``params`` (θ as Float64MultiArray), ``diagnostics`` (DiagnosticArray), ``errors``.
+``params`` (θ as Float64MultiArray), ``diagnostics`` (DiagnosticArray), ``requests`` (tuner → planner
+evaluation requests as Float64MultiArray, results as JointTrajectory with a result tag), ``demos``
+(demo JointTrajectory / Path / PointStamped → learning demos with their context, demo keys), ``errors``.
+
+``demos`` needs ``dlmioc_ros.learning`` (cma, matplotlib): its names are exported lazily, so
+``import msg_adapters`` stays light until one of them is used.
 """
+
+from typing import Any as _Any
 
 from msg_adapters.diagnostics import LEVELS, DiagnosticReading, diagnostic_status, diagnostics
 from msg_adapters.errors import MAX_JOINTS, MAX_MARKERS, MAX_PARAMETERS, MAX_POINTS, MAX_VALUES, AdapterError
@@ -34,6 +41,17 @@ from msg_adapters.joints import (
     trajectory_to_joint_trajectory,
 )
 from msg_adapters.params import multiarray_theta, theta_to_multiarray
+from msg_adapters.requests import (
+    RemotePlanResult,
+    check_request_key,
+    decode_plan_request,
+    decode_plan_result,
+    encode_plan_request,
+    encode_plan_result,
+    parse_result_tag,
+    peek_request_key,
+    result_tag,
+)
 from msg_adapters.stamps import (
     duration_to_seconds,
     make_header,
@@ -54,12 +72,21 @@ __all__ = [
     "MAX_POINTS",
     "MAX_VALUES",
     "MessageTypes",
+    "RemotePlanResult",
     "SPHERE_SCALE_TOLERANCE",
     "check_joint_limits",
+    "demo_key",
+    "check_request_key",
+    "decode_plan_request",
+    "decode_plan_result",
     "diagnostic_status",
     "diagnostics",
     "duration_to_seconds",
+    "encode_plan_request",
+    "encode_plan_result",
+    "grasp_demo",
     "joint_state_positions",
+    "joint_trajectory_demo",
     "joint_trajectory_arrays",
     "make_header",
     "make_time",
@@ -67,7 +94,9 @@ __all__ = [
     "matrix_to_quaternion",
     "multiarray_theta",
     "obstacles_to_marker_array",
+    "parse_result_tag",
     "path_points",
+    "peek_request_key",
     "point_stamped_array",
     "point_to_point_stamped",
     "points_to_path",
@@ -76,10 +105,26 @@ __all__ = [
     "positions_to_joint_state",
     "quaternion_to_matrix",
     "rclpy_types",
+    "result_tag",
     "rosbags_types",
     "seconds_to_duration",
     "seconds_to_time",
+    "sketch_demo",
     "theta_to_multiarray",
     "time_to_seconds",
     "trajectory_to_joint_trajectory",
 ]
+
+# Lazily imported (PEP 562): msg_adapters.demos pulls in dlmioc_ros.learning.
+_LAZY = {"demo_key": "msg_adapters.demos", "grasp_demo": "msg_adapters.demos",
+         "joint_trajectory_demo": "msg_adapters.demos", "sketch_demo": "msg_adapters.demos"}
+
+
+def __getattr__(name: str) -> _Any:
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'msg_adapters' has no attribute {name!r}")

@@ -1,0 +1,70 @@
+rosbag2_bagfile_information:
+  compression_format: ''
+  compression_mode: ''
+  custom_data:
+    dlmioc_ros.sha256: "/scene 261a0a9b55fcbfa60bb51d160c81b2fffeca6aef767ae8539461988ceb17a2d2\n\
+      /demos/trajectory 0c71fbbeca14396d49d9dd4e7735d406292d8481c78aba557d8e7a5836b636ef"
+  duration:
+    nanoseconds: 2489999771
+  files:
+  - duration:
+      nanoseconds: 2489999771
+    message_count: 2
+    path: demo_0005.mcap
+    starting_time:
+      nanoseconds_since_epoch: 1700000149150000000
+  message_count: 2
+  relative_file_paths:
+  - demo_0005.mcap
+  ros_distro: rosbags
+  starting_time:
+    nanoseconds_since_epoch: 1700000149150000000
+  storage_identifier: mcap
+  topics_with_message_count:
+  - message_count: 1
+    topic_metadata:
+      name: /scene
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 0
+          sec: 0
+        depth: 1
+        durability: transient_local
+        history: keep_last
+        lifespan:
+          nsec: 0
+          sec: 0
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 0
+          sec: 0
+        reliability: reliable
+      serialization_format: cdr
+      type: visualization_msgs/msg/MarkerArray
+      type_description_hash: 
+        RIHS01_86cb8800b6fb05b5eff1abd7a56f62a5641d3ae9a1c29e78e67e704f1d067dcf
+  - message_count: 1
+    topic_metadata:
+      name: /demos/trajectory
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 0
+          sec: 0
+        depth: 200
+        durability: volatile
+        history: keep_last
+        lifespan:
+          nsec: 0
+          sec: 0
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 0
+          sec: 0
+        reliability: reliable
+      serialization_format: cdr
+      type: trajectory_msgs/msg/JointTrajectory
+      type_description_hash: 
+        RIHS01_179b33eba59d676f6d967ac71fe35e7ca2f64b2f3928f4a018cec115e213796e
+  version: 9
