@@ -16,6 +16,8 @@ PACKAGE_NAME = 'dlmioc_ros'
 # this dict (by parsing this file, without running it) and checks that colcon installs each one.
 CONSOLE_SCRIPTS = {
     'plan_demo': 'dlmioc_ros.cli.plan_demo:main',
+    'demo_recorder': 'dlmioc_ros.nodes.demo_recorder:main',
+    'planner': 'dlmioc_ros.nodes.planner:main',
 }
 
 # Dependencies are pinned in requirements.txt only, which is installed before this package.

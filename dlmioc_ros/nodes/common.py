@@ -10,13 +10,14 @@ from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, Executor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 from dlmioc_ros.learning import PlannerSpec
-from dlmioc_ros.planning import DEFAULT_EXPOSED, ParameterSpace, PlannerOptions
+from dlmioc_ros.planning import ParameterSpace, PlannerOptions
 from dlmioc_ros.robot import LWR_DEFAULT_POSTURE, LWR_KEY_POINTS, KeyPoint, bundled_urdf_path
 
 __all__ = [
@@ -40,8 +41,6 @@ RELIABLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliabilit
 # Joint states: best-effort subscription matches both reliable and best-effort publishers.
 SENSOR_QOS = qos_profile_sensor_data
 
-_DEFAULT_EXPOSED = tuple(f"joint_velocity/lwr_a{i}_joint" for i in range(1, 8)) + DEFAULT_EXPOSED
-
 
 def declare(
     node: Node,
@@ -60,8 +59,8 @@ def declare(
     if int_range is not None:
         descriptor.integer_range = [IntegerRange(from_value=int(int_range[0]), to_value=int(int_range[1]), step=0)]
     if isinstance(default, (list, tuple)) and not default:
-        # An empty list has no type: say it is a string array so overrides type-check.
-        descriptor.type = ParameterType.PARAMETER_STRING_ARRAY
+        # rclpy types an empty list as BYTE_ARRAY and would reject a string-array override.
+        descriptor.dynamic_typing = True
     node.declare_parameter(name, default, descriptor)
 
 
@@ -75,7 +74,13 @@ def declare_model_parameters(node: Node) -> None:
     declare(node, "default_posture", list(LWR_DEFAULT_POSTURE), "q_default in rad, model joint order; empty = mid-range", read_only=True)
     declare(node, "horizon", 20, "optimized steps T per plan", read_only=True, int_range=(3, 1000))
     declare(node, "duration", 2.0, "motion duration in s", read_only=True, float_range=(0.1, 120.0))
-    declare(node, "exposed_parameters", list(_DEFAULT_EXPOSED), "θ entries the tuner searches, in order", read_only=True)
+    declare(
+        node,
+        "exposed_parameters",
+        [],
+        "θ entries the tuner searches, in order; empty = per-joint velocity weights + task/cylinder/posture weights",
+        read_only=True,
+    )
 
 
 @dataclass(frozen=True)
@@ -88,9 +93,10 @@ class ModelConfig:
     """
 
     spec: PlannerSpec
-    exposed: tuple[str, ...]
+    exposed: tuple[str, ...] | None
 
     def parameter_space(self, joint_names: Sequence[str]) -> ParameterSpace:
+        """θ layout; ``exposed=None`` means the default set for these joints (``default_exposed``)."""
         return ParameterSpace(joint_names, self.exposed)
 
 
@@ -118,9 +124,7 @@ def read_model_config(node: Node) -> ModelConfig:
         default_posture=tuple(posture) if posture else None,
         options=PlannerOptions(horizon=int(get("horizon")), duration=float(get("duration"))),
     )
-    exposed = tuple(get("exposed_parameters") or [])
-    if not exposed:
-        raise ValueError("parameter exposed_parameters must list at least one θ entry")
+    exposed = tuple(get("exposed_parameters") or []) or None
     return ModelConfig(spec=spec, exposed=exposed)
 
 
@@ -146,8 +150,9 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, *
         runner.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ValueError as err:
-        # Bad parameters at start-up: say which and exit non-zero instead of a traceback.
+    except (ValueError, ParameterException) as err:
+        # Bad parameters at start-up (out of range, wrong type, inconsistent): say which and
+        # exit non-zero instead of a traceback.
         (node.get_logger() if node else rclpy.logging.get_logger("dlmioc_ros")).fatal(str(err))
         return 2
     finally:

@@ -8,6 +8,7 @@ from dlmioc_ros.planning.parameters import (
     CostWeights,
     ParameterSpace,
     ParameterSpec,
+    default_exposed,
     parameter_registry,
 )
 from dlmioc_ros.planning.scene import (
@@ -39,5 +40,6 @@ __all__ = [
     "PositionGoal",
     "Sphere",
     "WarmStart",
+    "default_exposed",
     "parameter_registry",
 ]

@@ -17,7 +17,7 @@ import numpy as np
 
 from dlmioc_ros.planning.scene import PlanningError
 
-__all__ = ["CostWeights", "ParameterSpec", "ParameterSpace", "parameter_registry", "DEFAULT_EXPOSED"]
+__all__ = ["CostWeights", "ParameterSpec", "ParameterSpace", "parameter_registry", "default_exposed", "DEFAULT_EXPOSED"]
 
 
 @dataclass(frozen=True)
@@ -158,6 +158,11 @@ DEFAULT_EXPOSED: tuple[str, ...] = (
 )
 
 
+def default_exposed(joint_names: Sequence[str]) -> tuple[str, ...]:
+    """The default policy (d = n + 5): per-joint velocity weights plus ``DEFAULT_EXPOSED``."""
+    return tuple(f"joint_velocity/{j}" for j in joint_names) + DEFAULT_EXPOSED
+
+
 class ParameterSpace:
     """The θ the tuner searches: an ordered subset of the registry, the rest at default raw values.
 
@@ -176,7 +181,7 @@ class ParameterSpace:
         self.joint_names = tuple(joint_names)
         self.registry: dict[str, ParameterSpec] = {spec.name: spec for spec in registry}
         if exposed is None:
-            exposed = tuple(f"joint_velocity/{j}" for j in joint_names) + DEFAULT_EXPOSED
+            exposed = default_exposed(joint_names)
         unknown = [name for name in exposed if name not in self.registry]
         if unknown:
             raise PlanningError(f"unknown parameters {unknown}; known: {list(self.registry)}")

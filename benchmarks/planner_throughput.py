@@ -1,0 +1,201 @@
+"""Planner throughput: plans per second for one tuner generation, in-process vs planner nodes.
+
+    python benchmarks/planner_throughput.py [--contexts 8] [--candidates 6] [--repeats 5]
+                                            [--horizon 20] [--executor single|multi] [--domain-id N]
+                                            [--json FILE]
+
+A batch is ``candidates × contexts`` cold plans (θ scattered ±20 % around the default; reaches
+around one sphere), solved by
+
+1. ``SerialEvaluator`` in this process (the baseline),
+2. ``RemotePlannerEvaluator`` with one planner node (``python -m dlmioc_ros.nodes.planner``),
+3. the same with two planner nodes,
+
+all measured in the same run; reported: median batch time over ``repeats`` (after one warm-up
+batch), plans per second and the ratio to the in-process rate.  Planners run with
+``warm_start_cache:=0`` so that every configuration solves the same cold problems (results are
+checked to be identical).  ROS traffic stays in its own domain (default 101 + pid % 100, above
+the test range 1..100) on localhost.  The tuner-side node spins in a thread of this process, so
+with N planners there are N + 1 busy processes: on a 2-core machine two planners cannot double
+the rate.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import signal
+import statistics
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def make_jobs(model, space, contexts: int, candidates: int, seed: int) -> list:
+    from dlmioc_ros.learning import PlanJob
+    from dlmioc_ros.planning import PlanningContext, PositionGoal, Sphere
+
+    rng = np.random.default_rng(seed)
+    found = []
+    while len(found) < contexts:
+        q0 = np.clip(model.default_posture + rng.normal(0.0, 0.15, model.n_joints), model.lower, model.upper)
+        start = model.end_effector_positions(q0[None])[0]
+        goal = start + rng.uniform([-0.3, 0.2, -0.2], [0.0, 0.45, 0.05])
+        center = 0.5 * (start + goal) + np.array([0.0, 0.0, 0.12])
+        if min(np.linalg.norm(goal - center), np.linalg.norm(start - center)) < 0.17:
+            continue
+        found.append(PlanningContext(q_start=q0, goal=PositionGoal(position=goal), obstacles=(Sphere(center=center, radius=0.05),)))
+    thetas = [space.default_theta() * (1.0 + 0.2 * rng.standard_normal(space.dim)) for _ in range(candidates)]
+    return [PlanJob(f"demo_{c}", k, ctx, th, space.decode(th)) for k, th in enumerate(thetas) for c, ctx in enumerate(found)]
+
+
+def timed(evaluate, jobs, repeats: int) -> tuple[list[float], list]:
+    evaluate(jobs)  # warm-up: first-touch allocations, discovery, JIT-free but cache-cold
+    times, results = [], None
+    for _ in range(repeats):
+        start = time.perf_counter()
+        results = evaluate(jobs)
+        times.append(time.perf_counter() - start)
+    return times, results
+
+
+def start_planner(planner_id: str, horizon: int, env: dict[str, str], log_dir: Path) -> subprocess.Popen:
+    log = open(log_dir / f"{planner_id}.log", "w")  # noqa: SIM115 - lives as long as the process
+    cmd = [sys.executable, "-m", "dlmioc_ros.nodes.planner", "--ros-args", "-r", f"__node:=planner_{planner_id}",
+           "-p", f"planner_id:={planner_id}", "-p", f"horizon:={horizon}", "-p", "warm_start_cache:=0",
+           "-p", "heartbeat_period:=0.2"]
+    return subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT, cwd=log_dir)
+
+
+def stop(procs: list[subprocess.Popen]) -> list[int]:
+    for proc in procs:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+    codes = []
+    for proc in procs:
+        try:
+            codes.append(proc.wait(timeout=10.0))
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            codes.append(proc.wait())
+    return codes
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--contexts", type=int, default=8)
+    parser.add_argument("--candidates", type=int, default=6)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--horizon", type=int, default=20)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--domain-id", type=int, default=101 + os.getpid() % 100)
+    parser.add_argument("--executor", choices=("single", "multi"), default="single",
+                        help="executor spinning the tuner-side node in its thread (default single: rclpy's "
+                             "MultiThreadedExecutor costs CPU the planners need on a small machine)")
+    parser.add_argument("--json", type=Path, help="also write the figures to this file")
+    args = parser.parse_args(argv)
+
+    # Isolate before rclpy is initialized: own domain, localhost discovery only.
+    for name in ("ROS_LOCALHOST_ONLY", "ROS_STATIC_PEERS", "ROS_DISCOVERY_SERVER"):
+        os.environ.pop(name, None)
+    os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
+
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from dlmioc_ros.learning import PlannerSpec, SerialEvaluator
+    from dlmioc_ros.nodes.remote_evaluator import RemoteEvaluatorOptions, RemotePlannerEvaluator
+    from dlmioc_ros.planning import ParameterSpace, PlannerOptions
+
+    optimizer = PlannerSpec.bundled_lwr(PlannerOptions(horizon=args.horizon)).build_optimizer()
+    model = optimizer.model
+    space = ParameterSpace(model.joint_names)
+    jobs = make_jobs(model, space, args.contexts, args.candidates, args.seed)
+    serial = SerialEvaluator(optimizer)
+    rows: list[dict] = []
+
+    times, reference = timed(serial.evaluate, jobs, args.repeats)
+    rows.append({"config": "in-process SerialEvaluator", "planners": 0, "times": times, "split": "-"})
+
+    context = Context()
+    rclpy.init(context=context)
+    node = Node("throughput_tuner", context=context)
+    executor = (MultiThreadedExecutor(num_threads=2, context=context) if args.executor == "multi"
+                else SingleThreadedExecutor(context=context))
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    evaluator = RemotePlannerEvaluator(
+        node, theta_names=space.names, joint_names=model.joint_names, horizon=args.horizon, fallback=serial,
+        options=RemoteEvaluatorOptions(max_in_flight=4, heartbeat_timeout=2.0, fallback="never"),
+    )
+    log_dir = Path(os.environ.get("TMPDIR", "/tmp")) / f"planner_throughput_{os.getpid()}"
+    log_dir.mkdir(parents=True, exist_ok=True)
+    procs: list[subprocess.Popen] = []
+    codes: list[int] = []
+    try:
+        for count in (1, 2):
+            ids = [f"bench_{k}" for k in range(count)]
+            for pid in ids[len(procs):]:
+                procs.append(start_planner(pid, args.horizon, env, log_dir))
+            deadline = time.monotonic() + 60.0
+            while evaluator.live_planners() != ids:
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"planners {ids} did not come up; logs in {log_dir}")
+                time.sleep(0.05)
+            before = evaluator.stats()["per_planner"]
+            times, results = timed(evaluator.evaluate, jobs, args.repeats)
+            for got, want in zip(results, reference):
+                if not np.array_equal(got.trajectory, want.trajectory):
+                    raise RuntimeError("a remote plan differs from the in-process one")
+            after = evaluator.stats()["per_planner"]
+            split = "/".join(str(after.get(i, 0) - before.get(i, 0)) for i in ids)
+            rows.append({"config": f"{count} planner node{'s' if count > 1 else ''}", "planners": count, "times": times, "split": split})
+    finally:
+        executor.shutdown(timeout_sec=5.0)
+        spinner.join(timeout=5.0)
+        evaluator.close()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        codes = stop(procs)
+
+    base = len(jobs) / statistics.median(rows[0]["times"])
+    print(f"{len(jobs)} plans per batch ({args.candidates} candidates × {args.contexts} contexts), T = {args.horizon}, "
+          f"median of {args.repeats} batches; {os.cpu_count()} CPUs; tuner executor {args.executor}; planner exit codes {codes}")
+    print(f"{'configuration':<28} {'batch s':>8} {'plans/s':>8} {'× in-proc':>9}  jobs per planner (all repeats + warm-up)")
+    for row in rows:
+        median = statistics.median(row["times"])
+        row["median_s"] = median
+        row["plans_per_s"] = len(jobs) / median
+        row["ratio"] = row["plans_per_s"] / base
+        print(f"{row['config']:<28} {median:8.3f} {row['plans_per_s']:8.1f} {row['ratio']:9.2f}  {row['split']}")
+    if all(code == 0 for code in codes):
+        shutil.rmtree(log_dir, ignore_errors=True)  # planner logs are kept only when something failed
+    else:
+        print(f"planner logs: {log_dir}")
+    if args.json:
+        payload = {
+            "jobs": len(jobs), "contexts": args.contexts, "candidates": args.candidates, "horizon": args.horizon,
+            "repeats": args.repeats, "executor": args.executor, "cpus": os.cpu_count(), "python": platform.python_version(), "rows": rows,
+            "planner_exit_codes": codes,
+        }
+        args.json.write_text(json.dumps(payload, indent=2))
+    return 0 if all(code == 0 for code in codes) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,505 @@
+"""planner: the motion optimizer as a ROS 2 node, for live goals and for a tuner's evaluation requests.
+
+    planner --ros-args -p horizon:=20 -p planner_id:=planner_a [-p urdf_path:=... ...]
+
+Topics (``docs/ROS_INTERFACES.md``; all names relative):
+
+* in: ``joint_states`` (SENSOR), ``scene`` and ``theta`` (LATCHED), ``goal_pose`` /
+  ``goal_joints`` (RELIABLE), ``plan_requests/<planner_id>`` (RELIABLE, ``msg_adapters.requests``).
+* out: ``planned_trajectory`` + ``planned_path`` (a live goal's plan), ``plan_results`` (one
+  result per request), ``planner_heartbeat`` (DiagnosticArray every ``heartbeat_period`` s,
+  status name = ``planner_id``; values: served, failed, dropped (+ one ``dropped_<input>`` per
+  input), pending, live_plans, horizon, theta_names, theta_hash, joint_names, theta_source and
+  session (random per start, so a tuner notices a restart under the same id)).
+
+Parameters: the shared model ones (read-only) and
+
+* ``planner_id`` (string, read-only; default ``<node name>_<pid>``): a topic-name token.
+* ``world_frame`` (string, read-only, ``world``): frame of goals, scene markers and the path;
+  messages in another frame are rejected ('' is taken as the world frame).
+* ``use_goal_orientation`` (bool, runtime): live ``goal_pose`` also constrains the orientation.
+* ``heartbeat_period`` (double, runtime, [0.05, 60] s, 0.5).
+* ``warm_start_cache`` (int, read-only, 64): demos whose last successful solution warm-starts the
+  next request for the same demo key (least recently used evicted); 0 = always cold (bit-for-bit
+  the in-process result).
+* ``max_pending`` (int, read-only, 1000): queued plans at most; more are answered ``busy``.
+
+Policy:
+
+* θ: the latest valid ``theta`` message (labels must name exactly ``exposed_parameters``);
+  ``ParameterSpace.default_theta()`` until one arrives.  Evaluation requests carry their own θ.
+* Live goals plan from the latest valid joint state with the obstacles of the latest valid
+  ``scene`` (none until a scene arrives).  No joint state yet, a goal in an unknown frame or
+  with NaN: logged error, counted, nothing published.  A plan that fails
+  (``unreachable_goal``, ``infeasible``, …) is logged with its status and nothing is published:
+  a robot must never receive a trajectory that violates constraints.  A malformed ``scene``
+  disables live planning until a valid one arrives (planning around a stale world is unsafe).
+* Joint states up to 1e-3 rad outside the limits are clipped into them (encoder noise at a
+  stop); further out they are dropped.
+* Every bad input (NaN/inf, wrong names, sizes, caps, unknown frames, bad θ) is logged, counted
+  in the heartbeat and dropped; the node keeps running.  A request that cannot be decoded but
+  has a key is answered with status ``rejected`` (or ``busy`` when the queue is full), so the
+  tuner re-dispatches at once instead of waiting for its time-out.
+
+Threads: executor callbacks only validate and enqueue; one worker thread owns the optimizer (it
+is not thread-safe) and publishes the answers.  So heartbeats stay on time during long solves,
+``pending`` is exact, and live goals jump the queue ahead of evaluation requests.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import os
+import re
+import secrets
+import sys
+import threading
+import zlib
+from dataclasses import dataclass, replace
+from typing import Any, Sequence
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.exceptions import ParameterException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory
+from visualization_msgs.msg import MarkerArray
+
+from dlmioc_ros.learning.evaluators import FailedPlan, PlanJob, solve_job
+from dlmioc_ros.nodes.common import (
+    LATCHED_QOS,
+    RELIABLE_QOS,
+    SENSOR_QOS,
+    ModelConfig,
+    declare,
+    declare_model_parameters,
+    read_model_config,
+    reject_non_finite,
+    run_node,
+)
+from dlmioc_ros.planning import JointGoal, PlanningContext, PlanningError, WarmStart
+from dlmioc_ros.robot import RobotModelError
+from msg_adapters import (
+    AdapterError,
+    check_joint_limits,
+    decode_plan_request,
+    diagnostics,
+    encode_plan_result,
+    joint_state_positions,
+    marker_array_obstacles,
+    multiarray_theta,
+    peek_request_key,
+    points_to_path,
+    pose_goal,
+    rclpy_types,
+    trajectory_to_joint_trajectory,
+)
+
+__all__ = ["PlannerNode", "PlannerNodeConfig", "main"]
+
+JOINT_LIMIT_TOLERANCE = 1e-3
+"""rad: joint states this far outside a limit are clipped into it, further out they are dropped."""
+
+_PLANNER_ID = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,63}$")
+_INPUTS = ("joint_states", "goal", "theta", "scene", "request")
+_INPUT_ERRORS = (AdapterError, PlanningError, RobotModelError)  # all ValueErrors with a clear text
+_ADD = 0
+
+
+def _check_planner_id(value: str) -> str:
+    if not isinstance(value, str) or not _PLANNER_ID.match(value):
+        raise ValueError(
+            f"parameter planner_id must be a topic-name token (a letter, then ≤ 63 letters, digits or '_'), got {value!r}"
+        )
+    return value
+
+
+def _check_heartbeat_period(value: float) -> float:
+    value = float(value)
+    if not (math.isfinite(value) and 0.05 <= value <= 60.0):
+        raise ValueError(f"parameter heartbeat_period must be in [0.05, 60] s, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class PlannerNodeConfig:
+    """The planner node's parameters, validated (see the module docstring for each)."""
+
+    model: ModelConfig
+    planner_id: str
+    world_frame: str
+    use_goal_orientation: bool
+    heartbeat_period: float
+    warm_start_cache: int
+    max_pending: int
+
+    @classmethod
+    def from_node(cls, node: Node) -> "PlannerNodeConfig":
+        """Read the declared parameters; ValueError naming the bad one."""
+        get = lambda name: node.get_parameter(name).value  # noqa: E731 - tiny local accessor
+        world = str(get("world_frame"))
+        if not world.strip():
+            raise ValueError("parameter world_frame must not be empty")
+        return cls(
+            model=read_model_config(node),
+            planner_id=_check_planner_id(get("planner_id")),
+            world_frame=world,
+            use_goal_orientation=bool(get("use_goal_orientation")),
+            heartbeat_period=_check_heartbeat_period(get("heartbeat_period")),
+            warm_start_cache=int(get("warm_start_cache")),
+            max_pending=int(get("max_pending")),
+        )
+
+
+@dataclass(frozen=True)
+class _Work:
+    """One queued plan: ``kind`` is ``"live"`` or ``"eval"`` (then ``key`` is the request key)."""
+
+    kind: str
+    key: str
+    demo: str
+    context: PlanningContext
+    theta: np.ndarray
+
+
+class PlannerNode(Node):
+    """Plans live goals and tuner evaluation requests with one ``MotionOptimizer``."""
+
+    def __init__(self, node_name: str = "planner", **kwargs: Any) -> None:
+        self._lock = threading.Lock()
+        self._wake = threading.Condition(self._lock)
+        self._queue: collections.deque[_Work] = collections.deque()
+        self._busy = False
+        self._stop = threading.Event()
+        self._worker: threading.Thread | None = None
+        self._counts = {"served": 0, "failed": 0, "live_plans": 0, **{f"dropped_{name}": 0 for name in _INPUTS}}
+        self._warm: collections.OrderedDict[str, WarmStart] = collections.OrderedDict()
+        self._q_latest: np.ndarray | None = None
+        self._obstacles: tuple = ()
+        self._scene_ok = True
+        self._theta_source = "default"
+        super().__init__(node_name, **kwargs)
+
+        try:
+            self._declare_parameters()
+        except ParameterException as err:  # an override of the wrong type or out of range
+            raise ValueError(f"bad parameter override: {err}") from err
+        self.config = PlannerNodeConfig.from_node(self)
+
+        self.optimizer = self.config.model.spec.build_optimizer()
+        self.model = self.optimizer.model
+        self.joint_names = self.model.joint_names
+        self.space = self.config.model.parameter_space(self.joint_names)
+        self._theta = self.space.default_theta()
+        self._types = rclpy_types()
+        label = ",".join(self.space.names)
+        self._static_values = {
+            "horizon": self.optimizer.options.horizon,
+            "theta_names": label,
+            "theta_hash": f"{zlib.crc32(label.encode()):08x}",
+            "joint_names": ",".join(self.joint_names),
+            "session": secrets.token_hex(4),  # new at every start: a restart under the same id is visible
+        }
+
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+
+        self._pub_trajectory = self.create_publisher(JointTrajectory, "planned_trajectory", RELIABLE_QOS)
+        self._pub_path = self.create_publisher(Path, "planned_path", RELIABLE_QOS)
+        self._pub_results = self.create_publisher(JointTrajectory, "plan_results", RELIABLE_QOS)
+        self._pub_heartbeat = self.create_publisher(DiagnosticArray, "planner_heartbeat", RELIABLE_QOS)
+        self.create_subscription(JointState, "joint_states", self._on_joint_state, SENSOR_QOS)
+        self.create_subscription(MarkerArray, "scene", self._on_scene, LATCHED_QOS)
+        self.create_subscription(Float64MultiArray, "theta", self._on_theta, LATCHED_QOS)
+        self.create_subscription(PoseStamped, "goal_pose", self._on_goal_pose, RELIABLE_QOS)
+        self.create_subscription(JointState, "goal_joints", self._on_goal_joints, RELIABLE_QOS)
+        self.create_subscription(
+            Float64MultiArray, f"plan_requests/{self.config.planner_id}", self._on_request, RELIABLE_QOS
+        )
+        self._heartbeat_timer = self.create_timer(self.config.heartbeat_period, self._publish_heartbeat)
+
+        self._worker = threading.Thread(target=self._work, name=f"{self.config.planner_id}-solver", daemon=True)
+        self._worker.start()
+        self.get_logger().info(
+            f"planner {self.config.planner_id}: {len(self.joint_names)} joints, T = {self.optimizer.options.horizon}, "
+            f"θ = {list(self.space.names)}; requests on {self.resolve_topic_name('plan_requests/' + self.config.planner_id)}"
+        )
+
+    # ------------------------------------------------------------------ parameters
+    def _declare_parameters(self) -> None:
+        declare_model_parameters(self)
+        declare(self, "planner_id", f"{self.get_name()}_{os.getpid()}", "id of this planner: topic plan_requests/<id>, heartbeat status name", read_only=True)
+        declare(self, "world_frame", "world", "frame of goals, scene markers and paths ('' is read as this frame)", read_only=True)
+        declare(self, "use_goal_orientation", False, "live goal_pose also constrains the end-effector orientation")
+        declare(self, "heartbeat_period", 0.5, "seconds between planner_heartbeat messages", float_range=(0.05, 60.0))
+        declare(self, "warm_start_cache", 64, "demos whose last solution warm-starts the next request (0: cold)", read_only=True, int_range=(0, 100_000))
+        declare(self, "max_pending", 1000, "queued plans at most; further requests are answered 'busy'", read_only=True, int_range=(1, 100_000))
+
+    def _on_set_parameters(self, params: Sequence[Parameter]) -> SetParametersResult:
+        result = reject_non_finite(params)
+        if not result.successful:
+            return result
+        for param in params:
+            if param.name == "heartbeat_period":
+                try:
+                    _check_heartbeat_period(param.value)
+                except (TypeError, ValueError) as err:
+                    return SetParametersResult(successful=False, reason=str(err))
+        return SetParametersResult(successful=True)
+
+    def _after_set_parameters(self, params: Sequence[Parameter]) -> None:
+        changes = {p.name: p.value for p in params if p.name in ("use_goal_orientation", "heartbeat_period")}
+        if not changes:
+            return
+        self.config = replace(self.config, **changes)
+        if "heartbeat_period" in changes:
+            self.destroy_timer(self._heartbeat_timer)
+            self._heartbeat_timer = self.create_timer(self.config.heartbeat_period, self._publish_heartbeat)
+
+    # ------------------------------------------------------------------ bad input
+    def _drop(self, what: str, err: Exception, *, throttle: bool = False) -> None:
+        with self._lock:
+            self._counts[f"dropped_{what}"] += 1
+        text = f"dropped {what}: {err}"
+        if throttle:  # high-rate inputs: count every one, log at most every 2 s
+            self.get_logger().error(text, throttle_duration_sec=2.0)
+        else:
+            self.get_logger().error(text)
+
+    def _check_frame(self, frame: str, where: str) -> None:
+        if frame not in ("", self.config.world_frame):
+            raise AdapterError(f"{where}.header.frame_id {frame!r} is not the world frame {self.config.world_frame!r}")
+
+    # ------------------------------------------------------------------ inputs
+    def _on_joint_state(self, msg: JointState) -> None:
+        try:
+            q = joint_state_positions(msg, self.joint_names)
+            check_joint_limits(q, self.joint_names, self.model.lower, self.model.upper, tolerance=JOINT_LIMIT_TOLERANCE, where="JointState.position")
+        except _INPUT_ERRORS as err:
+            self._drop("joint_states", err, throttle=True)
+            return
+        self._q_latest = np.clip(q, self.model.lower, self.model.upper)
+
+    def _on_scene(self, msg: MarkerArray) -> None:
+        try:
+            for k, marker in enumerate(msg.markers):
+                if marker.action == _ADD:
+                    self._check_frame(marker.header.frame_id, f"MarkerArray.markers[{k}]")
+            obstacles = marker_array_obstacles(msg)
+        except _INPUT_ERRORS as err:
+            self._scene_ok = False
+            self._drop("scene", AdapterError(f"{err}; live planning is off until a valid scene arrives"))
+            return
+        self._obstacles, self._scene_ok = obstacles, True
+        self.get_logger().info(f"scene: {len(obstacles)} obstacles")
+
+    def _on_theta(self, msg: Float64MultiArray) -> None:
+        try:
+            theta = multiarray_theta(msg, self.space.names)
+            self.space.decode(theta)
+        except _INPUT_ERRORS as err:
+            self._drop("theta", err)
+            return
+        self._theta, self._theta_source = theta, "topic"
+        self.get_logger().info(f"θ updated: {np.array2string(theta, precision=3)}")
+
+    def _on_goal_pose(self, msg: PoseStamped) -> None:
+        try:
+            self._check_frame(msg.header.frame_id, "PoseStamped")
+            goal = pose_goal(msg, use_orientation=self.config.use_goal_orientation)
+            self._enqueue_live(goal)
+        except _INPUT_ERRORS as err:
+            self._drop("goal", err)
+
+    def _on_goal_joints(self, msg: JointState) -> None:
+        try:
+            goal = JointGoal(positions=joint_state_positions(msg, self.joint_names, allow_extra=False))
+            check_joint_limits(goal.positions, self.joint_names, self.model.lower, self.model.upper, where="goal_joints position")
+            self._enqueue_live(goal)
+        except _INPUT_ERRORS as err:
+            self._drop("goal", err)
+
+    def _enqueue_live(self, goal: Any) -> None:
+        q = self._q_latest
+        if q is None:
+            raise AdapterError("no valid joint state has been received on joint_states yet; cannot plan from an unknown start")
+        if not self._scene_ok:
+            raise AdapterError("the last scene message was invalid; live planning is off until a valid scene arrives")
+        if getattr(goal, "frame", None) is not None:
+            self.model.frame_id(goal.frame)
+        context = PlanningContext(q_start=q, goal=goal, obstacles=self._obstacles)
+        with self._lock:
+            if len(self._queue) >= self.config.max_pending:
+                raise AdapterError(f"{len(self._queue)} plans are pending (max_pending); goal dropped")
+            self._queue.appendleft(_Work("live", "", "", context, self._theta))
+            self._wake.notify()
+
+    def _on_request(self, msg: Float64MultiArray) -> None:
+        key = None
+        try:
+            key, demo, theta, context = decode_plan_request(msg, self.space.names, self.joint_names)
+            goal = context.goal
+            if getattr(goal, "frame", None) is not None:
+                self.model.frame_id(goal.frame)
+            if context.q_start.shape != (len(self.joint_names),):
+                raise AdapterError(f"q_start has shape {context.q_start.shape}")
+            self.space.decode(theta)
+        except _INPUT_ERRORS as err:
+            self._drop("request", err, throttle=True)
+            self._reply_failure(key or peek_request_key(msg), "rejected", str(err))
+            return
+        with self._lock:
+            if len(self._queue) < self.config.max_pending:
+                self._queue.append(_Work("eval", key, demo, context, theta))
+                self._wake.notify()
+                return
+            self._counts["dropped_request"] += 1
+        self.get_logger().warn(f"request {key}: {self.config.max_pending} plans pending, answered busy", throttle_duration_sec=2.0)
+        self._reply_failure(key, "busy", f"planner {self.config.planner_id} has {self.config.max_pending} plans pending")
+
+    def _reply_failure(self, key: str | None, status: str, message: str) -> None:
+        if key is None:
+            return
+        failed = FailedPlan(status=status, message=message)
+        self._pub_results.publish(encode_plan_result(failed, key, self.config.planner_id, self.joint_names, self._types))
+
+    # ------------------------------------------------------------------ worker
+    def _work(self) -> None:
+        while not self._stop.is_set():
+            with self._lock:
+                while not self._queue and not self._stop.is_set():
+                    self._wake.wait(timeout=0.5)
+                if self._stop.is_set():
+                    return
+                work = self._queue.popleft()
+                self._busy = True
+            try:
+                if work.kind == "live":
+                    self._solve_live(work)
+                else:
+                    self._solve_request(work)
+            except Exception as err:  # noqa: BLE001 - the worker must survive anything
+                if self._stop.is_set():  # the node is being destroyed under us
+                    return
+                self.get_logger().error(f"{work.kind} plan {work.key or ''} crashed: {type(err).__name__}: {err}")
+                if work.kind == "eval":
+                    self._reply_failure(work.key, "exception", f"{type(err).__name__}: {err}")
+            finally:
+                with self._lock:
+                    self._busy = False
+
+    def _solve(self, work: _Work, warm: WarmStart | None) -> Any:
+        job = PlanJob(work.demo, -1, work.context, work.theta, self.space.decode(work.theta), warm)
+        result = solve_job(self.optimizer, job)
+        with self._lock:
+            self._counts["served"] += 1
+            self._counts["failed"] += 0 if result.success else 1
+        return result
+
+    def _solve_request(self, work: _Work) -> None:
+        warm = None
+        if self.config.warm_start_cache > 0:
+            with self._lock:
+                warm = self._warm.get(work.demo)
+        try:
+            result = self._solve(work, warm)
+        except PlanningError as err:
+            self._reply_failure(work.key, "rejected", str(err))
+            return
+        if self.config.warm_start_cache > 0 and result.success and getattr(result, "warm_start", None) is not None:
+            with self._lock:
+                self._warm[work.demo] = result.warm_start
+                self._warm.move_to_end(work.demo)
+                while len(self._warm) > self.config.warm_start_cache:
+                    self._warm.popitem(last=False)
+        try:
+            msg = encode_plan_result(result, work.key, self.config.planner_id, self.joint_names, self._types)
+        except AdapterError as err:  # e.g. a non-finite trajectory: send the failure without it
+            msg = encode_plan_result(FailedPlan(status="numerical_failure", message=str(err)), work.key,
+                                     self.config.planner_id, self.joint_names, self._types)
+        self._pub_results.publish(msg)
+
+    def _solve_live(self, work: _Work) -> None:
+        result = self._solve(work, None)
+        if not result.success or result.trajectory is None:
+            self.get_logger().error(
+                f"live plan failed ({result.status}): {result.message}; violation {result.max_violation:.3g}; nothing published"
+            )
+            return
+        stamp = self.get_clock().now().to_msg()
+        trajectory = trajectory_to_joint_trajectory(result.trajectory, result.dt, self.joint_names, self._types, frame_id=self.config.world_frame)
+        path = points_to_path(self.model.end_effector_positions(result.trajectory), self.config.world_frame, self._types, stamp=stamp)
+        self._pub_trajectory.publish(trajectory)
+        self._pub_path.publish(path)
+        with self._lock:
+            self._counts["live_plans"] += 1
+        self.get_logger().info(f"live plan: {result.status} in {1e3 * result.solve_time:.1f} ms, {result.trajectory.shape[0]} points")
+
+    # ------------------------------------------------------------------ state, read-only
+    @property
+    def start_state(self) -> np.ndarray | None:
+        """(n,) latest valid joint state (rad, model order), or ``None`` before the first one."""
+        q = self._q_latest
+        return None if q is None else q.copy()
+
+    @property
+    def obstacles(self) -> tuple:
+        """Obstacles of the latest valid ``scene``."""
+        return self._obstacles
+
+    @property
+    def scene_ok(self) -> bool:
+        """False after an invalid ``scene`` message, until a valid one (live planning is off)."""
+        return self._scene_ok
+
+    @property
+    def theta(self) -> np.ndarray:
+        """(d,) θ used for live goals."""
+        return self._theta.copy()
+
+    @property
+    def theta_source(self) -> str:
+        """``"default"`` until a valid ``theta`` message arrived, then ``"topic"``."""
+        return self._theta_source
+
+    # ------------------------------------------------------------------ heartbeat
+    def counts(self) -> dict[str, int]:
+        """Counters of the heartbeat (served, failed, dropped, dropped_<input>, pending, live_plans)."""
+        with self._lock:
+            out = dict(self._counts)
+            out["pending"] = len(self._queue) + (1 if self._busy else 0)
+        out["dropped"] = sum(out[f"dropped_{name}"] for name in _INPUTS)
+        return out
+
+    def _publish_heartbeat(self) -> None:
+        values: dict[str, object] = {**self.counts(), **self._static_values, "theta_source": self._theta_source}
+        level = 0 if self._scene_ok else 1
+        msg = diagnostics(self.config.planner_id, values, self._types, level=level,
+                          message="ok" if self._scene_ok else "invalid scene: live planning off",
+                          hardware_id=self.config.planner_id, stamp=self.get_clock().now().to_msg())
+        self._pub_heartbeat.publish(msg)
+
+    # ------------------------------------------------------------------ teardown
+    def destroy_node(self) -> None:
+        self._stop.set()
+        with self._lock:
+            self._wake.notify_all()
+        if self._worker is not None and self._worker is not threading.current_thread():
+            self._worker.join(timeout=2.0)
+        super().destroy_node()
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Entry point of the ``planner`` executable."""
+    return run_node(lambda: PlannerNode(), args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
