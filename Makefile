@@ -11,8 +11,9 @@ DEMO_ARGS ?=
 
 .PHONY: demo test bench venv clean
 
+# The main job: planner nodes + tuner replaying bags/sample, then one live plan request.
 demo: $(STAMP)
-	$(VENV)/bin/plan_demo $(DEMO_ARGS)
+	$(VENV)/bin/dlmioc_session $(DEMO_ARGS)
 
 # pytest's exit code is make's: failures, errors and "no tests collected" (5) all fail.
 test: $(STAMP)
@@ -20,6 +21,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(VENV)/bin/python benchmarks/plan_speed.py
+	$(VENV)/bin/python benchmarks/planner_throughput.py
 
 venv: $(STAMP)
 

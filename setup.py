@@ -18,6 +18,9 @@ CONSOLE_SCRIPTS = {
     'plan_demo': 'dlmioc_ros.cli.plan_demo:main',
     'demo_recorder': 'dlmioc_ros.nodes.demo_recorder:main',
     'planner': 'dlmioc_ros.nodes.planner:main',
+    'tuner': 'dlmioc_ros.nodes.tuner:main',
+    'train_from_bags': 'dlmioc_ros.cli.train:main',
+    'dlmioc_session': 'dlmioc_ros.cli.session:main',
 }
 
 # Dependencies are pinned in requirements.txt only, which is installed before this package.

@@ -1,0 +1,401 @@
+"""tuner node: the ask/tell CMA-ES loop on demonstrations from topics and bags; publishes θ.
+
+Thin: parameters -> ``TunerNodeConfig``; demo messages -> ``msg_adapters.demos`` -> the learning
+core's ``Tuner`` (via ``dlmioc_ros.training``); generations are planned by planner nodes through
+``RemotePlannerEvaluator`` (in-process fallback) or in this process.
+
+Threads: the executor spins this node in the main thread (subscriptions only enqueue); the tuning
+loop runs in a worker thread, because a generation blocks until the planners have answered.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from nav_msgs.msg import Path as PathMsg
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory
+from visualization_msgs.msg import MarkerArray
+
+from dlmioc_ros.learning import Demonstration, LearningError, ProcessPoolEvaluator, SerialEvaluator
+from dlmioc_ros.nodes.common import (
+    LATCHED_QOS,
+    RELIABLE_QOS,
+    SENSOR_QOS,
+    ModelConfig,
+    declare,
+    declare_model_parameters,
+    read_model_config,
+    reject_non_finite,
+    run_node,
+)
+from dlmioc_ros.nodes.remote_evaluator import RemoteEvaluatorOptions, RemotePlannerEvaluator
+from dlmioc_ros.training import TrainingConfig, format_table, load_bag_demos, open_tuner, split_for_session, write_report
+from msg_adapters import (
+    diagnostics,
+    joint_state_positions,
+    marker_array_obstacles,
+    rclpy_types,
+    theta_to_multiarray,
+    trajectory_to_joint_trajectory,
+)
+from msg_adapters.demos import demo_key, joint_trajectory_demo, sketch_demo
+
+__all__ = ["TunerNode", "TunerNodeConfig", "main"]
+
+_EVALUATORS = ("remote", "inprocess")
+
+
+@dataclass(frozen=True)
+class TunerNodeConfig:
+    """The tuner node's parameters, validated.
+
+    Attributes:
+        model: arm, planner options and θ layout (shared with the planner nodes).
+        training: loss weights, CMA setup, seed, held-out share, advice decay.
+        bags: bag directories (or folders of bags) replayed as permanent demos at start.
+        output_dir: results folder (result.yaml, history.csv, PNGs); None = no report.
+        checkpoint: checkpoint file; resumed from when it exists; None = no checkpoints.
+        max_generations: stop after this many generations in total (0 = run for ever).
+        min_demos: generations start once this many demos are in.
+        evaluator: ``remote`` (planner nodes, in-process fallback) or ``inprocess``.
+        workers: processes of the in-process evaluator (1 = this process).
+        job_timeout: s before a remote plan is re-dispatched.
+        heartbeat_timeout: s without heartbeat after which a planner counts as dead.
+        planner_wait: s a generation waits for a first planner before using the fallback.
+        exit_when_done: shut down after ``max_generations`` (and the report).
+    """
+
+    model: ModelConfig
+    training: TrainingConfig
+    bags: tuple[str, ...]
+    output_dir: Path | None
+    checkpoint: Path | None
+    max_generations: int
+    min_demos: int
+    evaluator: str
+    workers: int
+    job_timeout: float
+    heartbeat_timeout: float
+    planner_wait: float
+    exit_when_done: bool
+
+    def __post_init__(self) -> None:
+        if self.evaluator not in _EVALUATORS:
+            raise ValueError(f"parameter evaluator must be one of {_EVALUATORS}, got {self.evaluator!r}")
+        if self.max_generations < 0 or self.min_demos < 1 or self.workers < 1:
+            raise ValueError("parameters max_generations >= 0, min_demos >= 1 and workers >= 1 are required")
+
+
+def _declare_parameters(node: Node) -> None:
+    declare_model_parameters(node)
+    declare(node, "bags", [], "bag directories or folders of bags replayed as demos at start", read_only=True)
+    declare(node, "output_dir", "", "results folder (result.yaml, history.csv, PNGs); empty = no report", read_only=True)
+    declare(node, "checkpoint", "", "checkpoint file, resumed from if present; empty = <output_dir>/checkpoint.pkl or none", read_only=True)
+    declare(node, "max_generations", 0, "stop after this many generations in total; 0 = run for ever", read_only=True, int_range=(0, 1_000_000))
+    declare(node, "min_demos", 1, "start the generations once this many demos are in", read_only=True, int_range=(1, 100_000))
+    declare(node, "evaluator", "remote", "remote (planner nodes, in-process fallback) or inprocess", read_only=True)
+    declare(node, "workers", 1, "processes of the in-process evaluator", read_only=True, int_range=(1, 256))
+    declare(node, "job_timeout", 30.0, "s before a remote plan is re-dispatched", read_only=True, float_range=(0.1, 3600.0))
+    declare(node, "heartbeat_timeout", 2.0, "s without heartbeat after which a planner is dead", read_only=True, float_range=(0.1, 600.0))
+    declare(node, "planner_wait", 2.0, "s a generation waits for a first planner", read_only=True, float_range=(0.0, 600.0))
+    declare(node, "exit_when_done", False, "shut down after max_generations and the report", read_only=True)
+    declare(node, "seed", 1, "seed of x0, CMA sampling and the train/test split", read_only=True, int_range=(0, 2**31 - 1))
+    declare(node, "domain", [0.0, 10.0], "search box [low, high] of every θ entry", read_only=True)
+    declare(node, "population", 0, "CMA population λ; 0 = Hansen's default", read_only=True, int_range=(0, 10_000))
+    declare(node, "restarts", "none", "none, ipop or bipop", read_only=True)
+    declare(node, "test_fraction", 0.25, "share of bag demos held out for the report", read_only=True, float_range=(0.0, 0.9))
+    declare(node, "elbow_weight", 0.0, "weight of the average elbow height objective", read_only=True, float_range=(0.0, 1e6))
+    declare(node, "failure_penalty", 100.0, "loss of a failed plan", read_only=True, float_range=(1e-6, 1e9))
+    declare(node, "temporary_weight", 1.0, "weight of a temporary (advice) demo when it arrives", float_range=(0.0, 1e6))
+    declare(node, "temporary_half_life", 3.0, "generations for a temporary demo's weight to halve", float_range=(0.01, 1e6))
+
+
+def read_config(node: Node) -> TunerNodeConfig:
+    get = lambda name: node.get_parameter(name).value  # noqa: E731
+    domain = list(get("domain"))
+    if len(domain) != 2:
+        raise ValueError(f"parameter domain must be [low, high], got {domain}")
+    training = TrainingConfig(
+        domain=(float(domain[0]), float(domain[1])),
+        population=int(get("population")),
+        restarts=str(get("restarts")),
+        seed=int(get("seed")),
+        test_fraction=float(get("test_fraction")),
+        elbow_weight=float(get("elbow_weight")),
+        failure_penalty=float(get("failure_penalty")),
+        temporary_weight=float(get("temporary_weight")),
+        temporary_half_life=float(get("temporary_half_life")),
+    )
+    output = Path(get("output_dir")).expanduser() if get("output_dir") else None
+    checkpoint = Path(get("checkpoint")).expanduser() if get("checkpoint") else (output / "checkpoint.pkl" if output else None)
+    return TunerNodeConfig(
+        model=read_model_config(node),
+        training=training,
+        bags=tuple(get("bags") or ()),
+        output_dir=output,
+        checkpoint=checkpoint,
+        max_generations=int(get("max_generations")),
+        min_demos=int(get("min_demos")),
+        evaluator=str(get("evaluator")),
+        workers=int(get("workers")),
+        job_timeout=float(get("job_timeout")),
+        heartbeat_timeout=float(get("heartbeat_timeout")),
+        planner_wait=float(get("planner_wait")),
+        exit_when_done=bool(get("exit_when_done")),
+    )
+
+
+class TunerNode(Node):
+    """Runs the tuner; see the module docstring."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("tuner", **kwargs)
+        _declare_parameters(self)
+        self.config = read_config(self)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        cfg = self.config
+        spec = cfg.model.spec
+        self.model = spec.build_model()
+        self.space = cfg.model.parameter_space(self.model.joint_names)
+        self.types = rclpy_types()
+        self._stop = threading.Event()
+        self._inbox: queue.Queue[tuple[str, str, Demonstration]] = queue.Queue()
+        self._lock = threading.Lock()
+        self._scene: tuple = ()
+        self._q_current: np.ndarray | None = None
+        self.dropped: dict[str, int] = {}
+        self.temporary_keys: set[str] = set()
+        self._published_theta: np.ndarray | None = None
+        self.done = threading.Event()
+
+        fallback = SerialEvaluator(spec.build_optimizer())
+        if cfg.evaluator == "remote":
+            self.evaluator = RemotePlannerEvaluator(
+                self,
+                theta_names=self.space.names,
+                joint_names=self.model.joint_names,
+                horizon=spec.options.horizon,
+                fallback=fallback,
+                options=RemoteEvaluatorOptions(
+                    job_timeout=cfg.job_timeout, heartbeat_timeout=cfg.heartbeat_timeout, planner_wait=cfg.planner_wait
+                ),
+            )
+        else:
+            self.evaluator = ProcessPoolEvaluator(spec, workers=cfg.workers) if cfg.workers > 1 else fallback
+
+        demos, errors = load_bag_demos(cfg.bags, self.model) if cfg.bags else ({}, [])
+        for error in errors:
+            self._drop("bag", error)
+        self.train, self.test = split_for_session(cfg.training, demos)
+        self.tuner = open_tuner(
+            cfg.training,
+            model=self.model,
+            space=self.space,
+            evaluator=self.evaluator,
+            demos=self.train,
+            checkpoint=cfg.checkpoint,
+            log=self.get_logger().info,
+        )
+        if self.tuner.best is not None:
+            self._published_theta = None  # republish the resumed best below
+
+        self.theta_pub = self.create_publisher(Float64MultiArray, "theta", LATCHED_QOS)
+        self.progress_pub = self.create_publisher(DiagnosticArray, "tuner/progress", RELIABLE_QOS)
+        self.best_plan_pub = self.create_publisher(JointTrajectory, "tuner/best_plans", RELIABLE_QOS)
+        self.create_subscription(MarkerArray, "scene", self._on_scene, LATCHED_QOS)
+        self.create_subscription(JointState, "joint_states", self._on_joint_state, SENSOR_QOS)
+        self.create_subscription(JointTrajectory, "demos/trajectory", lambda m: self._on_trajectory(m, False), RELIABLE_QOS)
+        self.create_subscription(PathMsg, "demos/sketch", lambda m: self._on_sketch(m, False), RELIABLE_QOS)
+        self.create_subscription(JointTrajectory, "demos/temporary/trajectory", lambda m: self._on_trajectory(m, True), RELIABLE_QOS)
+        self.create_subscription(PathMsg, "demos/temporary/sketch", lambda m: self._on_sketch(m, True), RELIABLE_QOS)
+        self._publish_theta()
+        self.get_logger().info(
+            f"tuner ready: d = {self.space.dim} ({', '.join(self.space.names)}), {len(self.tuner.demos)} train demos, "
+            f"{len(self.test)} held out, evaluator {cfg.evaluator}, generation {self.tuner.generation}"
+        )
+        self._thread = threading.Thread(target=self._loop, name="tuner-loop", daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------------ parameters
+    def _on_set_parameters(self, params: Sequence[rclpy.parameter.Parameter]) -> SetParametersResult:
+        # Only the advice settings are writable; their FloatingPointRanges bound them, this adds NaN.
+        return reject_non_finite(params)
+
+    def _advice(self) -> tuple[float, float]:
+        return float(self.get_parameter("temporary_weight").value), float(self.get_parameter("temporary_half_life").value)
+
+    # ------------------------------------------------------------------ inputs (enqueue only)
+    def _drop(self, reason: str, error: str) -> None:
+        with self._lock:
+            self.dropped[reason] = self.dropped.get(reason, 0) + 1
+        self.get_logger().error(f"dropped {reason}: {error}")
+
+    def _on_scene(self, msg: MarkerArray) -> None:
+        try:
+            self._scene = marker_array_obstacles(msg)
+        except ValueError as err:
+            self._drop("scene", str(err))
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        try:
+            self._q_current = joint_state_positions(msg, self.model.joint_names)
+        except ValueError as err:
+            self._drop("joint_state", str(err))
+
+    def _on_trajectory(self, msg: JointTrajectory, temporary: bool) -> None:
+        try:
+            key = ("advice/" if temporary else "topic/") + demo_key(msg)
+            demo = joint_trajectory_demo(msg, self.model, obstacles=self._scene, label=key)
+        except ValueError as err:
+            self._drop("temporary_trajectory" if temporary else "trajectory", str(err))
+            return
+        self._inbox.put(("temporary" if temporary else "permanent", key, demo))
+
+    def _on_sketch(self, msg: PathMsg, temporary: bool) -> None:
+        if self._q_current is None:
+            self._drop("sketch", "no joint_states received yet: a sketch starts at the current configuration")
+            return
+        try:
+            key = ("advice/" if temporary else "topic/") + demo_key(msg)
+            demo = sketch_demo(msg, self._q_current, self.model, obstacles=self._scene, label=key)
+        except ValueError as err:
+            self._drop("temporary_sketch" if temporary else "sketch", str(err))
+            return
+        self._inbox.put(("temporary" if temporary else "permanent", key, demo))
+
+    # ------------------------------------------------------------------ the loop (worker thread)
+    def _take_inbox(self) -> None:
+        while True:
+            try:
+                kind, key, demo = self._inbox.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                if key in self.tuner.demos:
+                    raise LearningError(f"demo {key} is already in use")
+                if kind == "temporary":
+                    weight, half_life = self._advice()
+                    self.tuner.add_temporary_demo(demo, key=key, weight=weight, half_life=half_life)
+                    self.temporary_keys.add(key)
+                else:
+                    self.tuner.add_demo(demo, key=key)
+                self.get_logger().info(f"added {kind} demo {key}; {len(self.tuner.demos)} demos in use")
+            except ValueError as err:
+                self._drop(kind, f"{key}: {err}")
+
+    def _loop(self) -> None:
+        cfg = self.config
+        try:
+            while not self._stop.is_set():
+                self._take_inbox()
+                if cfg.max_generations and self.tuner.generation >= cfg.max_generations:
+                    break
+                if len(self.tuner.demos) < cfg.min_demos:
+                    self._stop.wait(0.2)
+                    continue
+                record = self.tuner.run_generation()
+                self.temporary_keys &= set(self.tuner.demos)  # faded advice is gone
+                self._publish_progress(record)
+                self._publish_theta()
+                self._publish_best_plans()
+            if not self._stop.is_set():
+                self._finish()
+        except Exception as err:  # the loop must never die silently
+            self.get_logger().fatal(f"tuning loop stopped: {type(err).__name__}: {err}")
+            raise
+        finally:
+            self.done.set()
+            if cfg.exit_when_done and not self._stop.is_set():
+                self.context.try_shutdown()
+
+    def _finish(self) -> None:
+        result = self.tuner.result()
+        self.get_logger().info(
+            f"done: {result.generations} generations, {result.evaluations} plans, {result.failed_plans} failed, "
+            f"best loss {result.loss:.5g}"
+        )
+        if result.theta is not None:
+            for name, value in zip(result.names, result.theta):
+                self.get_logger().info(f"  θ {name:<32} {value:8.3f}  raw {result.raw_weights[name]:.4g}")
+        if self.config.output_dir is not None:
+            paths, table = write_report(
+                self.tuner, config=self.config.training, test_demos=self.test, evaluator=self.evaluator, output_dir=self.config.output_dir
+            )
+            if table is not None:
+                for line in format_table(table).splitlines():
+                    self.get_logger().info(line)
+            for label, path in paths.items():
+                self.get_logger().info(f"{label}: {path}")
+        # The session runner waits for this line; θ stays latched while the node lives.
+        self.get_logger().info("tuning finished")
+
+    # ------------------------------------------------------------------ outputs
+    def _publish_theta(self) -> None:
+        best = self.tuner.best
+        if best is None:
+            return
+        if self._published_theta is not None and np.array_equal(self._published_theta, best.theta):
+            return
+        self.theta_pub.publish(theta_to_multiarray(best.theta, self.space.names, self.types))
+        self._published_theta = best.theta.copy()
+        self.get_logger().info(f"published θ (loss {best.loss:.5g}, generation {best.generation})")
+
+    def _publish_progress(self, record: Any) -> None:
+        stats = getattr(self.evaluator, "last_batch", {}) or {}
+        with self._lock:
+            dropped = dict(self.dropped)
+        values = {
+            "generation": record.generation,
+            "best_loss": record.best_loss,
+            "median_loss": record.median_loss,
+            "best_so_far": record.best_so_far,
+            "evaluations": record.evaluations,
+            "demos": record.demos,
+            "temporary_demos": len(self.temporary_keys),
+            "failed_plans": record.failed_plans,
+            "sigma": record.sigma,
+            "wall_time": record.wall_time,
+            **{f"dropped_{k}": v for k, v in dropped.items()},
+            **{f"remote_{k}": v for k, v in stats.items() if isinstance(v, (int, float, str))},
+        }
+        self.progress_pub.publish(diagnostics("tuner", values, self.types, message=f"generation {record.generation}"))
+        self.get_logger().info(
+            f"generation {record.generation}: best {record.best_loss:.5g}, median {record.median_loss:.5g}, "
+            f"best so far {record.best_so_far:.5g}, {record.evaluations} plans, {record.demos} demos "
+            f"({len(self.temporary_keys)} temporary), {record.failed_plans} failed, {record.wall_time:.2f} s"
+        )
+
+    def _publish_best_plans(self) -> None:
+        dt = self.config.model.spec.options.dt
+        for key, warm in self.tuner.warm_starts.items():
+            msg = trajectory_to_joint_trajectory(warm.trajectory, dt, self.model.joint_names, self.types, frame_id=key)
+            self.best_plan_pub.publish(msg)
+
+    def destroy_node(self) -> None:
+        self._stop.set()
+        if hasattr(self, "_thread") and self._thread.is_alive():
+            self._thread.join(timeout=30.0)
+        if hasattr(self, "evaluator"):
+            self.evaluator.close()
+        super().destroy_node()
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    return run_node(TunerNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

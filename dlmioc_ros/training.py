@@ -1,0 +1,249 @@
+"""Training sessions (ROS-free): demos from bags, the loss, a fresh or resumed tuner, the final report.
+
+Shared by the tuner node (``dlmioc_ros.nodes.tuner``) and the offline bag-replay trainer
+(``dlmioc_ros.cli.train``): the nodes add ROS transport, this module the policy of a session.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Mapping, Sequence
+
+import numpy as np
+
+from dlmioc_ros.learning import (
+    CompositeLoss,
+    CrossValidationTable,
+    Demonstration,
+    ElbowHeight,
+    Evaluator,
+    LearningError,
+    PathLength,
+    Tuner,
+    TunerOptions,
+    WeightedTerm,
+    atomic_write_text,
+    cross_validate,
+    imitation_loss,
+    plot_cross_validation,
+    random_policy,
+    split_demos,
+    write_results,
+)
+from dlmioc_ros.planning import ParameterSpace
+from dlmioc_ros.recording.bags import read_demo_bags
+from dlmioc_ros.robot import ArmModel
+from msg_adapters import joint_state_positions, marker_array_obstacles
+from msg_adapters.demos import joint_trajectory_demo, sketch_demo
+
+__all__ = [
+    "TrainingConfig",
+    "build_loss",
+    "default_bag_path",
+    "format_table",
+    "load_bag_demos",
+    "open_tuner",
+    "split_for_session",
+    "write_report",
+]
+
+_log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrainingConfig:
+    """What a training session does, validated.
+
+    Attributes:
+        domain: search box of every θ entry (paper: (0, 10)).
+        population: CMA population λ; 0 = Hansen's default.
+        restarts: ``none``, ``ipop`` or ``bipop``.
+        seed: seed of the session's ``np.random.Generator`` (x0, CMA sampling, train/test split).
+        test_fraction: share of the demos held out for the cross-validation report (0 = none).
+        key_point_weight, sketch_weight, final_weight, grasp_weight: imitation term weights.
+        elbow_weight: weight of the average-elbow-height objective (paper V-C); 0 = off.
+        path_length_weight: weight of the end-effector path-length objective; 0 = off.
+        failure_penalty: loss of a failed plan (finite).
+        temporary_weight: weight of a temporary (advice) demo when it arrives.
+        temporary_half_life: generations for that weight to halve.
+    """
+
+    domain: tuple[float, float] = (0.0, 10.0)
+    population: int = 0
+    restarts: str = "none"
+    seed: int = 1
+    test_fraction: float = 0.25
+    key_point_weight: float = 1.0
+    sketch_weight: float = 1.0
+    final_weight: float = 1.0
+    grasp_weight: float = 1.0
+    elbow_weight: float = 0.0
+    path_length_weight: float = 0.0
+    failure_penalty: float = 100.0
+    temporary_weight: float = 1.0
+    temporary_half_life: float = 3.0
+
+    def __post_init__(self) -> None:
+        low, high = (float(v) for v in self.domain)
+        if not (math.isfinite(low) and math.isfinite(high) and low < high):
+            raise LearningError(f"TrainingConfig.domain must be finite with low < high, got {self.domain!r}")
+        if self.population != 0 and self.population < 2:
+            raise LearningError(f"TrainingConfig.population must be 0 (default) or >= 2, got {self.population!r}")
+        if not 0.0 <= self.test_fraction < 1.0:
+            raise LearningError(f"TrainingConfig.test_fraction must be in [0, 1), got {self.test_fraction!r}")
+        for name in ("key_point_weight", "sketch_weight", "final_weight", "grasp_weight", "elbow_weight", "path_length_weight", "temporary_weight"):
+            value = float(getattr(self, name))
+            if not (math.isfinite(value) and value >= 0):
+                raise LearningError(f"TrainingConfig.{name} must be finite and >= 0, got {value!r}")
+        for name in ("failure_penalty", "temporary_half_life"):
+            value = float(getattr(self, name))
+            if not (math.isfinite(value) and value > 0):
+                raise LearningError(f"TrainingConfig.{name} must be finite and > 0, got {value!r}")
+
+    def tuner_options(self) -> TunerOptions:
+        return TunerOptions(domain=self.domain, population_size=self.population or None, restarts=self.restarts)
+
+
+def default_bag_path() -> Path:
+    """The bundled sample demonstrations (``bags/sample`` of the source tree)."""
+    path = Path(__file__).resolve().parent.parent / "bags" / "sample"
+    if not path.is_dir():
+        raise LearningError(f"no bundled sample bags at {path}; pass bag paths explicitly")
+    return path
+
+
+def build_loss(config: TrainingConfig, model: ArmModel) -> CompositeLoss:
+    """Imitation terms for every demo kind plus the configured extra objectives."""
+    extra = []
+    if config.elbow_weight > 0:
+        elbow = next((k for k in model.key_point_names if "elbow" in k), model.key_point_names[0])
+        extra.append(WeightedTerm(ElbowHeight(key_point=elbow), config.elbow_weight))
+    if config.path_length_weight > 0:
+        extra.append(WeightedTerm(PathLength(), config.path_length_weight))
+    return imitation_loss(
+        key_points=config.key_point_weight,
+        sketch=config.sketch_weight,
+        final_configuration=config.final_weight,
+        grasp_point=config.grasp_weight,
+        failure_penalty=config.failure_penalty,
+        extra=extra,
+    )
+
+
+def load_bag_demos(paths: Sequence[str | Path], model: ArmModel) -> tuple[dict[str, Demonstration], list[str]]:
+    """Every demo in the bags under ``paths`` (mcap or sqlite3), with its scene; errors as text.
+
+    A demo that cannot be used (corrupt bag, wrong joints, out of limits, a sketch without a
+    joint state for its start) is reported in the error list and skipped: nothing else is lost.
+    """
+    demos: dict[str, Demonstration] = {}
+    errors: list[str] = []
+    for path in paths:
+        found, bag_errors = read_demo_bags(path)
+        errors.extend(bag_errors)
+        for item in found:
+            try:
+                obstacles = marker_array_obstacles(item.scene) if item.scene is not None else ()
+                if item.kind == "trajectory":
+                    demo = joint_trajectory_demo(item.message, model, obstacles=obstacles, label=item.key)
+                elif item.kind == "sketch":
+                    if item.joint_state is None:
+                        raise LearningError("a sketch needs a /joint_states message before it for its start")
+                    q0 = joint_state_positions(item.joint_state, model.joint_names)
+                    demo = sketch_demo(item.message, q0, model, obstacles=obstacles, label=item.key)
+                else:
+                    raise LearningError(f"{item.kind} demos from bags need a grasp object, which bags do not carry")
+            except ValueError as err:  # AdapterError, LearningError, PlanningError
+                errors.append(f"{item.key}: {err}")
+                continue
+            demos[item.key] = demo
+    return demos, errors
+
+
+def open_tuner(
+    config: TrainingConfig,
+    *,
+    model: ArmModel,
+    space: ParameterSpace,
+    evaluator: Evaluator,
+    demos: Mapping[str, Demonstration],
+    checkpoint: Path | None,
+    log: Callable[[str], None] = _log.info,
+) -> Tuner:
+    """Resume from ``checkpoint`` if it exists (adding demos it does not know), else start fresh."""
+    if checkpoint is not None and checkpoint.is_file():
+        tuner = Tuner.resume(checkpoint, model=model, evaluator=evaluator)
+        if tuple(tuner.space.names) != tuple(space.names):
+            raise LearningError(f"checkpoint {checkpoint} searches {list(tuner.space.names)}, not {list(space.names)}")
+        added = [key for key in demos if key not in tuner.demos]
+        for key in added:
+            tuner.add_demo(demos[key], key=key)
+        log(f"resumed {checkpoint} at generation {tuner.generation} with {len(tuner.demos)} demos ({len(added)} new)")
+        return tuner
+    rng = np.random.default_rng(config.seed)
+    tuner = Tuner(
+        space,
+        build_loss(config, model),
+        evaluator,
+        model=model,
+        rng=rng,
+        options=config.tuner_options(),
+        demos=dict(demos),
+        checkpoint=checkpoint,
+    )
+    log(f"new tuner: d = {space.dim}, λ = {tuner.es.popsize}, {len(tuner.demos)} demos")
+    return tuner
+
+
+def write_report(
+    tuner: Tuner,
+    *,
+    config: TrainingConfig,
+    test_demos: Mapping[str, Demonstration],
+    evaluator: Evaluator,
+    output_dir: Path,
+) -> tuple[dict[str, Path], CrossValidationTable | None]:
+    """Results (YAML, CSV, learning curve) and the held-out table of learned vs random policy."""
+    result = tuner.result()
+    paths = write_results(output_dir, result, tuner.space)
+    table = None
+    if result.theta is not None and test_demos:
+        initial = random_policy(tuner.space, np.random.default_rng(config.seed), config.domain)
+        eval_loss = build_loss(config, tuner.model)
+        table = cross_validate(
+            {"learned": result.theta, "initial random": initial},
+            {"train": tuner.demos, "test": test_demos},
+            space=tuner.space,
+            loss=eval_loss,
+            model=tuner.model,
+            evaluator=evaluator,
+        )
+        text = format_table(table)
+        atomic_write_text(output_dir / "cross_validation.md", text + "\n")
+        plot_cross_validation(output_dir / "cross_validation.png", table, title="loss per policy and demo set")
+        paths["cross_validation"] = output_dir / "cross_validation.md"
+        paths["cross_validation_plot"] = output_dir / "cross_validation.png"
+    return paths, table
+
+
+def split_for_session(config: TrainingConfig, demos: Mapping[str, Demonstration]) -> tuple[dict[str, Demonstration], dict[str, Demonstration]]:
+    """Train / held-out demos (no held-out set when the fraction is 0 or there are < 3 demos)."""
+    if config.test_fraction == 0 or len(demos) < 3:
+        return dict(demos), {}
+    return split_demos(demos, test_fraction=config.test_fraction, rng=np.random.default_rng(config.seed + 1))
+
+
+def format_table(table: CrossValidationTable) -> str:
+    """Markdown: mean loss per demo of each policy on each set, with per-term contributions."""
+    terms = table.term_names
+    lines = [
+        "| policy | demo set | demos | mean loss | " + " | ".join(terms) + " | failed plans |",
+        "|---|---|---|---|" + "---|" * len(terms) + "---|",
+    ]
+    for row in table.rows:
+        cells = " | ".join(f"{row.terms.get(t, 0.0):.4g}" for t in terms)
+        lines.append(f"| {row.policy} | {row.demo_set} | {row.demos} | {row.total:.4g} | {cells} | {row.failures} |")
+    return "\n".join(lines)
