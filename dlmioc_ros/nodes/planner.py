@@ -149,7 +149,7 @@ class PlannerNodeConfig:
             raise ValueError("parameter world_frame must not be empty")
         return cls(
             model=read_model_config(node),
-            planner_id=_check_planner_id(get("planner_id")),
+            planner_id=_check_planner_id(get("planner_id") or f"{node.get_name()}_{os.getpid()}"),
             world_frame=world,
             use_goal_orientation=bool(get("use_goal_orientation")),
             heartbeat_period=_check_heartbeat_period(get("heartbeat_period")),
@@ -235,7 +235,7 @@ class PlannerNode(Node):
     # ------------------------------------------------------------------ parameters
     def _declare_parameters(self) -> None:
         declare_model_parameters(self)
-        declare(self, "planner_id", f"{self.get_name()}_{os.getpid()}", "id of this planner: topic plan_requests/<id>, heartbeat status name", read_only=True)
+        declare(self, "planner_id", "", "id of this planner: topic plan_requests/<id>, heartbeat status name; empty = <node name>_<pid>", read_only=True)
         declare(self, "world_frame", "world", "frame of goals, scene markers and paths ('' is read as this frame)", read_only=True)
         declare(self, "use_goal_orientation", False, "live goal_pose also constrains the end-effector orientation")
         declare(self, "heartbeat_period", 0.5, "seconds between planner_heartbeat messages", float_range=(0.05, 60.0))
