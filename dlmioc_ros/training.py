@@ -141,25 +141,29 @@ def load_bag_demos(paths: Sequence[str | Path], model: ArmModel) -> tuple[dict[s
     """
     demos: dict[str, Demonstration] = {}
     errors: list[str] = []
-    for path in paths:
+    for index, path in enumerate(paths):
         found, bag_errors = read_demo_bags(path)
         errors.extend(bag_errors)
         for item in found:
+            # Bags under two paths can share names and stamps: keys must stay unique, no demo lost.
+            key = item.key if index == 0 or item.key not in demos else f"{Path(path).name}#{index}/{item.key}"
             try:
                 obstacles = marker_array_obstacles(item.scene) if item.scene is not None else ()
+                if key in demos:
+                    raise LearningError(f"duplicate demo key {key} (the same bag given twice?)")
                 if item.kind == "trajectory":
-                    demo = joint_trajectory_demo(item.message, model, obstacles=obstacles, label=item.key)
+                    demo = joint_trajectory_demo(item.message, model, obstacles=obstacles, label=key)
                 elif item.kind == "sketch":
                     if item.joint_state is None:
                         raise LearningError("a sketch needs a /joint_states message before it for its start")
                     q0 = joint_state_positions(item.joint_state, model.joint_names)
-                    demo = sketch_demo(item.message, q0, model, obstacles=obstacles, label=item.key)
+                    demo = sketch_demo(item.message, q0, model, obstacles=obstacles, label=key)
                 else:
                     raise LearningError(f"{item.kind} demos from bags need a grasp object, which bags do not carry")
             except ValueError as err:  # AdapterError, LearningError, PlanningError
-                errors.append(f"{item.key}: {err}")
+                errors.append(f"{key}: {err}")
                 continue
-            demos[item.key] = demo
+            demos[key] = demo
     return demos, errors
 
 

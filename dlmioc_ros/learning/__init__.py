@@ -14,6 +14,7 @@ from dlmioc_ros.learning.demos import (
     GraspPointDemo,
     JointTrajectoryDemo,
     SketchDemo,
+    joint_path_rows,
     path_length,
     resample_path,
 )
@@ -60,6 +61,7 @@ from dlmioc_ros.learning.report import (
 from dlmioc_ros.learning.tuner import (
     BestPolicy,
     GenerationRecord,
+    TemporaryDemo,
     Tuner,
     TunerOptions,
     TunerResult,
@@ -100,6 +102,7 @@ __all__ = [
     "SerialEvaluator",
     "SketchDemo",
     "SketchImitation",
+    "TemporaryDemo",
     "Tuner",
     "TunerOptions",
     "TunerResult",
@@ -109,6 +112,7 @@ __all__ = [
     "cross_validate",
     "evaluate_policies",
     "imitation_loss",
+    "joint_path_rows",
     "load_checkpoint",
     "path_length",
     "plot_cross_validation",

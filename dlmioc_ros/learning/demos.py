@@ -4,7 +4,7 @@ Four kinds, from most to least informative (paper II-B, V):
 
 * ``JointTrajectoryDemo``: a recorded joint-space trajectory (kinesthetic teaching): noisy, any
   number of samples, any timing.  It is resampled equidistantly along its joint-space path to
-  the planner's T + 1 rows.
+  the planner's T + 1 rows (``joint_path_rows``).
 * ``SketchDemo``: an end-effector path sketch: any number of 3-D points, no timing.
 * ``FinalConfigurationDemo``: only the configuration at t = T.
 * ``GraspPointDemo``: only the point (on an object) where the hand should end.
@@ -18,6 +18,7 @@ keep the joint names they were recorded with; ``conform(model)`` checks them aga
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Sequence, Union
 
@@ -31,12 +32,14 @@ __all__ = [
     "DEFAULT_LIMIT_TOLERANCE",
     "DEMO_TYPES",
     "MAX_DEMO_SAMPLES",
+    "PATH_SMOOTHING",
     "Demonstration",
     "DemoReference",
     "FinalConfigurationDemo",
     "GraspPointDemo",
     "JointTrajectoryDemo",
     "SketchDemo",
+    "joint_path_rows",
     "path_length",
     "resample_path",
 ]
@@ -44,6 +47,11 @@ __all__ = [
 # Recorded joint states may overshoot a limit a little (sensor noise, soft limits); beyond this
 # (radians, ≈ 3°) the demo more likely has wrong units or a wrong joint mapping.
 DEFAULT_LIMIT_TOLERANCE = 0.05
+# How far (metres) a grasp point may lie outside the grasp object's bounding cylinder.
+GRASP_POINT_TOLERANCE = 0.05
+# Joint-space arc length is measured on a copy smoothed over this many planner steps
+# (see joint_path_rows).
+PATH_SMOOTHING = 0.75
 # Cap on samples per demo: a recording this long is a mistake, and losses are O(samples).
 MAX_DEMO_SAMPLES = 100_000
 
@@ -147,19 +155,47 @@ def path_length(points: np.ndarray) -> float:
     return float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1)))
 
 
-def resample_path(points: np.ndarray, rows: int) -> np.ndarray:
+def _smoothed(points: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian-smoothed copy of a path (σ in samples), padded by straight-line extrapolation.
+
+    The pads continue a least-squares line through the first / last ~3σ samples: a smooth path
+    keeps its end speed (constant padding would shorten the ends), and a noisy end sample is
+    averaged rather than mirrored (point reflection doubles its noise).
+    """
+    from scipy.ndimage import gaussian_filter1d
+
+    pad = int(math.ceil(4.0 * sigma))
+    n = min(points.shape[0], max(2, int(math.ceil(3.0 * sigma))))
+    design = np.stack([np.ones(n), np.arange(n, dtype=float)], axis=1)
+    head_fit = np.linalg.lstsq(design, points[:n], rcond=None)[0]
+    tail_fit = np.linalg.lstsq(design, points[::-1][:n], rcond=None)[0]
+    head = head_fit[0] + head_fit[1] * -np.arange(pad, 0, -1, dtype=float)[:, None]
+    tail = tail_fit[0] + tail_fit[1] * -np.arange(1, pad + 1, dtype=float)[:, None]
+    padded = np.concatenate([head, points, tail])
+    return gaussian_filter1d(padded, sigma, axis=0, mode="nearest")[pad : pad + points.shape[0]]
+
+
+def resample_path(points: np.ndarray, rows: int, *, smoothing: float = 0.0) -> np.ndarray:
     """``rows`` points equidistant in arc length along the polyline ``points`` (M, d).
 
     The first and last points are kept.  Timing is ignored: a demo that pauses (repeated samples)
     gives the same result as one that does not.  A path of zero length gives ``rows`` copies of
     its first point.
+
+    Args:
+        smoothing: σ in samples of a Gaussian filter applied to a copy of the path on which the
+            arc length is *measured*; the returned points still lie on the given polyline.  0
+            measures on the raw path.
     """
     points = np.asarray(points, dtype=float)
     if points.ndim != 2 or points.shape[0] < 1:
         raise LearningError(f"resample_path needs (M, d) points, got {points.shape}")
     if rows < 2:
         raise LearningError(f"resample_path needs rows >= 2, got {rows}")
-    arc = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))))
+    if not (math.isfinite(smoothing) and smoothing >= 0):
+        raise LearningError(f"resample_path smoothing must be >= 0 samples, got {smoothing!r}")
+    guide = _smoothed(points, smoothing) if smoothing > 0 and points.shape[0] > 2 else points
+    arc = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(guide, axis=0), axis=1))))
     total = arc[-1]
     if total <= 1e-12:
         return np.repeat(points[:1], rows, axis=0)
@@ -167,6 +203,24 @@ def resample_path(points: np.ndarray, rows: int) -> np.ndarray:
     arc, pts = arc[keep], points[keep]
     target = np.linspace(0.0, total, rows)
     return np.stack([np.interp(target, arc, pts[:, j]) for j in range(pts.shape[1])], axis=1)
+
+
+def joint_path_rows(positions: np.ndarray, rows: int) -> np.ndarray:
+    """A joint trajectory (M, n) resampled to ``rows`` rows equidistant along its joint-space path.
+
+    This is how both joint demos and plans are brought to the same rows before key points are
+    compared.  Two passes: first equidistant along the raw path (at least 4 samples per row),
+    which removes the timing — pauses and speed changes; then equidistant along that path's
+    arc length measured on a copy smoothed over ``PATH_SMOOTHING`` rows.  On a raw noisy
+    recording, noise lengthens the path unevenly and the accumulated error shifts rows along the
+    path — a structured error that θ then fits (in the recovery benchmark, white 2 cm key-point
+    noise let the learned θ fit the training demos ~10 % better than the true θ and generalize
+    worse).  Demos and plans get the same rule, so a demo identical to a plan gives identical rows.
+    """
+    positions = np.asarray(positions, dtype=float)
+    dense = max(positions.shape[0], 4 * (rows - 1) + 1)
+    uniform = resample_path(positions, dense)
+    return resample_path(uniform, rows, smoothing=PATH_SMOOTHING * (dense - 1) / (rows - 1))
 
 
 @dataclass(frozen=True)
@@ -234,7 +288,7 @@ class JointTrajectoryDemo:
         return dataclasses.replace(self, positions=positions, joint_names=model.joint_names)
 
     def reference(self, model: ArmModel, rows: int) -> DemoReference:
-        q = resample_path(self.conform(model).positions, rows)
+        q = joint_path_rows(self.conform(model).positions, rows)
         return DemoReference(rows=rows, joint_trajectory=_frozen(q), key_points=_frozen(model.key_point_positions(q)))
 
 
@@ -327,6 +381,19 @@ class GraspPointDemo:
 
     def conform(self, model: ArmModel, *, limit_tolerance: float = DEFAULT_LIMIT_TOLERANCE) -> "GraspPointDemo":
         _check_context_size(model, self.context, "GraspPointDemo")
+        obj = self.context.grasp_object
+        if obj is not None:
+            # A point far off the object is a frame or unit mistake, not a grasp.
+            rel = self.point - obj.base
+            height = float(rel @ obj.axis)
+            radial = float(np.linalg.norm(rel - height * obj.axis))
+            reach = float(np.max(obj.profile_radii)) + GRASP_POINT_TOLERANCE
+            if not (-GRASP_POINT_TOLERANCE <= height <= obj.height + GRASP_POINT_TOLERANCE) or radial > reach:
+                raise LearningError(
+                    f"GraspPointDemo.point is not on the grasp object: height {height:.3f} m along its axis "
+                    f"(object height {obj.height:.3f} m), {radial:.3f} m from the axis (widest radius "
+                    f"{float(np.max(obj.profile_radii)):.3f} m, tolerance {GRASP_POINT_TOLERANCE} m)"
+                )
         return self
 
     def reference(self, model: ArmModel, rows: int) -> DemoReference:

@@ -21,7 +21,7 @@ from typing import Literal, Mapping, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
-from dlmioc_ros.learning.demos import DemoReference, path_length, resample_path
+from dlmioc_ros.learning.demos import DemoReference, joint_path_rows, path_length, resample_path
 from dlmioc_ros.learning.errors import LearningError
 from dlmioc_ros.robot import ArmModel
 
@@ -43,6 +43,7 @@ __all__ = [
     "WeightedTerm",
     "imitation_loss",
     "point_polyline_distances",
+    "decayed_weight",
     "symmetric_path_distance",
 ]
 
@@ -80,8 +81,9 @@ class PlanFeatures:
 
     @cached_property
     def path_key_points(self) -> np.ndarray:
-        """(T + 1, K, 3) key points of the trajectory resampled equidistantly along its joint path."""
-        return self.model.key_point_positions(resample_path(self.trajectory, self.rows))
+        """(T + 1, K, 3) key points of the trajectory resampled along its joint path exactly as
+        joint demos are (``joint_path_rows``)."""
+        return self.model.key_point_positions(joint_path_rows(self.trajectory, self.rows))
 
     @cached_property
     def end_effector(self) -> np.ndarray:
@@ -382,8 +384,13 @@ class WeightedTerm:
         """Weight at a generation; 0 once a temporary term has decayed below its drop threshold."""
         if self.half_life is None:
             return self.weight
-        factor = 0.5 ** (max(0, generation - self.start_generation) / self.half_life)
-        return self.weight * factor if factor >= self.drop_fraction else 0.0
+        return decayed_weight(self.weight, self.half_life, self.start_generation, generation, self.drop_fraction)
+
+
+def decayed_weight(weight: float, half_life: float, start: int, generation: int, drop_fraction: float) -> float:
+    """``weight × 2^-(generation − start) / half_life``, or 0 once below ``drop_fraction × weight``."""
+    factor = 0.5 ** (max(0, generation - start) / half_life)
+    return weight * factor if factor >= drop_fraction else 0.0
 
 
 @dataclass(frozen=True)
@@ -411,11 +418,13 @@ class LossReport:
     """The loss of one policy θ over a demo set.
 
     Attributes:
-        total: mean of the per-demo totals (the value handed to CMA).
-        permanent: mean of the per-demo permanent totals.
-        per_demo: plan loss by demo key.
-        terms: mean contribution of each term over all demos (0 where it did not apply);
-            the values sum to ``total``.
+        total: weighted mean of the per-demo totals (the value handed to CMA); every demo has
+            weight 1 except temporary ones (advice), whose weight decays.
+        permanent: mean of the permanent totals of the permanent demos (what "best θ" is judged
+            on); the weighted mean over all demos if every demo is temporary.
+        per_demo: plan loss by demo key (unweighted).
+        terms: weighted mean contribution of each term (0 where it did not apply); the values
+            sum to ``total``.
         failures: number of failed plans.
     """
 
@@ -426,28 +435,42 @@ class LossReport:
     failures: int
 
     @classmethod
-    def combine(cls, per_demo: Mapping[str, PlanLoss]) -> "LossReport":
+    def combine(cls, per_demo: Mapping[str, PlanLoss], weights: Mapping[str, float] | None = None) -> "LossReport":
+        """Combine per-demo losses; ``weights`` (> 0) of the temporary demos, all others weigh 1."""
         if not per_demo:
             raise LearningError("a loss report needs at least one demo")
-        count = len(per_demo)
+        weights = weights or {}
+        w = {key: float(weights.get(key, 1.0)) for key in per_demo}
+        if not all(math.isfinite(v) and v > 0 for v in w.values()):
+            raise LearningError(f"demo weights must be finite and > 0, got {w}")
+        total_weight = sum(w.values())
         names: list[str] = []
         for loss in per_demo.values():
             names.extend(n for n in loss.terms if n not in names)
-        terms = {n: sum(loss.terms.get(n, 0.0) for loss in per_demo.values()) / count for n in names}
+        terms = {n: sum(w[k] * loss.terms.get(n, 0.0) for k, loss in per_demo.items()) / total_weight for n in names}
+        permanent_keys = [k for k in per_demo if k not in weights]
+        if permanent_keys:
+            permanent = sum(per_demo[k].permanent for k in permanent_keys) / len(permanent_keys)
+        else:
+            permanent = sum(w[k] * loss.permanent for k, loss in per_demo.items()) / total_weight
         return cls(
-            total=sum(loss.total for loss in per_demo.values()) / count,
-            permanent=sum(loss.permanent for loss in per_demo.values()) / count,
+            total=sum(w[k] * loss.total for k, loss in per_demo.items()) / total_weight,
+            permanent=permanent,
             per_demo=dict(per_demo),
             terms=terms,
             failures=sum(loss.failed for loss in per_demo.values()),
         )
 
 
-def _usable(trajectory: object, rows: int) -> bool:
+def _usable(trajectory: object, reference: DemoReference) -> bool:
+    """False for a missing or non-finite trajectory (a failed plan); raises for a wrong shape."""
     if trajectory is None:
         return False
-    arr = np.asarray(trajectory)
-    return arr.ndim == 2 and arr.shape[0] == rows and bool(np.all(np.isfinite(arr)))
+    arr = np.asarray(trajectory, dtype=float)
+    if arr.ndim != 2 or arr.shape[0] != reference.rows:
+        # A planner with another horizon than the references were built for is a set-up bug.
+        raise LearningError(f"plan trajectory has shape {arr.shape}, the demo reference expects {reference.rows} rows")
+    return bool(np.all(np.isfinite(arr)))
 
 
 @dataclass(frozen=True)
@@ -520,7 +543,7 @@ class CompositeLoss:
         generation: int = 0,
     ) -> PlanLoss:
         """Loss of one plan (trajectory (T + 1, n), ``dt`` s) against one demo reference."""
-        usable = _usable(trajectory, reference.rows)
+        usable = _usable(trajectory, reference)
         terms: dict[str, float] = {}
         raw: dict[str, float] = {}
         permanent = 0.0

@@ -44,7 +44,7 @@ __all__ = [
 
 _HISTORY_COLUMNS = (
     "generation", "restart", "population", "demos", "epoch", "best_loss", "median_loss",
-    "best_permanent", "best_so_far", "evaluations", "failed_plans", "sigma", "wall_time", "elapsed",
+    "best_permanent", "mean_loss", "best_so_far", "evaluations", "failed_plans", "sigma", "wall_time", "elapsed", "advice",
 )
 
 
@@ -105,6 +105,7 @@ def result_document(result: TunerResult, space: ParameterSpace) -> dict[str, Any
             "elapsed_s": result.elapsed,
             "stop": {k: (v if isinstance(v, (int, float, str)) else str(v)) for k, v in result.stop.items()},
             "theta": None if theta is None else dict(zip(result.names, theta.tolist())),
+            "cma_mean": dict(zip(result.names, np.asarray(result.mean, dtype=float).tolist())),
             "parameters": parameters,
         }
     )
@@ -122,11 +123,13 @@ def plot_learning_curve(path: str | Path, history: Sequence[GenerationRecord], *
         evals = [r.evaluations for r in history]
         ax.plot(evals, [r.median_loss for r in history], color="0.6", label="median of generation")
         ax.plot(evals, [r.best_loss for r in history], color="tab:blue", label="best of generation")
+        if any(math.isfinite(r.mean_loss) for r in history):
+            ax.plot(evals, [r.mean_loss for r in history], color="tab:green", label="CMA mean (cold start)")
         ax.plot(evals, [r.best_so_far for r in history], color="tab:red", label="best so far (permanent)")
         failed = [(r.evaluations, r.best_loss) for r in history if r.failed_plans]
         if failed:
             ax.scatter(*zip(*failed), marker="x", color="k", s=18, label="generation with failed plans")
-        if all(r.best_loss > 0 and r.median_loss > 0 for r in history):
+        if all(r.best_loss > 0 and r.median_loss > 0 and not r.mean_loss <= 0 for r in history):
             ax.set_yscale("log")
     ax.set_xlabel("plans evaluated")
     ax.set_ylabel("loss")

@@ -3,14 +3,15 @@
 Used by the ground-truth recovery benchmark and the tests: plan with a hidden θ*, turn the plans
 into demonstrations of each kind, corrupt them like a human teacher would, learn θ back.
 
-Noise model of full joint demos: a temporally correlated joint-space perturbation (white noise
-low-pass filtered with a Gaussian kernel of σ = 5 % of the motion by default, i.e. several wobbles
-per joint and motion; faded in from zero at the start so that the demo leaves from the context's
-q_start), scaled so that the RMS key-point displacement is ``key_point_noise`` metres.  Correlated
-rather than white: a hand-guided arm wobbles rather than jitters, and white noise would inflate
-the joint-space arc length that resampling relies on.  The correlation length matters for
-learning: the longer it is, the fewer independent noise directions a demo has and the more of
-the noise a θ can fit (overfitting), so held-out losses rise with it.
+Noise model of full joint demos: joint-angle noise on every sample, scaled so that the RMS
+key-point displacement is ``key_point_noise`` metres; white (independent samples) with
+``correlation=0``, else Gaussian-filtered over ``correlation`` × the demo's samples (a hand-guided
+arm wobbles rather than jitters).  The noise is stationary along the demo, including its first
+sample, like sensor noise on a recording: noise whose strength varies along the demo (e.g. faded
+in at the start) changes the joint-space arc length unevenly and so shifts where the equidistant
+resampling puts the rows, a bias that θ then tries to fit.  The correlation length matters for
+learning: the longer it is, the fewer independent noise directions a demo has and the more of the
+noise a θ can fit, so held-out losses rise with it.
 """
 
 from __future__ import annotations
@@ -98,7 +99,7 @@ def random_reach_contexts(
     return contexts
 
 
-def smooth_noise(rng: np.random.Generator, rows: int, width: int, *, correlation: float = 0.05) -> np.ndarray:
+def smooth_noise(rng: np.random.Generator, rows: int, width: int, *, correlation: float = 0.0) -> np.ndarray:
     """(rows, width) zero-mean noise with unit RMS, Gaussian-filtered with σ = correlation × rows
     samples (``correlation=0``: white, independent samples)."""
     if correlation < 0:
@@ -125,7 +126,7 @@ def noisy_joint_demo(
     key_point_noise: float = 0.02,
     samples: int | None = None,
     joint_names: Sequence[str] | None = None,
-    correlation: float = 0.05,
+    correlation: float = 0.0,
 ) -> JointTrajectoryDemo:
     """A full joint demo from a planned trajectory (T + 1, n): resampled, smooth noise, named joints.
 
@@ -141,7 +142,6 @@ def noisy_joint_demo(
     q = resample_path(trajectory, rows)
     if key_point_noise > 0:
         noise = smooth_noise(rng, rows, model.n_joints, correlation=correlation)
-        noise *= np.minimum(1.0, np.linspace(0.0, 5.0, rows))[:, None]  # fade in from q_start
         base = model.key_point_positions(q)
         for _ in range(2):  # scale is nearly linear in the noise; two passes hit the target
             shift = model.key_point_positions(q + noise) - base
@@ -180,10 +180,15 @@ def noisy_final_configuration_demo(
     trajectory: np.ndarray,
     rng: np.random.Generator,
     *,
-    joint_noise: float = 0.0,
+    key_point_noise: float = 0.0,
 ) -> FinalConfigurationDemo:
-    """The last row of a plan plus Gaussian joint noise (radians), clipped to the limits."""
+    """The last row of a plan plus joint noise that moves the key points ``key_point_noise`` m RMS."""
     q = np.asarray(trajectory, dtype=float)[-1]
-    if joint_noise > 0:
-        q = np.clip(q + rng.normal(scale=joint_noise, size=q.shape), model.lower, model.upper)
+    if key_point_noise > 0:
+        direction = rng.standard_normal(q.shape)
+        base = model.key_point_positions(q)
+        for _ in range(2):  # nearly linear in the noise; two passes hit the target
+            shift = model.key_point_positions(q + direction) - base
+            direction *= key_point_noise / max(float(np.sqrt(np.mean(np.sum(shift**2, axis=1)))), 1e-12)
+        q = np.clip(q + direction, model.lower, model.upper)
     return FinalConfigurationDemo(context=context, positions=q, joint_names=model.joint_names)

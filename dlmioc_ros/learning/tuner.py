@@ -4,10 +4,11 @@ Paper IV: search domain [0, 10] per dimension (configurable), x0 uniform in the 
 of the domain's range, identity initial covariance, otherwise Hansen's defaults; the cost is
 evaluated on |θ| (``ParameterSpace.decode``).  Optional IPOP / BIPOP restarts.
 
-One generation = population × demos plans, handed as one batch to an ``Evaluator``.  Each plan is
-warm-started from the previous generation's best candidate's solution for the same demo.  Demos can
-be added and removed between generations (life-long learning) and temporary loss terms decay away
-(advice); the tuner keeps going.  After every ask and every tell the whole state is checkpointed
+One generation = (population + 1) × demos plans, handed as one batch to an ``Evaluator``: the
+candidates, warm-started from cold-started plans of the previous CMA mean for the same demo, and
+the current CMA mean, cold-started (see ``TunerOptions.warm_start``).  Demos can be added and
+removed between generations (life-long learning); temporary loss terms and temporary demos decay
+away (advice); the tuner keeps going.  After every ask and every tell the whole state is checkpointed
 atomically, so a killed tuner loses at most the generation in flight and a resumed run continues
 bit-identically.
 
@@ -33,7 +34,14 @@ from dlmioc_ros.learning.checkpoint import load_checkpoint, save_checkpoint
 from dlmioc_ros.learning.demos import DEFAULT_LIMIT_TOLERANCE, DEMO_TYPES, DemoReference, Demonstration
 from dlmioc_ros.learning.errors import LearningError
 from dlmioc_ros.learning.evaluators import Evaluator, PlanJob, PlanResultLike
-from dlmioc_ros.learning.losses import DEFAULT_DROP_FRACTION, DEFAULT_HALF_LIFE, CompositeLoss, LossReport, LossTerm
+from dlmioc_ros.learning.losses import (
+    DEFAULT_DROP_FRACTION,
+    DEFAULT_HALF_LIFE,
+    CompositeLoss,
+    LossReport,
+    LossTerm,
+    decayed_weight,
+)
 from dlmioc_ros.planning import ParameterSpace, WarmStart
 from dlmioc_ros.robot import ArmModel
 
@@ -41,6 +49,7 @@ __all__ = [
     "BestPolicy",
     "GenerationRecord",
     "ReferenceCache",
+    "TemporaryDemo",
     "Tuner",
     "TunerOptions",
     "TunerResult",
@@ -71,7 +80,18 @@ class TunerOptions:
         restarts: ``"none"``, ``"ipop"`` (double λ each restart) or ``"bipop"`` (Hansen 2009:
             alternate doubled-λ runs with small-λ, small-σ runs by spent budget).
         max_restarts: restarts allowed after the first run.
-        warm_start: warm-start each plan from the previous best candidate's plan for the demo.
+        warm_start: how plans are initialized.  ``"anchored"`` (default): from a *cold-started*
+            plan of the previous generation's CMA mean — the centre the population is drawn
+            around — for the same demo; the mean is planned cold in the same batch as the
+            candidates (one extra plan per demo and generation), and the best θ is the mean with
+            the lowest cold-start loss.  ``"chained"``: from the previous generation's best candidate's own plan; the
+            best θ is the best candidate.  ``"none"``: every plan starts from q_start.  The planner
+            is non-convex, so a warm-started plan can converge to another local optimum than a
+            cold-started one: chained warm starts let that drift from generation to generation
+            (the tuner then fits plans a cold-started planner never produces on a new context);
+            anchored ones cannot drift.  Judging the mean rather than the luckiest candidate also
+            keeps directions the demos do not determine at the centre of what CMA explored
+            instead of at a random extreme.
         limit_tolerance: how far (rad) demos may exceed the joint limits before being rejected.
         cma_options: extra pycma options (e.g. ``tolfun``); seeding, verbosity and ``popsize`` are
             the tuner's and cannot be overridden here.
@@ -81,7 +101,7 @@ class TunerOptions:
     population_size: int | None = None
     restarts: Literal["none", "ipop", "bipop"] = "none"
     max_restarts: int = 9
-    warm_start: bool = True
+    warm_start: Literal["anchored", "chained", "none"] = "anchored"
     limit_tolerance: float = DEFAULT_LIMIT_TOLERANCE
     cma_options: Mapping[str, Any] = field(default_factory=dict)
 
@@ -96,6 +116,8 @@ class TunerOptions:
             raise LearningError(f"TunerOptions.restarts must be 'none', 'ipop' or 'bipop', got {self.restarts!r}")
         if not (isinstance(self.max_restarts, int) and self.max_restarts >= 0):
             raise LearningError(f"TunerOptions.max_restarts must be an int >= 0, got {self.max_restarts!r}")
+        if self.warm_start not in ("anchored", "chained", "none"):
+            raise LearningError(f"TunerOptions.warm_start must be 'anchored', 'chained' or 'none', got {self.warm_start!r}")
         if not (math.isfinite(self.limit_tolerance) and self.limit_tolerance >= 0):
             raise LearningError(f"TunerOptions.limit_tolerance must be >= 0 rad, got {self.limit_tolerance!r}")
         reserved = sorted(_RESERVED_CMA_OPTIONS.intersection(self.cma_options))
@@ -109,8 +131,41 @@ class TunerOptions:
 
 
 @dataclass(frozen=True)
+class TemporaryDemo:
+    """Advice: a demo whose weight in the loss decays; removed once below its drop threshold.
+
+    Attributes:
+        weight: weight relative to a permanent demo (1) at ``start_generation`` (> 0).
+        half_life: generations for the weight to halve (> 0).
+        start_generation: generation the demo was added at.
+        drop_fraction: the demo is removed once its weight falls below ``drop_fraction × weight``.
+    """
+
+    weight: float
+    half_life: float
+    start_generation: int
+    drop_fraction: float = DEFAULT_DROP_FRACTION
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.weight) and self.weight > 0):
+            raise LearningError(f"TemporaryDemo.weight must be finite and > 0, got {self.weight!r}")
+        if not (math.isfinite(self.half_life) and self.half_life > 0):
+            raise LearningError(f"TemporaryDemo.half_life must be > 0 generations, got {self.half_life!r}")
+        if not (0.0 < self.drop_fraction < 1.0):
+            raise LearningError(f"TemporaryDemo.drop_fraction must be in (0, 1), got {self.drop_fraction!r}")
+
+    def weight_at(self, generation: int) -> float:
+        return decayed_weight(self.weight, self.half_life, self.start_generation, generation, self.drop_fraction)
+
+
+@dataclass(frozen=True)
 class BestPolicy:
     """The best policy found since the demo set or the permanent loss last changed.
+
+    While advice (temporary terms or demos) is active, it is the current generation's policy (the
+    CMA mean when anchored, else the best candidate) whatever its permanent loss, so that a live
+    planner follows where the advice takes the search; afterwards permanent losses are compared
+    again.
 
     Attributes:
         theta: (d,) |θ| of the best candidate (the cost uses |θ|).
@@ -138,9 +193,13 @@ class GenerationRecord:
         best_loss: lowest loss handed to CMA (incl. temporary terms).
         median_loss: median of those losses.
         best_permanent: permanent loss of that best candidate.
+        mean_loss: permanent loss of the CMA mean the generation was sampled around, planned cold
+            in the same batch (``warm_start="anchored"``; NaN otherwise).
         best_so_far: permanent loss of ``Tuner.best`` after this generation.
-        evaluations: plans computed so far (cumulative).
-        failed_plans: failed plans in this generation.
+        best_theta: (d,) |θ| of ``Tuner.best`` after this generation.
+        advice: temporary terms and demos active in this generation.
+        evaluations: plans computed so far (cumulative, anchor plans included).
+        failed_plans: failed plans in this generation (anchor plans included).
         sigma: CMA step size after the update.
         wall_time: seconds this generation took.
         elapsed: tuner seconds so far (cumulative, across resumes).
@@ -155,13 +214,16 @@ class GenerationRecord:
     best_loss: float
     median_loss: float
     best_permanent: float
+    mean_loss: float
     best_so_far: float
+    best_theta: np.ndarray
     evaluations: int
     failed_plans: int
     sigma: float
     wall_time: float
     elapsed: float
     terms: Mapping[str, float]
+    advice: int = 0
 
 
 @dataclass(frozen=True)
@@ -170,6 +232,9 @@ class TunerResult:
 
     Attributes:
         theta: (d,) best |θ|, ``names`` order; ``None`` before any generation.
+        mean: (d,) |θ| of the current CMA mean (pycma's "favourite" solution).  In directions the
+            demos do not determine, the best θ is a lucky draw while the mean sits where CMA
+            explored most; in the recovery benchmark the mean generalized as well or better.
         names: parameter names of θ.
         raw_weights: raw weight of each exposed parameter (|θ| × factor).
         loss: permanent loss of the best θ on the demos of its epoch.
@@ -182,6 +247,7 @@ class TunerResult:
     """
 
     theta: np.ndarray | None
+    mean: np.ndarray
     names: tuple[str, ...]
     raw_weights: Mapping[str, float]
     loss: float
@@ -221,10 +287,17 @@ def evaluate_policies(
     model: ArmModel,
     evaluator: Evaluator,
     warm_starts: Mapping[str, WarmStart] | None = None,
+    cold: Sequence[bool] | None = None,
+    demo_weights: Mapping[str, float] | None = None,
     generation: int = 0,
     references: ReferenceCache | None = None,
 ) -> tuple[list[LossReport], list[list[PlanResultLike]]]:
     """Plan every θ on every demo's context in one batch and score the plans.
+
+    Args:
+        warm_starts: per demo key, the warm start of every θ's plan for that demo.
+        cold: per θ, True to plan it without warm start.
+        demo_weights: weights of temporary demos (``LossReport.combine``).
 
     Returns one ``LossReport`` per θ and the plan results as ``results[i][j]`` for θ i and the
     j-th demo of ``demos``.
@@ -232,6 +305,9 @@ def evaluate_policies(
     if not demos:
         raise LearningError("cannot evaluate policies without demonstrations")
     warm_starts = warm_starts or {}
+    cold = list(cold) if cold is not None else [False] * len(thetas)
+    if len(cold) != len(thetas):
+        raise LearningError(f"cold has {len(cold)} entries for {len(thetas)} policies")
     references = references or ReferenceCache(model)
     rows = int(evaluator.horizon) + 1
     keys = list(demos)
@@ -240,7 +316,7 @@ def evaluate_policies(
         theta = np.asarray(theta, dtype=float)
         weights = space.decode(theta)
         for key in keys:
-            jobs.append(PlanJob(key, i, demos[key].context, theta, weights, warm_starts.get(key)))
+            jobs.append(PlanJob(key, i, demos[key].context, theta, weights, None if cold[i] else warm_starts.get(key)))
     results = evaluator.evaluate(jobs)
     if len(results) != len(jobs):
         raise LearningError(f"the evaluator returned {len(results)} results for {len(jobs)} jobs")
@@ -259,7 +335,7 @@ def evaluate_policies(
             )
             for key, res in zip(keys, row)
         }
-        reports.append(LossReport.combine(per_demo))
+        reports.append(LossReport.combine(per_demo, demo_weights))
         grid.append(list(row))
     return reports, grid
 
@@ -300,6 +376,7 @@ class Tuner:
         self.rng = rng
         self.options = options or TunerOptions()
         self.demos: dict[str, Demonstration] = {}
+        self.temporary_demos: dict[str, TemporaryDemo] = {}
         self.warm_starts: dict[str, WarmStart] = {}
         self.pending: list[np.ndarray] | None = None
         self.generation = 0
@@ -375,6 +452,28 @@ class Tuner:
     # ------------------------------------------------------------------ demos and terms
     def add_demo(self, demo: Demonstration, *, key: str | None = None) -> str:
         """Validate a demo against the model, add it and return its key."""
+        key = self._insert_demo(demo, key)
+        self._objective_changed()
+        return key
+
+    def add_temporary_demo(
+        self,
+        demo: Demonstration,
+        *,
+        key: str | None = None,
+        weight: float = 1.0,
+        half_life: float = DEFAULT_HALF_LIFE,
+        drop_fraction: float = DEFAULT_DROP_FRACTION,
+    ) -> str:
+        """Advice by example: a demo weighing ``weight`` (a permanent demo weighs 1) now, halving
+        every ``half_life`` generations, removed once below ``drop_fraction × weight``.  It is not
+        part of the permanent loss."""
+        temporary = TemporaryDemo(weight, half_life, self.generation, drop_fraction)
+        key = self._insert_demo(demo, key)
+        self.temporary_demos[key] = temporary
+        return key
+
+    def _insert_demo(self, demo: Demonstration, key: str | None) -> str:
         if not isinstance(demo, DEMO_TYPES):
             raise LearningError(f"not a demonstration: {type(demo).__name__}")
         conformed = demo.conform(self.model, limit_tolerance=self.options.limit_tolerance)
@@ -392,7 +491,6 @@ class Tuner:
                 f"no permanent term of the loss {list(self.loss.names)} applies to a {type(demo).__name__}"
             )
         self.demos[key] = conformed
-        self._objective_changed()
         return key
 
     def remove_demo(self, key: str) -> Demonstration:
@@ -401,7 +499,8 @@ class Tuner:
         self._references.drop(key)
         self.warm_starts.pop(key, None)
         demo = self.demos.pop(key)
-        self._objective_changed()
+        if self.temporary_demos.pop(key, None) is None:  # advice is not part of the permanent loss
+            self._objective_changed()
         return demo
 
     def add_term(self, term: LossTerm, weight: float = 1.0, *, label: str | None = None) -> None:
@@ -465,7 +564,7 @@ class Tuner:
         """Report externally computed losses for the last ask() (no history row is written)."""
         self._tell(self._check_told(candidates, losses))
         self.generation += 1
-        self.loss = self.loss.pruned(self.generation)
+        self._fade_advice()
         self.save_checkpoint()
 
     # ------------------------------------------------------------------ generations
@@ -475,38 +574,56 @@ class Tuner:
         reports, _ = evaluate_policies(
             [np.asarray(theta, dtype=float)], demos, space=self.space, loss=self.loss, model=self.model,
             evaluator=self.evaluator, warm_starts=self.warm_starts if demos is self.demos else None,
+            demo_weights={k: t.weight_at(self.generation) for k, t in self.temporary_demos.items() if k in demos},
             generation=self.generation, references=self._references if demos is self.demos else None,
         )
         return reports[0]
 
     def run_generation(self) -> GenerationRecord:
-        """Ask, plan population × demos in one batch, score, tell, checkpoint."""
+        """Ask, plan (population + anchor) × demos in one batch, score, tell, checkpoint."""
         if not self.demos:
             raise LearningError("the tuner has no demonstrations; add_demo() first")
         start = time.perf_counter()
         candidates = self.ask()
+        mode = self.options.warm_start
+        generation = self.generation
+        demo_weights = {key: t.weight_at(generation) for key, t in self.temporary_demos.items()}
+        advice = len(demo_weights) + sum(t.temporary for t in self.loss.terms)
+        thetas, cold = list(candidates), [False] * len(candidates)
+        if mode == "anchored":
+            # The centre the population was drawn around, planned cold in the same batch: its plans
+            # seed the next generation and its loss is what a cold-started planner gets.
+            thetas.append(np.abs(np.asarray(self.es.mean, dtype=float)))
+            cold.append(True)
         reports, results = evaluate_policies(
-            candidates, self.demos, space=self.space, loss=self.loss, model=self.model,
-            evaluator=self.evaluator, warm_starts=self.warm_starts if self.options.warm_start else None,
-            generation=self.generation, references=self._references,
+            thetas, self.demos, space=self.space, loss=self.loss, model=self.model, evaluator=self.evaluator,
+            warm_starts=None if mode == "none" else self.warm_starts, cold=cold, demo_weights=demo_weights,
+            generation=generation, references=self._references,
         )
-        values = [r.total for r in reports]
+        values = [r.total for r in reports[: len(candidates)]]
         self._tell(values)
-        self.evaluations += len(candidates) * len(self.demos)
+        self.evaluations += len(thetas) * len(self.demos)
         failed = sum(r.failures for r in reports)
         self.failed_plans += failed
         i_best = int(np.argmin(values))
-        if self.options.warm_start:
-            for key, res in zip(self.demos, results[i_best]):
-                if res.success and res.warm_start is not None:
-                    self.warm_starts[key] = res.warm_start
         best_report = reports[i_best]
-        if self.best is None or best_report.permanent < self.best.loss:
-            self.best = BestPolicy(np.abs(candidates[i_best]), best_report.permanent, self.generation, dict(best_report.terms))
+        mean_loss = math.nan
+        if mode == "anchored":
+            policy, policy_report = thetas[-1], reports[-1]
+            mean_loss = policy_report.permanent
+            self._update_warm_starts(results[-1])
+        else:
+            policy, policy_report = np.abs(candidates[i_best]), best_report
+            if mode == "chained":
+                self._update_warm_starts(results[i_best])
+        if advice or self.best is None or policy_report.permanent < self.best.loss:
+            # While advice is active the permanent losses cannot tell whether it helped; follow
+            # the search so that a live planner shows where the advice takes it.
+            self.best = BestPolicy(policy, policy_report.permanent, generation, dict(policy_report.terms))
         wall = time.perf_counter() - start
         self.elapsed += wall
         record = GenerationRecord(
-            generation=self.generation,
+            generation=generation,
             restart=self._restart,
             population=len(candidates),
             demos=len(self.demos),
@@ -514,19 +631,32 @@ class Tuner:
             best_loss=values[i_best],
             median_loss=float(np.median(values)),
             best_permanent=best_report.permanent,
+            mean_loss=mean_loss,
             best_so_far=self.best.loss,
+            best_theta=self.best.theta.copy(),
             evaluations=self.evaluations,
             failed_plans=failed,
             sigma=float(self.es.sigma),
             wall_time=wall,
             elapsed=self.elapsed,
             terms=dict(best_report.terms),
+            advice=advice,
         )
         self.history.append(record)
         self.generation += 1
-        self.loss = self.loss.pruned(self.generation)
+        self._fade_advice()
         self.save_checkpoint()
         return record
+
+    def _fade_advice(self) -> None:
+        self.loss = self.loss.pruned(self.generation)
+        for key in [k for k, t in self.temporary_demos.items() if t.weight_at(self.generation) <= 0.0]:
+            self.remove_demo(key)
+
+    def _update_warm_starts(self, results: Sequence[PlanResultLike]) -> None:
+        for key, res in zip(self.demos, results):
+            if res.success and res.warm_start is not None:
+                self.warm_starts[key] = res.warm_start
 
     def run(
         self,
@@ -566,6 +696,7 @@ class Tuner:
         raw = {} if theta is None else dict(zip(self.space.names, (theta * self.space.factors).tolist()))
         return TunerResult(
             theta=theta,
+            mean=np.abs(np.asarray(self.es.mean, dtype=float)),
             names=self.space.names,
             raw_weights=raw,
             loss=math.inf if self.best is None else self.best.loss,
@@ -588,6 +719,7 @@ class Tuner:
             "loss": self.loss,
             "options": self.options,
             "demos": self.demos,
+            "temporary_demos": self.temporary_demos,
             "next_id": self._next_id,
             "warm_starts": self.warm_starts,
             "best": self.best,
@@ -631,6 +763,7 @@ class Tuner:
             tuner.loss = state["loss"]
             tuner.options = state["options"]
             tuner.demos = dict(state["demos"])
+            tuner.temporary_demos = dict(state["temporary_demos"])
             tuner._next_id = int(state["next_id"])
             tuner.warm_starts = dict(state["warm_starts"])
             tuner.best = state["best"]

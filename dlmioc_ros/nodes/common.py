@@ -11,6 +11,7 @@ from typing import Callable, Sequence
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, Executor, SingleThreadedExecutor
 from rclpy.node import Node
@@ -150,6 +151,11 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, *
         runner.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        # A SIGTERM shuts the context down under a running wait or publish; rclpy then raises
+        # RCLError instead of ExternalShutdownException (ros2/rclpy#398).  That is a clean stop.
+        if rclpy.ok(context=node.context if node is not None else None):
+            raise
     except (ValueError, ParameterException) as err:
         # Bad parameters at start-up (out of range, wrong type, inconsistent): say which and
         # exit non-zero instead of a traceback.

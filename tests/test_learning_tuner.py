@@ -1,0 +1,368 @@
+"""Tuner: paper setup, reproducibility, checkpoints (incl. kill -9), life-long demos, failures."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dlmioc_ros.learning import (
+    DEFAULT_FAILURE_PENALTY,
+    ElbowHeight,
+    FailedPlan,
+    JointTrajectoryDemo,
+    LearningError,
+    PlanJob,
+    PlannerSpec,
+    ProcessPoolEvaluator,
+    SerialEvaluator,
+    SketchDemo,
+    Tuner,
+    TunerOptions,
+    imitation_loss,
+    load_checkpoint,
+)
+from dlmioc_ros.learning.evaluators import solve_job
+from dlmioc_ros.learning.losses import CompositeLoss, KeyPointImitation, WeightedTerm
+from dlmioc_ros.learning.synthetic import noisy_joint_demo, random_reach_contexts
+from dlmioc_ros.planning import MotionOptimizer, ParameterSpace, PlannerOptions, PlanningContext, PlanningError, PositionGoal
+from dlmioc_ros.robot import default_lwr_model
+
+HORIZON = 10
+OPTIONS = PlannerOptions(horizon=HORIZON, duration=1.5)
+EXPOSED = ("joint_velocity/lwr_a1_joint", "joint_velocity/lwr_a2_joint", "task_velocity", "posture", "cylinder_radial")
+
+
+def build_problem(seed: int = 3, demos: int = 3):
+    """A small recovery problem: model, serial evaluator, 5-D space, noisy demos of a hidden θ*."""
+    model = default_lwr_model()
+    evaluator = SerialEvaluator(MotionOptimizer(model, OPTIONS))
+    space = ParameterSpace(model.joint_names, exposed=EXPOSED)
+    rng = np.random.default_rng(seed)
+    contexts = random_reach_contexts(model, rng, demos)
+    theta_star = rng.uniform(1.0, 9.0, space.dim)
+    results = evaluator.evaluate([PlanJob("c", 0, c, theta_star, space.decode(theta_star)) for c in contexts])
+    assert all(r.success for r in results)
+    demo_list = [noisy_joint_demo(model, c, r.trajectory, rng, key_point_noise=0.01) for c, r in zip(contexts, results)]
+    return model, evaluator, space, demo_list, theta_star
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return build_problem()
+
+
+def make_tuner(problem, seed: int, **kwargs) -> Tuner:
+    model, evaluator, space, demos, _ = problem
+    options = kwargs.pop("options", TunerOptions(population_size=6))
+    return Tuner(space, imitation_loss(), evaluator, model=model, rng=np.random.default_rng(seed),
+                 options=options, demos=kwargs.pop("demos", demos), **kwargs)
+
+
+def losses_of(history):
+    return [(r.best_loss, r.median_loss, r.best_so_far, r.evaluations, r.failed_plans, r.sigma) for r in history]
+
+
+# ---------------------------------------------------------------------- paper setup
+def test_initial_distribution_follows_the_paper(problem):
+    space = problem[2]
+    tuner = make_tuner(problem, 11, options=TunerOptions(domain=(0.0, 5.0)))
+    x0 = np.random.default_rng(11).uniform(0.0, 5.0, space.dim)  # first draw of the tuner's Generator
+    np.testing.assert_array_equal(tuner.es.mean, x0)
+    assert tuner.es.sigma0 == pytest.approx(1.0)  # range / 5
+    # Identity up to pycma's 1e-4 eigenvalue spread that keeps np.linalg.eigh away from ties.
+    np.testing.assert_allclose(tuner.es.sm.C, np.eye(space.dim), rtol=2e-4, atol=0)
+    assert tuner.es.popsize == 4 + int(3 * math.log(space.dim))  # Hansen's default λ
+
+
+def test_options_are_validated():
+    with pytest.raises(LearningError, match="domain"):
+        TunerOptions(domain=(1.0, 1.0))
+    with pytest.raises(LearningError, match=r"must not set \['seed'\]"):
+        TunerOptions(cma_options={"seed": 3})
+    with pytest.raises(LearningError, match="restarts"):
+        TunerOptions(restarts="sometimes")  # type: ignore[arg-type]
+    with pytest.raises(LearningError, match="population_size"):
+        TunerOptions(population_size=1)
+
+
+# ---------------------------------------------------------------------- reproducibility
+def test_seeded_runs_are_reproducible_and_ignore_global_numpy_state(problem, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    a = make_tuner(problem, 5)
+    b = make_tuner(problem, 5)
+    c = make_tuner(problem, 6)
+    for _ in range(3):
+        a.run_generation()
+        np.random.seed(0)  # someone else's global seeding must not change our run
+        np.random.standard_normal(100)
+        b.run_generation()
+        c.run_generation()
+    assert losses_of(a.history) == losses_of(b.history)
+    np.testing.assert_array_equal(a.best.theta, b.best.theta)
+    np.testing.assert_array_equal(a.es.mean, b.es.mean)
+    assert losses_of(a.history) != losses_of(c.history)
+    assert os.listdir(tmp_path) == []  # pycma wrote no outcmaes/ logs and read no signals file
+
+
+def test_checkpoint_resume_continues_to_the_same_result(problem, tmp_path):
+    model, evaluator = problem[0], problem[1]
+    reference = make_tuner(problem, 8).run(max_generations=5)
+
+    path = tmp_path / "tuner.ckpt"
+    first = make_tuner(problem, 8, checkpoint=path)
+    first.run(max_generations=2)
+    del first
+    second = Tuner.resume(path, model=model, evaluator=evaluator)
+    assert second.generation == 2 and len(second.history) == 2
+    asked = second.ask()  # killed after ask, before tell: the candidates are in the checkpoint
+    del second
+    third = Tuner.resume(path, model=model, evaluator=evaluator)
+    assert third.pending is not None
+    np.testing.assert_array_equal(np.array(third.ask()), np.array(asked))
+    resumed = third.run(max_generations=5)
+
+    assert losses_of(resumed.history) == losses_of(reference.history)
+    np.testing.assert_array_equal(resumed.theta, reference.theta)
+    assert resumed.evaluations == reference.evaluations == 5 * (6 + 1) * 3  # + the anchor plans of the mean
+    assert [p.name for p in tmp_path.iterdir()] == ["tuner.ckpt"]  # no temp files left behind
+
+
+_KILL_SCRIPT = """
+import sys, time
+sys.path.insert(0, {tests!r})
+import test_learning_tuner as t
+tuner = t.make_tuner(t.build_problem(), 21, checkpoint={path!r})
+print("ready", flush=True)
+tuner.run(max_generations=1000)
+"""
+
+
+def test_a_killed_tuner_loses_at_most_the_generation_in_flight(problem, tmp_path):
+    path = tmp_path / "killed.ckpt"
+    script = _KILL_SCRIPT.format(tests=str(Path(__file__).parent), path=str(path))
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    proc = subprocess.Popen([sys.executable, "-c", script], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 60
+        generation = 0
+        while time.monotonic() < deadline and generation < 3:
+            time.sleep(0.05)
+            if path.exists():
+                generation = load_checkpoint(path)["generation"]
+            assert proc.poll() is None, proc.stderr.read().decode()
+        assert generation >= 3, "the tuner subprocess made no progress"
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    model, evaluator = problem[0], problem[1]
+    resumed = Tuner.resume(path, model=model, evaluator=evaluator)
+    done = resumed.generation
+    assert done >= 3 and len(resumed.history) == done
+    target = done + 2
+    result = resumed.run(max_generations=target)
+    reference = make_tuner(problem, 21).run(max_generations=target)
+    assert losses_of(result.history) == losses_of(reference.history)
+    np.testing.assert_array_equal(result.theta, reference.theta)
+
+
+# ---------------------------------------------------------------------- life-long learning
+def test_demos_can_be_added_and_removed_between_generations(problem):
+    model, _, _, demos, _ = problem
+    tuner = make_tuner(problem, 4, demos=demos[:2])
+    assert list(tuner.demos) == ["demo000", "demo001"]
+    first = tuner.run_generation()
+    assert first.demos == 2 and set(tuner.warm_starts) == {"demo000", "demo001"}
+    key = tuner.add_demo(demos[2])
+    assert tuner.best is None  # a new objective: the old best is not comparable
+    second = tuner.run_generation()
+    assert second.demos == 3 and second.epoch == first.epoch + 1
+    removed = tuner.remove_demo("demo000")
+    assert removed.positions.shape[1] == 7 and "demo000" not in tuner.warm_starts
+    third = tuner.run_generation()
+    assert third.demos == 2 and third.generation == 2
+    assert third.evaluations == (6 + 1) * (2 + 3 + 2)
+    assert key == "demo002" and set(tuner.demos) == {"demo001", "demo002"}
+    with pytest.raises(LearningError, match="exists already"):
+        tuner.add_demo(demos[0], key="demo001")
+
+
+def test_the_tuner_rejects_bad_demos(problem):
+    model, _, _, demos, _ = problem
+    tuner = make_tuner(problem, 4, demos=demos[:1])
+    bad = JointTrajectoryDemo(demos[0].context, demos[0].positions, joint_names=tuple(f"j{i}" for i in range(7)))
+    with pytest.raises(LearningError, match="unknown"):
+        tuner.add_demo(bad)
+    only_keypoints = CompositeLoss((WeightedTerm(KeyPointImitation()),))
+    strict = Tuner(problem[2], only_keypoints, problem[1], model=model, rng=np.random.default_rng(0), demos=demos[:1])
+    sketch = SketchDemo(demos[0].context, np.array([[0.5, 0.0, 0.5], [0.5, 0.2, 0.5]]))
+    with pytest.raises(LearningError, match="no permanent term .* applies to a SketchDemo"):
+        strict.add_demo(sketch)
+    assert len(strict.demos) == 1
+
+
+def test_temporary_advice_decays_and_is_dropped(problem):
+    tuner = make_tuner(problem, 4)
+    tuner.add_temporary_term(ElbowHeight(), 0.5, half_life=1.0, drop_fraction=0.3)
+    records = [tuner.run_generation() for _ in range(3)]
+    elbow = [r.terms.get("elbow_height") for r in records]
+    assert elbow[0] is not None and elbow[1] is not None and elbow[2] is None  # 0.25 < 0.3 at generation 2
+    assert records[0].best_permanent < records[0].best_loss  # advice is not part of the permanent loss
+    assert "elbow_height" not in tuner.loss.names
+
+
+# ---------------------------------------------------------------------- failures
+def test_a_failed_plan_costs_the_finite_penalty_and_is_counted(problem):
+    model, _, _, demos, _ = problem
+    unreachable = PlanningContext(q_start=demos[0].context.q_start, goal=PositionGoal([2.5, 0.0, 0.5]))
+    bad = JointTrajectoryDemo(unreachable, demos[0].positions, joint_names=demos[0].joint_names)
+    tuner = make_tuner(problem, 4, demos=[demos[0], bad])
+    record = tuner.run_generation()
+    assert record.failed_plans == 6 + 1 and tuner.failed_plans == 7  # candidates + the mean's anchor plan
+    assert math.isfinite(record.best_loss) and math.isfinite(record.median_loss)
+    assert record.best_loss >= DEFAULT_FAILURE_PENALTY / 2  # mean over 2 demos, one always failing
+    assert record.terms["failure"] == pytest.approx(DEFAULT_FAILURE_PENALTY / 2)
+    assert "demo001" not in tuner.warm_starts  # failed plans are not used as warm starts
+
+
+class _ExplodingOptimizer:
+    def __init__(self, error: Exception) -> None:
+        self.error = error
+
+    def solve(self, context, weights, *, warm_start=None):
+        raise self.error
+
+
+def test_a_crashing_solve_becomes_a_failed_plan_but_bad_input_raises(problem):
+    model, _, space, demos, _ = problem
+    theta = np.full(space.dim, 5.0)
+    job = PlanJob("d", 0, demos[0].context, theta, space.decode(theta))
+    failed = solve_job(_ExplodingOptimizer(FloatingPointError("overflow in exp")), job)
+    assert isinstance(failed, FailedPlan) and not failed.success
+    assert failed.message == "FloatingPointError: overflow in exp"
+    with pytest.raises(PlanningError):
+        solve_job(_ExplodingOptimizer(PlanningError("theta has NaN")), job)
+
+
+# ---------------------------------------------------------------------- restarts and evaluators
+def test_ipop_restarts_double_the_population(problem):
+    options = TunerOptions(population_size=6, restarts="ipop", max_restarts=1, cma_options={"maxiter": 2})
+    tuner = make_tuner(problem, 4, options=options)
+    result = tuner.run(max_generations=10)
+    assert [(r.restart, r.population) for r in result.history] == [(0, 6), (0, 6), (1, 12), (1, 12)]
+    assert "cma_maxiter" in result.stop
+
+
+def test_process_pool_plans_match_serial_plans(problem):
+    model, evaluator, space, demos, _ = problem
+    rng = np.random.default_rng(2)
+    jobs = []
+    for i in range(4):
+        theta = rng.uniform(0, 10, space.dim)
+        jobs += [PlanJob(f"d{j}", i, d.context, theta, space.decode(theta)) for j, d in enumerate(demos)]
+    serial = evaluator.evaluate(jobs)
+    with ProcessPoolEvaluator(PlannerSpec.bundled_lwr(OPTIONS), workers=2) as pool:
+        assert pool.horizon == HORIZON
+        parallel = pool.evaluate(jobs)
+    assert len(parallel) == len(jobs)
+    for a, b in zip(serial, parallel):
+        assert a.success == b.success
+        np.testing.assert_array_equal(a.trajectory, b.trajectory)
+
+
+def test_bipop_restarts_alternate_large_and_small_populations_by_budget(problem):
+    options = TunerOptions(population_size=6, restarts="bipop", max_restarts=4, cma_options={"maxiter": 2})
+    result = make_tuner(problem, 9, options=options).run(max_generations=40)
+    runs: dict[int, int] = {}
+    for r in result.history:
+        runs.setdefault(r.restart, r.population)
+    assert list(runs) == [0, 1, 2, 3, 4] and runs[0] == 6
+    large = [p for k, p in runs.items() if k and p > 6]
+    small = [p for k, p in runs.items() if k and p <= 6]
+    assert large and small  # both regimes were used
+    assert large == [6 * 2 ** (i + 1) for i in range(len(large))]  # each large run doubles λ
+    budget = {"large": 0, "small": 0}
+    for k, p in runs.items():  # small runs never get ahead of large runs in spent evaluations
+        budget["large" if k == 0 or p > 6 else "small"] += 2 * p
+    assert budget["small"] <= budget["large"] + 2 * 6
+
+
+class _CountingEvaluator:
+    def __init__(self, inner) -> None:
+        self.inner, self.horizon, self.batches = inner, inner.horizon, []
+
+    def evaluate(self, jobs):
+        self.batches.append(list(jobs))
+        return self.inner.evaluate(jobs)
+
+    def close(self) -> None:
+        pass
+
+
+def test_anchored_warm_starts_come_from_cold_plans_of_the_cma_mean_in_one_batch(problem):
+    model, evaluator, space, demos, _ = problem
+    counting = _CountingEvaluator(evaluator)
+    tuner = Tuner(space, imitation_loss(), counting, model=model, rng=np.random.default_rng(12),
+                  options=TunerOptions(population_size=6), demos=demos)
+    records, centres = [], []
+    for _ in range(3):
+        centres.append(np.abs(np.asarray(tuner.es.mean)))
+        records.append(tuner.run_generation())
+    assert [len(b) for b in counting.batches] == [(6 + 1) * 3] * 3  # one batch per generation
+    last = counting.batches[-1]
+    assert all(j.warm_start is None for j in last if j.candidate == 6)  # the mean: cold
+    assert all(j.warm_start is not None for j in last if j.candidate < 6)
+    np.testing.assert_array_equal(last[-1].theta, centres[-1])
+    for key, demo in tuner.demos.items():
+        cold = evaluator.evaluate([PlanJob(key, 0, demo.context, centres[-1], space.decode(centres[-1]))])[0]
+        np.testing.assert_array_equal(tuner.warm_starts[key].trajectory, cold.trajectory)
+    # The best θ is the CMA mean with the lowest cold-start loss so far.
+    assert [r.best_so_far for r in records] == list(np.minimum.accumulate([r.mean_loss for r in records]))
+    best_gen = int(np.argmin([r.mean_loss for r in records]))
+    np.testing.assert_array_equal(tuner.best.theta, centres[best_gen])
+    np.testing.assert_array_equal(records[-1].best_theta, centres[best_gen])
+    chained = make_tuner(problem, 12, options=TunerOptions(population_size=6, warm_start="chained"))
+    record = chained.run_generation()
+    assert math.isnan(record.mean_loss) and record.best_so_far == record.best_permanent
+    assert record.evaluations == 6 * 3  # no anchor plans
+
+
+def test_a_temporary_demo_steers_the_tuner_and_fades(problem, tmp_path):
+    model, evaluator, space, demos, theta_star = problem
+    # Advice from another policy: a noise-free demo of θ_b on the first context.
+    theta_b = np.array([9.0, 0.5, 9.0, 0.5, 9.0])
+    plan_b = evaluator.evaluate([PlanJob("b", 0, demos[0].context, theta_b, space.decode(theta_b))])[0]
+    advice = JointTrajectoryDemo(demos[0].context, plan_b.trajectory)
+    tuner = make_tuner(problem, 5, checkpoint=tmp_path / "t.ckpt")
+    tuner.run(max_generations=2)
+    key = tuner.add_temporary_demo(advice, key="advice", weight=3.0, half_life=1.0, drop_fraction=0.2)
+    assert tuner.best is not None  # advice does not change the permanent objective
+    tuner.save_checkpoint()
+    tuner = Tuner.resume(tmp_path / "t.ckpt", model=model, evaluator=evaluator)
+    assert tuner.temporary_demos[key].weight == 3.0 and key in tuner.demos
+    during = tuner.run_generation()
+    assert during.advice == 1 and during.demos == 4
+    # While advice is active the best θ is the current policy (the CMA mean), whatever its loss.
+    assert tuner.best.generation == during.generation
+    assert during.best_so_far == pytest.approx(during.mean_loss)
+    np.testing.assert_array_equal(during.best_theta, tuner.best.theta)
+    report = tuner.evaluate(tuner.best.theta)  # at generation 3: the advice weighs 3 × 2^-1
+    assert tuner.temporary_demos[key].weight_at(tuner.generation) == pytest.approx(1.5)
+    weighted = (sum(report.per_demo[k].total for k in report.per_demo if k != key) + 1.5 * report.per_demo[key].total) / 4.5
+    assert report.total == pytest.approx(weighted)
+    assert report.permanent == pytest.approx(np.mean([report.per_demo[k].permanent for k in report.per_demo if k != key]))
+    records = [tuner.run_generation() for _ in range(3)]  # weights 1.5, 0.75 (< 0.2 × 3 at generation 5)
+    assert [r.advice for r in records] == [1, 1, 0]
+    assert key not in tuner.demos and key not in tuner.temporary_demos and len(tuner.demos) == 3
+    assert records[-1].epoch == during.epoch  # the permanent objective never changed

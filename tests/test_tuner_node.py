@@ -1,0 +1,670 @@
+"""The tuner node with the real planner and demo_recorder entry points, and in-process.
+
+Multi-process tests start ``python -m dlmioc_ros.nodes.<node>`` in the test's isolated ROS domain
+(``ros_env``) and watch them from a helper node in a private ``rclpy`` context of the test process
+(``tuner/progress``, ``theta``, ``planner_heartbeat``); they wait for matching before sending and
+stop every process with SIGTERM, then SIGKILL, asserting exit codes (see ``check_exit``).  In-process tests run a
+``TunerNode`` in a private context with ``parameter_overrides`` and ``evaluator:=inprocess``.
+
+Sizes are small (horizon 12, 4-8 demos, λ = 6-8, ≤ 14 generations); planners run with
+``warm_start_cache:=0`` so that a remote plan equals the in-process one.  Demos come from the
+virtual teacher of ``tests/scenarios.py`` (oracle plans at a hidden θ* plus a small wobble).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import queue
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+import numpy as np
+import pytest
+import yaml
+
+rclpy = pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from nav_msgs.msg import Path as PathMsg  # noqa: E402
+from rclpy.context import Context  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Float64MultiArray  # noqa: E402
+from trajectory_msgs.msg import JointTrajectory  # noqa: E402
+from visualization_msgs.msg import MarkerArray  # noqa: E402
+
+import msg_adapters as ma  # noqa: E402
+from dlmioc_ros.learning import GenerationRecord, Tuner  # noqa: E402
+from dlmioc_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS  # noqa: E402
+from dlmioc_ros.nodes.tuner import TunerNode  # noqa: E402
+from dlmioc_ros.planning import Sphere  # noqa: E402
+from dlmioc_ros.recording import read_demo_bags  # noqa: E402
+from scenarios import HORIZON, HZ, THETA_B, Teacher, ros_list  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+TYPES = ma.rclpy_types()
+SEED = 1
+POPULATION = 8
+PLANNER = {"horizon": HORIZON, "warm_start_cache": 0, "heartbeat_period": 0.2}
+# tuner/progress is volatile and a tuner with enough demos starts at once, so the tests gate the first
+# generation until their helper hears the tuner: with planner_wait (a remote generation waits this
+# long for a first planner; the planners start after the tuner matched) or with min_demos (the last
+# demo comes from the test).
+TUNER = {"horizon": HORIZON, "population": POPULATION, "seed": SEED, "heartbeat_timeout": 1.0, "planner_wait": 30.0}
+RECORDER = {"horizon": HORIZON, "rest_duration": 0.3, "pre_roll": 0.1, "post_roll": 0.1, "max_gap": 1.0, "status_period": 0.2}
+SPEEDUP = 3.0  # joint states: stamps 10 ms apart, sent every 10/SPEEDUP ms
+HAS_TEMPORARY = hasattr(Tuner, "add_temporary_demo") and "best_theta" in getattr(GenerationRecord, "__dataclass_fields__", {})
+
+
+def wait_until(predicate: Callable[[], Any], timeout: float, what: str) -> Any:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.02)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def _ros_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, (list, tuple)):
+        return ros_list(value)
+    return str(value)
+
+
+@pytest.fixture(scope="module")
+def teacher() -> Teacher:
+    return Teacher.make()
+
+
+# -- the graph: node processes + a watching helper node -------------------------------------------
+
+
+class Graph:
+    """Node processes from the real entry points, and a helper node in a private context."""
+
+    def __init__(self, env: dict[str, str], tmp_path: Path) -> None:
+        self.env = {**env, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")])),
+                    "PYTHONUNBUFFERED": "1", "RCUTILS_COLORIZED_OUTPUT": "0"}
+        self.tmp_path = tmp_path
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.logs: dict[str, Path] = {}  # the log of the latest process under each name
+        self.starts: dict[str, int] = {}
+        self.killed: set[str] = set()
+        self.lock = threading.Lock()
+        self.progress: list[dict[str, str]] = []
+        self.thetas: list[tuple[np.ndarray, int]] = []  # (θ in space order, progress messages seen before it)
+        self.served: dict[str, int] = {}
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = Node("tuner_test_helper", context=self.context)
+        self.names = Teacher.make().space.names
+        self.subs = [
+            self.node.create_subscription(DiagnosticArray, "tuner/progress", self._on_progress, RELIABLE_QOS),
+            self.node.create_subscription(Float64MultiArray, "theta", self._on_theta, LATCHED_QOS),
+            self.node.create_subscription(DiagnosticArray, "planner_heartbeat", self._on_heartbeat, RELIABLE_QOS),
+        ]
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+
+    # callbacks (executor thread)
+    def _on_progress(self, msg: DiagnosticArray) -> None:
+        values = ma.diagnostic_status(msg, "tuner").values
+        with self.lock:
+            self.progress.append(values)
+
+    def _on_theta(self, msg: Float64MultiArray) -> None:
+        theta = ma.multiarray_theta(msg, self.names)
+        with self.lock:
+            self.thetas.append((theta, len(self.progress)))
+
+    def _on_heartbeat(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            values = ma.diagnostic_status(msg, status.name).values
+            with self.lock:
+                self.served[status.name] = int(values["served"])
+
+    # processes
+    def start(self, name: str, module: str, params: dict[str, Any], *, node_name: str | None = None) -> subprocess.Popen:
+        cmd = [sys.executable, "-m", f"dlmioc_ros.nodes.{module}", "--ros-args"]
+        if node_name:
+            cmd += ["-r", f"__node:={node_name}"]
+        for key, value in params.items():
+            cmd += ["-p", f"{key}:={_ros_value(value)}"]
+        self.starts[name] = self.starts.get(name, 0) + 1
+        log_path = self.tmp_path / f"{name}.{self.starts[name]}.log"
+        self.logs[name] = log_path
+        with open(log_path, "w") as log:
+            proc = subprocess.Popen(cmd, env=self.env, cwd=self.tmp_path, stdout=log, stderr=subprocess.STDOUT)
+        self.procs[name] = proc
+        return proc
+
+    def planner(self, planner_id: str) -> subprocess.Popen:
+        return self.start(planner_id, "planner", {"planner_id": planner_id, **PLANNER}, node_name=planner_id)
+
+    def log(self, name: str) -> str:
+        return self.logs[name].read_text()
+
+    def wait_log(self, name: str, text: str, timeout: float) -> str:
+        def seen() -> str | None:
+            log = self.log(name)
+            if text in log:
+                return log
+            if "tuning loop stopped" in log:
+                raise AssertionError(f"{name}: the tuning loop died:\n{log[-3000:]}")
+            if self.procs[name].poll() is not None:
+                raise AssertionError(f"{name} exited with {self.procs[name].returncode} before {text!r}:\n{log[-3000:]}")
+            return None
+        try:
+            return wait_until(seen, timeout, f"{text!r} in the log of {name}")
+        except AssertionError as err:
+            raise AssertionError(f"{err}\n--- {name} log tail ---\n{self.log(name)[-3000:]}") from None
+
+    def kill(self, name: str) -> None:
+        self.killed.add(name)
+        self.procs[name].send_signal(signal.SIGKILL)
+
+    def stop(self, name: str, timeout: float = 15.0) -> int:
+        proc = self.procs[name]
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(timeout=10.0)
+        return int(proc.returncode)
+
+    def wait_tuner(self, timeout: float = 60.0) -> None:
+        """The tuner's progress publisher matched the helper and it logged that it is ready."""
+        wait_until(lambda: self.subs[0].get_publisher_count() > 0, timeout, "tuner/progress to match")
+        self.wait_log("tuner", "tuner ready", timeout)
+
+    def generations(self, name: str) -> list[int]:
+        """Generation numbers the node logged, in order (its own record, independent of DDS)."""
+        return [int(line.split("]: generation ")[1].split(":")[0]) for line in self.log(name).splitlines() if "]: generation " in line]
+
+    def wait_ready(self, planners: tuple[str, ...] = (), tuner: bool = True, timeout: float = 60.0) -> None:
+        def ready() -> bool:
+            for name, proc in self.procs.items():
+                if proc.poll() is not None and name not in self.killed:
+                    raise AssertionError(f"{name} exited with {proc.returncode}:\n{self.log(name)[-3000:]}")
+            with self.lock:
+                beating = all(p in self.served for p in planners)
+            return beating and (not tuner or self.subs[0].get_publisher_count() > 0)
+        wait_until(ready, timeout, f"planners {planners} and the tuner")
+
+    def progress_values(self, key: str) -> list[str]:
+        with self.lock:
+            return [p.get(key, "") for p in self.progress]
+
+    def close(self) -> dict[str, int]:
+        codes = {}
+        for name in reversed(list(self.procs)):  # one at a time, the last started first
+            codes[name] = self.stop(name)
+        self.executor.shutdown(timeout_sec=5.0)
+        self.thread.join(timeout=5.0)
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+        return codes
+
+
+def check_exit(name: str, code: int, want: int, log: str) -> None:
+    # run_node treats rclpy's SIGTERM shutdown race (RCLError, ros2/rclpy#398) as a clean stop,
+    # so a node stopped with SIGTERM must exit 0.
+    if code != want:
+        raise AssertionError(f"{name} exited with {code}, expected {want}:\n{log[-3000:]}")
+
+
+@pytest.fixture
+def graph(ros_env: dict[str, str], tmp_path: Path) -> Iterator[Graph]:
+    g = Graph(ros_env, tmp_path)
+    try:
+        yield g
+    finally:
+        codes = g.close()
+        for name, code in codes.items():
+            check_exit(name, code, -signal.SIGKILL if name in g.killed else 0, g.log(name))
+
+
+def learned_theta(output: Path, names: tuple[str, ...]) -> np.ndarray:
+    result = yaml.safe_load((output / "result.yaml").read_text())
+    return np.array([result["theta"][n] for n in names])
+
+
+def history(output: Path) -> list[dict[str, str]]:
+    with open(output / "history.csv") as f:
+        return list(csv.DictReader(f))
+
+
+def held_out(teacher: Teacher, seed: int = 101, count: int = 5) -> dict:
+    """Noise-free demos of θ* on obstacle-free reaches no tuner saw."""
+    rng = np.random.default_rng(seed)
+    contexts, plans = teacher.contexts(rng, count, teacher.theta(), obstacle=False)
+    return {f"held/{k}": teacher.demo(c, p, rng, noise=0.0) for k, (c, p) in enumerate(zip(contexts, plans))}
+
+
+def extra_demo(teacher: Teacher, seed: int = 21) -> JointTrajectory:
+    """One more demo of θ*, as the message a recorder would publish."""
+    rng = np.random.default_rng(seed)
+    (_,), (plan,) = teacher.contexts(rng, 1, teacher.theta(), obstacle=False)
+    msg = ma.trajectory_to_joint_trajectory(teacher.motion(plan, rng, noise=0.005), 1.0 / HZ, teacher.model.joint_names, TYPES)
+    msg.header.stamp = TYPES.Time(sec=1_760_000_000, nanosec=0)
+    return msg
+
+
+def demo_bags(teacher: Teacher, out: Path, count: int, *, seed: int = 1) -> list[Path]:
+    rng = np.random.default_rng(seed)
+    contexts, plans = teacher.contexts(rng, count, teacher.theta(), obstacle=False)
+    return teacher.write_bags(out, contexts, plans, rng, noise=0.005)
+
+
+# -- 1. recorder -> tuner -> planner ----------------------------------------------------------------
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_recorded_demos_train_a_policy_that_beats_the_random_start(graph: Graph, teacher: Teacher, tmp_path: Path) -> None:
+    demos = 6
+    rng = np.random.default_rng(SEED)
+    contexts, plans = teacher.chained_contexts(rng, demos, teacher.theta())
+    stream = [np.asarray(contexts[0].q_start)] * int(0.6 * HZ)
+    for plan in plans:
+        stream += list(teacher.motion(plan, rng, noise=0.005)[1:]) + [np.asarray(plan.trajectory[-1])] * int(0.6 * HZ)
+
+    graph.planner("planner_1")
+    graph.start("recorder", "demo_recorder", {"output_dir": str(tmp_path / "demos"), **RECORDER})
+    output = tmp_path / "result"
+    graph.start("tuner", "tuner", {**TUNER, "min_demos": demos, "max_generations": 8, "output_dir": str(output)})
+    joints = graph.node.create_publisher(JointState, "joint_states", QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+    graph.wait_tuner()
+    graph.wait_ready(planners=("planner_1",))
+
+    def wired() -> bool:  # recorder -> tuner on demos/trajectory, and the recorder on joint_states
+        subs = {i.node_name for i in graph.node.get_subscriptions_info_by_topic("/demos/trajectory")}
+        pubs = {i.node_name for i in graph.node.get_publishers_info_by_topic("/demos/trajectory")}
+        return "tuner" in subs and "demo_recorder" in pubs and joints.get_subscription_count() > 0
+    wait_until(wired, 30.0, "recorder, tuner and the joint_states publisher to match")
+    time.sleep(0.5)  # node-to-node matching lags the helper's view by a moment
+
+    stamp_ns = 1_700_000_000 * 10**9
+    names = list(teacher.model.joint_names)
+    period, next_time = 1.0 / (HZ * SPEEDUP), time.monotonic()
+    for q in stream:
+        stamp_ns += int(1e9 / HZ)
+        stamp = TYPES.Time(sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9)
+        joints.publish(ma.positions_to_joint_state(np.asarray(q), names, TYPES, stamp=stamp))
+        next_time += period
+        time.sleep(max(0.0, next_time - time.monotonic()))
+
+    log = graph.wait_log("tuner", "tuning finished", 120.0)
+    assert log.count("added permanent demo topic/") == demos, log[-3000:]
+    bagged, errors = read_demo_bags(tmp_path / "demos")
+    assert len(bagged) == demos and errors == []
+    assert graph.progress_values("demos")[-1] == str(demos)
+    remote = [int(v) for v in graph.progress_values("remote_remote")]
+    assert remote and min(remote) > 0, graph.progress[-1]  # the planner node computed the generations
+    assert graph.served["planner_1"] > 0
+
+    theta = learned_theta(output, teacher.space.names)
+    x0 = teacher.initial_policy(SEED)
+    oracle, learned, random = teacher.losses([teacher.theta(), theta, x0], held_out(teacher))
+    print(f"held-out loss: oracle {oracle:.5f}, learned {learned:.5f}, initial random {random:.5f}")
+    assert learned < 0.5 * random
+
+
+# -- 2. bag replay ------------------------------------------------------------------------------------
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_bag_replay_trains_through_the_node(graph: Graph, teacher: Teacher, tmp_path: Path) -> None:
+    demo_bags(teacher, tmp_path / "bags", 8)
+    output = tmp_path / "result"
+    graph.start("tuner", "tuner", {**TUNER, "bags": [str(tmp_path / "bags")], "max_generations": 6, "output_dir": str(output)})
+    graph.wait_tuner()
+    graph.planner("planner_1")
+    graph.wait_ready(planners=("planner_1",))
+    log = graph.wait_log("tuner", "tuning finished", 120.0)
+    assert "6 train demos, 2 held out" in log
+    assert graph.generations("tuner") == list(range(6))
+    assert [int(v) for v in graph.progress_values("generation")] == list(range(6))
+    rows = history(output)
+    assert [int(r["generation"]) for r in rows] == list(range(6))
+    first, last = float(rows[0]["best_so_far"]), float(rows[-1]["best_so_far"])
+    assert last < first, (first, last)
+    assert (output / "cross_validation.md").is_file()
+    theta = learned_theta(output, teacher.space.names)
+    # the latched θ a late joiner gets is the result's, bit for bit
+    late: queue.Queue[Float64MultiArray] = queue.Queue()
+    graph.node.create_subscription(Float64MultiArray, "theta", late.put, LATCHED_QOS)
+    np.testing.assert_array_equal(ma.multiarray_theta(late.get(timeout=10.0), teacher.space.names), theta)
+    with graph.lock:
+        assert graph.thetas, "no θ was published"
+        np.testing.assert_array_equal(graph.thetas[-1][0], theta)
+        assert len(graph.thetas) >= 2  # it was published again as the best improved
+
+
+# -- 3. two planners, one killed -----------------------------------------------------------------------
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_two_planners_share_the_load_and_a_killed_one_does_not_stall(graph: Graph, teacher: Teacher, tmp_path: Path) -> None:
+    demo_bags(teacher, tmp_path / "bags", 6)
+    generations = 6
+    killed: list[tuple[float, int]] = []  # (time, generations completed before planner_2 died)
+    answered: dict[int, dict[str, int]] = {}  # generation in flight -> plan results per planner
+
+    def count_and_kill(msg: JointTrajectory) -> None:
+        planner = ma.parse_result_tag(msg.header.frame_id)["planner"]
+        with graph.lock:
+            done = len(graph.progress)
+            per = answered.setdefault(done, {})
+            per[planner] = per.get(planner, 0) + 1
+        # planner_2 dies right after answering a job of a generation (≥ 1) that planner_1 serves too:
+        # mid-batch, with more jobs in flight to it
+        if done >= 1 and planner == "planner_2" and per.get("planner_1", 0) > 0 and not killed:
+            graph.kill("planner_2")
+            killed.append((time.monotonic(), done))
+
+    graph.node.create_subscription(JointTrajectory, "plan_results", count_and_kill, RELIABLE_QOS)
+    # Everything is discovered before the first generation: planners up, then the tuner, which
+    # waits (min_demos) for one more demo from the test until it has heard both planners.
+    graph.planner("planner_1")
+    graph.planner("planner_2")
+    graph.wait_ready(planners=("planner_1", "planner_2"), tuner=False)
+    tuner = graph.start("tuner", "tuner", {**TUNER, "bags": [str(tmp_path / "bags")], "max_generations": generations,
+                                            "test_fraction": 0.0, "exit_when_done": True, "job_timeout": 10.0,
+                                            "min_demos": 7})
+    demo_pub = graph.node.create_publisher(JointTrajectory, "demos/trajectory", RELIABLE_QOS)
+    graph.wait_tuner()
+    graph.wait_log("tuner", "planner planner_1 is alive", 30.0)
+    graph.wait_log("tuner", "planner planner_2 is alive", 30.0)
+    wait_until(lambda: demo_pub.get_subscription_count() > 0, 30.0, "the tuner's demos/trajectory subscription")
+    demo_pub.publish(extra_demo(teacher))
+    wait_until(lambda: killed, 60.0, "both planners to serve one generation")
+    killed_time, killed_after = killed[0]
+    assert tuner.wait(timeout=60.0) == 0, graph.log("tuner")[-3000:]  # exit_when_done: it finished and exited
+    finished = time.monotonic() - killed_time
+    assert "tuning finished" in graph.log("tuner")
+    assert graph.procs["planner_2"].wait(timeout=5.0) == -signal.SIGKILL
+    assert [int(v) for v in graph.progress_values("generation")] == list(range(generations))
+    with graph.lock:
+        after = [p for p in graph.progress if int(p["generation"]) >= killed_after]
+        served = {g: dict(per) for g, per in answered.items()}
+    redispatched = graph.log("tuner").count("planner planner_2 is gone; re-dispatching")
+    print(f"planner_2 killed in generation {killed_after}: {finished:.1f} s for the remaining {len(after)} generations, "
+          f"{redispatched} jobs re-dispatched; results per generation and planner {served}; "
+          f"wall times {[round(float(p['wall_time']), 2) for p in graph.progress]}")
+    assert killed_after < generations - 2, "planner_2 was killed too late to show anything"
+    assert served[killed_after].get("planner_1", 0) > 0 and served[killed_after].get("planner_2", 0) > 0  # shared load
+    # the survivor took over: every later generation was answered by planner_1 alone
+    assert all(set(served[g]) == {"planner_1"} for g in range(killed_after + 1, generations)), served
+    assert redispatched >= 1  # planner_2's jobs in flight were sent again
+    assert max(float(p["wall_time"]) for p in after) < 15.0  # heartbeat_timeout 1 s, not job_timeout 10 s × retries
+    assert finished < 45.0
+
+
+# -- 4. kill -9 and resume --------------------------------------------------------------------------------
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_a_killed_tuner_resumes_from_its_checkpoint(graph: Graph, teacher: Teacher, tmp_path: Path) -> None:
+    demo_bags(teacher, tmp_path / "bags", 6)
+    output = tmp_path / "result"
+    generations = 6
+    params = {**TUNER, "bags": [str(tmp_path / "bags")], "max_generations": generations, "output_dir": str(output),
+              "evaluator": "inprocess", "exit_when_done": True}
+    # The generations start at once (in-process, bag demos): the node's log is the record of
+    # which generations ran; tuner/progress is volatile and may start before the helper matches.
+    first = graph.start("tuner", "tuner", params)
+    wait_until(lambda: any(g >= 2 for g in graph.generations("tuner")) or first.poll() is not None, 60.0, "generation 2")
+    graph.kill("tuner")
+    assert first.wait(timeout=10.0) == -signal.SIGKILL
+    before = graph.generations("tuner")
+    assert before == list(range(len(before))) and 3 <= len(before) < generations, before
+    assert (output / "checkpoint.pkl").is_file() and "tuning finished" not in graph.log("tuner")
+    with graph.lock:
+        seen_before = len(graph.progress)
+
+    graph.killed.discard("tuner")
+    second = graph.start("tuner", "tuner", params)
+    log = graph.wait_log("tuner", "resumed", 30.0)
+    resumed_at = int(log.split(" at generation ")[1].split()[0])
+    assert resumed_at >= len(before)  # everything logged before the kill was checkpointed
+    assert second.wait(timeout=60.0) == 0, graph.log("tuner")[-3000:]  # exit_when_done
+    assert "tuning finished" in graph.log("tuner")
+    assert graph.generations("tuner") == list(range(resumed_at, generations))  # continues, never from 0
+    with graph.lock:
+        heard = [int(p["generation"]) for p in graph.progress[seen_before:]]
+    assert heard == sorted(heard) and all(g >= resumed_at for g in heard), heard
+    rows = history(output)
+    assert [int(r["generation"]) for r in rows] == list(range(generations))
+    assert yaml.safe_load((output / "result.yaml").read_text())["generations"] == generations
+
+    # The learning core resumes bit-identically: the same session uninterrupted (train_from_bags
+    # builds it from the same parameters) ends at the same θ.
+    from dlmioc_ros.cli import train as train_cli
+
+    assert train_cli.main([str(tmp_path / "bags"), "--output", str(tmp_path / "reference"), "--generations", str(generations),
+                           "--workers", "1", "--seed", str(SEED), "--horizon", str(HORIZON), "--population", str(POPULATION)]) == 0
+    np.testing.assert_array_equal(learned_theta(output, teacher.space.names), learned_theta(tmp_path / "reference", teacher.space.names))
+    reference = history(tmp_path / "reference")
+    assert [r["best_loss"] for r in rows] == [r["best_loss"] for r in reference]
+
+
+# -- 5. temporary advice -----------------------------------------------------------------------------------
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+@pytest.mark.xfail(not HAS_TEMPORARY, reason="awaiting add_temporary_demo", strict=False)
+def test_a_temporary_demo_pulls_theta_towards_it_and_fades(graph: Graph, teacher: Teacher, tmp_path: Path) -> None:
+    demo_bags(teacher, tmp_path / "bags", 5)  # style A: permanent
+    rng = np.random.default_rng(11)
+    (context,), (plan,) = teacher.contexts(rng, 1, teacher.theta(THETA_B), obstacle=False)
+    demo_b = teacher.demo(context, plan, rng, noise=0.0, label="B")  # style B: shoulder reluctant, wrist free
+    msg_b = ma.trajectory_to_joint_trajectory(np.asarray(plan.trajectory), plan.dt, teacher.model.joint_names, TYPES)
+    msg_b.header.stamp = TYPES.Time(sec=1_750_000_000, nanosec=0)
+    advice = graph.node.create_publisher(JointTrajectory, "demos/temporary/trajectory", RELIABLE_QOS)
+    generations = 14  # advice from generation ~3, weight × 2^-g, dropped below 1 % after 7 generations
+
+    # temporary_weight 30 against 5 permanent demos: the advice dominates at first, then fades
+    graph.start("tuner", "tuner", {**TUNER, "bags": [str(tmp_path / "bags")], "max_generations": generations,
+                                   "test_fraction": 0.0, "temporary_half_life": 1.0, "temporary_weight": 30.0})
+    graph.wait_tuner()
+    graph.planner("planner_1")
+    graph.wait_ready(planners=("planner_1",))
+    wait_until(lambda: advice.get_subscription_count() > 0, 30.0, "the tuner's advice subscription")
+    wait_until(lambda: len(graph.progress) >= 3, 60.0, "generation 2")
+    with graph.lock:
+        assert graph.thetas, "no θ published before the advice"
+        before = graph.thetas[-1][0]
+    advice.publish(msg_b)
+    graph.wait_log("tuner", "added temporary demo advice/", 30.0)
+    graph.wait_log("tuner", "tuning finished", 120.0)
+    wait_until(lambda: len(graph.progress) == generations, 10.0, "every progress message")
+
+    temporary = graph.progress_values("temporary_demos")
+    assert "1" in temporary, temporary
+    on = temporary.index("1")
+    assert "0" in temporary[on:], f"the advice never faded: {temporary}"
+    off = on + temporary[on:].index("0")
+    assert set(temporary[on:off]) == {"1"} and set(temporary[off:]) == {"0"}, temporary
+    with graph.lock:
+        during = [theta for theta, seen in graph.thetas if on < seen <= off]  # published after progress on .. off - 1
+    assert during, f"no θ was published while the advice was active (generations {on}..{off - 1})"
+    losses = teacher.losses([before, *during], {"B": demo_b})
+    print(f"loss on the advice demo: θ before {losses[0]:.5f}, θ published while active "
+          f"{[round(v, 5) for v in losses[1:]]}; temporary_demos per generation {temporary}")
+    assert min(losses[1:]) < 0.7 * losses[0]
+
+
+# -- 6. bad input, in-process -------------------------------------------------------------------------------
+
+
+class InProcess:
+    """A TunerNode (evaluator inprocess) and a helper node in a private context, spun in a thread."""
+
+    def __init__(self, **overrides: Any) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context)
+        params = {"evaluator": "inprocess", "horizon": HORIZON, "population": 6, "seed": SEED, **overrides}
+        self.tuner = TunerNode(context=self.context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+        self.helper = Node("tuner_test_helper", context=self.context)
+        self.progress: queue.Queue[dict[str, str]] = queue.Queue()
+        self.progress_sub = self.helper.create_subscription(
+            DiagnosticArray, "tuner/progress", lambda m: self.progress.put(ma.diagnostic_status(m, "tuner").values), RELIABLE_QOS)
+        kinds = {"demos/trajectory": JointTrajectory, "demos/temporary/trajectory": JointTrajectory, "demos/sketch": PathMsg,
+                 "joint_states": JointState, "scene": MarkerArray}
+        qos = {"scene": LATCHED_QOS}
+        self.pubs = {t: self.helper.create_publisher(k, t, qos.get(t, RELIABLE_QOS)) for t, k in kinds.items()}
+        self.params = AsyncParameterClient(self.helper, "tuner")
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.tuner)
+        self.executor.add_node(self.helper)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+        try:
+            for topic, pub in self.pubs.items():
+                wait_until(lambda: pub.get_subscription_count() > 0, 10.0, f"the tuner to subscribe to {topic}")
+            wait_until(lambda: self.progress_sub.get_publisher_count() > 0, 10.0, "tuner/progress")
+        except BaseException:
+            self.close()
+            raise
+
+    def dropped(self) -> dict[str, int]:
+        with self.tuner._lock:
+            return dict(self.tuner.dropped)
+
+    def set_parameter(self, name: str, value: Any) -> Any:
+        assert self.params.wait_for_services(timeout_sec=10.0)
+        future = self.params.set_parameters([Parameter(name, value=value)])
+        wait_until(future.done, 10.0, f"setting {name}")
+        return future.result().results[0]
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=5.0)
+        self.thread.join(timeout=5.0)
+        self.tuner.destroy_node()
+        self.helper.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+def _trajectory(teacher: Teacher, q: np.ndarray, *, names: list[str] | None = None, points: int | None = None,
+                sec: int = 1_700_000_100) -> JointTrajectory:
+    """A demo message of ``q`` (model joint order); then broken as asked (the adapters refuse to
+    build bad messages, so NaN and out-of-limit values are written into a good one)."""
+    finite = np.where(np.isfinite(q), q, 0.0)
+    msg = ma.trajectory_to_joint_trajectory(np.clip(finite, teacher.model.lower, teacher.model.upper), 0.1,
+                                            teacher.model.joint_names, TYPES)
+    msg.header.stamp = TYPES.Time(sec=sec, nanosec=0)
+    for point, row in zip(msg.points, q):
+        point.positions = [float(v) for v in row]
+    if names is not None:
+        msg.joint_names = names
+    if points is not None:
+        msg.points = msg.points[:points]
+    return msg
+
+
+@pytest.mark.ros
+def test_bad_demos_scenes_and_parameters_are_rejected_and_the_node_keeps_working(ros_env: dict[str, str], teacher: Teacher) -> None:
+    rng = np.random.default_rng(3)
+    (context,), (plan,) = teacher.contexts(rng, 1, teacher.theta(), obstacle=False)
+    good = np.asarray(plan.trajectory)
+    graph = InProcess(min_demos=1, max_generations=2)
+    try:
+        nan = good.copy()
+        nan[4, 2] = math.nan
+        outside = good.copy()
+        outside[5, 3] = teacher.model.upper[3] + 0.5
+        unknown = ["foo_joint", *teacher.model.joint_names[1:]]
+        graph.pubs["demos/trajectory"].publish(_trajectory(teacher, nan))
+        graph.pubs["demos/trajectory"].publish(_trajectory(teacher, good, names=unknown))
+        graph.pubs["demos/trajectory"].publish(_trajectory(teacher, good, points=1))
+        graph.pubs["demos/trajectory"].publish(_trajectory(teacher, outside))
+        graph.pubs["demos/temporary/trajectory"].publish(_trajectory(teacher, nan))
+        graph.pubs["joint_states"].publish(JointState(name=list(teacher.model.joint_names), position=[math.nan] * 7))
+        sketch = ma.points_to_path(teacher.model.end_effector_positions(good), "world", TYPES)
+        graph.pubs["demos/sketch"].publish(sketch)  # no (valid) joint state yet
+        bad_scene = ma.obstacles_to_marker_array([Sphere(center=[0.6, 0.25, 0.45], radius=0.08)], "world", TYPES, clear_previous=False)
+        bad_scene.markers[0].type = 1  # CUBE: no obstacle type
+        graph.pubs["scene"].publish(bad_scene)
+        want = {"trajectory": 4, "temporary_trajectory": 1, "joint_state": 1, "sketch": 1, "scene": 1}
+        wait_until(lambda: graph.dropped() == want, 10.0, f"drops {want}")
+        assert graph.progress.empty() and len(graph.tuner.tuner.demos) == 0
+
+        # parameters: only the advice settings are writable, and only with finite in-range values
+        for name, value in (("temporary_weight", math.nan), ("temporary_weight", -1.0), ("temporary_half_life", math.inf),
+                            ("max_generations", 5), ("evaluator", "remote")):
+            result = graph.set_parameter(name, value)
+            assert not result.successful, (name, value)
+        assert graph.tuner.get_parameter("temporary_weight").value == 1.0
+        assert graph.set_parameter("temporary_weight", 2.5).successful
+        assert graph.tuner.get_parameter("temporary_weight").value == 2.5
+
+        # still accepting: a good demo starts the generations
+        graph.pubs["demos/trajectory"].publish(_trajectory(teacher, good))
+        progress = graph.progress.get(timeout=30.0)
+        assert progress["generation"] == "0" and progress["demos"] == "1"
+        assert {k: int(v) for k, v in progress.items() if k.startswith("dropped_")} == {f"dropped_{k}": v for k, v in want.items()}
+        assert list(graph.tuner.tuner.demos) == ["topic/1700000100.000000000"]
+        assert graph.tuner.done.wait(timeout=30.0) and graph.tuner.tuner.generation == 2
+    finally:
+        graph.close()
+
+
+@pytest.mark.ros
+def test_a_corrupt_bag_is_skipped_and_the_others_train(ros_env: dict[str, str], teacher: Teacher, tmp_path: Path) -> None:
+    bags = demo_bags(teacher, tmp_path / "bags", 4)
+    storage = next(p for p in bags[1].iterdir() if p.suffix == ".mcap")
+    storage.write_bytes(storage.read_bytes()[:200])  # truncated
+    graph = InProcess(bags=[str(b) for b in bags], test_fraction=0.0, min_demos=4, max_generations=1)
+    try:
+        assert graph.tuner.dropped == {"bag": 1}
+        assert sorted(k.split("/")[0] for k in graph.tuner.tuner.demos) == [bags[0].name, bags[2].name, bags[3].name]
+        rng = np.random.default_rng(4)
+        (_,), (plan,) = teacher.contexts(rng, 1, teacher.theta(), obstacle=False)
+        graph.pubs["demos/trajectory"].publish(_trajectory(teacher, np.asarray(plan.trajectory)))
+        progress = graph.progress.get(timeout=30.0)
+        assert progress["generation"] == "0" and progress["demos"] == "4" and progress["dropped_bag"] == "1"
+        assert graph.tuner.done.wait(timeout=30.0) and graph.tuner.tuner.generation == 1
+    finally:
+        graph.close()
+
+
+@pytest.mark.ros
+def test_progress_reports_the_remote_statistics_of_the_whole_generation(ros_env: dict[str, str], teacher: Teacher,
+                                                                       tmp_path: Path) -> None:
+    bags = demo_bags(teacher, tmp_path / "bags", 2)
+    # remote evaluator, no planner anywhere: every job of the generation goes to the fallback
+    graph = InProcess(evaluator="remote", planner_wait=0.0, bags=[str(b) for b in bags], test_fraction=0.0, min_demos=3,
+                      max_generations=2)
+    try:
+        graph.pubs["demos/trajectory"].publish(extra_demo(teacher))
+        first, second = graph.progress.get(timeout=30.0), graph.progress.get(timeout=30.0)
+        jobs = int(second["evaluations"]) - int(first["evaluations"])  # every plan of generation 1
+        assert jobs >= 6 * 3  # at least λ × demos
+        assert (int(second["remote_jobs"]), int(second["remote_fallback"]), int(second["remote_remote"])) == (jobs, jobs, 0), second
+    finally:
+        graph.close()
