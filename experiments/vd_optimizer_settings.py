@@ -1,0 +1,415 @@
+"""V-D of the paper: effects of the optimizer settings (search-domain size, BIPOP restarts).
+
+    python experiments/vd_optimizer_settings.py               # V-A "level" task, domains 1/5/10, 4 seeds each + BIPOP
+    python experiments/vd_optimizer_settings.py --quick       # 2 domains × 2 seeds, tiny task
+    python experiments/vd_optimizer_settings.py --task forearm --seeds 6 --out /tmp/vd
+
+Setup (paper, Sec. V-D):
+
+* Task: one V-A style (``va_motion_shaping``: scripted teacher, noisy full joint demos, free-space
+  reaches from palm-level starts, 11 exposed weights, key-point imitation loss), by default
+  ``level`` with 4 training and 4 held-out demos.  The demos are fixed by ``--seed``; only the
+  optimizer's seed varies between runs (independent seeds per setting; ``--common-seeds`` gives
+  every setting the same draws, which are then equal up to the domain's scale).
+* Domains [0, 1], [0, 5], [0, 10]: x0 ~ U(domain), σ0 = range / 5, identity covariance, Hansen's
+  λ, anchored warm starts (``TunerOptions``); 4 optimizer seeds per domain.  Beside them BIPOP
+  restarts on [0, 10].  Every run has the same budget of plans (60 generations of Hansen's λ plus
+  the anchor plans).
+* CMA's own stop: ``tolfunrel`` (the loss range of a generation below ``tolfunrel`` × the drop of
+  the median loss since the first generation; 0.05).  It is scale-free — the same for every
+  domain.  A plain run ends there (or at the budget); a BIPOP run restarts there and goes on
+  until the budget is spent.
+* Convergence: plans until the best training loss first comes within 10 % of the best final
+  training loss over all runs (``--threshold``); a run that never does is censored at its total
+  plans (counted in the table).  Also: plans at CMA's first stop, final training loss (the
+  tuner's best: the CMA mean with the lowest cold-start loss), held-out loss of that θ (cold
+  plans) and the RMS distance between the learned θ and the teacher's θ*, both normalized so that
+  the joint-velocity weights average 5 (the plan is nearly invariant to a common scale of θ, see
+  ``va_motion_shaping``).
+* Test of "no significant effect of the domain size": Kruskal–Wallis over the three domains and
+  Welch's t-test for each pair, for plans to convergence, final training loss, held-out loss and
+  θ̃ error; Welch's t-test for BIPOP vs plain CMA on [0, 10].  With 4 runs per group these tests
+  only detect large effects, and the pairwise tests are not corrected for multiple comparisons.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import math
+import sys
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
+
+from dlmioc_ros.learning import PlannerSpec, Tuner, TunerOptions, atomic_write_text, evaluate_policies, imitation_loss  # noqa: E402
+from experiments import va_motion_shaping as va  # noqa: E402
+from experiments.common import fmt, make_evaluator, markdown_table, normalize_theta, write_csv  # noqa: E402
+
+DEFAULT_OUT = Path("results/experiments/vd")
+PNG_NAME = "vd_optimizer_settings.png"
+TABLE_MD = "vd_table.md"
+TABLE_CSV = "vd_table.csv"
+RUNS_CSV = "vd_runs.csv"
+TESTS_CSV = "vd_tests.csv"
+CURVES_CSV = "vd_curves.csv"
+
+
+@dataclass(frozen=True)
+class VDConfig:
+    task: str = "level"
+    """V-A style whose demos are learned."""
+    domains: tuple[float, ...] = (1.0, 5.0, 10.0)
+    """Upper bounds of the domains [0, b]."""
+    seeds: int = 4
+    """Optimizer seeds per domain (and for BIPOP)."""
+    bipop: bool = True
+    bipop_domain: float = 10.0
+    train: int = 4
+    test: int = 4
+    horizon: int = 16
+    noise: float = 0.015
+    generations: int = 60
+    """Budget: this many generations of Hansen's λ (plus anchor plans) per run, in plans."""
+    tolfunrel: float = 0.05
+    threshold: float = 1.1
+    common_seeds: bool = False
+    """Ablation: the same optimizer seeds in every setting (paired runs) instead of independent ones."""
+    workers: int = 2
+
+    def __post_init__(self) -> None:
+        if self.task not in va.STYLES:
+            raise ValueError(f"unknown task {self.task!r}; known: {list(va.STYLES)}")
+        if self.seeds < 1 or not self.domains or any(b <= 0 for b in self.domains):
+            raise ValueError("need seeds >= 1 and positive domain bounds")
+        if self.threshold < 1:
+            raise ValueError(f"threshold must be >= 1, got {self.threshold}")
+
+
+QUICK = VDConfig(domains=(1.0, 10.0), seeds=2, train=3, test=2, horizon=10, generations=5)
+
+
+@dataclass(frozen=True)
+class Run:
+    setting: str
+    domain: float
+    restarts: str
+    seed: int
+    final_loss: float
+    test_loss: float
+    theta_error: float
+    evaluations: int
+    first_stop: int | None
+    """Plans at CMA's first stop (None: it never stopped within the budget)."""
+    restarts_done: int
+    stop: str
+    curve: tuple[tuple[int, float], ...]
+    """(plans, best training loss so far) per generation."""
+    seconds: float
+
+    def evaluations_to(self, target: float) -> int | None:
+        return next((e for e, loss in self.curve if loss <= target), None)
+
+
+@dataclass(frozen=True)
+class VDResult:
+    config: VDConfig
+    seed: int
+    runs: tuple[Run, ...]
+    oracle_train: float
+    oracle_test: float
+    budget: int
+    elapsed: float
+
+    @property
+    def target(self) -> float:
+        return self.config.threshold * min(r.final_loss for r in self.runs)
+
+    def settings(self) -> list[str]:
+        return list(dict.fromkeys(r.setting for r in self.runs))
+
+    def group(self, setting: str) -> list[Run]:
+        return [r for r in self.runs if r.setting == setting]
+
+    def to_convergence(self, run: Run) -> int:
+        """Plans to the target, censored at the run's total."""
+        hit = run.evaluations_to(self.target)
+        return run.evaluations if hit is None else hit
+
+
+def setting_name(domain: float, restarts: str) -> str:
+    label = f"[0, {domain:g}]"
+    return label if restarts == "none" else f"{label} {restarts.upper()}"
+
+
+def run(config: VDConfig, seed: int) -> VDResult:
+    started = time.perf_counter()
+    va_config = va.VAConfig(styles=(config.task,), train=config.train, test=config.test, horizon=config.horizon,
+                            noise=config.noise, workers=config.workers)
+    spec = PlannerSpec.bundled_lwr(va.planner_options(config.horizon))
+    model = spec.build_model()
+    space = va.make_space(model)
+    loss = imitation_loss()
+    evaluator = make_evaluator(spec, config.workers)
+    settings = [(b, "none") for b in config.domains] + ([(config.bipop_domain, "bipop")] if config.bipop else [])
+    runs = []
+    try:
+        _, data = va.make_task_data(va_config, model, space, evaluator, seed)
+        task = data[config.task]
+        (oracle_train,), _ = evaluate_policies([task.theta_star], task.train, space=space, loss=loss, model=model,
+                                               evaluator=evaluator)
+        (oracle_test,), _ = evaluate_policies([task.theta_star], task.test, space=space, loss=loss, model=model,
+                                              evaluator=evaluator)
+        star, _ = normalize_theta(task.theta_star, space.names, va.JOINT_VELOCITY)
+        popsize = 4 + int(3 * math.log(space.dim))
+        budget = config.generations * (popsize + 1) * config.train
+        for (domain, restarts), k in itertools.product(settings, range(config.seeds)):
+            t0 = time.perf_counter()
+            options = TunerOptions(domain=(0.0, domain), restarts=restarts,
+                                   cma_options={"tolfunrel": config.tolfunrel})
+            # Independent runs per setting; with common_seeds every setting gets the same draws
+            # (x0 and CMA samples identical up to the domain's scale).
+            rng = np.random.default_rng([seed, 10, k] if config.common_seeds else [seed, 10, settings.index((domain, restarts)), k])
+            tuner = Tuner(space, loss, evaluator, model=model, rng=rng, options=options, demos=task.train)
+            result = tuner.run(max_evaluations=budget)
+            (test,), _ = evaluate_policies([result.theta], task.test, space=space, loss=loss, model=model,
+                                           evaluator=evaluator)
+            learned, _ = normalize_theta(result.theta, space.names, va.JOINT_VELOCITY)
+            # plans when the first CMA run stopped: its last generation (before a restart, or at the end)
+            first_run = [r.evaluations for r in result.history if r.restart == 0]
+            restarted = any(r.restart > 0 for r in result.history)
+            stopped = restarted or any(k.startswith("cma_") for k in result.stop)
+            first_stop = first_run[-1] if stopped and first_run else None
+            runs.append(Run(
+                setting=setting_name(domain, restarts), domain=domain, restarts=restarts, seed=k,
+                final_loss=result.loss, test_loss=test.total,
+                theta_error=float(np.sqrt(np.mean((learned - star) ** 2))),
+                evaluations=result.evaluations, first_stop=first_stop,
+                restarts_done=result.history[-1].restart if result.history else 0,
+                stop=",".join(sorted(result.stop)),
+                curve=tuple((r.evaluations, r.best_so_far) for r in result.history),
+                seconds=time.perf_counter() - t0,
+            ))
+    finally:
+        evaluator.close()
+    return VDResult(config=config, seed=seed, runs=tuple(runs), oracle_train=oracle_train.total,
+                    oracle_test=oracle_test.total, budget=budget, elapsed=time.perf_counter() - started)
+
+
+# ----------------------------------------------------------------------------- statistics
+def _identical(groups: list[list[float]]) -> bool:
+    values = [v for g in groups for v in g]
+    return bool(values) and max(values) - min(values) <= 1e-12 * max(1.0, abs(values[0]))
+
+
+def _kruskal(groups: list[list[float]]) -> tuple[float, float]:
+    """Kruskal–Wallis H and p; (nan, 1) when every value is the same (no evidence of a difference)."""
+    if _identical(groups):
+        return math.nan, 1.0
+    h, p = stats.kruskal(*groups)
+    return float(h), float(p)
+
+
+def _welch(a: list[float], b: list[float]) -> tuple[float, float]:
+    """Welch's t and two-sided p; (nan, 1) for identical samples, (nan, nan) with < 2 values."""
+    if len(a) < 2 or len(b) < 2:
+        return math.nan, math.nan
+    if _identical([a, b]):
+        return math.nan, 1.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t, p = stats.ttest_ind(a, b, equal_var=False)
+    return float(t), float(p)
+
+
+METRICS = {"plans to convergence": "convergence", "final training loss": "final", "held-out loss": "test",
+           "θ̃ error": "theta"}
+
+
+def metric_values(result: VDResult, setting: str, metric: str) -> list[float]:
+    runs = result.group(setting)
+    if metric == "convergence":
+        return [float(result.to_convergence(r)) for r in runs]
+    if metric == "final":
+        return [r.final_loss for r in runs]
+    if metric == "theta":
+        return [r.theta_error for r in runs]
+    return [r.test_loss for r in runs]
+
+
+def tests(result: VDResult) -> list[dict[str, object]]:
+    """Kruskal–Wallis over the plain domains and Welch's t-tests (pairs, BIPOP vs plain)."""
+    plain = [setting_name(b, "none") for b in result.config.domains]
+    rows = []
+    for label, metric in METRICS.items():
+        if len(plain) >= 2:
+            h, p = _kruskal([metric_values(result, s, metric) for s in plain])
+            rows.append({"metric": label, "test": "Kruskal–Wallis", "groups": " / ".join(plain), "statistic": h, "p": p})
+        for a, b in itertools.combinations(plain, 2):
+            t, p = _welch(metric_values(result, a, metric), metric_values(result, b, metric))
+            rows.append({"metric": label, "test": "Welch t", "groups": f"{a} vs {b}", "statistic": t, "p": p})
+        if result.config.bipop:
+            a, b = setting_name(result.config.bipop_domain, "none"), setting_name(result.config.bipop_domain, "bipop")
+            if a in result.settings():
+                t, p = _welch(metric_values(result, a, metric), metric_values(result, b, metric))
+                rows.append({"metric": label, "test": "Welch t", "groups": f"{a} vs {b}", "statistic": t, "p": p})
+    return rows
+
+
+# ----------------------------------------------------------------------------- reporting
+def summary_rows(result: VDResult) -> list[dict[str, object]]:
+    rows = []
+    for setting in result.settings():
+        runs = result.group(setting)
+        conv = metric_values(result, setting, "convergence")
+        stops = [r.first_stop for r in runs if r.first_stop is not None]
+        rows.append({
+            "setting": setting, "runs": len(runs),
+            "reached": sum(r.evaluations_to(result.target) is not None for r in runs),
+            "convergence_mean": float(np.mean(conv)), "convergence_std": float(np.std(conv)),
+            "first_stop_mean": float(np.mean(stops)) if stops else math.nan,
+            "first_stop_std": float(np.std(stops)) if stops else math.nan, "stopped": len(stops),
+            "final_mean": float(np.mean([r.final_loss for r in runs])), "final_std": float(np.std([r.final_loss for r in runs])),
+            "test_mean": float(np.mean([r.test_loss for r in runs])), "test_std": float(np.std([r.test_loss for r in runs])),
+            "theta_error_mean": float(np.mean([r.theta_error for r in runs])),
+            "restarts_mean": float(np.mean([r.restarts_done for r in runs])),
+            "seconds_mean": float(np.mean([r.seconds for r in runs])),
+        })
+    return rows
+
+
+def format_tables(result: VDResult) -> str:
+    cfg = result.config
+    lines = [
+        f"V-D — optimizer settings on the V-A '{cfg.task}' task ({cfg.train} training + {cfg.test} held-out demos, "
+        f"T = {cfg.horizon}, d = 11), {cfg.seeds} optimizer seeds per setting, budget {result.budget} plans per run, "
+        f"CMA stop tolfunrel = {cfg.tolfunrel:g}, task seed {result.seed}",
+        "",
+        f"Convergence = plans until the best training loss ≤ {cfg.threshold:g} × the best final loss of all runs "
+        f"({fmt(result.target, 4)}; the teacher's θ* has {fmt(result.oracle_train, 4)} on these demos, "
+        f"{fmt(result.oracle_test, 4)} held out); runs that never get there count with their total plans. "
+        "Mean ± std over seeds; θ̃ error = RMS distance of the learned θ from θ*, both normalized to a "
+        "joint-velocity mean of 5.",
+        "",
+    ]
+    header = ["setting", "plans to convergence", "reached", "plans at CMA stop", "final training loss",
+              "held-out loss", "θ̃ error", "restarts", "s / run"]
+    rows = [[r["setting"], f"{fmt(r['convergence_mean'])} ± {fmt(r['convergence_std'])}", f"{r['reached']}/{r['runs']}",
+             (f"{fmt(r['first_stop_mean'])} ± {fmt(r['first_stop_std'])} ({r['stopped']}/{r['runs']})" if r["stopped"]
+              else f"never (0/{r['runs']})"),
+             f"{fmt(r['final_mean'], 4)} ± {fmt(r['final_std'], 2)}", f"{fmt(r['test_mean'], 4)} ± {fmt(r['test_std'], 2)}",
+             r["theta_error_mean"], r["restarts_mean"], r["seconds_mean"]] for r in summary_rows(result)]
+    lines += [markdown_table(header, rows), "", "Significance tests (p < 0.05 would indicate an effect):", ""]
+    rows = [[t["metric"], t["test"], t["groups"], t["statistic"], t["p"]] for t in tests(result)]
+    lines += [markdown_table(["metric", "test", "groups", "statistic", "p"], rows, align="lllrr"), ""]
+    lines += [f"run {result.elapsed:.0f} s wall"]
+    return "\n".join(lines) + "\n"
+
+
+def run_rows(result: VDResult) -> list[dict[str, object]]:
+    return [{"setting": r.setting, "domain": r.domain, "restarts": r.restarts, "seed": r.seed,
+             "final_loss": r.final_loss, "test_loss": r.test_loss, "theta_error": r.theta_error,
+             "plans_to_convergence": result.to_convergence(r), "reached": r.evaluations_to(result.target) is not None,
+             "plans_at_first_stop": "" if r.first_stop is None else r.first_stop, "plans": r.evaluations,
+             "restarts_done": r.restarts_done, "stop": r.stop, "seconds": r.seconds} for r in result.runs]
+
+
+def plot(path: Path, result: VDResult) -> None:
+    """Fig. 7 layout: plans to convergence and final loss per setting (mean ± std), plus curves."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = summary_rows(result)
+    fig, (ax_bar, ax_curve) = plt.subplots(1, 2, figsize=(13, 4.6))
+    x = np.arange(len(rows))
+    ax_bar.bar(x - 0.2, [r["convergence_mean"] for r in rows], 0.4, yerr=[r["convergence_std"] for r in rows],
+               color="tab:green", capsize=3, label="plans to convergence")
+    ax_bar.set_ylabel("plans (function evaluations)", color="tab:green")
+    ax_bar.set_xticks(x)
+    ax_bar.set_xticklabels([r["setting"] for r in rows])
+    ax_loss = ax_bar.twinx()
+    ax_loss.bar(x + 0.2, [r["final_mean"] for r in rows], 0.4, yerr=[r["final_std"] for r in rows],
+                color="tab:blue", capsize=3, label="final training loss")
+    ax_loss.axhline(result.oracle_train, color="tab:blue", ls="--", lw=0.8, label="teacher θ* (noise floor)")
+    ax_loss.set_ylabel("final training loss (m²)", color="tab:blue")
+    ax_loss.set_ylim(0, 1.6 * max(r["final_mean"] + r["final_std"] for r in rows))
+    handles = ax_bar.get_legend_handles_labels()[0] + ax_loss.get_legend_handles_labels()[0]
+    ax_bar.legend(handles, [h.get_label() for h in handles], fontsize=8, loc="upper left")
+    ax_bar.set_title(f"{result.config.task}: mean ± std over {result.config.seeds} seeds")
+    for k, setting in enumerate(result.settings()):
+        for i, r in enumerate(result.group(setting)):
+            ax_curve.plot(*zip(*r.curve), color=f"C{k}", lw=1, alpha=0.8, label=setting if i == 0 else None)
+    ax_curve.axhline(result.target, color="k", lw=0.6, ls=":", label=f"{result.config.threshold:g} × best final")
+    ax_curve.axhline(result.oracle_train, color="k", lw=0.6, ls="--", label="teacher θ*")
+    ax_curve.set_yscale("log")
+    ax_curve.set_xlabel("plans evaluated")
+    ax_curve.set_ylabel("best training loss so far")
+    ax_curve.legend(fontsize=8)
+    ax_curve.set_title("learning curves (every run)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def write_outputs(result: VDResult, out: Path) -> dict[str, Path]:
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"table_md": out / TABLE_MD, "table_csv": out / TABLE_CSV, "runs_csv": out / RUNS_CSV,
+             "tests_csv": out / TESTS_CSV, "curves_csv": out / CURVES_CSV, "png": out / PNG_NAME}
+    atomic_write_text(paths["table_md"], format_tables(result))
+    write_csv(paths["table_csv"], summary_rows(result))
+    write_csv(paths["runs_csv"], run_rows(result))
+    write_csv(paths["tests_csv"], tests(result))
+    write_csv(paths["curves_csv"], [{"setting": r.setting, "seed": r.seed, "plans": e, "best_so_far": v}
+                                    for r in result.runs for e, v in r.curve])
+    plot(paths["png"], result)
+    return paths
+
+
+def config_from_args(args: argparse.Namespace) -> VDConfig:
+    cfg = QUICK if args.quick else VDConfig()
+    overrides = {name: getattr(args, name) for name in ("task", "seeds", "train", "test", "horizon", "generations",
+                                                         "tolfunrel", "threshold", "workers")
+                 if getattr(args, name) is not None}
+    if args.domains:
+        overrides["domains"] = tuple(args.domains)
+    if args.no_bipop:
+        overrides["bipop"] = False
+    if args.common_seeds:
+        overrides["common_seeds"] = True
+    return replace(cfg, **overrides)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", choices=va.STYLE_NAMES, default=None, help="V-A style (default level)")
+    parser.add_argument("--domains", type=float, nargs="+", default=None, help="upper bounds b of [0, b] (default 1 5 10)")
+    parser.add_argument("--seeds", type=int, default=None, help="optimizer seeds per setting (default 4)")
+    parser.add_argument("--no-bipop", action="store_true", help="leave out the BIPOP runs")
+    parser.add_argument("--common-seeds", action="store_true",
+                        help="ablation: the same optimizer seeds in every setting (x0 and samples equal up to scale)")
+    parser.add_argument("--train", type=int, default=None, help="training demos (default 4)")
+    parser.add_argument("--test", type=int, default=None, help="held-out demos (default 4)")
+    parser.add_argument("--horizon", type=int, default=None, help="planner T (default 16)")
+    parser.add_argument("--generations", type=int, default=None, help="budget in generations of Hansen's λ (default 60)")
+    parser.add_argument("--tolfunrel", type=float, default=None, help="CMA stop criterion (default 0.05)")
+    parser.add_argument("--threshold", type=float, default=None, help="convergence = within this × best final (1.1)")
+    parser.add_argument("--workers", type=int, default=None, help="planner processes (default 2; 0 = serial)")
+    parser.add_argument("--seed", type=int, default=0, help="task seed (contexts and demo noise)")
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    parser.add_argument("--quick", action="store_true", help="a small run (2 domains x 2 seeds, tiny task)")
+    args = parser.parse_args(argv)
+    result = run(config_from_args(args), args.seed)
+    paths = write_outputs(result, args.out)
+    print(format_tables(result))
+    print(f"wrote {', '.join(str(p) for p in paths.values())}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
