@@ -81,6 +81,7 @@ class Setup:
     seed: int
     warm_start: str = "anchored"
     correlation: float = 0.0
+    restarts: str = "none"
 
 
 def _make_demo(variant, model, context, trajectory, rng, noise, correlation):
@@ -124,7 +125,7 @@ def run_variant(variant: str, setup: Setup, evaluator, model) -> dict:
     (oracle_test,), _ = losses([theta_star], test)
 
     tuner = Tuner(space, loss, evaluator, model=model, rng=np.random.default_rng([setup.seed, 100 + VARIANTS.index(variant)]),
-                  options=TunerOptions(warm_start=setup.warm_start), demos=train)
+                  options=TunerOptions(warm_start=setup.warm_start, restarts=setup.restarts), demos=train)
     x0 = np.abs(np.asarray(tuner.es.mean, dtype=float))  # the random initial policy
     threshold = 1.1 * oracle_train.total
     reached: dict = {}
@@ -230,6 +231,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=None, help="process-pool size (default: all cores; 0 = serial)")
     parser.add_argument("--seed", type=int, nargs="+", default=[1], help="one run per seed and variant")
     parser.add_argument("--warm-start", choices=("anchored", "chained", "none"), default="anchored")
+    parser.add_argument("--restarts", choices=("none", "ipop", "bipop"), default="none")
     parser.add_argument("--correlation", type=float, default=0.0,
                         help="noise correlation length of full demos as a fraction of the motion (0: white)")
     parser.add_argument("--json", type=Path, default=None, help="write the results to this file")
@@ -240,7 +242,8 @@ def main(argv: list[str] | None = None) -> int:
             args.variant = "full"
     workers = args.workers if args.workers is not None else len(os.sched_getaffinity(0))
     setups = [Setup(args.train, args.test, args.horizon, args.noise, args.max_time, args.max_generations, workers,
-                    seed, warm_start=args.warm_start, correlation=args.correlation) for seed in args.seed]
+                    seed, warm_start=args.warm_start, correlation=args.correlation, restarts=args.restarts)
+              for seed in args.seed]
     options = PlannerOptions(horizon=args.horizon, duration=2.0)
     spec = PlannerSpec.bundled_lwr(options)
     model = spec.build_model()
