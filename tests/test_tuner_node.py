@@ -64,7 +64,6 @@ PLANNER = {"horizon": HORIZON, "warm_start_cache": 0, "heartbeat_period": 0.2}
 TUNER = {"horizon": HORIZON, "population": POPULATION, "seed": SEED, "heartbeat_timeout": 1.0, "planner_wait": 30.0}
 RECORDER = {"horizon": HORIZON, "rest_duration": 0.3, "pre_roll": 0.1, "post_roll": 0.1, "max_gap": 1.0, "status_period": 0.2}
 SPEEDUP = 3.0  # joint states: stamps 10 ms apart, sent every 10/SPEEDUP ms
-HAS_TEMPORARY = hasattr(Tuner, "add_temporary_demo") and "best_theta" in getattr(GenerationRecord, "__dataclass_fields__", {})
 
 
 def wait_until(predicate: Callable[[], Any], timeout: float, what: str) -> Any:
@@ -477,7 +476,6 @@ def test_a_killed_tuner_resumes_from_its_checkpoint(graph: Graph, teacher: Teach
 
 @pytest.mark.ros
 @pytest.mark.slow
-@pytest.mark.xfail(not HAS_TEMPORARY, reason="awaiting add_temporary_demo", strict=False)
 def test_a_temporary_demo_pulls_theta_towards_it_and_fades(graph: Graph, teacher: Teacher, tmp_path: Path) -> None:
     demo_bags(teacher, tmp_path / "bags", 5)  # style A: permanent
     rng = np.random.default_rng(11)
