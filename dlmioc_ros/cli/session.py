@@ -160,6 +160,7 @@ def main(args: Sequence[str] | None = None) -> int:
         for i in range(1, opts.planners + 1):
             name = f"planner_{i}"
             cmd = [python, "-m", "dlmioc_ros.nodes.planner", "--ros-args", "-r", f"__node:={name}", "-p", f"planner_id:={name}"]
+            cmd += ["-p", f"live_requests:={'true' if i == 1 else 'false'}"]  # one live answer, not one per planner
             proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
             procs.append((name, proc))
             logs[name] = []

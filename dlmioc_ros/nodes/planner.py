@@ -18,6 +18,8 @@ Parameters: the shared model ones (read-only) and
 * ``world_frame`` (string, read-only, ``world``): frame of goals, scene markers and the path;
   messages in another frame are rejected ('' is taken as the world frame).
 * ``use_goal_orientation`` (bool, runtime): live ``goal_pose`` also constrains the orientation.
+* ``live_requests`` (bool, read-only, true): subscribe to ``goal_pose`` / ``goal_joints``; with
+  several planners on one graph, leave it true on one of them only.
 * ``heartbeat_period`` (double, runtime, [0.05, 60] s, 0.5).
 * ``warm_start_cache`` (int, read-only, 64): demos whose last successful solution warm-starts the
   next request for the same demo key (least recently used evicted); 0 = always cold (bit-for-bit
@@ -136,6 +138,7 @@ class PlannerNodeConfig:
     planner_id: str
     world_frame: str
     use_goal_orientation: bool
+    live_requests: bool
     heartbeat_period: float
     warm_start_cache: int
     max_pending: int
@@ -152,6 +155,7 @@ class PlannerNodeConfig:
             planner_id=_check_planner_id(get("planner_id") or f"{node.get_name()}_{os.getpid()}"),
             world_frame=world,
             use_goal_orientation=bool(get("use_goal_orientation")),
+            live_requests=bool(get("live_requests")),
             heartbeat_period=_check_heartbeat_period(get("heartbeat_period")),
             warm_start_cache=int(get("warm_start_cache")),
             max_pending=int(get("max_pending")),
@@ -218,8 +222,11 @@ class PlannerNode(Node):
         self.create_subscription(JointState, "joint_states", self._on_joint_state, SENSOR_QOS)
         self.create_subscription(MarkerArray, "scene", self._on_scene, LATCHED_QOS)
         self.create_subscription(Float64MultiArray, "theta", self._on_theta, LATCHED_QOS)
-        self.create_subscription(PoseStamped, "goal_pose", self._on_goal_pose, RELIABLE_QOS)
-        self.create_subscription(JointState, "goal_joints", self._on_goal_joints, RELIABLE_QOS)
+        if self.config.live_requests:
+            # With several planners on one graph only one should answer live goals (else the robot
+            # gets one trajectory per planner): the others run with live_requests:=false.
+            self.create_subscription(PoseStamped, "goal_pose", self._on_goal_pose, RELIABLE_QOS)
+            self.create_subscription(JointState, "goal_joints", self._on_goal_joints, RELIABLE_QOS)
         self.create_subscription(
             Float64MultiArray, f"plan_requests/{self.config.planner_id}", self._on_request, RELIABLE_QOS
         )
@@ -238,6 +245,7 @@ class PlannerNode(Node):
         declare(self, "planner_id", "", "id of this planner: topic plan_requests/<id>, heartbeat status name; empty = <node name>_<pid>", read_only=True)
         declare(self, "world_frame", "world", "frame of goals, scene markers and paths ('' is read as this frame)", read_only=True)
         declare(self, "use_goal_orientation", False, "live goal_pose also constrains the end-effector orientation")
+        declare(self, "live_requests", True, "answer goal_pose / goal_joints (false: serve only tuner requests)", read_only=True)
         declare(self, "heartbeat_period", 0.5, "seconds between planner_heartbeat messages", float_range=(0.05, 60.0))
         declare(self, "warm_start_cache", 64, "demos whose last solution warm-starts the next request (0: cold)", read_only=True, int_range=(0, 100_000))
         declare(self, "max_pending", 1000, "queued plans at most; further requests are answered 'busy'", read_only=True, int_range=(1, 100_000))
