@@ -1,0 +1,270 @@
+"""Helpers of the V-B/V-C (sketches + elbow) and V-E (reach and grasp) experiments.
+
+Things the package does not offer and these experiments need, kept out of ``dlmioc_ros/``:
+
+* ``ScaledParameterSpace``: a ``ParameterSpace`` whose normalization factors can be overridden
+  per entry (the registry's factors are fixed).  V-E uses it for ``grasp_surface_scale``, whose
+  registry factor (2) makes the surface-width cost ~300× the centre-of-mass pull at θ = 5.
+* ``UpwardPlannerSpec`` / ``UpwardPotentialOptimizer``: the planner plus a fixed extra terminal
+  potential ``k (H − z)`` on the palm height along the grasp object's axis — the "system change"
+  of V-E (an upward potential).  The optimizer has no hook for extra cost terms, so this
+  subclasses ``Problem`` and re-implements ``MotionOptimizer.solve`` (five lines) around it; the
+  spec subclass is what ``ProcessPoolEvaluator`` workers build their planner from.
+* ``grasp_height_cost``: the planner's own height cost g(z) of the grasp potential at a point on
+  the object's axis (evaluated by ``Problem._grasp``, not re-implemented).
+* ``reach_start`` / ``pre_grasp_configuration``: natural start configurations (a plan from the
+  default posture; damped-least-squares IK with a horizontal hand).
+* ``plan``: plan a list of contexts with one θ through any evaluator.
+* ``fig6_bars``: grouped, stacked bars in the shape of the paper's Fig. 6.
+* ``markdown_table``: a Markdown table from rows of strings.
+"""
+
+from __future__ import annotations
+
+import io
+import time
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from dlmioc_ros.learning import CrossValidationTable, PlanJob, PlannerSpec, atomic_write_bytes
+from dlmioc_ros.planning import (
+    CostWeights,
+    MotionOptimizer,
+    ParameterSpace,
+    PlannerOptions,
+    PlanningContext,
+    PositionGoal,
+)
+from dlmioc_ros.planning.objective import Problem
+from dlmioc_ros.planning.optimizer import PlanResult, WarmStart
+from dlmioc_ros.robot import ArmModel
+
+__all__ = [
+    "ScaledParameterSpace",
+    "UpwardPlannerSpec",
+    "UpwardPotentialOptimizer",
+    "fig6_bars",
+    "grasp_height_cost",
+    "markdown_table",
+    "plan",
+    "pre_grasp_configuration",
+    "reach_start",
+    "theta_from",
+]
+
+
+# ---------------------------------------------------------------------- θ encoding
+class ScaledParameterSpace(ParameterSpace):
+    """A ``ParameterSpace`` with some normalization factors replaced (raw = |θ| × factor).
+
+    Args:
+        factors: new factor by θ name (names must be exposed).
+    """
+
+    def __init__(self, joint_names: Sequence[str], exposed: Sequence[str] | None = None, *,
+                 defaults: Mapping[str, float] | None = None, factors: Mapping[str, float] | None = None) -> None:
+        super().__init__(joint_names, exposed, defaults=defaults)
+        self.factors = self.factors.copy()
+        for name, factor in (factors or {}).items():
+            if name not in self.names:
+                raise ValueError(f"factor override for {name!r}, which is not exposed: {list(self.names)}")
+            if not (np.isfinite(factor) and factor > 0):
+                raise ValueError(f"factor of {name!r} must be > 0, got {factor!r}")
+            self.factors[self.names.index(name)] = float(factor)
+
+    def describe(self) -> list[dict[str, object]]:
+        rows = super().describe()
+        for row in rows:
+            row["factor"] = float(self.factors[row["index"]])
+        return rows
+
+
+def theta_from(space: ParameterSpace, values: Mapping[str, float]) -> np.ndarray:
+    """θ with the given entries (by name) and every other exposed entry at its default."""
+    theta = space.default_theta()
+    for name, value in values.items():
+        theta[space.names.index(name)] = float(value)
+    return theta
+
+
+# ---------------------------------------------------------------------- upward potential (V-E)
+class _UpwardProblem(Problem):
+    """``Problem`` plus ``upward × (H − z)`` at t = T, z the palm height along the object's axis."""
+
+    upward: float = 0.0
+
+    def _grasp(self, pos, jac, system, terms) -> None:
+        super()._grasp(pos, jac, system, terms)
+        if self.grasp is None or self.upward == 0.0:
+            return
+        obj = self.grasp.obj
+        z = float((pos[-1, self.ee_slot] - obj.base) @ obj.axis)
+        terms["grasp"] += self.upward * (obj.height - z)
+        if system is not None:
+            system.grad[-1] += -self.upward * (obj.axis @ jac[-1, self.ee_slot, :3])
+
+
+class UpwardPotentialOptimizer(MotionOptimizer):
+    """``MotionOptimizer`` whose grasp potential has a fixed extra linear term pushing the hand up.
+
+    ``solve`` repeats ``MotionOptimizer.solve`` with ``_UpwardProblem`` in place of ``Problem``
+    (the optimizer offers no hook for extra terms).
+    """
+
+    def __init__(self, model: ArmModel, options: PlannerOptions | None = None, *, upward: float = 0.0) -> None:
+        super().__init__(model, options)
+        if not (np.isfinite(upward) and upward >= 0):
+            raise ValueError(f"upward must be finite and >= 0, got {upward!r}")
+        self.upward = float(upward)
+
+    def solve(self, context: PlanningContext, weights: CostWeights, *, warm_start: WarmStart | None = None) -> PlanResult:
+        start = time.perf_counter()
+        problem = _UpwardProblem(self.model, self.options, context, weights)
+        problem.upward = self.upward
+        failure = self._precheck(problem)
+        if failure is not None:
+            status, message = failure
+            return self._result(problem, np.tile(context.q_start, (problem.T + 1, 1)), None, status, message, 0, 0, start, None)
+        Q, lam_eq, lam_in, mu = self._initial_state(problem, warm_start)
+        return self._augmented_lagrangian(problem, Q, lam_eq, lam_in, mu, start)
+
+
+@dataclass(frozen=True)
+class UpwardPlannerSpec(PlannerSpec):
+    """A ``PlannerSpec`` whose workers build an ``UpwardPotentialOptimizer``.
+
+    Attributes:
+        upward: slope k of the extra terminal potential k (H − z) (cost per metre; 0 = none).
+    """
+
+    upward: float = 0.0
+
+    @classmethod
+    def from_spec(cls, spec: PlannerSpec, upward: float) -> "UpwardPlannerSpec":
+        return cls(urdf_xml=spec.urdf_xml, key_points=spec.key_points, end_effector=spec.end_effector,
+                   default_posture=spec.default_posture, options=spec.options, upward=upward)
+
+    def build_optimizer(self) -> MotionOptimizer:
+        return UpwardPotentialOptimizer(self.build_model(), self.options, upward=self.upward)
+
+
+def grasp_height_cost(model: ArmModel, options: PlannerOptions, context: PlanningContext, weights: CostWeights,
+                      heights: np.ndarray) -> np.ndarray:
+    """The planner's grasp potential at points on the object's axis at ``heights`` (metres).
+
+    On the axis the axis pull is zero, so this is the height cost g(z) (centre pull, end barriers,
+    surface-width cost) exactly as ``Problem._grasp`` computes it.
+    """
+    problem = Problem(model, options, context, weights)
+    obj = context.grasp_object
+    pos = np.zeros((1, len(problem.frames), 3))
+    out = np.empty(len(heights))
+    for i, z in enumerate(heights):
+        pos[0, problem.ee_slot] = obj.base + float(z) * obj.axis
+        terms: dict[str, float] = {}
+        problem._grasp(pos, None, None, terms)
+        out[i] = terms["grasp"]
+    return out
+
+
+# ---------------------------------------------------------------------- start configurations
+def reach_start(optimizer: MotionOptimizer, weights: CostWeights, position: np.ndarray) -> np.ndarray | None:
+    """The last configuration of a free-space plan from the default posture to ``position``
+    (a natural posture there), or ``None`` if the plan fails."""
+    model = optimizer.model
+    context = PlanningContext(q_start=np.asarray(model.default_posture, dtype=float), goal=PositionGoal(position))
+    result = optimizer.solve(context, weights)
+    if not result.success:
+        return None
+    return np.clip(result.trajectory[-1], model.lower + 1e-6, model.upper - 1e-6)
+
+
+def pre_grasp_configuration(model: ArmModel, position: np.ndarray, approach: np.ndarray, *, iterations: int = 300,
+                            limit_margin: float = 0.1) -> np.ndarray | None:
+    """A configuration with the palm at ``position`` and its approach axis (body z) along ``approach``.
+
+    Damped least squares on position and approach direction from the default posture, the null
+    space pulled towards the default posture, joints kept ``limit_margin`` inside their limits.
+    Returns ``None`` when it does not converge (1 mm, 0.6°).
+    """
+    fid = model.frame_id(model.end_effector)
+    q_default = np.asarray(model.default_posture, dtype=float)
+    q = q_default.copy()
+    approach = np.asarray(approach, dtype=float) / np.linalg.norm(approach)
+    lower, upper = model.lower + limit_margin, model.upper - limit_margin
+    for _ in range(iterations):
+        pos, rot, jac = model.frame_pose(q[None], fid, jacobian=True)
+        e_pos = np.asarray(position) - pos[0]
+        e_rot = np.cross(rot[0][:, 2], approach)  # rotation vector taking body z towards the approach
+        if np.linalg.norm(e_pos) < 1e-3 and np.linalg.norm(e_rot) < 1e-2:
+            return q
+        J = np.vstack([jac[0, :3], 0.5 * jac[0, 3:]])
+        err = np.concatenate([e_pos, 0.5 * e_rot])
+        step = J.T @ np.linalg.solve(J @ J.T + 1e-3 * np.eye(6), err)
+        step += (np.eye(model.n_joints) - np.linalg.pinv(J) @ J) @ (0.2 * (q_default - q))
+        q = np.clip(q + np.clip(step, -0.2, 0.2), lower, upper)
+    return None
+
+
+# ---------------------------------------------------------------------- planning
+def plan(evaluator, space: ParameterSpace, theta: np.ndarray, contexts: Sequence[PlanningContext]) -> list:
+    """Plan every context with one θ (cold start) through an evaluator; results in order."""
+    theta = np.asarray(theta, dtype=float)
+    weights = space.decode(theta)
+    return evaluator.evaluate([PlanJob(f"c{i}", 0, c, theta, weights) for i, c in enumerate(contexts)])
+
+
+# ---------------------------------------------------------------------- reporting
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]], align: str | None = None) -> str:
+    """A Markdown table; ``align`` is one character per column (``l`` or ``r``, default: l then r)."""
+    align = align or "l" + "r" * (len(header) - 1)
+    marks = ["---:" if a == "r" else "---" for a in align]
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(marks) + "|"]
+    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
+
+
+def fig6_bars(path, table: CrossValidationTable, *, sets: Sequence[str], policies: Sequence[str],
+              trained_on_elbow: Sequence[str], imitation: str = "sketch", elbow: str = "elbow_height",
+              set_labels: Mapping[str, str] | None = None, title: str = "") -> None:
+    """Fig. 6 layout: per demo set a group of bars, one per policy, imitation (yellow) stacked
+    under the elbow term (red; light red for policies not trained on it), failures in black."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10, 4.2), dpi=110)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    width = 0.8 / len(policies)
+    ticks, labels = [], []
+    for s, set_name in enumerate(sets):
+        for p, policy in enumerate(policies):
+            x = s + (p - (len(policies) - 1) / 2) * width
+            row = table.row(policy, set_name)
+            imi = row.terms.get(imitation, 0.0)
+            elb = row.terms.get(elbow, 0.0)
+            fail = row.terms.get("failure", 0.0)
+            ax.bar(x, imi, width * 0.9, color="gold", edgecolor="0.3", lw=0.4)
+            ax.bar(x, elb, width * 0.9, bottom=imi, color="tab:red" if policy in trained_on_elbow else "lightcoral",
+                   edgecolor="0.3", lw=0.4)
+            if fail:
+                ax.bar(x, fail, width * 0.9, bottom=imi + elb, color="k")
+            ticks.append(x)
+            labels.append(policy)
+        label = (set_labels or {}).get(set_name, set_name)
+        ax.text(s, 1.01, label, transform=ax.get_xaxis_transform(), ha="center", fontsize=9)
+    ax.set_xticks(ticks)
+    ax.set_xticklabels(labels, fontsize=8)
+    ax.bar(0, 0, color="gold", label="sketch distance (m)")
+    ax.bar(0, 0, color="tab:red", label="elbow term, trained on it")
+    ax.bar(0, 0, color="lightcoral", label="elbow term, not trained on it")
+    ax.set_ylabel("mean loss per demo")
+    ax.set_title(title, pad=16)
+    ax.legend(fontsize=8, loc="upper left")
+    ax.grid(True, axis="y", alpha=0.3)
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png")
+    atomic_write_bytes(path, buffer.getvalue())

@@ -1,0 +1,523 @@
+"""V-E of the paper: learn a combined reach-and-grasp motion from grasp points only, then recalibrate.
+
+    python experiments/ve_reach_grasp.py              # 3 objects x 5 placements, 2 x 70 generations (~6 min, 2 cores)
+    python experiments/ve_reach_grasp.py --quick      # 3 objects x 2 placements, few generations
+    python experiments/ve_reach_grasp.py --upward 1 --out results/experiments/ve_upward1   # a milder change
+
+Setup (paper V-E; choices the paper leaves open are ours):
+
+* Objects: three rotationally symmetric objects, 60 cm tall, standing upright on the base plane
+  in front of the arm (``GraspObject`` profiles sampled every 2 cm): a bottle (body radius 4.5 cm,
+  neck 1.8 cm from 36 cm up, centre of mass at 22 cm), a vase (bulge 4.8 cm at 22 cm, neck 2.4 cm
+  at 40 cm, lip; centre of mass 26 cm) and a waisted cylinder (5 cm, waist 3 cm at 27 cm; centre of
+  mass 31 cm).  Each placement: base at x ∈ [0.74, 0.86] m, y ∈ [−0.2, 0.2] m.
+* Context: start = a pre-grasp configuration (damped-least-squares IK) with the palm 15 cm in
+  front of the object's axis at a random height in [0.30, 0.45] m and the hand horizontal towards
+  it; ``goal=None`` with ``grasp_object`` — the terminal grasp potential alone decides where the
+  hand ends.  The object is also a capped ``Cylinder`` obstacle of its widest radius for the arm's
+  key points (upper arm, elbow, forearm, wrist) but not the hand (palm, fingertip):
+  ``PlannerOptions.collision_key_points``.
+* Teacher: its grasp concept is a hidden grasp potential of the planner's own family — centre pull
+  20, end barriers 10, surface scale 0.05, α = (2, 0, 0) on (width, slope, curvature): "the narrow
+  section closest to the centre of mass" — minimized over the object's height *without* the arm
+  (so the demos do not depend on the approach motion or the planner).  Its heights: bottle 34.7 cm
+  (just below the neck), vase 34.8 cm (below the neck), waisted cylinder 27.7 cm (the waist); along
+  [0.15, 0.5] m its only other local minimum is the vase's at 17.5 cm, below every start.
+  Demo = ``GraspPointDemo`` at that height on the axis plus 3 mm isotropic noise (``--noise``).
+* θ (d = 6): ``grasp_center``, ``grasp_ends``, ``grasp_surface_scale``, ``grasp_surface/{width,
+  width_slope, width_curvature}``; every other weight at its registry default, except the axis pull
+  ``grasp_axis`` fixed at 3000 (the default 100 leaves the palm 3-4 cm short of the axis against
+  the arm's posture costs).  ``grasp_surface_scale`` is encoded with factor 0.01 instead of the
+  registry's 2 (``ScaledParameterSpace``): with 2, the surface cost at θ = 5 is ~300× the
+  centre-of-mass pull and the useful range is θ ≈ 0.01-0.5.
+* Loss: ``GraspPointImitation`` (palm at t = T to the demonstrated point, metres); failed plans
+  cost 1.0.  Tuner defaults (domain [0, 10], x0 ~ U, σ0 = 2, λ = 9, anchored warm starts).
+* Split: per object 3 placements train, 2 held out (9 / 6 demos).
+* System change: a fixed extra terminal potential ``k (H − z)`` on the palm height along the
+  object's axis (``--upward`` k = 3.0 per metre; an upward push, e.g. a mis-calibrated
+  gravity compensation), added by ``UpwardPotentialOptimizer`` (``experiments/sketch_helpers.py``).
+  The learned θ is evaluated under the changed system, then the tuner is run again on the same
+  demos under the changed system (a fresh random start) — the recalibration.
+
+Outputs in ``--out`` (default ``results/experiments/ve``): ``ve_table.md`` (also printed),
+``ve_table.csv`` (per phase and set: mean / max grasp-point error, height error, horizontal error),
+``ve_per_demo.csv`` (every plan's final palm height and errors), ``ve_theta.csv``, ``ve_history.csv`` and ``ve_grasp.png`` (Fig. 8-like grasp potentials + errors).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import sys
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
+
+from dlmioc_ros.learning import (  # noqa: E402
+    CompositeLoss,
+    GraspPointDemo,
+    GraspPointImitation,
+    PlannerSpec,
+    ProcessPoolEvaluator,
+    SerialEvaluator,
+    Tuner,
+    TunerOptions,
+    WeightedTerm,
+    atomic_write_bytes,
+    atomic_write_text,
+    random_policy,
+)
+from dlmioc_ros.planning import Cylinder, CostWeights, GraspObject, PlannerOptions, PlanningContext  # noqa: E402
+
+from experiments.sketch_helpers import (  # noqa: E402
+    ScaledParameterSpace,
+    UpwardPlannerSpec,
+    grasp_height_cost,
+    markdown_table,
+    plan,
+    pre_grasp_configuration,
+)
+
+DEFAULT_OUT = Path("results/experiments/ve")
+HEIGHT = 0.6
+ARM_KEY_POINTS = ("lwr_upper_arm_mid", "lwr_elbow", "lwr_forearm_mid", "lwr_wrist")
+EXPOSED = ("grasp_center", "grasp_ends", "grasp_surface_scale", "grasp_surface/width", "grasp_surface/width_slope",
+           "grasp_surface/width_curvature")
+FACTORS = {"grasp_surface_scale": 0.01}
+FIXED_RAW = {"grasp_axis": 3000.0}
+# The teacher's hidden grasp potential (raw weights).
+TEACHER_RAW = {"grasp_center": 20.0, "grasp_ends": 10.0, "grasp_surface_scale": 0.05, "grasp_surface": (2.0, 0.0, 0.0)}
+FAILURE_PENALTY = 1.0
+PHASES = ("random", "teacher θ*", "learned", "learned, system changed", "recalibrated")
+SETS = ("train", "test")
+
+_Z = np.linspace(0.0, HEIGHT, 31)
+
+
+def _bump(c: float, s: float) -> np.ndarray:
+    return np.exp(-0.5 * ((_Z - c) / s) ** 2)
+
+
+def _step(c: float, s: float) -> np.ndarray:
+    return 1.0 / (1.0 + np.exp(-(_Z - c) / s))
+
+
+# name -> (profile radii at _Z, centre-of-mass height)
+OBJECTS: dict[str, tuple[np.ndarray, float]] = {
+    "bottle": (0.045 - 0.027 * _step(0.36, 0.02), 0.22),
+    "vase": (0.032 + 0.016 * _bump(0.22, 0.07) - 0.008 * _bump(0.40, 0.04) + 0.008 * _bump(0.56, 0.04), 0.26),
+    "waisted cylinder": (0.05 - 0.02 * _bump(0.27, 0.05), 0.31),
+}
+
+
+@dataclass(frozen=True)
+class VEConfig:
+    """Settings of one run (defaults: the full experiment)."""
+
+    train_per_object: int = 3
+    test_per_object: int = 2
+    horizon: int = 15
+    duration: float = 2.0
+    noise: float = 0.003
+    upward: float = 3.0
+    generations: int = 70
+    workers: int = 2
+
+
+QUICK = VEConfig(train_per_object=1, test_per_object=1, generations=8)
+
+
+@dataclass
+class VEResult:
+    config: VEConfig
+    space: ScaledParameterSpace
+    thetas: dict[str, np.ndarray]
+    teacher_heights: dict[str, float]
+    errors: dict[tuple[str, str], dict[str, np.ndarray]]
+    histories: dict[str, tuple]
+    demos: dict[str, dict[str, GraspPointDemo]]
+    truth: dict[str, np.ndarray]
+    elapsed: float
+    learn_seconds: dict[str, float]
+
+    def mean_error(self, phase: str, demo_set: str, kind: str = "error") -> float:
+        """Mean over the set's demos of ``error`` (to the demo point) or ``truth`` (to the
+        teacher's noise-free point), metres."""
+        return float(np.mean(self.errors[(phase, demo_set)][kind]))
+
+    def noise_floor(self, demo_set: str) -> float:
+        """Mean distance of the demo points from the teacher's noise-free points (metres): the
+        error to the demo point of a plan that hits the noise-free point exactly."""
+        return float(np.mean([np.linalg.norm(d.point - self.truth[k]) for k, d in self.demos[demo_set].items()]))
+
+    def claims(self) -> dict[str, bool]:
+        out = {}
+        for s in SETS:
+            out[f"learned beats random on {s}"] = self.mean_error("learned", s) < self.mean_error("random", s)
+            out[f"system change raises the error on {s}"] = (
+                self.mean_error("learned, system changed", s) > self.mean_error("learned", s))
+            out[f"recalibration lowers it again on {s}"] = (
+                self.mean_error("recalibrated", s) < self.mean_error("learned, system changed", s))
+            out[f"learned within 5 mm of the teacher's point on {s}"] = self.mean_error("learned", s, "truth") < 0.005
+            out[f"recalibrated within 5 mm of the teacher's point on {s}"] = (
+                self.mean_error("recalibrated", s, "truth") < 0.005)
+        return out
+
+
+# ---------------------------------------------------------------------- scene, teacher, demos
+def make_space(joint_names) -> ScaledParameterSpace:
+    return ScaledParameterSpace(joint_names, EXPOSED, defaults=FIXED_RAW, factors=FACTORS)
+
+
+def teacher_weights(space: ScaledParameterSpace) -> CostWeights:
+    base = space.decode(np.zeros(space.dim))
+    raw = dict(TEACHER_RAW)
+    surface = np.asarray(raw.pop("grasp_surface"), dtype=float)
+    return replace(base, grasp_surface=surface, **raw)
+
+
+def teacher_theta(space: ScaledParameterSpace) -> np.ndarray:
+    """θ of the teacher's potential in this encoding (its raw weights / factors)."""
+    raw = {k: v for k, v in TEACHER_RAW.items() if k != "grasp_surface"}
+    raw.update(zip(("grasp_surface/width", "grasp_surface/width_slope", "grasp_surface/width_curvature"),
+                   TEACHER_RAW["grasp_surface"]))
+    return np.array([raw[n] for n in space.names]) / space.factors
+
+
+def grasp_object(name: str, base: np.ndarray) -> GraspObject:
+    radii, com = OBJECTS[name]
+    return GraspObject(base=base, axis=[0.0, 0.0, 1.0], height=HEIGHT, profile_heights=_Z, profile_radii=radii,
+                       center_of_mass_height=com)
+
+
+def teacher_height(model, options: PlannerOptions, space: ScaledParameterSpace, name: str) -> float:
+    """Where the teacher's potential g*(z) is lowest along the object (5 mm margin at the ends)."""
+    obj = grasp_object(name, np.zeros(3))
+    context = PlanningContext(q_start=np.asarray(model.default_posture), goal=None, grasp_object=obj)
+    heights = np.linspace(0.005, HEIGHT - 0.005, 1181)
+    return float(heights[np.argmin(grasp_height_cost(model, options, context, teacher_weights(space), heights))])
+
+
+def draw_context(name: str, rng: np.random.Generator, model, optimizer, space) -> PlanningContext | None:
+    base = np.array([rng.uniform(0.74, 0.86), rng.uniform(-0.2, 0.2), 0.0])
+    obj = grasp_object(name, base)
+    radii, _ = OBJECTS[name]
+    direction = np.array([base[0], base[1], 0.0]) / np.linalg.norm(base[:2])
+    start = base - 0.15 * direction + [0.0, 0.0, rng.uniform(0.30, 0.45)]
+    q_start = pre_grasp_configuration(model, start, direction)
+    if q_start is None:
+        return None
+    obstacle = Cylinder(center=base + [0.0, 0.0, HEIGHT / 2], axis=[0.0, 0.0, 1.0], radius=float(radii.max()),
+                        half_length=HEIGHT / 2)
+    context = PlanningContext(q_start=q_start, goal=None, obstacles=(obstacle,), grasp_object=obj)
+    # Drop placements the planner cannot handle at all (start in collision, solver failure at θ = 5).
+    if not optimizer.solve(context, space.decode(np.full(space.dim, 5.0))).success:
+        return None
+    return context
+
+
+def make_demos(config: VEConfig, rng: np.random.Generator, model, optimizer, space, heights: dict[str, float]
+               ) -> tuple[dict[str, dict[str, GraspPointDemo]], dict[str, np.ndarray]]:
+    """Train / test grasp-point demos per object and the noise-free teacher points by demo key."""
+    demos: dict[str, dict[str, GraspPointDemo]] = {"train": {}, "test": {}}
+    truth: dict[str, np.ndarray] = {}
+    for name in OBJECTS:
+        for demo_set, count in (("train", config.train_per_object), ("test", config.test_per_object)):
+            made = 0
+            while made < count:
+                context = draw_context(name, rng, model, optimizer, space)
+                if context is None:
+                    continue
+                point = context.grasp_object.base + heights[name] * context.grasp_object.axis
+                key = f"{name.split()[0]}-{demo_set}{made}"
+                demos[demo_set][key] = GraspPointDemo(context=context, point=point + rng.normal(scale=config.noise, size=3),
+                                                      label=f"{name} placement {made} ({demo_set})")
+                truth[key] = point
+                made += 1
+    return demos, truth
+
+
+def loss() -> CompositeLoss:
+    return CompositeLoss((WeightedTerm(GraspPointImitation()),), failure_penalty=FAILURE_PENALTY)
+
+
+# ---------------------------------------------------------------------- the experiment
+def grasp_errors(results, demos: dict[str, GraspPointDemo], truth: dict[str, np.ndarray], model) -> dict[str, np.ndarray]:
+    """Per demo: distance to the demo point, |height error| and horizontal error to the teacher's
+    noise-free point (metres), and success."""
+    out = {"error": [], "truth": [], "height": [], "horizontal": [], "success": [], "z": []}
+    for (key, demo), res in zip(demos.items(), results):
+        if res.trajectory is None:
+            palm = np.full(3, np.nan)
+        else:
+            palm = model.end_effector_positions(res.trajectory)[-1]
+        obj = demo.context.grasp_object
+        rel = palm - truth[key]
+        dz = float(rel @ obj.axis)
+        out["error"].append(float(np.linalg.norm(palm - demo.point)) if res.success else FAILURE_PENALTY)
+        out["truth"].append(float(np.linalg.norm(rel)) if res.success else FAILURE_PENALTY)
+        out["height"].append(abs(dz))
+        out["horizontal"].append(float(np.linalg.norm(rel - dz * obj.axis)))
+        out["success"].append(bool(res.success))
+        out["z"].append(float((palm - obj.base) @ obj.axis))
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def _learn(space, evaluator, model, demos, rng, generations):
+    t0 = time.perf_counter()
+    tuner = Tuner(space, loss(), evaluator, model=model, rng=rng, options=TunerOptions(), demos=demos)
+    result = tuner.run(max_generations=generations)
+    return result, time.perf_counter() - t0
+
+
+def run(config: VEConfig, seed: int, *, log=print) -> VEResult:
+    start = time.perf_counter()
+    options = PlannerOptions(horizon=config.horizon, duration=config.duration, collision_key_points=ARM_KEY_POINTS)
+    spec = PlannerSpec.bundled_lwr(options)
+    model = spec.build_model()
+    optimizer = spec.build_optimizer()
+    space = make_space(model.joint_names)
+    root = np.random.default_rng(seed)
+    heights = {name: teacher_height(model, options, space, name) for name in OBJECTS}
+    demos, truth = make_demos(config, np.random.default_rng(root.integers(2**63)), model, optimizer, space, heights)
+    log(f"teacher grasp heights: " + ", ".join(f"{n} {100 * z:.1f} cm" for n, z in heights.items())
+        + f"; {sum(len(d) for d in demos.values())} demos ready ({time.perf_counter() - start:.1f} s)")
+    thetas: dict[str, np.ndarray] = {"random": random_policy(space, np.random.default_rng(root.integers(2**63))),
+                                     "teacher θ*": teacher_theta(space)}
+    errors: dict[tuple[str, str], dict[str, np.ndarray]] = {}
+    histories: dict[str, tuple] = {}
+    learn_seconds: dict[str, float] = {}
+
+    def evaluate(phase: str, theta: np.ndarray, evaluator) -> None:
+        for s in SETS:
+            results = plan(evaluator, space, theta, [d.context for d in demos[s].values()])
+            errors[(phase, s)] = grasp_errors(results, demos[s], truth, model)
+
+    def make_evaluator(planner_spec):
+        return ProcessPoolEvaluator(planner_spec, workers=config.workers) if config.workers > 1 \
+            else SerialEvaluator(planner_spec.build_optimizer())
+
+    learn_rng, recal_rng = (np.random.default_rng(root.integers(2**63)) for _ in range(2))
+    evaluator = make_evaluator(spec)
+    try:
+        result, learn_seconds["learned"] = _learn(space, evaluator, model, demos["train"], learn_rng, config.generations)
+        thetas["learned"], histories["learned"] = result.theta, result.history
+        for phase in ("random", "teacher θ*", "learned"):
+            evaluate(phase, thetas[phase], evaluator)
+    finally:
+        evaluator.close()
+    log(f"learned: train error {1000 * np.mean(errors[('learned', 'train')]['error']):.1f} mm, test "
+        f"{1000 * np.mean(errors[('learned', 'test')]['error']):.1f} mm ({learn_seconds['learned']:.0f} s)")
+    changed = make_evaluator(UpwardPlannerSpec.from_spec(spec, config.upward))
+    try:
+        evaluate("learned, system changed", thetas["learned"], changed)
+        result, learn_seconds["recalibrated"] = _learn(space, changed, model, demos["train"], recal_rng, config.generations)
+        thetas["recalibrated"], histories["recalibrated"] = result.theta, result.history
+        evaluate("recalibrated", thetas["recalibrated"], changed)
+    finally:
+        changed.close()
+    log(f"recalibrated: train error {1000 * np.mean(errors[('recalibrated', 'train')]['error']):.1f} mm, test "
+        f"{1000 * np.mean(errors[('recalibrated', 'test')]['error']):.1f} mm ({learn_seconds['recalibrated']:.0f} s)")
+    return VEResult(config, space, thetas, heights, errors, histories, demos, truth, time.perf_counter() - start,
+                    learn_seconds)
+
+
+# ---------------------------------------------------------------------- reporting
+def table_rows(result: VEResult) -> list[dict[str, object]]:
+    rows = []
+    for phase in PHASES:
+        for s in SETS:
+            e = result.errors[(phase, s)]
+            rows.append({
+                "phase": phase, "set": s, "demos": len(e["error"]), "failed": int(np.sum(~e["success"])),
+                "error_mm": 1000 * float(np.mean(e["error"])), "max_error_mm": 1000 * float(np.max(e["error"])),
+                "teacher_point_error_mm": 1000 * float(np.mean(e["truth"])),
+                "height_error_mm": 1000 * float(np.mean(e["height"])),
+                "horizontal_error_mm": 1000 * float(np.mean(e["horizontal"])),
+            })
+    return rows
+
+
+def format_table(result: VEResult) -> str:
+    cfg = result.config
+    lines = [
+        f"V-E — 3 objects × {cfg.train_per_object + cfg.test_per_object} placements ({cfg.train_per_object} train / "
+        f"{cfg.test_per_object} test per object), T = {cfg.horizon}, {cfg.generations} generations per learning run, "
+        f"demo noise {1000 * cfg.noise:g} mm, upward potential k = {cfg.upward:g}, run {result.elapsed:.0f} s",
+        "",
+        "error = distance of the palm at t = T to the demonstrated grasp point (what the loss measures; it includes "
+        f"the demo noise: a plan ending exactly at the teacher's point scores {1000 * result.noise_floor('train'):.1f} "
+        f"(train) / {1000 * result.noise_floor('test'):.1f} (test)); to teacher = distance to the teacher's noise-free "
+        "point, split into height and horizontal parts. Means over demos, mm.",
+        "",
+    ]
+    body = [[r["phase"], r["set"], f"{r['error_mm']:.1f}", f"{r['max_error_mm']:.1f}", f"{r['teacher_point_error_mm']:.1f}",
+             f"{r['height_error_mm']:.1f}", f"{r['horizontal_error_mm']:.1f}", str(r["failed"])] for r in table_rows(result)]
+    lines.append(markdown_table(["policy / system", "set", "error", "max error", "to teacher", "height", "horizontal",
+                                 "failed"], body, align="llrrrrrr"))
+    lines += ["Teacher grasp heights: " + ", ".join(f"{n} {100 * z:.1f} cm (centre of mass {100 * OBJECTS[n][1]:.0f} cm)"
+                                                   for n, z in result.teacher_heights.items()), ""]
+    theta_rows = [[p, *(f"{abs(v) * f:.4g}" for v, f in zip(result.thetas[p], result.space.factors))]
+                  for p in ("random", "teacher θ*", "learned", "recalibrated")]
+    lines += ["Raw grasp weights (|θ| × factor):", "",
+              markdown_table(["policy", *result.space.names], theta_rows), "Claims:", ""]
+    lines += [f"- {name}: {'yes' if ok else 'NO'}" for name, ok in result.claims().items()]
+    lines += ["", "Learning time: " + ", ".join(f"{p} {s:.0f} s" for p, s in result.learn_seconds.items())]
+    return "\n".join(lines) + "\n"
+
+
+def write_table_csv(path: Path, result: VEResult) -> None:
+    rows = table_rows(result)
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=list(rows[0]), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(path, buffer.getvalue())
+
+
+def write_per_demo_csv(path: Path, result: VEResult) -> None:
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(["phase", "set", "demo", "palm_height_m", "teacher_height_m", "error_m", "teacher_point_error_m",
+                     "success"])
+    for (phase, demo_set), e in result.errors.items():
+        for i, (key, demo) in enumerate(result.demos[demo_set].items()):
+            obj = demo.context.grasp_object
+            writer.writerow([phase, demo_set, key, e["z"][i], float((result.truth[key] - obj.base) @ obj.axis),
+                             e["error"][i], e["truth"][i], int(e["success"][i])])
+    atomic_write_text(path, buffer.getvalue())
+
+
+def write_theta_csv(path: Path, result: VEResult) -> None:
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(["policy", *(f"theta:{n}" for n in result.space.names), *(f"raw:{n}" for n in result.space.names)])
+    for p, theta in result.thetas.items():
+        writer.writerow([p, *np.abs(theta).tolist(), *(np.abs(theta) * result.space.factors).tolist()])
+    atomic_write_text(path, buffer.getvalue())
+
+
+def write_history_csv(path: Path, result: VEResult) -> None:
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(["run", "generation", "evaluations", "best_loss", "median_loss", "mean_loss", "best_so_far",
+                     "failed_plans", "wall_time"])
+    for run_name, history in result.histories.items():
+        for r in history:
+            writer.writerow([run_name, r.generation, r.evaluations, r.best_loss, r.median_loss, r.mean_loss,
+                             r.best_so_far, r.failed_plans, r.wall_time])
+    atomic_write_text(path, buffer.getvalue())
+
+
+def plot(path: Path, result: VEResult) -> None:
+    """Per object (Fig. 8-like): half profile, teacher / learned / recalibrated potentials g(z)
+    (each scaled to [0, 1] over 12-48 cm), centre of mass, teacher height and planned heights; plus error bars."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from dlmioc_ros.robot import default_lwr_model
+
+    model = default_lwr_model()
+    options = PlannerOptions(horizon=result.config.horizon, collision_key_points=ARM_KEY_POINTS)
+    space = result.space
+    fig = Figure(figsize=(15, 4.6), dpi=100)
+    FigureCanvasAgg(fig)
+    heights = np.linspace(0.005, HEIGHT - 0.005, 400)
+    for i, name in enumerate(OBJECTS):
+        ax = fig.add_subplot(1, 4, i + 1)
+        radii, com = OBJECTS[name]
+        ax.fill_betweenx(_Z, 0, radii / radii.max(), color="0.85", label="profile r(z) / r_max")
+        obj = grasp_object(name, np.zeros(3))
+        context = PlanningContext(q_start=np.asarray(model.default_posture), goal=None, grasp_object=obj)
+        for label, weights, color in (("teacher g*", teacher_weights(space), "k"),
+                                      ("learned g", space.decode(result.thetas["learned"]), "tab:red"),
+                                      ("recalibrated g (+ k(H−z))", space.decode(result.thetas["recalibrated"]), "tab:green")):
+            g = grasp_height_cost(model, options, context, weights, heights)
+            if color == "tab:green":
+                g = g + result.config.upward * (HEIGHT - heights)
+            inner = (heights > 0.12) & (heights < HEIGHT - 0.12)  # the end barriers would swamp the scale
+            g = np.clip((g - g[inner].min()) / max(g[inner].max() - g[inner].min(), 1e-12), 0.0, 1.0)
+            ax.plot(g, heights, color=color, lw=1.3, label=label)
+        ax.axhline(com, color="tab:blue", ls=":", label="centre of mass")
+        ax.axhline(result.teacher_heights[name], color="k", ls="--", lw=0.8, label="teacher height")
+        prefix = name.split()[0]
+        for phase, color, marker in (("learned", "tab:red", "o"), ("learned, system changed", "tab:orange", "x"),
+                                     ("recalibrated", "tab:green", "s")):
+            zs = [z for s in SETS for key, z in zip(result.demos[s], result.errors[(phase, s)]["z"]) if key.startswith(prefix)]
+            ax.scatter(np.full(len(zs), 1.05), zs, color=color, marker=marker, s=18,
+                       label=f"planned palm height: {phase}")
+        ax.set_xlim(0, 1.12)
+        ax.set_ylim(0.12, 0.48)
+        ax.set_xlabel("normalized")
+        ax.set_ylabel("height along the axis (m)")
+        ax.set_title(name, fontsize=10)
+        if i == 0:
+            ax.legend(fontsize=6, loc="upper right")
+    ax = fig.add_subplot(1, 4, 4)
+    width = 0.38
+    for k, s in enumerate(SETS):
+        values = [1000 * result.mean_error(p, s) for p in PHASES]
+        ax.bar(np.arange(len(PHASES)) + (k - 0.5) * width, values, width, label=f"{s}: to the demo point")
+        truth = [1000 * result.mean_error(p, s, "truth") for p in PHASES]
+        ax.scatter(np.arange(len(PHASES)) + (k - 0.5) * width, truth, color="k", marker="_", s=120, zorder=3,
+                   label="to the teacher's point" if k == 0 else None)
+    ax.axhline(1000 * result.noise_floor("train"), color="0.4", ls=":", lw=1, label="demo noise (mean distance)")
+    ax.set_xticks(np.arange(len(PHASES)))
+    ax.set_xticklabels(["random", "teacher θ*", "learned", "learned,\nchanged", "recali-\nbrated"], fontsize=8)
+    ax.set_yscale("log")
+    ax.set_ylabel("grasp-point error (mm, log)")
+    ax.set_title("mean grasp-point error", fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(True, axis="y", alpha=0.3)
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png")
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+def write_outputs(result: VEResult, out: Path) -> dict[str, Path]:
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"table_md": out / "ve_table.md", "table_csv": out / "ve_table.csv", "per_demo_csv": out / "ve_per_demo.csv",
+             "theta_csv": out / "ve_theta.csv",
+             "history_csv": out / "ve_history.csv", "png": out / "ve_grasp.png"}
+    atomic_write_text(paths["table_md"], format_table(result))
+    write_table_csv(paths["table_csv"], result)
+    write_per_demo_csv(paths["per_demo_csv"], result)
+    write_theta_csv(paths["theta_csv"], result)
+    write_history_csv(paths["history_csv"], result)
+    plot(paths["png"], result)
+    return paths
+
+
+def config_from_args(args: argparse.Namespace) -> VEConfig:
+    cfg = QUICK if args.quick else VEConfig()
+    overrides = {name: getattr(args, name) for name in ("generations", "upward", "noise", "workers", "horizon")
+                 if getattr(args, name) is not None}
+    return replace(cfg, **overrides)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    parser.add_argument("--quick", action="store_true", help="a small run (1 + 1 placements per object, 8 generations)")
+    parser.add_argument("--generations", type=int, default=None, help="CMA generations per learning run (default 70)")
+    parser.add_argument("--upward", type=float, default=None, help="slope k of the added upward potential (default 3.0)")
+    parser.add_argument("--noise", type=float, default=None, help="grasp-point demo noise in m (default 0.003)")
+    parser.add_argument("--workers", type=int, default=None, help="planner processes (default 2; 1 = in-process)")
+    parser.add_argument("--horizon", type=int, default=None, help="planner horizon T (default 15)")
+    args = parser.parse_args(argv)
+    result = run(config_from_args(args), args.seed)
+    paths = write_outputs(result, args.out)
+    print(format_table(result))
+    print(f"run {result.elapsed:.0f} s; wrote {', '.join(str(p) for p in paths.values())}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,160 @@
+"""V-B/V-C (sketches + elbow) and V-E (reach and grasp) experiments: helpers, small seeded runs, outputs.
+
+The small runs check only what a run of this size shows reliably (thresholds chosen from seeds
+0-4 of the same configurations, see the comments); the full runs' claims are in docs/EXPERIMENTS.md.
+"""
+
+from __future__ import annotations
+
+import csv
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from experiments import sketch_helpers as helpers  # noqa: E402
+from experiments import vbc_sketches_elbow as vbc  # noqa: E402
+from experiments import ve_reach_grasp as ve  # noqa: E402
+
+from dlmioc_ros.planning import PlannerOptions, PlanningContext  # noqa: E402
+from dlmioc_ros.planning.objective import Problem  # noqa: E402
+from dlmioc_ros.robot import default_lwr_model  # noqa: E402
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return default_lwr_model()
+
+
+# ---------------------------------------------------------------------- helpers
+def test_scaled_space_overrides_only_the_named_factor(arm) -> None:
+    space = ve.make_space(arm.joint_names)
+    theta = np.full(space.dim, 5.0)
+    weights = space.decode(theta)
+    assert weights.grasp_surface_scale == pytest.approx(5.0 * 0.01)
+    assert weights.grasp_center == pytest.approx(5.0 * 2.0)  # registry factor
+    assert weights.grasp_axis == pytest.approx(3000.0)  # fixed raw default
+    np.testing.assert_allclose(space.encode({"grasp_surface_scale": 0.05})[space.names.index("grasp_surface_scale")], 5.0)
+    np.testing.assert_allclose(space.decode(ve.teacher_theta(space)).grasp_surface, [2.0, 0.0, 0.0])
+    with pytest.raises(ValueError):
+        helpers.ScaledParameterSpace(arm.joint_names, ("grasp_center",), factors={"posture": 1.0})
+
+
+def _grasp_context(arm, rng):
+    base = np.array([0.8, 0.05, 0.0])
+    obj = ve.grasp_object("bottle", base)
+    return PlanningContext(q_start=np.asarray(arm.default_posture), goal=None, grasp_object=obj)
+
+
+def test_upward_potential_adds_a_linear_term_with_the_right_gradient(arm, rng) -> None:
+    options = PlannerOptions(horizon=6)
+    context = _grasp_context(arm, rng)
+    weights = ve.make_space(arm.joint_names).decode(np.full(6, 5.0))
+    Q = np.asarray(arm.default_posture) + 0.2 * rng.standard_normal((options.horizon + 1, arm.n_joints))
+    plain = Problem(arm, options, context, weights)
+    upward = helpers._UpwardProblem(arm, options, context, weights)
+    upward.upward = 1.7
+    palm = arm.end_effector_positions(Q[-1:])[0]
+    z = float(palm[2] - context.grasp_object.base[2])
+    e0 = plain.evaluate(Q, derivatives=True)
+    e1 = upward.evaluate(Q, derivatives=True)
+    assert e1.terms["grasp"] - e0.terms["grasp"] == pytest.approx(1.7 * (ve.HEIGHT - z))
+    # Gradient of the added term against central differences in q_T.
+    h = 1e-6
+    fd = np.zeros(arm.n_joints)
+    for j in range(arm.n_joints):
+        Qp, Qm = Q.copy(), Q.copy()
+        Qp[-1, j] += h
+        Qm[-1, j] -= h
+        diff = lambda P: upward.evaluate(P, derivatives=False).cost - plain.evaluate(P, derivatives=False).cost  # noqa: E731
+        fd[j] = (diff(Qp) - diff(Qm)) / (2 * h)
+    np.testing.assert_allclose(e1.system.grad[-1] - e0.system.grad[-1], fd, atol=1e-6 * max(1.0, np.abs(fd).max()))
+    assert np.abs(fd).max() > 0.1
+
+
+def test_upward_spec_builds_the_modified_planner() -> None:
+    spec = helpers.UpwardPlannerSpec.from_spec(vbc.PlannerSpec.bundled_lwr(PlannerOptions(horizon=5)), 0.5)
+    optimizer = spec.build_optimizer()
+    assert isinstance(optimizer, helpers.UpwardPotentialOptimizer) and optimizer.upward == 0.5
+
+
+def test_teacher_heights_sit_at_the_narrow_sections_near_the_centre_of_mass(arm) -> None:
+    options = PlannerOptions(collision_key_points=ve.ARM_KEY_POINTS)
+    space = ve.make_space(arm.joint_names)
+    heights = {name: ve.teacher_height(arm, options, space, name) for name in ve.OBJECTS}
+    assert 0.33 < heights["bottle"] < 0.36  # below the neck step at 0.36
+    assert 0.33 < heights["vase"] < 0.37  # between the bulge (0.22) and the neck (0.40)
+    assert 0.26 < heights["waisted cylinder"] < 0.29  # the waist at 0.27
+    for name, z in heights.items():
+        assert abs(z - ve.OBJECTS[name][1]) > 0.03  # not simply the centre of mass
+
+
+def test_fig6_bars_and_markdown(tmp_path) -> None:
+    from dlmioc_ros.learning import CrossValidationRow, CrossValidationTable
+
+    rows = tuple(CrossValidationRow(p, s, 0.03, {"sketch": 0.01, "elbow_height": 0.02}, 0, 4)
+                 for s in vbc.SETS for p in vbc.POLICIES)
+    path = tmp_path / "bars.png"
+    helpers.fig6_bars(path, CrossValidationTable(rows), sets=vbc.SETS, policies=vbc.POLICIES, trained_on_elbow=("B",))
+    assert path.read_bytes()[:8] == PNG_MAGIC
+    table = helpers.markdown_table(["a", "b"], [["x", "1"]])
+    assert table.splitlines() == ["| a | b |", "|---|---:|", "| x | 1 |"]
+
+
+# ---------------------------------------------------------------------- small seeded runs
+# Seeds 0-4 of SMALL_VBC, sketch distance on the type I held-out sketches, policy A vs random (mm):
+# 24/39, 32/33, 29/46, 17/38, 23/35.  Policy C vs random on type II was mixed at this size (2 of 5).
+SMALL_VBC = vbc.VBCConfig(demos_per_type=7, test_per_type=3, horizon=10, generations=4, workers=1)
+
+
+def test_vbc_small_run(tmp_path) -> None:
+    result = vbc.run(SMALL_VBC, seed=0, log=lambda *_: None)
+    paths = vbc.write_outputs(result, tmp_path)
+    for key in ("fig6_png", "sketches_png"):
+        assert paths[key].read_bytes()[:8] == PNG_MAGIC
+    with paths["table_csv"].open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert {(r["policy"], r["set"]) for r in rows} == {(p, s) for p in (*vbc.POLICIES, *vbc.REFERENCES) for s in vbc.SETS}
+    assert {"sketch", "elbow_height"} <= set(rows[0])
+    with paths["per_demo_csv"].open() as fh:
+        per_demo = list(csv.DictReader(fh))
+    assert len(per_demo) == 7 * 2 * len(vbc.POLICIES + vbc.REFERENCES)  # every policy on every demo
+    text = paths["table_md"].read_text()
+    for p in (*vbc.POLICIES, *vbc.REFERENCES):
+        assert f"\n| {p} |" in text
+    # Each sketch set has the requested size; the two styles differ by more than the noise.
+    assert [len(result.demo_sets[s]) for s in vbc.SETS] == [4, 3, 4, 3]
+    assert result.teacher_distance > 0.02
+    # The type I imitation policy beats the random one on type I's held-out sketches.
+    assert result.sketch("A", "I-test") < result.sketch("random", "I-test")
+    # The teachers' own θ* sit at the sketch noise floor (1 cm noise -> well under 2 cm) on their sets.
+    assert result.median_sketch("teacher I", "I-test") < 0.02 and result.median_sketch("teacher II", "II-test") < 0.02
+    assert all(np.isfinite(t).all() for t in result.thetas.values())
+
+
+# Seeds 0-4 of SMALL_VE, mean grasp-point error on the training placements (mm): learned vs random
+# 5/29, 27/95, 7/43, 7/50, 27/34; with the upward potential the learned θ got worse in every seed
+# (10, 55, 30, 18, 48).  Held-out errors and the recalibration were mixed at this size.
+SMALL_VE = ve.VEConfig(train_per_object=1, test_per_object=1, generations=12, workers=1)
+
+
+def test_ve_small_run(tmp_path) -> None:
+    result = ve.run(SMALL_VE, seed=0, log=lambda *_: None)
+    paths = ve.write_outputs(result, tmp_path)
+    assert paths["png"].read_bytes()[:8] == PNG_MAGIC
+    with paths["table_csv"].open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert [(r["phase"], r["set"]) for r in rows] == [(p, s) for p in ve.PHASES for s in ve.SETS]
+    assert all(int(r["demos"]) == 3 for r in rows)
+    with paths["per_demo_csv"].open() as fh:
+        assert len(list(csv.DictReader(fh))) == len(ve.PHASES) * 6
+    assert result.mean_error("learned", "train") < result.mean_error("random", "train")
+    assert result.mean_error("learned, system changed", "train") > result.mean_error("learned", "train")
+    assert set(result.claims()) >= {"learned beats random on train", "system change raises the error on train"}
+    text = paths["table_md"].read_text()
+    assert "| recalibrated | test |" in text
