@@ -9,7 +9,7 @@ STAMP := $(VENV)/.dlmioc_ros-install.stamp
 PYTEST_ARGS ?=
 DEMO_ARGS ?=
 
-.PHONY: demo test bench venv clean
+.PHONY: demo test bench experiments venv clean
 
 # The main job: planner nodes + tuner replaying bags/sample, then one live plan request.
 demo: $(STAMP)
@@ -22,6 +22,14 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(VENV)/bin/python benchmarks/plan_speed.py
 	$(VENV)/bin/python benchmarks/planner_throughput.py
+
+# All five paper experiments at their default sizes (~25-30 min on 2 cores); see docs/EXPERIMENTS.md.
+experiments: $(STAMP)
+	$(VENV)/bin/python experiments/fig2_ml_vs_dlm.py
+	$(VENV)/bin/python experiments/va_motion_shaping.py
+	$(VENV)/bin/python experiments/vbc_sketches_elbow.py
+	$(VENV)/bin/python experiments/vd_optimizer_settings.py
+	$(VENV)/bin/python experiments/ve_reach_grasp.py
 
 venv: $(STAMP)
 
