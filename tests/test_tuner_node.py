@@ -186,6 +186,8 @@ class Graph:
             try:
                 proc.wait(timeout=timeout)
             except subprocess.TimeoutExpired:
+                proc.send_signal(signal.SIGUSR1)  # run_node's faulthandler: the stacks go to the log
+                time.sleep(1.0)
                 proc.kill()
                 proc.wait(timeout=10.0)
         return int(proc.returncode)
@@ -468,6 +470,28 @@ def test_a_killed_tuner_resumes_from_its_checkpoint(graph: Graph, teacher: Teach
     np.testing.assert_array_equal(learned_theta(output, teacher.space.names), learned_theta(tmp_path / "reference", teacher.space.names))
     reference = history(tmp_path / "reference")
     assert [r["best_loss"] for r in rows] == [r["best_loss"] for r in reference]
+
+
+# -- 4b. a clean stop while a generation waits for planners --------------------------------------------
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_a_signal_stops_a_tuner_waiting_for_planners_promptly(graph: Graph, teacher: Teacher, tmp_path: Path, sig: int) -> None:
+    demo_bags(teacher, tmp_path / "bags", 4)
+    # No planner ever comes: generation 0 sits in the evaluator's 600 s wait for a first planner.
+    proc = graph.start("tuner", "tuner", {**TUNER, "bags": [str(tmp_path / "bags")], "planner_wait": 600.0})
+    graph.wait_log("tuner", "tuner ready", 60.0)
+    time.sleep(0.5)  # let the tuning thread get into evaluate()
+    sent = time.monotonic()
+    proc.send_signal(sig)
+    assert proc.wait(timeout=10.0) == 0, graph.log("tuner")[-3000:]
+    took = time.monotonic() - sent
+    log = graph.log("tuner")
+    assert "tuning stopped during generation 0" in log, log[-3000:]
+    assert "tuning loop stopped" not in log and "Traceback" not in log, log[-3000:]
+    # Prompt: the evaluator was cancelled, not left to its wait (the join would allow 30 s).
+    assert took < 5.0, took
 
 
 # -- 5. temporary advice -----------------------------------------------------------------------------------

@@ -5,7 +5,10 @@ Nodes are thin: parameters -> a frozen config -> core objects; messages -> ``msg
 
 from __future__ import annotations
 
+import faulthandler
 import math
+import signal
+import threading
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
@@ -16,6 +19,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, Executor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.signals import SignalHandlerOptions
 
 from dlmioc_ros.learning import PlannerSpec
 from dlmioc_ros.planning import ParameterSpace, PlannerOptions
@@ -140,20 +144,42 @@ def reject_non_finite(params: Sequence[rclpy.parameter.Parameter]) -> SetParamet
     return SetParametersResult(successful=True)
 
 
+# How long the main thread may sit in one wait before it looks at the stop flag again.
+STOP_POLL_PERIOD = 0.1  # s
+
+
 def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, *, executor: Executor | None = None) -> int:
-    """Jazzy lifecycle: init, build, spin until Ctrl-C / shutdown, destroy, try_shutdown."""
-    rclpy.init(args=args)
+    """Jazzy lifecycle: init, build, spin until Ctrl-C / SIGTERM / shutdown, destroy, try_shutdown.
+
+    SIGINT and SIGTERM are handled here, not by rclpy: rclpy's deferred handler thread now and
+    then lost a SIGTERM (about 1 run in 7 of the bag-replay test: the handler was installed, the
+    signal delivered, and the executor never woke).  A Python handler only sets a flag; the
+    executor spins in ``STOP_POLL_PERIOD`` slices and the loop ends at the next slice, so no
+    callback is cut in half.  A second signal raises ``KeyboardInterrupt`` for a node whose
+    teardown hangs.  ``kill -USR1 <pid>`` prints every thread's Python stack to stderr.
+    """
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
+    stop = threading.Event()
+
+    def request_stop(signum: int, frame: object) -> None:
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+
+    previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node: Node | None = None
     try:
         node = make_node()
         runner = executor or SingleThreadedExecutor()
         runner.add_node(node)
-        runner.spin()
+        while not stop.is_set() and node.context.ok():
+            runner.spin_once(timeout_sec=STOP_POLL_PERIOD)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RCLError:
-        # A SIGTERM shuts the context down under a running wait or publish; rclpy then raises
-        # RCLError instead of ExternalShutdownException (ros2/rclpy#398).  That is a clean stop.
+        # The node shut its own context down (tuner exit_when_done) under a running wait or
+        # publish; rclpy then raises RCLError instead of ExternalShutdownException (ros2/rclpy#398).
         if rclpy.ok(context=node.context if node is not None else None):
             raise
     except (ValueError, ParameterException) as err:
@@ -165,4 +191,6 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, *
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return 0

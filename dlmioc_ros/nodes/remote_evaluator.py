@@ -75,11 +75,15 @@ from msg_adapters import (
     rclpy_types,
 )
 
-__all__ = ["FALLBACK_POLICIES", "RemoteEvaluatorOptions", "RemotePlannerEvaluator"]
+__all__ = ["FALLBACK_POLICIES", "EvaluationCancelled", "RemoteEvaluatorOptions", "RemotePlannerEvaluator"]
 
 FALLBACK_POLICIES = ("no_planner", "never")
 _PLANNER_ID = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,63}$")
 _RETRY_STATUSES = ("rejected", "busy")
+
+
+class EvaluationCancelled(LearningError):
+    """``evaluate()`` was stopped by ``cancel()`` or ``close()`` (shutdown), not by bad input."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -198,6 +202,7 @@ class RemotePlannerEvaluator:
         self._per_planner: collections.Counter[str] = collections.Counter()
         self.last_batch: dict[str, Any] = {}
         self._closed = False
+        self._cancelled = False
         group = callback_group or MutuallyExclusiveCallbackGroup()
         self._subscriptions = [
             node.create_subscription(DiagnosticArray, "planner_heartbeat", self._on_heartbeat, RELIABLE_QOS, callback_group=group),
@@ -300,8 +305,8 @@ class RemotePlannerEvaluator:
     # ------------------------------------------------------------------ evaluate (tuner thread)
     def evaluate(self, jobs: Sequence[PlanJob]) -> list[PlanResultLike]:
         """One result per job, in job order (blocks until every job has a result)."""
-        if self._closed:
-            raise LearningError("RemotePlannerEvaluator is closed")
+        if self._closed or self._cancelled:
+            raise EvaluationCancelled("RemotePlannerEvaluator is closed")
         jobs = list(jobs)
         if not jobs:
             return []
@@ -329,12 +334,14 @@ class RemotePlannerEvaluator:
         with self._cond:
             self._wanted.update(keys)
             if opts.planner_wait > 0 and not self._usable(started):
-                self._cond.wait_for(lambda: bool(self._usable(time.monotonic())), timeout=opts.planner_wait)
+                self._cond.wait_for(lambda: self._cancelled or bool(self._usable(time.monotonic())), timeout=opts.planner_wait)
         try:
             while any(r is None for r in results):
                 sends: list[tuple[int, str, Any]] = []
                 to_fallback: list[int] = []
                 with self._cond:
+                    if self._cancelled:
+                        raise EvaluationCancelled(f"batch {batch} cancelled with {sum(r is None for r in results)} of {len(jobs)} jobs open")
                     now = time.monotonic()
                     # 1. answers
                     for key in [k for k in self._arrived if k in index]:
@@ -454,12 +461,24 @@ class RemotePlannerEvaluator:
         )
 
     # ------------------------------------------------------------------ teardown
+    def cancel(self) -> None:
+        """Make a running and every later ``evaluate()`` raise ``EvaluationCancelled`` promptly.
+
+        Called from another thread at shutdown: once the executor stops spinning no answer can
+        arrive, and the tuner thread must not sit out job timeouts and in-process fallbacks.
+        """
+        with self._cond:
+            self._cancelled = True
+            self._cond.notify_all()
+
     def close(self) -> None:
         """Destroy the subscriptions and publishers and close the fallback evaluator."""
         with self._cond:
             if self._closed:
                 return
             self._closed = True
+            self._cancelled = True  # an evaluate() still running must not wait for answers
+            self._cond.notify_all()
             publishers = [p.publisher for p in self._planners.values() if p.publisher is not None]
             self._planners.clear()
         for sub in self._subscriptions:

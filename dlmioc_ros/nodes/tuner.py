@@ -41,7 +41,7 @@ from dlmioc_ros.nodes.common import (
     reject_non_finite,
     run_node,
 )
-from dlmioc_ros.nodes.remote_evaluator import RemoteEvaluatorOptions, RemotePlannerEvaluator
+from dlmioc_ros.nodes.remote_evaluator import EvaluationCancelled, RemoteEvaluatorOptions, RemotePlannerEvaluator
 from dlmioc_ros.training import TrainingConfig, format_table, load_bag_demos, open_tuner, split_for_session, write_report
 from msg_adapters import (
     diagnostics,
@@ -313,6 +313,10 @@ class TunerNode(Node):
                 self._publish_best_plans()
             if not self._stop.is_set():
                 self._finish()
+        except EvaluationCancelled as err:
+            # Shutdown during a generation: the half-scored generation is dropped, everything
+            # told to CMA-ES before it (and the published θ) stands.
+            self.get_logger().info(f"tuning stopped during generation {self.tuner.generation}: {err}")
         except Exception as err:  # the loop must never die silently
             self.get_logger().fatal(f"tuning loop stopped: {type(err).__name__}: {err}")
             raise
@@ -386,6 +390,8 @@ class TunerNode(Node):
 
     def destroy_node(self) -> None:
         self._stop.set()
+        if hasattr(self, "evaluator") and hasattr(self.evaluator, "cancel"):
+            self.evaluator.cancel()  # the executor no longer spins: no planner answer can arrive
         if hasattr(self, "_thread") and self._thread.is_alive():
             self._thread.join(timeout=30.0)
         if hasattr(self, "evaluator"):
