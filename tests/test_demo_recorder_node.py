@@ -303,6 +303,26 @@ def test_trigger_services_record_between_start_and_stop(recorder_factory: Callab
 
 
 @pytest.mark.ros
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_stopping_the_node_saves_a_manual_recording_in_progress(recorder_factory: Callable[..., Recorder], sig: int) -> None:
+    rec = recorder_factory(auto_segment=False)
+    q1 = Q0 + np.array([0.2, 0.3, 0.0, -0.2, 0.0, 0.1, 0.0])
+    rec.send(rest(Q0, 0.2))
+    assert rec.call(rec.start_client).success
+    rec.send(motion(Q0, q1, 0.6))  # still recording: stop_recording never comes
+    wait_until(lambda: int(rec.latest_status().get("segment_samples", 0)) >= 60, 10.0, "the recorder to have the whole motion")
+    rec.proc.send_signal(sig)
+    assert rec.proc.wait(timeout=15.0) == 0, rec.output_log()
+    log = rec.output_log()
+    assert "stopping during a manual recording" in log and "saving it" in log, log
+    bagged, errors = read_demo_bags(rec.output)  # the bag was closed: readable after the process ended
+    assert errors == [] and [b.key.split("/")[0] for b in bagged] == ["demo_0001"]
+    _, q = ma.joint_trajectory_arrays(bagged[0].message, NAMES)
+    np.testing.assert_allclose(q[0], Q0, atol=2e-3)
+    np.testing.assert_allclose(q[-1], q1, atol=1e-9)  # up to the last sample before the signal
+
+
+@pytest.mark.ros
 def test_bad_start_parameters_exit_with_an_error(ros_env: dict[str, str], tmp_path: Path) -> None:
     cmd = [sys.executable, "-m", "dlmioc_ros.nodes.demo_recorder", "--ros-args",
            "-p", f"output_dir:={tmp_path}", "-p", "rest_speed:=0.5", "-p", "move_speed:=0.1"]

@@ -346,8 +346,29 @@ class DemoRecorderNode(Node):
                 self._pending -= 1
 
     def destroy_node(self) -> None:
-        """Finish the queued bags (demos already cut are saved on SIGTERM / Ctrl-C), then destroy."""
-        self._saver.shutdown(wait=True)
+        """Save what the operator meant to keep, then destroy (runs on SIGTERM / Ctrl-C).
+
+        The demos already cut are in the saver's queue and are written.  A manual recording still
+        running is stopped and saved: ending the node implies ``stop_recording``.  An automatic
+        segment still in motion has not come to rest, so it is not a demo; it is dropped with a
+        warning.
+        """
+        if hasattr(self, "segmenter"):
+            state, samples = self.segmenter.state, self.segmenter.segment_samples
+            if state == "manual":
+                result = self.segmenter.stop()
+                if result.demo is not None:
+                    self.get_logger().info(f"stopping during a manual recording: {result.message}; saving it")
+                    self._submit(result.demo)
+                else:
+                    self.get_logger().warning(f"stopping during a manual recording: {result.message}")
+            elif state == "moving":
+                self.get_logger().warning(
+                    f"stopping during a motion: the unfinished automatic segment ({samples} samples) never came to rest "
+                    "and is not saved"
+                )
+        if hasattr(self, "_saver"):
+            self._saver.shutdown(wait=True)
         super().destroy_node()
 
     def _log_events(self) -> None:
