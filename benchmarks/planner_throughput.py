@@ -27,7 +27,6 @@ import json
 import os
 import platform
 import shutil
-import signal
 import statistics
 import subprocess
 import sys
@@ -70,25 +69,12 @@ def timed(evaluate, jobs, repeats: int) -> tuple[list[float], list]:
 
 
 def start_planner(planner_id: str, horizon: int, env: dict[str, str], log_dir: Path) -> subprocess.Popen:
+    from dlmioc_ros.processes import node_command
+
     log = open(log_dir / f"{planner_id}.log", "w")  # noqa: SIM115 - lives as long as the process
-    cmd = [sys.executable, "-m", "dlmioc_ros.nodes.planner", "--ros-args", "-r", f"__node:=planner_{planner_id}",
-           "-p", f"planner_id:={planner_id}", "-p", f"horizon:={horizon}", "-p", "warm_start_cache:=0",
-           "-p", "heartbeat_period:=0.2"]
+    cmd = node_command("planner", {"planner_id": planner_id, "horizon": horizon, "warm_start_cache": 0, "heartbeat_period": 0.2},
+                       node_name=f"planner_{planner_id}")
     return subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT, cwd=log_dir)
-
-
-def stop(procs: list[subprocess.Popen]) -> list[int]:
-    for proc in procs:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-    codes = []
-    for proc in procs:
-        try:
-            codes.append(proc.wait(timeout=10.0))
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            codes.append(proc.wait())
-    return codes
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -106,10 +92,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     # Isolate before rclpy is initialized: own domain, localhost discovery only.
-    for name in ("ROS_LOCALHOST_ONLY", "ROS_STATIC_PEERS", "ROS_DISCOVERY_SERVER"):
+    from dlmioc_ros.processes import DISCOVERY_WIDENING_VARIABLES, isolated_environment, stop_node_processes
+
+    for name in DISCOVERY_WIDENING_VARIABLES:
         os.environ.pop(name, None)
-    os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ.update(isolated_environment(args.domain_id))
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
 
     import rclpy
@@ -171,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
         evaluator.close()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
-        codes = stop(procs)
+        codes = stop_node_processes(procs)
 
     base = len(jobs) / statistics.median(rows[0]["times"])
     print(f"{len(jobs)} plans per batch ({args.candidates} candidates × {args.contexts} contexts), T = {args.horizon}, "

@@ -114,12 +114,10 @@ def align_frame_axis(
     q = q_ref.copy()
     fid = model.frame_id(frame)
     lower, upper = model.lower + margin, model.upper - margin
-    residual = math.inf
     for _ in range(iterations):
         _, rot, jac = model.frame_pose(q, fid, jacobian=True)
         world_axis = rot[0] @ a
         r = n - world_axis
-        residual = float(np.linalg.norm(r))
         # d(R a)/dq = ω × (R a) = −[R a]× J_ω  (J_ω: angular rows, world axes)
         jacobian = -_skew(world_axis) @ jac[0, 3:]
         lhs = jacobian.T @ jacobian + (regularization + 1e-3) * np.eye(model.n_joints)

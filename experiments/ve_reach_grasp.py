@@ -285,7 +285,7 @@ def run(config: VEConfig, seed: int, *, log=print) -> VEResult:
     root = np.random.default_rng(seed)
     heights = {name: teacher_height(model, options, space, name) for name in OBJECTS}
     demos, truth = make_demos(config, np.random.default_rng(root.integers(2**63)), model, optimizer, space, heights)
-    log(f"teacher grasp heights: " + ", ".join(f"{n} {100 * z:.1f} cm" for n, z in heights.items())
+    log("teacher grasp heights: " + ", ".join(f"{n} {100 * z:.1f} cm" for n, z in heights.items())
         + f"; {sum(len(d) for d in demos.values())} demos ready ({time.perf_counter() - start:.1f} s)")
     thetas: dict[str, np.ndarray] = {"random": random_policy(space, np.random.default_rng(root.integers(2**63))),
                                      "teacher θ*": teacher_theta(space)}

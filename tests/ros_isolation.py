@@ -13,15 +13,16 @@ from __future__ import annotations
 
 import itertools
 import os
+import time
 import zlib
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from dlmioc_ros.processes import isolated_environment
 
 MIN_DOMAIN_ID = 1
 MAX_DOMAIN_ID = 100
 _SPAN = MAX_DOMAIN_ID - MIN_DOMAIN_ID + 1
-
-# Variables that would widen discovery beyond this host or override the range above.
-_REMOVED = ('ROS_LOCALHOST_ONLY', 'ROS_STATIC_PEERS', 'ROS_DISCOVERY_SERVER')
 
 _counter = itertools.count()
 
@@ -48,9 +49,15 @@ def isolated_ros_env(domain_id: int, base: Mapping[str, str] | None = None) -> d
     if not MIN_DOMAIN_ID <= domain_id <= MAX_DOMAIN_ID:
         msg = f'domain_id must be in {MIN_DOMAIN_ID}..{MAX_DOMAIN_ID}, got {domain_id}'
         raise ValueError(msg)
-    env = dict(os.environ if base is None else base)
-    for name in _REMOVED:
-        env.pop(name, None)
-    env['ROS_DOMAIN_ID'] = str(domain_id)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    return env
+    return isolated_environment(domain_id, base)
+
+
+def wait_until(predicate: Callable[[], Any], timeout: float, what: str, *, period: float = 0.01) -> Any:
+    """Poll ``predicate`` until it returns something truthy (returned) or ``timeout`` s pass (AssertionError)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(period)
+    raise AssertionError(f'timed out after {timeout} s waiting for {what}')

@@ -197,8 +197,3 @@ def smooth_wobble(model: ArmModel, q: np.ndarray, rng: np.random.Generator, rms_
         rms = float(np.sqrt(np.mean(np.sum(shift**2, axis=2))))
         noise *= rms_metres / max(rms, 1e-12)
     return noise
-
-
-def ros_list(values: Sequence[object]) -> str:
-    """A ``-p name:=[...]`` value for string lists."""
-    return "[" + ",".join(f"'{v}'" for v in values) + "]"

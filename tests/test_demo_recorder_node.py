@@ -39,8 +39,10 @@ from visualization_msgs.msg import MarkerArray  # noqa: E402
 import msg_adapters as ma  # noqa: E402
 from dlmioc_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS  # noqa: E402
 from dlmioc_ros.planning import Sphere  # noqa: E402
+from dlmioc_ros.processes import node_command, stop_node_process  # noqa: E402
 from dlmioc_ros.recording import read_demo_bags  # noqa: E402
 from dlmioc_ros.robot import LWR_DEFAULT_POSTURE  # noqa: E402
+from ros_isolation import wait_until  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 TYPES = ma.rclpy_types()
@@ -53,14 +55,6 @@ SPHERE = Sphere(center=[0.6, 0.25, 0.45], radius=0.08)
 FAST = {"rest_duration": 0.3, "pre_roll": 0.1, "post_roll": 0.1, "max_gap": 1.0, "status_period": 0.2}
 
 
-def wait_until(predicate: Callable[[], Any], timeout: float, what: str) -> Any:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.01)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 def motion(q0: np.ndarray, q1: np.ndarray, seconds: float) -> list[np.ndarray]:
@@ -78,10 +72,7 @@ class Recorder:
     """The recorder process plus a helper node in the test process."""
 
     def __init__(self, env: dict[str, str], output: Path, **params: Any) -> None:
-        args = [f"output_dir:={output}", *(f"{k}:={_ros_value(v)}" for k, v in {**FAST, **params}.items())]
-        cmd = [sys.executable, "-m", "dlmioc_ros.nodes.demo_recorder", "--ros-args"]
-        for arg in args:
-            cmd += ["-p", arg]
+        cmd = node_command("demo_recorder", {"output_dir": str(output), **FAST, **params})
         self.output = output
         self.log = open(output.parent / f"{output.name}.log", "w+")
         self.proc = subprocess.Popen(cmd, env={**env, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"},
@@ -162,14 +153,7 @@ class Recorder:
         return self.status[-1] if self.status else {}
 
     def terminate(self) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=10.0)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=10.0)
-        return self.proc.returncode
+        return stop_node_process(self.proc)
 
     def close(self) -> None:
         self.terminate()
@@ -180,10 +164,6 @@ class Recorder:
         self.log.close()
 
 
-def _ros_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    return repr(value) if isinstance(value, float) else str(value)
 
 
 @pytest.fixture

@@ -18,7 +18,7 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any, Iterator, Sequence
 
 import numpy as np
 import pytest
@@ -44,20 +44,13 @@ from dlmioc_ros.nodes.planner import PlannerNode  # noqa: E402
 from dlmioc_ros.nodes.remote_evaluator import RemoteEvaluatorOptions, RemotePlannerEvaluator  # noqa: E402
 from dlmioc_ros.planning import MotionOptimizer, ParameterSpace, PlannerOptions, PlanningContext, PositionGoal, Sphere  # noqa: E402
 from dlmioc_ros.robot import ArmModel  # noqa: E402
+from ros_isolation import wait_until  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 PLANNER_ID = "p_test"
 TYPES = ma.rclpy_types()
 
 
-def wait_until(predicate: Callable[[], Any], timeout: float, what: str) -> Any:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.01)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 def reach_jobs(model: ArmModel, space: ParameterSpace, contexts: int, candidates: int, seed: int) -> list[PlanJob]:

@@ -19,11 +19,10 @@ import os
 import queue
 import signal
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Iterator
 
 import numpy as np
 import pytest
@@ -49,7 +48,9 @@ from dlmioc_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS  # noqa: E402
 from dlmioc_ros.nodes.tuner import TunerNode  # noqa: E402
 from dlmioc_ros.planning import Sphere  # noqa: E402
 from dlmioc_ros.recording import read_demo_bags  # noqa: E402
-from scenarios import HORIZON, HZ, THETA_B, Teacher, ros_list  # noqa: E402
+from dlmioc_ros.processes import node_command, stop_node_process  # noqa: E402
+from ros_isolation import wait_until  # noqa: E402
+from scenarios import HORIZON, HZ, THETA_B, Teacher  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 TYPES = ma.rclpy_types()
@@ -65,24 +66,8 @@ RECORDER = {"horizon": HORIZON, "rest_duration": 0.3, "pre_roll": 0.1, "post_rol
 SPEEDUP = 3.0  # joint states: stamps 10 ms apart, sent every 10/SPEEDUP ms
 
 
-def wait_until(predicate: Callable[[], Any], timeout: float, what: str) -> Any:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.02)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
-def _ros_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, float):
-        return repr(value)
-    if isinstance(value, (list, tuple)):
-        return ros_list(value)
-    return str(value)
 
 
 @pytest.fixture(scope="module")
@@ -141,11 +126,7 @@ class Graph:
 
     # processes
     def start(self, name: str, module: str, params: dict[str, Any], *, node_name: str | None = None) -> subprocess.Popen:
-        cmd = [sys.executable, "-m", f"dlmioc_ros.nodes.{module}", "--ros-args"]
-        if node_name:
-            cmd += ["-r", f"__node:={node_name}"]
-        for key, value in params.items():
-            cmd += ["-p", f"{key}:={_ros_value(value)}"]
+        cmd = node_command(module, params, node_name=node_name)
         self.starts[name] = self.starts.get(name, 0) + 1
         log_path = self.tmp_path / f"{name}.{self.starts[name]}.log"
         self.logs[name] = log_path
@@ -180,17 +161,7 @@ class Graph:
         self.procs[name].send_signal(signal.SIGKILL)
 
     def stop(self, name: str, timeout: float = 15.0) -> int:
-        proc = self.procs[name]
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                proc.send_signal(signal.SIGUSR1)  # run_node's faulthandler: the stacks go to the log
-                time.sleep(1.0)
-                proc.kill()
-                proc.wait(timeout=10.0)
-        return int(proc.returncode)
+        return stop_node_process(self.procs[name], timeout=timeout)
 
     def wait_tuner(self, timeout: float = 60.0) -> None:
         """The tuner's progress publisher matched the helper and it logged that it is ready."""

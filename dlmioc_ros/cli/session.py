@@ -29,23 +29,16 @@ from typing import Sequence
 import numpy as np
 import yaml
 
+from dlmioc_ros.processes import isolated_environment, node_command, stop_node_processes
 from dlmioc_ros.training import default_bag_path
 
 
-def isolated_environment(domain_id: int) -> dict[str, str]:
+def session_environment(domain_id: int) -> dict[str, str]:
     """This machine only, our own domain: nothing else sees the session, and it sees nothing else."""
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(domain_id)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env.pop("ROS_LOCALHOST_ONLY", None)
-    env.pop("ROS_STATIC_PEERS", None)
+    env = isolated_environment(domain_id)
     env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
     env["PYTHONUNBUFFERED"] = "1"
     return env
-
-
-def _ros_list(values: Sequence[str]) -> str:
-    return "[" + ",".join(f"'{v}'" for v in values) + "]"
 
 
 def _pump(proc: subprocess.Popen, prefix: str, lines: list[str], show: bool) -> threading.Thread:
@@ -62,17 +55,6 @@ def _pump(proc: subprocess.Popen, prefix: str, lines: list[str], show: bool) -> 
     thread = threading.Thread(target=run, daemon=True)
     thread.start()
     return thread
-
-
-def _stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    return int(proc.returncode)
 
 
 def live_plan_request(env: dict[str, str], *, timeout: float) -> dict[str, object]:
@@ -150,7 +132,7 @@ def main(args: Sequence[str] | None = None) -> int:
     output = opts.output or Path("results") / f"session-{datetime.now():%Y%m%d-%H%M%S}"
     output = output.resolve()
     domain = opts.domain_id if opts.domain_id is not None else 120 + int.from_bytes(os.urandom(2), "little") % 100
-    env = isolated_environment(domain)
+    env = session_environment(domain)
     python = sys.executable
     print(f"dlmioc_session: ROS_DOMAIN_ID={domain} (localhost only), bags {bags}, results {output}", flush=True)
     started = time.monotonic()
@@ -159,21 +141,20 @@ def main(args: Sequence[str] | None = None) -> int:
     try:
         for i in range(1, opts.planners + 1):
             name = f"planner_{i}"
-            cmd = [python, "-m", "dlmioc_ros.nodes.planner", "--ros-args", "-r", f"__node:={name}", "-p", f"planner_id:={name}"]
-            cmd += ["-p", f"live_requests:={'true' if i == 1 else 'false'}"]  # one live answer, not one per planner
+            # one live answer, not one per planner
+            cmd = node_command("planner", {"planner_id": name, "live_requests": i == 1}, node_name=name, python=python)
             proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
             procs.append((name, proc))
             logs[name] = []
             _pump(proc, name, logs[name], not opts.quiet_planners)
-        tuner_cmd = [
-            python, "-m", "dlmioc_ros.nodes.tuner", "--ros-args",
-            "-p", f"bags:={_ros_list([str(Path(bags).resolve())])}",
-            "-p", f"output_dir:={output}",
-            "-p", f"max_generations:={opts.generations}",
-            "-p", f"seed:={opts.seed}",
-            "-p", "exit_when_done:=false",  # keep θ latched for the live request
-            "-p", "planner_wait:=20.0",
-        ]
+        tuner_cmd = node_command("tuner", {
+            "bags": [str(Path(bags).resolve())],
+            "output_dir": str(output),
+            "max_generations": opts.generations,
+            "seed": opts.seed,
+            "exit_when_done": False,  # keep θ latched for the live request
+            "planner_wait": 20.0,
+        }, python=python)
         tuner = subprocess.Popen(tuner_cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         procs.append(("tuner", tuner))
         logs["tuner"] = []
@@ -209,8 +190,7 @@ def main(args: Sequence[str] | None = None) -> int:
         print(f"dlmioc_session: done in {time.monotonic() - started:.0f} s")
         return 0
     finally:
-        for name, proc in reversed(procs):
-            _stop(proc)
+        stop_node_processes([proc for _, proc in reversed(procs)], sig=signal.SIGINT)
 
 
 if __name__ == "__main__":

@@ -10,10 +10,8 @@ loop runs in a worker thread, because a generation blocks until the planners hav
 
 from __future__ import annotations
 
-import math
 import queue
 import threading
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence

@@ -381,7 +381,6 @@ class Problem:
 
     def _inequalities(self, Q, pos, jac) -> tuple[np.ndarray, np.ndarray | None]:
         """Per step t = 1..T: joint limits (2n) and obstacle clearance per (key point, obstacle)."""
-        n, T = self.n, self.T
         q = Q[1:]
         parts = [q - self.model.upper, self.model.lower - q]
         jparts = []
