@@ -40,6 +40,7 @@ from scipy.interpolate import CubicSpline
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
 
 from dlmioc_ros.learning import PlannerSpec  # noqa: E402
+from dlmioc_ros.learning.synthetic import SAMPLE_BAGS_THETA  # noqa: E402
 from dlmioc_ros.planning import ParameterSpace, PlannerOptions, PlanningContext, PositionGoal, Sphere  # noqa: E402
 from dlmioc_ros.recording import (  # noqa: E402
     PARTIAL_PREFIX,
@@ -56,21 +57,7 @@ EPOCH_NS = 1_700_000_000 * 10**9  # stamp of the first streamed sample
 REST = 1.5  # s of rest before and after every motion
 TRANSIT_SPEED = 0.05  # rad/s peak joint speed of the repositioning moves (< move_speed 0.1)
 
-# The hidden policy, by θ name (|θ| × factor = raw weight; θ = 5 is the hand-tuned default).
-THETA_STAR: dict[str, float] = {
-    "joint_velocity/lwr_a1_joint": 0.8,
-    "joint_velocity/lwr_a2_joint": 1.2,
-    "joint_velocity/lwr_a3_joint": 9.0,
-    "joint_velocity/lwr_a4_joint": 7.0,
-    "joint_velocity/lwr_a5_joint": 9.0,
-    "joint_velocity/lwr_a6_joint": 9.5,
-    "joint_velocity/lwr_a7_joint": 9.5,
-    "task_velocity": 1.0,
-    "cylinder_radial": 7.0,
-    "cylinder_angular": 2.0,
-    "posture": 3.0,
-    "terminal_posture": 5.0,
-}
+THETA_STAR = SAMPLE_BAGS_THETA  # the hidden policy, by θ name
 
 
 def draw_context(model: ArmModel, rng: np.random.Generator, *, obstacle: bool) -> PlanningContext:

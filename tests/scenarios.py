@@ -30,7 +30,7 @@ from dlmioc_ros.learning import (
     evaluate_policies,
     random_policy,
 )
-from dlmioc_ros.learning.synthetic import random_reach_contexts
+from dlmioc_ros.learning.synthetic import SAMPLE_BAGS_THETA, random_reach_contexts
 from dlmioc_ros.planning import ParameterSpace, PlannerOptions, PlanningContext, PositionGoal
 from dlmioc_ros.recording import DemoBagWriter, RecordedDemo
 from dlmioc_ros.robot import ArmModel
@@ -41,21 +41,7 @@ DURATION = 2.0
 HZ = 100.0
 EPOCH_NS = 1_700_000_000 * 10**9
 
-# The sample bags' hidden policy (bags/make_sample_bags.py), by θ name.
-THETA_A: dict[str, float] = {
-    "joint_velocity/lwr_a1_joint": 0.8,
-    "joint_velocity/lwr_a2_joint": 1.2,
-    "joint_velocity/lwr_a3_joint": 9.0,
-    "joint_velocity/lwr_a4_joint": 7.0,
-    "joint_velocity/lwr_a5_joint": 9.0,
-    "joint_velocity/lwr_a6_joint": 9.5,
-    "joint_velocity/lwr_a7_joint": 9.5,
-    "task_velocity": 1.0,
-    "cylinder_radial": 7.0,
-    "cylinder_angular": 2.0,
-    "posture": 3.0,
-    "terminal_posture": 5.0,
-}
+THETA_A = SAMPLE_BAGS_THETA  # the sample bags' hidden policy (bags/make_sample_bags.py)
 # A clearly different style: the shoulder reluctant, forearm and wrist free.
 THETA_B: dict[str, float] = {
     **THETA_A,

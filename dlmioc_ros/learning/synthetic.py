@@ -27,12 +27,31 @@ from dlmioc_ros.planning import PlanningContext, PositionGoal, Sphere
 from dlmioc_ros.robot import ArmModel
 
 __all__ = [
+    "SAMPLE_BAGS_THETA",
     "noisy_final_configuration_demo",
     "noisy_joint_demo",
     "random_reach_contexts",
     "sketch_demo",
     "smooth_noise",
 ]
+
+# The hidden policy of the bundled ``bags/sample`` demos (written by ``bags/make_sample_bags.py``,
+# documented in ``bags/sample/TEACHER.md``), by θ name: |θ| × factor = raw weight, θ = 5 is the
+# hand-tuned default.  The shoulder (a1, a2) moves freely, the forearm and wrist reluctantly.
+SAMPLE_BAGS_THETA: dict[str, float] = {
+    "joint_velocity/lwr_a1_joint": 0.8,
+    "joint_velocity/lwr_a2_joint": 1.2,
+    "joint_velocity/lwr_a3_joint": 9.0,
+    "joint_velocity/lwr_a4_joint": 7.0,
+    "joint_velocity/lwr_a5_joint": 9.0,
+    "joint_velocity/lwr_a6_joint": 9.5,
+    "joint_velocity/lwr_a7_joint": 9.5,
+    "task_velocity": 1.0,
+    "cylinder_radial": 7.0,
+    "cylinder_angular": 2.0,
+    "posture": 3.0,
+    "terminal_posture": 5.0,
+}
 
 
 def random_reach_contexts(
