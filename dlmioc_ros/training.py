@@ -36,8 +36,8 @@ from dlmioc_ros.learning import (
 from dlmioc_ros.planning import ParameterSpace
 from dlmioc_ros.recording.bags import read_demo_bags
 from dlmioc_ros.robot import ArmModel
-from msg_adapters import joint_state_positions, marker_array_obstacles
-from msg_adapters.demos import joint_trajectory_demo, sketch_demo
+from msg_adapters import SceneContents, joint_state_positions, marker_array_scene
+from msg_adapters.demos import grasp_demo, joint_trajectory_demo, sketch_demo
 
 __all__ = [
     "TrainingConfig",
@@ -136,8 +136,11 @@ def build_loss(config: TrainingConfig, model: ArmModel) -> CompositeLoss:
 def load_bag_demos(paths: Sequence[str | Path], model: ArmModel) -> tuple[dict[str, Demonstration], list[str]]:
     """Every demo in the bags under ``paths`` (mcap or sqlite3), with its scene; errors as text.
 
-    A demo that cannot be used (corrupt bag, wrong joints, out of limits, a sketch without a
-    joint state for its start) is reported in the error list and skipped: nothing else is lost.
+    A sketch or grasp point starts at the latest ``/joint_states`` before it; a grasp point is on
+    the grasp object of the latest ``/scene`` before it (``msg_adapters.marker_array_scene``).
+    A demo that cannot be used (corrupt bag, wrong joints, out of limits, a sketch or grasp point
+    without a joint state, a grasp point without a grasp object) is reported in the error list
+    and skipped: nothing else is lost.
     """
     demos: dict[str, Demonstration] = {}
     errors: list[str] = []
@@ -148,7 +151,8 @@ def load_bag_demos(paths: Sequence[str | Path], model: ArmModel) -> tuple[dict[s
             # Bags under two paths can share names and stamps: keys must stay unique, no demo lost.
             key = item.key if index == 0 or item.key not in demos else f"{Path(path).name}#{index}/{item.key}"
             try:
-                obstacles = marker_array_obstacles(item.scene) if item.scene is not None else ()
+                scene = marker_array_scene(item.scene) if item.scene is not None else SceneContents(obstacles=())
+                obstacles = scene.obstacles
                 if key in demos:
                     raise LearningError(f"duplicate demo key {key} (the same bag given twice?)")
                 if item.kind == "trajectory":
@@ -158,8 +162,13 @@ def load_bag_demos(paths: Sequence[str | Path], model: ArmModel) -> tuple[dict[s
                         raise LearningError("a sketch needs a /joint_states message before it for its start")
                     q0 = joint_state_positions(item.joint_state, model.joint_names)
                     demo = sketch_demo(item.message, q0, model, obstacles=obstacles, label=key)
-                else:
-                    raise LearningError(f"{item.kind} demos from bags need a grasp object, which bags do not carry")
+                else:  # grasp point
+                    if item.joint_state is None:
+                        raise LearningError("a grasp point needs a /joint_states message before it for its start")
+                    if scene.grasp_object is None:
+                        raise LearningError("a grasp point needs a /scene with a grasp object before it")
+                    q0 = joint_state_positions(item.joint_state, model.joint_names)
+                    demo = grasp_demo(item.message, q0, model, grasp_object=scene.grasp_object, obstacles=obstacles, label=key)
             except ValueError as err:  # AdapterError, LearningError, PlanningError
                 errors.append(f"{key}: {err}")
                 continue

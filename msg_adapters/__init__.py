@@ -21,8 +21,12 @@ from typing import Any as _Any
 from msg_adapters.diagnostics import LEVELS, DiagnosticReading, diagnostic_status, diagnostics
 from msg_adapters.errors import MAX_JOINTS, MAX_MARKERS, MAX_PARAMETERS, MAX_POINTS, MAX_VALUES, AdapterError
 from msg_adapters.geometry import (
+    GRASP_OBJECT_NS,
     SPHERE_SCALE_TOLERANCE,
+    SceneContents,
+    grasp_object_marker,
     marker_array_obstacles,
+    marker_array_scene,
     matrix_to_quaternion,
     obstacles_to_marker_array,
     path_points,
@@ -32,6 +36,7 @@ from msg_adapters.geometry import (
     pose_goal,
     position_goal_to_pose_stamped,
     quaternion_to_matrix,
+    scene_to_marker_array,
 )
 from msg_adapters.joints import (
     check_joint_limits,
@@ -65,6 +70,7 @@ from msg_adapters.types import MessageTypes, rclpy_types, rosbags_types
 __all__ = [
     "AdapterError",
     "DiagnosticReading",
+    "GRASP_OBJECT_NS",
     "LEVELS",
     "MAX_JOINTS",
     "MAX_MARKERS",
@@ -74,6 +80,7 @@ __all__ = [
     "MessageTypes",
     "RemotePlanResult",
     "SPHERE_SCALE_TOLERANCE",
+    "SceneContents",
     "check_joint_limits",
     "demo_key",
     "check_request_key",
@@ -85,12 +92,14 @@ __all__ = [
     "encode_plan_request",
     "encode_plan_result",
     "grasp_demo",
+    "grasp_object_marker",
     "joint_state_positions",
     "joint_trajectory_demo",
     "joint_trajectory_arrays",
     "make_header",
     "make_time",
     "marker_array_obstacles",
+    "marker_array_scene",
     "matrix_to_quaternion",
     "multiarray_theta",
     "obstacles_to_marker_array",
@@ -107,6 +116,7 @@ __all__ = [
     "rclpy_types",
     "result_tag",
     "rosbags_types",
+    "scene_to_marker_array",
     "seconds_to_duration",
     "seconds_to_time",
     "sketch_demo",

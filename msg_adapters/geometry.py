@@ -8,11 +8,12 @@ reading; a zero (or NaN) quaternion raises where the orientation is used.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from dlmioc_ros.planning.scene import Cylinder, Obstacle, PlanningError, PositionGoal, Sphere
+from dlmioc_ros.planning.scene import Cylinder, GraspObject, Obstacle, PlanningError, PositionGoal, Sphere
 from msg_adapters.errors import (
     MAX_MARKERS,
     MAX_POINTS,
@@ -31,10 +32,15 @@ __all__ = [
     "CYLINDER",
     "DELETE",
     "DELETEALL",
+    "GRASP_OBJECT_NS",
+    "LINE_STRIP",
     "SPHERE",
     "ADD",
     "SPHERE_SCALE_TOLERANCE",
+    "SceneContents",
+    "grasp_object_marker",
     "marker_array_obstacles",
+    "marker_array_scene",
     "matrix_to_quaternion",
     "obstacles_to_marker_array",
     "path_points",
@@ -44,10 +50,11 @@ __all__ = [
     "pose_goal",
     "position_goal_to_pose_stamped",
     "quaternion_to_matrix",
+    "scene_to_marker_array",
 ]
 
 # visualization_msgs/Marker constants (identical in every ROS 2 distro).
-ARROW, SPHERE, CYLINDER = 0, 2, 3
+ARROW, SPHERE, CYLINDER, LINE_STRIP = 0, 2, 3, 4
 ADD, DELETE, DELETEALL = 0, 2, 3  # MODIFY == ADD == 0
 _TYPE_NAMES = {
     0: "ARROW", 1: "CUBE", 2: "SPHERE", 3: "CYLINDER", 4: "LINE_STRIP", 5: "LINE_LIST", 6: "CUBE_LIST",
@@ -59,6 +66,10 @@ SPHERE_SCALE_TOLERANCE = 1e-6
 """A SPHERE marker's scale.x, .y, .z must agree within this (m); ellipsoids are rejected."""
 
 _QUAT_EPS = 1e-9
+
+GRASP_OBJECT_NS = "grasp_object"
+"""Marker namespace of the scene's grasp object (one LINE_STRIP, see :func:`marker_array_scene`)."""
+_GRASP_TEXT_KEYS = ("height", "center_of_mass_height")
 
 
 # -- small readers -----------------------------------------------------------------------------
@@ -275,26 +286,91 @@ def _marker_obstacle(marker: Any, where: str, label: str) -> Obstacle:
     return Cylinder(center=center, axis=axis, radius=float(max(scale[0], scale[1])) / 2.0, half_length=float(scale[2]) / 2.0)
 
 
-def marker_array_obstacles(msg: Any, *, expected_frame: str | None = None) -> tuple[Obstacle, ...]:
-    """Obstacles described by a ``visualization_msgs/MarkerArray``, processed in order like RViz.
+@dataclass(frozen=True)
+class SceneContents:
+    """What a ``scene`` MarkerArray describes.
+
+    Attributes:
+        obstacles: spheres and cylinders, in the order of their (last) ADD; metres, scene frame.
+        grasp_object: the object to grasp (paper V-E), or None.
+    """
+
+    obstacles: tuple[Obstacle, ...]
+    grasp_object: GraspObject | None = None
+
+
+def _grasp_text(text: Any, where: str) -> dict[str, float]:
+    if not isinstance(text, str):
+        raise AdapterError(f"{where}.text must be a string, got {type(text).__name__}")
+    values: dict[str, float] = {}
+    for item in filter(None, (part.strip() for part in text.split(";"))):
+        key, sep, value = item.partition("=")
+        key = key.strip()
+        if not sep or key not in _GRASP_TEXT_KEYS:
+            raise AdapterError(f"{where}.text item {item!r} is not one of {', '.join(k + '=<m>' for k in _GRASP_TEXT_KEYS)}")
+        if key in values:
+            raise AdapterError(f"{where}.text gives {key} twice")
+        try:
+            values[key] = float(value)
+        except ValueError as err:
+            raise AdapterError(f"{where}.text {key} must be a number in metres, got {value.strip()!r}") from err
+        if not np.isfinite(values[key]):
+            raise AdapterError(f"{where}.text {key} must be finite, got {value.strip()!r}")
+    missing = [k for k in _GRASP_TEXT_KEYS if k not in values]
+    if missing:
+        raise AdapterError(f"{where}.text lacks {', '.join(missing)} (e.g. 'height=0.25;center_of_mass_height=0.1')")
+    return values
+
+
+def _marker_grasp_object(marker: Any, where: str, label: str) -> GraspObject:
+    kind = _marker_int(marker, "type", where)
+    if kind != LINE_STRIP:
+        raise AdapterError(
+            f"{where} ({label}) has type {kind} ({_TYPE_NAMES.get(kind, 'unknown')}); a grasp object is a LINE_STRIP (4) "
+            "of its profile"
+        )
+    pose = _get(marker, "pose", where)
+    base = _xyz(_get(pose, "position", f"{where}.pose"), f"{where}.pose.position")
+    quat = _quaternion(_get(pose, "orientation", f"{where}.pose"), f"{where}.pose.orientation")
+    points = list(_get(marker, "points", where))
+    _check_count(len(points), f"{where}.points", MAX_POINTS, minimum=4)
+    profile = np.array([_xyz(p, f"{where}.points[{i}]") for i, p in enumerate(points)])
+    text = _grasp_text(_get(marker, "text", where), where)
+    try:
+        return GraspObject(
+            base=base,
+            axis=quaternion_to_matrix(quat)[:, 2],
+            height=text["height"],
+            profile_heights=profile[:, 2],
+            profile_radii=np.hypot(profile[:, 0], profile[:, 1]),
+            center_of_mass_height=text["center_of_mass_height"],
+        )
+    except PlanningError as err:
+        raise AdapterError(f"{where} ({label}) is not a valid grasp object: {err}") from err
+
+
+def marker_array_scene(msg: Any, *, expected_frame: str | None = None) -> SceneContents:
+    """Obstacles and the grasp object described by a ``visualization_msgs/MarkerArray``, in order like RViz.
 
     * ADD/MODIFY (0): a SPHERE (2) gives ``Sphere(center=pose.position, radius=scale.x/2)``
       (scale.x == scale.y == scale.z within :data:`SPHERE_SCALE_TOLERANCE`, else an error); a
       CYLINDER (3) gives ``Cylinder(center=pose.position, axis=R(q)·ẑ,
-      radius=max(scale.x, scale.y)/2, half_length=scale.z/2)``.  A later ADD with the same
-      (ns, id) replaces the earlier one.  Any other type raises.
+      radius=max(scale.x, scale.y)/2, half_length=scale.z/2)``.  A marker in namespace
+      :data:`GRASP_OBJECT_NS` is the grasp object: a LINE_STRIP (4) whose ``pose`` puts the
+      object's base centre at ``pose.position`` and its axis along R(q)·ẑ, whose ``points`` are
+      the profile in that marker frame (height = z, radius = √(x² + y²); at least 4, heights
+      increasing), and whose ``text`` is ``height=<m>;center_of_mass_height=<m>`` — in RViz it
+      draws the profile curve.  A later ADD with the same (ns, id) replaces the earlier one;
+      two live grasp objects raise.  Any other type raises.
     * DELETE (2) removes the earlier marker with the same (ns, id); DELETEALL (3) removes every
       earlier marker (of namespace ``ns`` when ``ns`` is non-empty, as rviz2 does).
 
-    Every ADD marker must share one ``header.frame_id`` (``expected_frame`` if given); centres are
-    in that frame, in metres.  ``lifetime``, ``frame_locked`` and colours are ignored.
-
-    Returns:
-        The remaining obstacles, in the order of their (last) ADD.
+    Every ADD marker must share one ``header.frame_id`` (``expected_frame`` if given); positions
+    are in that frame, in metres.  ``lifetime``, ``frame_locked`` and colours are ignored.
     """
     markers = list(_get(msg, "markers", "MarkerArray"))
     _check_count(len(markers), "MarkerArray.markers", MAX_MARKERS, minimum=0)
-    alive: dict[tuple[str, int], Obstacle] = {}
+    alive: dict[tuple[str, int], Obstacle | GraspObject] = {}
     frame: str | None = expected_frame
     frame_source = "expected_frame"
     for k, marker in enumerate(markers):
@@ -320,13 +396,25 @@ def marker_array_obstacles(msg: Any, *, expected_frame: str | None = None) -> tu
             frame, frame_source = own, f"markers[{k}]"
         elif own != frame:
             raise AdapterError(f"{where} ({label}) header.frame_id is {own!r}, but {frame_source} is {frame!r}")
-        try:
-            obstacle = _marker_obstacle(marker, where, label)
-        except PlanningError as err:
-            raise AdapterError(f"{where} ({label}) is not a valid obstacle: {err}") from err
+        if key[0] == GRASP_OBJECT_NS:
+            item: Obstacle | GraspObject = _marker_grasp_object(marker, where, label)
+        else:
+            try:
+                item = _marker_obstacle(marker, where, label)
+            except PlanningError as err:
+                raise AdapterError(f"{where} ({label}) is not a valid obstacle: {err}") from err
         alive.pop(key, None)
-        alive[key] = obstacle
-    return tuple(alive.values())
+        alive[key] = item
+    grasp = [(key, item) for key, item in alive.items() if isinstance(item, GraspObject)]
+    if len(grasp) > 1:
+        raise AdapterError(f"the scene has {len(grasp)} grasp objects (ids {[key[1] for key, _ in grasp]}); one at most")
+    obstacles = tuple(item for item in alive.values() if not isinstance(item, GraspObject))
+    return SceneContents(obstacles=obstacles, grasp_object=grasp[0][1] if grasp else None)
+
+
+def marker_array_obstacles(msg: Any, *, expected_frame: str | None = None) -> tuple[Obstacle, ...]:
+    """The obstacles of :func:`marker_array_scene` (a grasp object is checked, then left out)."""
+    return marker_array_scene(msg, expected_frame=expected_frame).obstacles
 
 
 def _color(types: MessageTypes, rgba: Sequence[float]) -> Any:
@@ -346,6 +434,9 @@ def _marker(
     pose: Any,
     scale: np.ndarray,
     color: Any,
+    *,
+    points: Sequence[Any] = (),
+    text: str = "",
 ) -> Any:
     """A Marker with every field given (rosbags dataclasses have no defaults)."""
     empty_bytes = np.zeros(0, dtype=np.uint8)
@@ -360,14 +451,14 @@ def _marker(
         color=color,
         lifetime=types.Duration(sec=0, nanosec=0),  # forever
         frame_locked=False,
-        points=[],
+        points=list(points),
         colors=[],
         texture_resource="",
         texture=types.CompressedImage(
             header=types.Header(stamp=types.Time(sec=0, nanosec=0), frame_id=""), format="", data=empty_bytes.copy()
         ),
         uv_coordinates=[],
-        text="",
+        text=text,
         mesh_resource="",
         mesh_file=types.MeshFile(filename="", data=empty_bytes.copy()),
         mesh_use_embedded_materials=False,
@@ -417,3 +508,46 @@ def obstacles_to_marker_array(
         )
     return types.MarkerArray(markers=markers)
 
+
+
+def grasp_object_marker(
+    grasp_object: GraspObject,
+    frame_id: str,
+    types: MessageTypes,
+    *,
+    ident: int = 0,
+    stamp: Stamp = None,
+    color: Sequence[float] = (0.2, 0.6, 0.9, 0.9),
+    line_width: float = 0.005,
+) -> Any:
+    """The LINE_STRIP Marker (namespace :data:`GRASP_OBJECT_NS`) that :func:`marker_array_scene` reads back."""
+    if not isinstance(grasp_object, GraspObject):
+        raise AdapterError(f"grasp_object must be a GraspObject, got {type(grasp_object).__name__}")
+    profile = [_point(types, np.array([r, 0.0, h])) for h, r in zip(grasp_object.profile_heights, grasp_object.profile_radii)]
+    text = f"height={grasp_object.height!r};center_of_mass_height={grasp_object.center_of_mass_height!r}"
+    return _marker(types, make_header(frame_id, types, stamp), GRASP_OBJECT_NS, ident, LINE_STRIP, ADD,
+                   _pose(types, grasp_object.base, _axis_quaternion(grasp_object.axis)),
+                   np.array([line_width, 0.0, 0.0]), _color(types, color), points=profile, text=text)
+
+
+def scene_to_marker_array(
+    obstacles: Sequence[Obstacle],
+    frame_id: str,
+    types: MessageTypes,
+    *,
+    grasp_object: GraspObject | None = None,
+    stamp: Stamp = None,
+) -> Any:
+    """The whole scene as one MarkerArray: it replaces any earlier obstacles and grasp object.
+
+    Obstacles as :func:`obstacles_to_marker_array` writes them (namespace ``obstacles``), then a
+    DELETEALL of :data:`GRASP_OBJECT_NS` and the grasp object's marker if there is one.
+    """
+    array = obstacles_to_marker_array(obstacles, frame_id, types, stamp=stamp)
+    header = make_header(frame_id, types, stamp)
+    markers = list(array.markers)
+    markers.append(_marker(types, make_header(frame_id, types, header.stamp), GRASP_OBJECT_NS, 0, ARROW, DELETEALL,
+                           _pose(types, np.zeros(3)), np.ones(3), _color(types, (1.0, 1.0, 1.0, 1.0))))
+    if grasp_object is not None:
+        markers.append(grasp_object_marker(grasp_object, frame_id, types, stamp=header.stamp))
+    return types.MarkerArray(markers=markers)

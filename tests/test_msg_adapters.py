@@ -20,8 +20,9 @@ import pytest
 from rosbags.typesys import Stores, get_typestore
 
 import msg_adapters as ma
-from dlmioc_ros.planning.scene import Cylinder, PositionGoal, Sphere
+from dlmioc_ros.planning.scene import Cylinder, GraspObject, PositionGoal, Sphere
 from msg_adapters import AdapterError
+from msg_adapters.geometry import ADD, DELETE, DELETEALL, LINE_STRIP, SPHERE
 
 ROOT = Path(__file__).resolve().parents[1]
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -89,7 +90,7 @@ def test_importing_the_package_needs_no_ros() -> None:
 
 _BUILD_ALL = """
 import numpy as np, msg_adapters as ma
-from dlmioc_ros.planning.scene import Cylinder, PositionGoal, Sphere
+from dlmioc_ros.planning.scene import Cylinder, GraspObject, PositionGoal, Sphere
 t = ma.rclpy_types()
 ma.trajectory_to_joint_trajectory(np.zeros((3, 2)), 0.1, ["a", "b"], t, stamp=1.5)
 ma.positions_to_joint_state(np.zeros(2), ["a", "b"], t, velocities=np.zeros(2))
@@ -99,6 +100,10 @@ ma.position_goal_to_pose_stamped(PositionGoal(position=np.zeros(3), orientation=
 ma.obstacles_to_marker_array(
     [Sphere(center=np.zeros(3), radius=0.1), Cylinder(center=np.zeros(3), axis=[1, 0, 0], radius=0.1, half_length=0.2)],
     "world", t)
+ma.scene_to_marker_array(
+    [Sphere(center=np.zeros(3), radius=0.1)], "world", t,
+    grasp_object=GraspObject(base=np.zeros(3), axis=[0, 1, 1], height=0.2, profile_heights=[0, 0.1, 0.15, 0.2],
+                             profile_radii=[0.03, 0.04, 0.02, 0.02], center_of_mass_height=0.08))
 ma.theta_to_multiarray(np.ones(2), ["a", "b"], t)
 ma.diagnostics("x", {"a": 1.0}, t, level=2)
 """
@@ -509,6 +514,205 @@ def test_cylinder_and_array_marker_errors(types: ma.MessageTypes) -> None:
         ma.obstacles_to_marker_array([Sphere(center=[0, 0, 0], radius=1.0), "box"], "world", types)
     with raises(r"color must be 4 values \(r, g, b, a\) in \[0, 1\]"):
         ma.obstacles_to_marker_array([], "world", types, color=(1.0, 0.0, 0.0, 2.0))
+
+
+# -- MarkerArray: the grasp object -------------------------------------------------------------
+
+GRASP_HEIGHTS = [0.0, 0.04, 0.11, 0.19, 0.24]
+GRASP_RADII = [0.041, 0.0455, 0.0302, 0.0218, 0.0265]
+
+
+def make_grasp_object(axis: Any = (0.2, -0.3, 0.9), **changes: Any) -> GraspObject:
+    """A bottle-like object with a tilted axis (normalized by GraspObject) and an uneven profile."""
+    fields: dict[str, Any] = dict(
+        base=[0.61, -0.13, 0.047], axis=axis, height=0.24, profile_heights=GRASP_HEIGHTS,
+        profile_radii=GRASP_RADII, center_of_mass_height=0.093,
+    )
+    fields.update(changes)
+    return GraspObject(**fields)
+
+
+def assert_same_grasp_object(got: Any, want: GraspObject) -> None:
+    assert isinstance(got, GraspObject)
+    np.testing.assert_allclose(got.base, want.base, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got.axis, want.axis, rtol=0, atol=1e-12)
+    assert got.height == pytest.approx(want.height, abs=1e-12)
+    assert got.center_of_mass_height == pytest.approx(want.center_of_mass_height, abs=1e-12)
+    assert got.profile_heights.shape == want.profile_heights.shape
+    np.testing.assert_allclose(got.profile_heights, want.profile_heights, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got.profile_radii, want.profile_radii, rtol=0, atol=1e-12)
+
+
+SCENE_OBSTACLES = [
+    Sphere(center=[0.45, 0.2, 0.35], radius=0.07),
+    Cylinder(center=[0.3, -0.25, 0.2], axis=[0.1, 0.7, 0.7], radius=0.035, half_length=0.18),
+]
+
+
+@pytest.mark.parametrize("axis", [(0.2, -0.3, 0.9), (-0.8, 0.5, -0.3), (0.0, 0.0, 1.0), (0.0, 0.0, -1.0), (0.0, 1.0, 0.0)])
+def test_scene_round_trip(types: ma.MessageTypes, axis: tuple[float, float, float]) -> None:
+    grasp = make_grasp_object(axis=axis)
+    msg = ma.scene_to_marker_array(SCENE_OBSTACLES, "world", types, grasp_object=grasp, stamp=3.5)
+    assert [(m.ns, m.action) for m in msg.markers] == [
+        ("obstacles", DELETEALL), ("obstacles", ADD), ("obstacles", ADD), (ma.GRASP_OBJECT_NS, DELETEALL),
+        (ma.GRASP_OBJECT_NS, ADD),
+    ]
+    assert ma.GRASP_OBJECT_NS == "grasp_object"
+    marker = msg.markers[-1]
+    assert (marker.type, marker.id, marker.header.frame_id) == (LINE_STRIP, 0, "world")
+    assert ma.time_to_seconds(marker.header.stamp) == pytest.approx(3.5)
+    assert marker.text == "height=0.24;center_of_mass_height=0.093"
+    position = marker.pose.position
+    np.testing.assert_allclose([position.x, position.y, position.z], grasp.base, rtol=0, atol=0)
+    o = marker.pose.orientation
+    np.testing.assert_allclose(ma.quaternion_to_matrix(np.array([o.x, o.y, o.z, o.w]))[:, 2], grasp.axis, atol=1e-12)
+    np.testing.assert_allclose([[p.x, p.y, p.z] for p in marker.points],
+                               np.c_[GRASP_RADII, np.zeros(5), GRASP_HEIGHTS], rtol=0, atol=0)
+    for copy in wire_copies(msg):
+        scene = ma.marker_array_scene(copy, expected_frame="world")
+        assert isinstance(scene, ma.SceneContents)
+        assert_same_obstacles(scene.obstacles, SCENE_OBSTACLES)
+        assert_same_grasp_object(scene.grasp_object, grasp)
+
+
+def test_scene_grasp_object_reading(types: ma.MessageTypes) -> None:
+    # radius = √(x² + y²) in the marker frame; the quaternion is normalized on reading
+    marker = ma.grasp_object_marker(make_grasp_object(axis=(0, 0, 1)), "world", types, ident=4)
+    marker.points[2].x, marker.points[2].y = -0.03, 0.04
+    s = np.sqrt(0.5)
+    o = marker.pose.orientation
+    o.x, o.y, o.z, o.w = 3 * s, 0.0, 0.0, 3 * s  # +90° about x (scaled by 3): z -> -y
+    got = ma.marker_array_scene(types.MarkerArray(markers=[marker])).grasp_object
+    np.testing.assert_allclose(got.axis, [0, -1, 0], atol=1e-12)
+    np.testing.assert_allclose(got.profile_radii, [0.041, 0.0455, 0.05, 0.0218, 0.0265], rtol=0, atol=1e-12)
+    # whitespace and empty items in the text are tolerated
+    marker.text = " center_of_mass_height = 0.1 ; ;height=0.3;"
+    got = ma.marker_array_scene(types.MarkerArray(markers=[marker])).grasp_object
+    assert (got.height, got.center_of_mass_height) == (0.3, 0.1)
+
+
+def test_scene_obstacles_and_clearing(types: ma.MessageTypes) -> None:
+    grasp = make_grasp_object()
+    with_grasp = ma.scene_to_marker_array(SCENE_OBSTACLES, "world", types, grasp_object=grasp)
+    assert_same_obstacles(ma.marker_array_obstacles(with_grasp, expected_frame="world"), SCENE_OBSTACLES)
+    other = Sphere(center=[-0.2, 0.4, 0.9], radius=0.11)
+    without = ma.scene_to_marker_array([other], "world", types)
+    assert [m.ns for m in without.markers] == ["obstacles", "obstacles", ma.GRASP_OBJECT_NS]
+    # processed in order, the later array replaces both the obstacles and the grasp object
+    later = ma.marker_array_scene(types.MarkerArray(markers=with_grasp.markers + without.markers))
+    assert_same_obstacles(later.obstacles, [other])
+    assert later.grasp_object is None
+    earlier = ma.marker_array_scene(types.MarkerArray(markers=without.markers + with_grasp.markers))
+    assert_same_obstacles(earlier.obstacles, SCENE_OBSTACLES)
+    assert_same_grasp_object(earlier.grasp_object, grasp)
+    # obstacles_to_marker_array only clears its own namespace: the grasp object survives
+    obstacles_only = ma.obstacles_to_marker_array([other], "world", types).markers
+    kept = ma.marker_array_scene(types.MarkerArray(markers=with_grasp.markers + obstacles_only))
+    assert_same_obstacles(kept.obstacles, [other])
+    assert_same_grasp_object(kept.grasp_object, grasp)
+    empty = ma.marker_array_scene(ma.scene_to_marker_array([], "world", types))
+    assert empty == ma.SceneContents(obstacles=(), grasp_object=None)
+
+
+def test_scene_grasp_object_delete_and_replace(types: ma.MessageTypes) -> None:
+    first = make_grasp_object()
+    second = make_grasp_object(axis=(0, 0, 1), base=[0.1, 0.2, 0.0], height=0.3, center_of_mass_height=0.2)
+    m0 = ma.grasp_object_marker(first, "world", types)
+    sphere = one_marker(types, Sphere(center=[1.0, 0.0, 0.0], radius=0.1))
+
+    def scene(*markers: Any) -> ma.SceneContents:
+        return ma.marker_array_scene(types.MarkerArray(markers=list(markers)), expected_frame="world")
+
+    def edited(marker: Any, **fields: Any) -> Any:
+        out = ma.grasp_object_marker(first, "world", types, ident=marker.id)
+        for name, value in fields.items():
+            setattr(out, name, value)
+        return out
+
+    nothing = scene(sphere, edited(m0, action=DELETE))  # a DELETE of a marker never added is fine
+    assert nothing.grasp_object is None and len(nothing.obstacles) == 1
+    assert scene(m0, edited(m0, action=DELETE)) == ma.SceneContents(obstacles=(), grasp_object=None)
+    assert_same_grasp_object(scene(m0, edited(m0, action=DELETE, id=1)).grasp_object, first)  # other id: kept
+    gone = scene(m0, sphere, edited(m0, action=DELETEALL, id=9))  # DELETEALL of the grasp namespace
+    assert gone.grasp_object is None
+    assert_same_obstacles(gone.obstacles, [Sphere(center=[1.0, 0.0, 0.0], radius=0.1)])
+    all_clear = ma.obstacles_to_marker_array([], "world", types, namespace="").markers  # empty ns: everything
+    assert scene(m0, sphere, *all_clear) == ma.SceneContents(obstacles=(), grasp_object=None)
+    # two live grasp objects raise; a DELETE of one of them or a re-ADD with the same id is fine
+    m1 = ma.grasp_object_marker(second, "world", types, ident=1)
+    with raises(r"the scene has 2 grasp objects \(ids \[0, 1\]\); one at most"):
+        scene(m0, m1)
+    with raises(r"2 grasp objects"):
+        ma.marker_array_obstacles(types.MarkerArray(markers=[sphere, m0, m1]))
+    assert_same_grasp_object(scene(m0, m1, edited(m0, action=DELETE)).grasp_object, second)
+    replaced = scene(m0, sphere, ma.grasp_object_marker(second, "world", types, ident=0))
+    assert_same_grasp_object(replaced.grasp_object, second)
+    assert len(replaced.obstacles) == 1
+
+
+def _set_point(index: int, axis: str, value: float):
+    return lambda m: setattr(m.points[index], axis, value)
+
+
+def _swap_heights(m: Any) -> None:
+    m.points[1].z, m.points[2].z = m.points[2].z, m.points[1].z
+
+
+@pytest.mark.parametrize(
+    ("edit", "match"),
+    [
+        (lambda m: setattr(m, "type", SPHERE),
+         r"markers\[0\] \(ns 'grasp_object', id 0\) has type 2 \(SPHERE\); a grasp object is a LINE_STRIP \(4\)"),
+        (lambda m: setattr(m, "type", 5), r"has type 5 \(LINE_LIST\); a grasp object is a LINE_STRIP"),
+        (lambda m: setattr(m, "points", m.points[:3]), r"markers\[0\].points needs ≥ 4 entries, got 3"),
+        (lambda m: setattr(m, "points", []), r"markers\[0\].points needs ≥ 4 entries, got 0"),
+        (_swap_heights, r"\(ns 'grasp_object', id 0\) is not a valid grasp object: .*profile_heights must increase strictly"),
+        (_set_point(2, "z", 0.04), r"profile_heights must increase strictly"),  # repeated height
+        (_set_point(0, "z", -0.01), r"profile_heights must increase strictly within \[0, height\]"),
+        (_set_point(2, "x", 0.0), r"is not a valid grasp object: GraspObject.profile_radii must be > 0"),
+        (_set_point(1, "z", float("nan")), r"markers\[0\].points\[1\] \(shape \(3,\)\) contains NaN or inf"),
+        (_set_point(3, "y", float("inf")), r"markers\[0\].points\[3\] .*NaN or inf"),
+        (lambda m: setattr(m, "text", "height=0.24"),
+         r"markers\[0\].text lacks center_of_mass_height \(e.g. 'height=0.25;center_of_mass_height=0.1'\)"),
+        (lambda m: setattr(m, "text", ""), r"text lacks height, center_of_mass_height"),
+        (lambda m: setattr(m, "text", "height=0.24;center_of_mass_height=0.09;mass=0.3"),
+         r"text item 'mass=0.3' is not one of height=<m>, center_of_mass_height=<m>"),
+        (lambda m: setattr(m, "text", "height 0.24;center_of_mass_height=0.09"), r"text item 'height 0.24' is not one of"),
+        (lambda m: setattr(m, "text", "height=tall;center_of_mass_height=0.09"),
+         r"text height must be a number in metres, got 'tall'"),
+        (lambda m: setattr(m, "text", "height=0.24;center_of_mass_height=nan"),
+         r"text center_of_mass_height must be finite, got 'nan'"),
+        (lambda m: setattr(m, "text", "height=0.24;height=0.25;center_of_mass_height=0.1"), r"text gives height twice"),
+        (lambda m: setattr(m, "text", "height=0.24;center_of_mass_height=0.3"),
+         r"is not a valid grasp object: GraspObject.center_of_mass_height must lie in \[0, height\], got 0.3"),
+        (lambda m: setattr(m, "text", "height=0.2;center_of_mass_height=0.1"),  # profile reaches 0.24 m
+         r"profile_heights must increase strictly within \[0, height\]"),
+        (lambda m: setattr(m, "text", "height=0;center_of_mass_height=0"), r"GraspObject.height must be finite and > 0, got 0.0"),
+        (lambda m: setattr(m.pose.orientation, "w", 0.0), r"markers\[0\].pose.orientation has zero norm"),
+        (lambda m: setattr(m.header, "frame_id", "map"), r"header.frame_id is 'map', but expected_frame is 'world'"),
+        (lambda m: setattr(m, "action", 1), r"has unknown action 1"),
+    ],
+)
+def test_grasp_object_marker_errors(types: ma.MessageTypes, edit: Any, match: str) -> None:
+    marker = ma.grasp_object_marker(make_grasp_object(axis=(0, 0, 1)), "world", types)
+    ma.marker_array_scene(types.MarkerArray(markers=[marker]), expected_frame="world")  # valid before the edit
+    edit(marker)
+    array = types.MarkerArray(markers=[marker])
+    with raises(match):
+        ma.marker_array_scene(array, expected_frame="world")
+    with raises(match):  # marker_array_obstacles checks the grasp object too
+        ma.marker_array_obstacles(array, expected_frame="world")
+
+
+def test_grasp_object_builder_errors(types: ma.MessageTypes) -> None:
+    with raises(r"grasp_object must be a GraspObject, got str"):
+        ma.grasp_object_marker("cup", "world", types)
+    with raises(r"grasp_object must be a GraspObject, got Sphere"):
+        ma.scene_to_marker_array([], "world", types, grasp_object=Sphere(center=[0, 0, 0], radius=0.1))
+    with raises(r"color must be 4 values"):
+        ma.grasp_object_marker(make_grasp_object(), "world", types, color=(0.0, 0.0, 0.0))
+    with raises(r"frame_id must be a string, got int"):
+        ma.grasp_object_marker(make_grasp_object(), 0, types)
 
 
 # -- θ as Float64MultiArray --------------------------------------------------------------------

@@ -31,6 +31,7 @@ import yaml
 rclpy = pytest.importorskip("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from geometry_msgs.msg import PointStamped  # noqa: E402
 from nav_msgs.msg import Path as PathMsg  # noqa: E402
 from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
@@ -46,8 +47,9 @@ from visualization_msgs.msg import MarkerArray  # noqa: E402
 import msg_adapters as ma  # noqa: E402
 from dlmioc_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS  # noqa: E402
 from dlmioc_ros.nodes.tuner import TunerNode  # noqa: E402
-from dlmioc_ros.planning import Sphere  # noqa: E402
-from dlmioc_ros.recording import read_demo_bags  # noqa: E402
+from dlmioc_ros.planning import GraspObject, ParameterSpace, PlanningContext, Sphere  # noqa: E402
+from dlmioc_ros.learning import PlanJob  # noqa: E402
+from dlmioc_ros.recording import DemoBagWriter, read_demo_bags  # noqa: E402
 from dlmioc_ros.processes import node_command, stop_node_process  # noqa: E402
 from ros_isolation import wait_until  # noqa: E402
 from scenarios import HORIZON, HZ, THETA_B, Teacher  # noqa: E402
@@ -527,7 +529,7 @@ class InProcess:
         self.progress_sub = self.helper.create_subscription(
             DiagnosticArray, "tuner/progress", lambda m: self.progress.put(ma.diagnostic_status(m, "tuner").values), RELIABLE_QOS)
         kinds = {"demos/trajectory": JointTrajectory, "demos/temporary/trajectory": JointTrajectory, "demos/sketch": PathMsg,
-                 "joint_states": JointState, "scene": MarkerArray}
+                 "demos/grasp": PointStamped, "joint_states": JointState, "scene": MarkerArray}
         qos = {"scene": LATCHED_QOS}
         self.pubs = {t: self.helper.create_publisher(k, t, qos.get(t, RELIABLE_QOS)) for t, k in kinds.items()}
         self.params = AsyncParameterClient(self.helper, "tuner")
@@ -658,5 +660,106 @@ def test_progress_reports_the_remote_statistics_of_the_whole_generation(ros_env:
         jobs = int(second["evaluations"]) - int(first["evaluations"])  # every plan of generation 1
         assert jobs >= 6 * 3  # at least λ × demos
         assert (int(second["remote_jobs"]), int(second["remote_fallback"]), int(second["remote_remote"])) == (jobs, jobs, 0), second
+    finally:
+        graph.close()
+
+
+# -- 7. grasp points (paper V-E): live on demos/grasp and from bags ---------------------------------------
+
+GRASP_EXPOSED = ["grasp_axis", "grasp_center", "grasp_ends", "task_velocity", "posture"]
+GRASP_THETA_STAR = np.array([8.0, 10.0, 0.1, 5.0, 5.0])  # a strong pull to the centre of mass, weak end barriers
+_Z = np.linspace(0.0, 0.24, 9)
+GRASP_OBJECT = GraspObject(base=[0.55, 0.15, 0.25], axis=[0.0, 0.0, 1.0], height=0.24, profile_heights=_Z,
+                           profile_radii=0.035 + 0.01 * np.cos(_Z / 0.24 * np.pi), center_of_mass_height=0.06)
+
+
+def grasp_teacher(teacher: Teacher, count: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Start configurations and the palm positions θ* ends at on ``GRASP_OBJECT`` from them."""
+    space = ParameterSpace(teacher.model.joint_names, exposed=GRASP_EXPOSED)
+    q_default = np.asarray(teacher.model.default_posture, dtype=float)
+    starts = [np.clip(q_default + offset, teacher.model.lower, teacher.model.upper)
+              for offset in np.random.default_rng(7).uniform(-0.15, 0.15, (count, teacher.model.n_joints))]
+    contexts = [PlanningContext(q_start=q, goal=None, grasp_object=GRASP_OBJECT) for q in starts]
+    plans = [PlanJob(f"g{k}", 0, c, GRASP_THETA_STAR, space.decode(GRASP_THETA_STAR)) for k, c in enumerate(contexts)]
+    results = teacher.evaluator.evaluate(plans)
+    assert all(r.success for r in results)
+    return starts, [teacher.model.end_effector_positions(np.asarray(r.trajectory)[-1:])[0] for r in results]
+
+
+def _point(xyz: np.ndarray, sec: int) -> PointStamped:
+    msg = ma.point_to_point_stamped(xyz, "world", TYPES)
+    msg.header.stamp = TYPES.Time(sec=sec, nanosec=0)
+    return msg
+
+
+@pytest.mark.ros
+def test_grasp_points_on_the_scene_object_train_the_grasp_weights(ros_env: dict[str, str], teacher: Teacher) -> None:
+    starts, points = grasp_teacher(teacher, 3)
+    heights = [float((p - GRASP_OBJECT.base) @ GRASP_OBJECT.axis) for p in points]
+    assert all(0.08 < h < 0.12 for h in heights), heights  # θ* grasps below the middle (0.12), towards the centre of mass
+    graph = InProcess(min_demos=3, max_generations=30, population=8, exposed_parameters=GRASP_EXPOSED)
+    names = list(teacher.model.joint_names)
+    try:
+        # before any scene: the point has no object to be on
+        graph.pubs["joint_states"].publish(JointState(name=names, position=[float(v) for v in starts[0]]))
+        wait_until(lambda: graph.tuner._q_current is not None, 10.0, "the joint state")
+        graph.pubs["demos/grasp"].publish(_point(points[0], 1_700_000_200))
+        wait_until(lambda: graph.dropped() == {"grasp": 1}, 10.0, "the grasp point without an object to be dropped")
+        graph.pubs["scene"].publish(ma.scene_to_marker_array([], "world", TYPES, grasp_object=GRASP_OBJECT))
+        wait_until(lambda: graph.tuner._grasp_object is not None, 10.0, "the scene's grasp object")
+        # a point half a metre off the object is a frame or unit mistake: refused by the learning core
+        graph.pubs["demos/grasp"].publish(_point(GRASP_OBJECT.base + [0.5, 0.0, 0.1], 1_700_000_201))
+        wait_until(lambda: graph.dropped() == {"grasp": 1, "permanent": 1}, 10.0, "the off-object point to be dropped")
+        for k, (q, point) in enumerate(zip(starts, points)):
+            graph.pubs["joint_states"].publish(JointState(name=names, position=[float(v) for v in q]))
+            wait_until(lambda: np.array_equal(graph.tuner._q_current, q), 10.0, f"joint state {k}")
+            graph.pubs["demos/grasp"].publish(_point(point, 1_700_000_210 + k))
+            # before the next joint state: the executor may take joint_states before demos/grasp
+            wait_until(lambda: len(graph.tuner.tuner.demos) == k + 1, 10.0, f"grasp demo {k} to be taken")
+        assert graph.tuner.done.wait(timeout=60.0) and graph.tuner.tuner.generation == 30
+        demos = graph.tuner.tuner.demos
+        assert sorted(demos) == [f"topic/{1_700_000_210 + k}.000000000" for k in range(3)]
+        for k, q in enumerate(starts):  # each demo starts where the arm was when its point came
+            np.testing.assert_array_equal(demos[f"topic/{1_700_000_210 + k}.000000000"].context.q_start, q)
+        first = graph.progress.get(timeout=5.0)
+        while not graph.progress.empty():
+            last = graph.progress.get()
+        assert int(last["failed_plans"]) == 0
+        # the loss is the mean palm-to-grasp-point distance in metres (16 mm at generation 0 here)
+        print(f"grasp demos: best loss generation 0 {float(first['best_loss']):.3g} m -> {float(last['best_so_far']):.3g} m")
+        assert float(last["best_so_far"]) < 0.3 * float(first["best_loss"]), (first["best_loss"], last["best_so_far"])
+        assert float(last["best_so_far"]) < 0.002  # within 2 mm of the teacher's grasp points on average
+    finally:
+        graph.close()
+
+
+@pytest.mark.ros
+def test_grasp_points_replay_from_bags_with_their_scene_and_start(ros_env: dict[str, str], teacher: Teacher, tmp_path: Path) -> None:
+    starts, points = grasp_teacher(teacher, 2)
+    writer = DemoBagWriter(tmp_path / "bags")
+    rt = writer.types
+    names = list(teacher.model.joint_names)
+    for k, (q, point) in enumerate(zip(starts, points)):
+        stamp = 1_700_000_300 + k
+        writer.write_messages([
+            ("/scene", ma.scene_to_marker_array([], "world", rt, grasp_object=GRASP_OBJECT), stamp * 10**9),
+            ("/joint_states", ma.positions_to_joint_state(q, names, rt, stamp=float(stamp)), stamp * 10**9 + 1),
+            ("/demos/grasp", ma.point_to_point_stamped(point, "world", rt, stamp=float(stamp)), stamp * 10**9 + 2),
+        ])
+    # a grasp point whose bag has no grasp object is reported and skipped
+    writer.write_messages([("/joint_states", ma.positions_to_joint_state(starts[0], names, rt), 10**9),
+                           ("/demos/grasp", ma.point_to_point_stamped(points[0], "world", rt), 10**9 + 1)])
+    graph = InProcess(bags=[str(tmp_path / "bags")], test_fraction=0.0, min_demos=2, max_generations=1,
+                      exposed_parameters=GRASP_EXPOSED)
+    try:
+        assert graph.tuner.dropped == {"bag": 1}
+        demos = graph.tuner.tuner.demos
+        assert sorted(demos) == ["demo_0001/1700000300.000000000", "demo_0002/1700000301.000000000"], sorted(demos)
+        for key, q, point in zip(sorted(demos), starts, points):
+            np.testing.assert_array_equal(demos[key].context.q_start, q)
+            np.testing.assert_array_equal(demos[key].point, point)
+            np.testing.assert_allclose(demos[key].context.grasp_object.profile_radii, GRASP_OBJECT.profile_radii, atol=1e-12)
+        assert graph.tuner.done.wait(timeout=60.0) and graph.tuner.tuner.generation == 1
+        assert int(graph.progress.get(timeout=5.0)["failed_plans"]) == 0
     finally:
         graph.close()

@@ -19,6 +19,7 @@ from typing import Any, Sequence
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Path as PathMsg
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
@@ -40,16 +41,18 @@ from dlmioc_ros.nodes.common import (
     run_node,
 )
 from dlmioc_ros.nodes.remote_evaluator import EvaluationCancelled, RemoteEvaluatorOptions, RemotePlannerEvaluator
+from dlmioc_ros.planning import GraspObject
 from dlmioc_ros.training import TrainingConfig, format_table, load_bag_demos, open_tuner, split_for_session, write_report
 from msg_adapters import (
+    GRASP_OBJECT_NS,
     diagnostics,
     joint_state_positions,
-    marker_array_obstacles,
+    marker_array_scene,
     rclpy_types,
     theta_to_multiarray,
     trajectory_to_joint_trajectory,
 )
-from msg_adapters.demos import demo_key, joint_trajectory_demo, sketch_demo
+from msg_adapters.demos import demo_key, grasp_demo, joint_trajectory_demo, sketch_demo
 
 __all__ = ["TunerNode", "TunerNodeConfig", "main"]
 
@@ -173,6 +176,7 @@ class TunerNode(Node):
         self._inbox: queue.Queue[tuple[str, str, Demonstration]] = queue.Queue()
         self._lock = threading.Lock()
         self._scene: tuple = ()
+        self._grasp_object: GraspObject | None = None  # from the latest scene
         self._q_current: np.ndarray | None = None
         self.dropped: dict[str, int] = {}
         self.temporary_keys: set[str] = set()
@@ -219,6 +223,8 @@ class TunerNode(Node):
         self.create_subscription(PathMsg, "demos/sketch", lambda m: self._on_sketch(m, False), RELIABLE_QOS)
         self.create_subscription(JointTrajectory, "demos/temporary/trajectory", lambda m: self._on_trajectory(m, True), RELIABLE_QOS)
         self.create_subscription(PathMsg, "demos/temporary/sketch", lambda m: self._on_sketch(m, True), RELIABLE_QOS)
+        self.create_subscription(PointStamped, "demos/grasp", lambda m: self._on_grasp(m, False), RELIABLE_QOS)
+        self.create_subscription(PointStamped, "demos/temporary/grasp", lambda m: self._on_grasp(m, True), RELIABLE_QOS)
         self._publish_theta()
         self.get_logger().info(
             f"tuner ready: d = {self.space.dim} ({', '.join(self.space.names)}), {len(self.tuner.demos)} train demos, "
@@ -243,7 +249,8 @@ class TunerNode(Node):
 
     def _on_scene(self, msg: MarkerArray) -> None:
         try:
-            self._scene = marker_array_obstacles(msg)
+            scene = marker_array_scene(msg)
+            self._scene, self._grasp_object = scene.obstacles, scene.grasp_object
         except ValueError as err:
             self._drop("scene", str(err))
 
@@ -271,6 +278,22 @@ class TunerNode(Node):
             demo = sketch_demo(msg, self._q_current, self.model, obstacles=self._scene, label=key)
         except ValueError as err:
             self._drop("temporary_sketch" if temporary else "sketch", str(err))
+            return
+        self._inbox.put(("temporary" if temporary else "permanent", key, demo))
+
+    def _on_grasp(self, msg: PointStamped, temporary: bool) -> None:
+        reason = "temporary_grasp" if temporary else "grasp"
+        if self._q_current is None:
+            self._drop(reason, "no joint_states received yet: a grasp demo starts at the current configuration")
+            return
+        if self._grasp_object is None:
+            self._drop(reason, f"the scene has no grasp object (a '{GRASP_OBJECT_NS}' marker): a grasp point needs the object it is on")
+            return
+        try:
+            key = ("advice/" if temporary else "topic/") + demo_key(msg)
+            demo = grasp_demo(msg, self._q_current, self.model, grasp_object=self._grasp_object, obstacles=self._scene, label=key)
+        except ValueError as err:
+            self._drop(reason, str(err))
             return
         self._inbox.put(("temporary" if temporary else "permanent", key, demo))
 
