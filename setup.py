@@ -28,9 +28,10 @@ CONSOLE_SCRIPTS = {
 # * rclpy and the message packages come from the ROS distro (here from the ros-jazzy-* wheels,
 #   whose distribution names differ from the import names), as is usual for ament_python
 #   packages; listing them would make pip try to resolve names that the distro provides.
-# * pin/cma/numpy/scipy/rosbags/... are declared (and pinned) in requirements.txt and, for
-#   rosdep/colcon, as exec_depend in package.xml; repeating them here unpinned would add
-#   nothing but a second place to keep in sync.
+# * pin/cma/numpy/scipy/rosbags/... are declared (and pinned) in requirements.txt; for
+#   rosdep/colcon, package.xml declares those with rosdep keys (pinocchio, numpy, scipy,
+#   matplotlib, yaml) as exec_depend.  Repeating them here unpinned would add nothing but a
+#   second place to keep in sync.
 INSTALL_REQUIRES: list[str] = []
 
 setup(

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import csv
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -179,3 +181,28 @@ def test_rerun_with_the_same_output_resumes_bit_identically(
     timing = {"wall_time", "elapsed"}
     for got, want in zip(history, ref_history):
         assert {k: v for k, v in got.items() if k not in timing} == {k: v for k, v in want.items() if k not in timing}
+
+
+@pytest.mark.slow
+def test_sqlite3_bags_train_exactly_like_mcap_bags(trained: Path, bag_problem: dict, teacher: Teacher) -> None:
+    # The same demos as bag_problem's (same generator sequence), stored as sqlite3: the storage
+    # must make no difference to what is learned.
+    rng = np.random.default_rng(1)
+    contexts, plans = teacher.contexts(rng, BAGS, bag_problem["theta_star"], obstacle=False)
+    bags = teacher.write_bags(bag_problem["root"] / "sqlite_bags", contexts, plans, rng, noise=0.005, storage="sqlite3")
+    assert all(_storage_file(b).suffix == ".db3" for b in bags)
+    output = bag_problem["root"] / "from_sqlite3"
+    assert _train(bag_problem["root"] / "sqlite_bags", output, GENERATIONS) == 0
+    got, _ = _result(output)
+    want, _ = _result(trained)
+    assert got["theta"] == want["theta"] and got["loss"] == want["loss"]
+
+
+@pytest.mark.parametrize("module", ["dlmioc_ros.learning", "dlmioc_ros.training", "dlmioc_ros.planning", "dlmioc_ros.robot"])
+def test_the_core_imports_without_rclpy(module: str) -> None:
+    # ROS-free core: a fresh interpreter imports it and rclpy stays out of sys.modules.
+    code = f"import sys, {module}; print('rclpy' in sys.modules)"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                          cwd=Path(__file__).resolve().parents[1])
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "False"
