@@ -9,6 +9,7 @@ import pytest
 
 from dlmioc_ros.planning import (
     CostWeights,
+    Cylinder,
     JointGoal,
     MotionOptimizer,
     ParameterSpace,
@@ -20,13 +21,17 @@ from dlmioc_ros.planning import (
     parameter_registry,
 )
 from dlmioc_ros.planning.geometry import signed_distance
-from dlmioc_ros.robot import LWR_DEFAULT_POSTURE, RobotModelError, default_lwr_model
+from dlmioc_ros.robot import LWR_DEFAULT_POSTURE, RobotModelError, default_lwr_barrett_model, default_lwr_model
 
 T = 20
 Q_START = np.array(LWR_DEFAULT_POSTURE)
 GOAL = np.array([0.45, 0.45, 0.35])
 # In the way of the obstacle-free plan (which passes 9 cm inside it, see test below).
 SPHERE = Sphere(center=[0.6, 0.25, 0.45], radius=0.08)
+# A pole from the floor to 0.6 m in the path of the fingertip (the plan passes its mantle) and a
+# bar tilted 55° from vertical whose lower cap rim the palm has to clear.
+POLE = Cylinder(center=[0.64, 0.24, 0.3], axis=[0.0, 0.0, 1.0], radius=0.04, half_length=0.3)
+TILTED = Cylinder(center=[0.6, 0.25, 0.45], axis=[1.0, -1.0, 1.0], radius=0.04, half_length=0.12)
 FAILURE_TIME = 1.0  # input failures answer at once: this only guards against a hang
 
 
@@ -61,8 +66,18 @@ def palm_pose(arm, q):
 
 
 def key_point_clearance(arm, trajectory, obstacle) -> float:
+    return float(np.min(key_point_clearances(arm, trajectory, obstacle)))
+
+
+def key_point_clearances(arm, trajectory, obstacle) -> np.ndarray:
+    """(K,) smallest clearance of each key-point sphere to ``obstacle`` over the trajectory."""
     X = arm.key_point_positions(trajectory)
-    return float(np.min(signed_distance(X, obstacle)[0] - arm.key_point_radii))
+    return np.min(signed_distance(X, obstacle)[0] - arm.key_point_radii, axis=0)
+
+
+def limit_excess(arm, trajectory) -> float:
+    """Largest joint-limit excess over the trajectory (0 inside the limits)."""
+    return max(float(np.max(trajectory - arm.upper)), float(np.max(arm.lower - trajectory)), 0.0)
 
 
 def assert_within_limits(arm, trajectory, tol=1e-6):
@@ -71,12 +86,15 @@ def assert_within_limits(arm, trajectory, tol=1e-6):
 
 
 # ---------------------------------------------------------------------------- goals
-def test_position_goal_around_a_sphere(arm, optimizer, options, weights):
+@pytest.mark.parametrize("obstacle", [SPHERE, POLE, TILTED], ids=["sphere", "vertical_pole", "tilted_cylinder"])
+def test_position_goal_around_an_obstacle(arm, optimizer, options, weights, obstacle):
     free = optimizer.solve(PlanningContext(q_start=Q_START, goal=PositionGoal(position=GOAL)), weights)
     assert free.success
-    assert key_point_clearance(arm, free.trajectory, SPHERE) < -0.02  # the sphere is in the way
+    assert key_point_clearance(arm, free.trajectory, obstacle) < -0.02  # the obstacle is in the way
+    assert free.obstacle_violation == 0.0 and free.joint_limit_violation == 0.0
+    assert key_point_clearance(arm, Q_START[None], obstacle) > 0.1  # the start is well clear
 
-    res = optimizer.solve(PlanningContext(q_start=Q_START, goal=PositionGoal(position=GOAL), obstacles=(SPHERE,)), weights)
+    res = optimizer.solve(PlanningContext(q_start=Q_START, goal=PositionGoal(position=GOAL), obstacles=(obstacle,)), weights)
     assert res.success and res.status == "converged", res.message
     assert res.trajectory.shape == (T + 1, 7)
     np.testing.assert_array_equal(res.trajectory[0], Q_START)
@@ -84,8 +102,19 @@ def test_position_goal_around_a_sphere(arm, optimizer, options, weights):
     assert res.goal_error < 1e-3
     assert_within_limits(arm, res.trajectory)
     assert res.min_clearance >= options.obstacle_margin - 1e-3
-    assert key_point_clearance(arm, res.trajectory, SPHERE) >= options.obstacle_margin - 1e-3
-    assert abs(key_point_clearance(arm, res.trajectory, SPHERE) - res.min_clearance) < 1e-12
+    per_key_point = key_point_clearances(arm, res.trajectory, obstacle)
+    assert per_key_point.shape == (len(arm.key_point_names),)
+    assert np.all(per_key_point >= options.obstacle_margin - 1e-3), dict(zip(arm.key_point_names, per_key_point))
+    assert abs(per_key_point.min() - res.min_clearance) < 1e-12
+    # The avoidance is tight: some key point rides on the margin (the constraint is active).
+    assert res.min_clearance < options.obstacle_margin + 1e-3
+    # Separate violations: none for the limits, at most the tolerance for the obstacle (how far a
+    # key point dips into the margin on q_1..q_T; q_0 is well clear), max_violation the worst.
+    assert res.joint_limit_violation == 0.0
+    dip = options.obstacle_margin - key_point_clearance(arm, res.trajectory[1:], obstacle)
+    assert res.obstacle_violation == pytest.approx(max(dip, 0.0), abs=1e-12)
+    assert 0.0 <= res.obstacle_violation <= options.success_tolerance
+    assert res.max_violation == max(res.goal_error, res.joint_limit_violation, res.obstacle_violation)
     assert res.max_violation <= options.success_tolerance
     np.testing.assert_allclose(res.time_from_start, np.arange(T + 1) * options.duration / T)
     assert res.cost == pytest.approx(sum(res.term_costs.values()))
@@ -113,6 +142,29 @@ def test_joint_goal(arm, optimizer, weights):
     assert np.max(np.abs(res.trajectory[-1] - q_goal)) < 1e-3
     np.testing.assert_array_equal(res.trajectory[0], Q_START)
     assert_within_limits(arm, res.trajectory)
+
+
+def test_reach_with_the_barrett_hand_model(options):
+    hand = default_lwr_barrett_model()
+    space = ParameterSpace(hand.joint_names)
+    assert hand.n_joints == 11 and space.dim == 16  # 11 joint velocities + 5 shared weights
+    fingers = hand.joint_indices(["bh_spread_joint", "bh_f1_flex_joint", "bh_f2_flex_joint", "bh_f3_flex_joint"])
+    q0 = hand.default_posture
+    res = MotionOptimizer(hand, options).solve(
+        PlanningContext(q_start=q0, goal=PositionGoal(position=GOAL), obstacles=(SPHERE,)), space.decode(np.full(space.dim, 5.0))
+    )
+    assert res.success and res.status == "converged", res.message
+    assert res.trajectory.shape == (T + 1, 11)
+    np.testing.assert_array_equal(res.trajectory[0], q0)
+    assert np.linalg.norm(hand.frame_pose(res.trajectory[-1], "lwr_palm")[0][0] - GOAL) < 1e-3
+    assert res.goal_error < 1e-3
+    assert_within_limits(hand, res.trajectory)
+    # The finger-tip spheres are kept off the sphere too.
+    assert np.all(key_point_clearances(hand, res.trajectory, SPHERE) >= options.obstacle_margin - 1e-3)
+    # The arm does the reaching (a1 turns ~0.48 rad); the goal does not involve the fingers, so
+    # the posture terms keep them near their rest.
+    assert abs(res.trajectory[-1, 0] - q0[0]) > 0.3
+    assert np.max(np.abs(res.trajectory[:, fingers] - q0[fingers])) < 0.1
 
 
 def test_raising_one_joint_velocity_weight_reduces_its_share(arm, optimizer, space):
@@ -241,10 +293,33 @@ def test_goal_inside_reach_but_infeasible_fails_in_time(arm, optimizer, options,
     assert res.solve_time < options.max_solve_time + 0.5
     assert res.goal_error > 0.05
     # A failed plan may trade goal error against limits; the report must cover both.
-    limit_excess = max(float(np.max(res.trajectory - arm.upper)), float(np.max(arm.lower - res.trajectory)), 0.0)
-    assert res.max_violation >= max(res.goal_error, limit_excess) - 1e-12
+    assert res.joint_limit_violation == pytest.approx(limit_excess(arm, res.trajectory), abs=1e-12)
+    assert res.obstacle_violation == 0.0  # no obstacles
+    assert res.max_violation == max(res.goal_error, res.joint_limit_violation)
     p = arm.frame_pose(res.trajectory[-1], "lwr_palm")[0][0]
     assert res.goal_error == pytest.approx(float(np.max(np.abs(p - goal))), abs=1e-12)
+
+
+def test_stopped_plan_reports_each_violation_separately(arm, weights):
+    # One Gauss-Newton step from the IK-interpolated start: the plan still runs through the
+    # sphere, and (the shoulder goal) pushes a joint past its limit — deterministic, unlike a timeout.
+    opts = PlannerOptions(horizon=T, max_outer_iterations=1, max_inner_iterations=1)
+    stopped = MotionOptimizer(arm, opts)
+    res = stopped.solve(PlanningContext(q_start=Q_START, goal=PositionGoal(position=GOAL), obstacles=(SPHERE,)), weights)
+    assert res.status == "iteration_limit" and not res.success
+    dip = opts.obstacle_margin - key_point_clearance(arm, res.trajectory[1:], SPHERE)
+    assert dip > 0.03
+    assert res.obstacle_violation == pytest.approx(dip, abs=1e-12)
+    assert res.joint_limit_violation == 0.0 and limit_excess(arm, res.trajectory) == 0.0
+    assert res.goal_error < res.obstacle_violation  # the obstacle, not the goal, is the worst
+    assert res.max_violation == res.obstacle_violation
+
+    res = stopped.solve(PlanningContext(q_start=Q_START, goal=PositionGoal(position=[0.0, 0.0, 0.31])), weights)
+    assert not res.success
+    assert limit_excess(arm, res.trajectory) > 0.03
+    assert res.joint_limit_violation == pytest.approx(limit_excess(arm, res.trajectory), abs=1e-12)
+    assert res.obstacle_violation == 0.0
+    assert res.max_violation == max(res.goal_error, res.joint_limit_violation)
 
 
 def test_time_budget_is_respected(arm, weights):

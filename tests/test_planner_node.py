@@ -42,8 +42,16 @@ from dlmioc_ros.learning.evaluators import PlanJob, PlannerSpec, SerialEvaluator
 from dlmioc_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS  # noqa: E402
 from dlmioc_ros.nodes.planner import PlannerNode  # noqa: E402
 from dlmioc_ros.nodes.remote_evaluator import RemoteEvaluatorOptions, RemotePlannerEvaluator  # noqa: E402
-from dlmioc_ros.planning import MotionOptimizer, ParameterSpace, PlannerOptions, PlanningContext, PositionGoal, Sphere  # noqa: E402
-from dlmioc_ros.robot import ArmModel  # noqa: E402
+from dlmioc_ros.planning import (  # noqa: E402
+    JointGoal,
+    MotionOptimizer,
+    ParameterSpace,
+    PlannerOptions,
+    PlanningContext,
+    PositionGoal,
+    Sphere,
+)
+from dlmioc_ros.robot import ArmModel, bundled_urdf_path  # noqa: E402
 from ros_isolation import wait_until  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -189,6 +197,48 @@ def test_live_goal_pose_gives_trajectory_and_path(graph: Graph) -> None:
     assert points.shape == (21, 3)
     assert np.linalg.norm(points[-1] - GOAL) < 1.5e-3
     graph.counts_reach(served=1, failed=0, live_plans=1, dropped=1)
+
+
+@pytest.mark.ros
+def test_live_goal_joints_plans_from_the_latest_state(graph: Graph) -> None:
+    q_goal = np.array([0.8, 0.2, -0.3, 1.0, 0.4, -0.8, 0.5])
+    latest = START + np.array([0.1, 0.0, 0.0, -0.1, 0.0, 0.0, 0.2])
+    graph.send_state(START)
+    graph.send_state(latest)  # the plan must leave from this one, not the first
+    order = [2, 0, 6, 1, 5, 3, 4]  # message order differs from the model's
+    graph.publish("goal_joints", JointState(name=[graph.names[i] for i in order], position=q_goal[order].tolist()))
+    trajectory, path = graph.get("planned_trajectory"), graph.get("planned_path")
+    times, q = ma.joint_trajectory_arrays(trajectory, graph.names)
+    assert q.shape == (21, 7)
+    np.testing.assert_array_equal(q[0], latest)
+    assert np.max(np.abs(q[-1] - q_goal)) < 1e-3
+    assert np.max(np.abs(q[-1] - START)) > 0.5  # a real motion, not the start echoed back
+    np.testing.assert_allclose(times, 0.1 * np.arange(21), atol=1e-9)
+    context = PlanningContext(q_start=latest, goal=JointGoal(positions=q_goal))
+    reference = graph.reference.solve(context, graph.planner.space.decode(graph.planner.space.default_theta()))
+    np.testing.assert_array_equal(q, reference.trajectory)
+    points = ma.path_points(path, expected_frame="world")
+    np.testing.assert_allclose(points, graph.model.end_effector_positions(q), atol=1e-9)
+    graph.counts_reach(served=1, failed=0, live_plans=1, dropped=0)
+
+
+@pytest.mark.ros
+def test_robot_description_parameter_gives_the_default_plan(ros_env: dict[str, str]) -> None:
+    # A trailing comment marks the text: the model must come from the parameter, not the file.
+    xml = bundled_urdf_path().read_text() + "\n<!-- passed as robot_description -->\n"
+    g = Graph(robot_description=xml, urdf_path="")
+    try:
+        assert g.planner.config.model.spec.urdf_xml == xml
+        assert g.names == tuple(f"lwr_a{i}_joint" for i in range(1, 8))
+        g.send_state(START)
+        g.send_goal(GOAL)
+        trajectory, path = g.get("planned_trajectory"), g.get("planned_path")
+        q = ma.joint_trajectory_arrays(trajectory, g.names)[1]
+        np.testing.assert_array_equal(q, reference_plan(g, g.planner.space.default_theta(), obstacles=()).trajectory)
+        assert np.linalg.norm(ma.path_points(path, expected_frame="world")[-1] - GOAL) < 1.5e-3
+        g.counts_reach(served=1, failed=0, live_plans=1)
+    finally:
+        g.close()
 
 
 @pytest.mark.ros

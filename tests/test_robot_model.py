@@ -7,12 +7,14 @@ import pinocchio as pin
 import pytest
 
 from dlmioc_ros.robot import (
+    LWR_BARRETT_KEY_POINTS,
     LWR_DEFAULT_POSTURE,
     LWR_KEY_POINTS,
     ArmModel,
     KeyPoint,
     RobotModelError,
     bundled_urdf_path,
+    default_lwr_barrett_model,
     default_lwr_model,
 )
 
@@ -215,3 +217,122 @@ def test_wrong_configuration_shape_raises_value_error(arm):
         default_lwr_model().__class__.from_urdf_file(
             bundled_urdf_path(), key_points=LWR_KEY_POINTS, end_effector="lwr_palm", default_posture=[0.0] * 6
         )
+
+
+# ---------------------------------------------------------------------------- Barrett hand
+# Pinocchio's depth-first order over the URDF tree: fingers 2 and 3 hang off the hand directly,
+# finger 1 (spread, then flex) after them.
+BARRETT_JOINTS = LWR_JOINTS + ("bh_f2_flex_joint", "bh_f3_flex_joint", "bh_spread_joint", "bh_f1_flex_joint")
+# Finger geometry of kuka_lwr4_barrett.urdf in the lwr_hand frame: base of each finger, proximal
+# and distal link lengths, and the fixed bend between them (rad).
+FINGER_BASES = {"bh_f1_tip": (0.025, 0.0, 0.09), "bh_f2_tip": (-0.0125, 0.0217, 0.09), "bh_f3_tip": (-0.0125, -0.0217, 0.09)}
+PROXIMAL, DISTAL, BEND = 0.07, 0.058, 0.8
+
+
+@pytest.fixture(scope="module")
+def hand() -> ArmModel:
+    return default_lwr_barrett_model()
+
+
+def finger_tip_in_hand(tip: str, flex: float, spread: float = 0.0) -> np.ndarray:
+    """Closed-form tip position in the lwr_hand frame: flexion about the finger's y axis, spread
+    (finger 1 only) about the hand's z axis."""
+    reach = PROXIMAL * np.sin(flex) + DISTAL * np.sin(flex + BEND)
+    height = PROXIMAL * np.cos(flex) + DISTAL * np.cos(flex + BEND)
+    return np.array(FINGER_BASES[tip]) + np.array([reach * np.cos(spread), reach * np.sin(spread), height])
+
+
+def test_barrett_model_loads_with_11_joints_in_model_order(hand):
+    assert hand.n_joints == 11
+    assert hand.joint_names == BARRETT_JOINTS
+    assert hand.joint_names == tuple(hand.model.names[1:])
+    assert hand.key_point_names == tuple(kp.frame for kp in LWR_BARRETT_KEY_POINTS)
+    assert {"bh_f1_tip", "bh_f2_tip", "bh_f3_tip"} <= set(hand.key_point_names)
+    assert hand.end_effector == "lwr_palm"
+    # The rest posture is assigned by name, so it survives the model's joint order.
+    by_name = dict(zip(hand.joint_names, hand.default_posture))
+    assert by_name == {**dict(zip(LWR_JOINTS, LWR_DEFAULT_POSTURE)), "bh_spread_joint": 0.5,
+                       "bh_f1_flex_joint": 0.8, "bh_f2_flex_joint": 0.8, "bh_f3_flex_joint": 0.8}
+    fingers = hand.joint_indices(["bh_spread_joint", "bh_f1_flex_joint", "bh_f2_flex_joint", "bh_f3_flex_joint"])
+    np.testing.assert_array_equal(fingers, [9, 10, 7, 8])
+    np.testing.assert_allclose(hand.lower[fingers], 0.0)
+    np.testing.assert_allclose(hand.upper[fingers], [3.1416, 2.44, 2.44, 2.44])
+    assert hand.within_limits(hand.default_posture)
+    # The arm part is the plain LWR: same limits.
+    arm = default_lwr_model()
+    np.testing.assert_array_equal(hand.lower[:7], arm.lower)
+    np.testing.assert_array_equal(hand.upper[:7], arm.upper)
+    from_file = ArmModel.from_urdf_file(bundled_urdf_path("kuka_lwr4_barrett.urdf"), key_points=LWR_BARRETT_KEY_POINTS,
+                                        end_effector="lwr_palm")
+    assert from_file.joint_names == BARRETT_JOINTS
+
+
+def test_barrett_finger_tips_follow_the_finger_joints(rng, hand):
+    arm_q = random_configs(rng, hand, 1)[0, :7]
+    tips = ("bh_f1_tip", "bh_f2_tip", "bh_f3_tip")
+    slots = [hand.key_point_names.index(t) for t in tips]
+    spread, f1, f2, f3 = hand.joint_indices(["bh_spread_joint", "bh_f1_flex_joint", "bh_f2_flex_joint", "bh_f3_flex_joint"])
+    # At q = 0 the hand frame is the world frame shifted up the vertical column (1.1785 m).
+    p0 = hand.key_point_positions(np.zeros(11))
+    np.testing.assert_allclose(p0[slots[0]], [0.025 + DISTAL * np.sin(BEND), 0.0, 1.1785 + 0.09 + PROXIMAL + DISTAL * np.cos(BEND)], atol=1e-12)
+    np.testing.assert_allclose(p0[slots[0]], [0.066607, 0.0, 1.378909], atol=1e-6)
+    previous = None
+    for values in ((0.5, 0.8, 0.8, 0.8), (0.0, 0.0, 0.0, 0.0), (2.0, 1.9, 0.3, 1.2), (3.0, 0.4, 2.2, 2.4)):
+        q = np.zeros(11)
+        q[:7] = arm_q
+        q[[spread, f1, f2, f3]] = values
+        pos = hand.key_point_positions(q)
+        p_hand, r_hand, _ = hand.frame_pose(q, "lwr_hand")
+        local = (pos[slots] - p_hand[0]) @ r_hand[0]  # rows: R^T (x - p)
+        np.testing.assert_allclose(local[0], finger_tip_in_hand("bh_f1_tip", values[1], values[0]), atol=1e-12)
+        np.testing.assert_allclose(local[1], finger_tip_in_hand("bh_f2_tip", values[2]), atol=1e-12)
+        np.testing.assert_allclose(local[2], finger_tip_in_hand("bh_f3_tip", values[3]), atol=1e-12)
+        if previous is not None:
+            # Finger joints move the finger tips by centimetres and leave the arm's key points alone.
+            np.testing.assert_array_equal(pos[:5], previous[:5])
+            assert np.all(np.linalg.norm(pos[slots] - previous[slots], axis=1) > 0.01)
+        previous = pos
+    # Only its own joints move a tip: flexing finger 2 leaves fingers 1 and 3 where they were.
+    q = hand.default_posture.copy()
+    bent = q.copy()
+    bent[f2] += 0.6
+    before, after = hand.key_point_positions(q), hand.key_point_positions(bent)
+    np.testing.assert_array_equal(after[[slots[0], slots[2]]], before[[slots[0], slots[2]]])
+    moved = np.linalg.norm(after[slots[1]] - before[slots[1]])
+    radius = np.linalg.norm(finger_tip_in_hand("bh_f2_tip", 0.0) - FINGER_BASES["bh_f2_tip"])  # tip to flex axis
+    assert moved == pytest.approx(2.0 * radius * np.sin(0.3), rel=1e-9)  # chord of a 0.6 rad arc
+
+
+def test_barrett_jacobians_match_finite_differences(rng, hand):
+    h = 1e-6
+    q = random_configs(rng, hand, 1)
+    kin = hand.key_point_kinematics(q)
+    assert kin.jacobians.shape == (1, len(LWR_BARRETT_KEY_POINTS), 3, 11)
+    fd = np.empty_like(kin.jacobians)
+    for i in range(hand.n_joints):
+        e = np.zeros(hand.n_joints)
+        e[i] = h
+        fd[..., i] = (hand.key_point_positions(q + e) - hand.key_point_positions(q - e)) / (2 * h)
+    np.testing.assert_allclose(kin.jacobians, fd, atol=1e-7)
+    J = kin.jacobians[0]
+    column = lambda kp, joint: np.linalg.norm(J[hand.key_point_names.index(kp), :, hand.joint_names.index(joint)])  # noqa: E731
+    # A flex column is ω × (tip − axis) with ω ⟂ the finger plane: its norm is the tip's distance
+    # from the flex axis, the same in every configuration.
+    radius = np.linalg.norm(finger_tip_in_hand("bh_f1_tip", 0.0) - FINGER_BASES["bh_f1_tip"])
+    for tip, joint in (("bh_f1_tip", "bh_f1_flex_joint"), ("bh_f2_tip", "bh_f2_flex_joint"), ("bh_f3_tip", "bh_f3_flex_joint")):
+        assert column(tip, joint) == pytest.approx(radius, rel=1e-9)
+    assert column("bh_f1_tip", "bh_spread_joint") > 0.01
+    assert column("bh_f2_tip", "bh_spread_joint") == 0.0 and column("bh_f2_tip", "bh_f1_flex_joint") == 0.0
+    for kp in hand.key_point_names[:5]:  # arm key points: finger columns exactly zero
+        assert all(column(kp, joint) == 0.0 for joint in BARRETT_JOINTS[7:])
+    # The palm's 6-D Jacobian too (fingers do not move it).
+    pos, rot, jac = hand.frame_pose(q, "lwr_palm", jacobian=True)
+    for i in range(hand.n_joints):
+        e = np.zeros(hand.n_joints)
+        e[i] = h
+        p_plus, r_plus, _ = hand.frame_pose(q + e, "lwr_palm")
+        p_minus, r_minus, _ = hand.frame_pose(q - e, "lwr_palm")
+        np.testing.assert_allclose(jac[0, :3, i], (p_plus[0] - p_minus[0]) / (2 * h), atol=1e-7)
+        np.testing.assert_allclose(jac[0, 3:, i], pin.log3(r_plus[0] @ r_minus[0].T) / (2 * h), atol=1e-7)
+    np.testing.assert_array_equal(jac[0, :, 7:], 0.0)
+    assert np.abs(J).max() > 0.3

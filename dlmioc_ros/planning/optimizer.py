@@ -60,7 +60,12 @@ class PlanResult:
         cost: total objective (sum of ``term_costs``).
         term_costs: weighted cost of every term by name.
         goal_error: goal-constraint violation (max abs, m or rad; 0 without a goal).
-        max_violation: worst constraint violation over goal, joint limits and obstacles.
+        joint_limit_violation: largest excess of a joint beyond its limits over q_1..q_T
+            (rad or m, ≥ 0; 0 when every limit holds).
+        obstacle_violation: largest depth by which a key-point sphere enters the
+            ``obstacle_margin`` around an obstacle over q_1..q_T (m, ≥ 0; 0 when clear).
+        max_violation: worst constraint violation: max(goal_error, joint_limit_violation,
+            obstacle_violation).
         min_clearance: smallest key-point clearance to an obstacle in metres (inf: no obstacles).
         iterations: Gauss-Newton steps in total.
         outer_iterations: multiplier updates.
@@ -76,6 +81,8 @@ class PlanResult:
     cost: float
     term_costs: dict[str, float]
     goal_error: float
+    joint_limit_violation: float
+    obstacle_violation: float
     max_violation: float
     min_clearance: float
     iterations: int
@@ -267,7 +274,7 @@ class MotionOptimizer:
                 if small_step or small_gain:
                     inner_converged = True
                     break
-            violation = _violation(ev)
+            violation = max(_violations(ev, problem.n))
             if violation <= opts.constraint_tolerance and inner_converged:
                 status, message = "converged", "constraints met and the augmented Lagrangian is stationary"
                 break
@@ -285,8 +292,8 @@ class MotionOptimizer:
     def _result(self, problem, Q, ev, status, message, steps, outer, start, multipliers) -> PlanResult:
         if ev is None:
             ev = problem.evaluate(Q, derivatives=False)
-        goal_error = float(np.max(np.abs(ev.eq))) if ev.eq.size else 0.0
-        violation = _violation(ev)
+        goal_error, limit_violation, obstacle_violation = _violations(ev, problem.n)
+        violation = max(goal_error, limit_violation, obstacle_violation)
         success = status not in _INPUT_FAILURES and violation <= self.options.success_tolerance
         if status not in _INPUT_FAILURES and not success and status == "converged":
             status = "infeasible"
@@ -307,6 +314,8 @@ class MotionOptimizer:
             cost=ev.cost,
             term_costs=dict(ev.terms),
             goal_error=goal_error,
+            joint_limit_violation=limit_violation,
+            obstacle_violation=obstacle_violation,
             max_violation=violation,
             min_clearance=problem.obstacle_clearance(Q),
             iterations=steps,
@@ -319,10 +328,15 @@ class MotionOptimizer:
 _INPUT_FAILURES = ("invalid_start", "start_in_collision", "unreachable_goal", "goal_in_collision", "numerical_failure")
 
 
-def _violation(ev: Evaluation) -> float:
-    eq = float(np.max(np.abs(ev.eq))) if ev.eq.size else 0.0
-    ineq = float(np.max(ev.ineq)) if ev.ineq.size else 0.0
-    return max(eq, ineq, 0.0)
+def _violations(ev: Evaluation, n: int) -> tuple[float, float, float]:
+    """Goal, joint-limit and obstacle violations (each ≥ 0) of an evaluation for n joints.
+
+    ``Problem`` lays out each step's inequalities as 2n joint-limit rows, then the obstacle rows.
+    """
+    goal = float(np.max(np.abs(ev.eq))) if ev.eq.size else 0.0
+    limits, obstacles = ev.ineq[:, : 2 * n], ev.ineq[:, 2 * n :]
+    worst = lambda g: max(float(np.max(g)), 0.0) if g.size else 0.0  # noqa: E731 - ≤ 0 means met
+    return goal, worst(limits), worst(obstacles)
 
 
 def _reach_bound(model: ArmModel, frame: str) -> tuple[np.ndarray, float]:
