@@ -1,10 +1,12 @@
 """demo_recorder as a real process: streamed joint states → bagged and published demos, SIGKILL safety.
 
-Every test starts the real entry point (``python -m dlmioc_ros.nodes.demo_recorder``) in the
+Most tests start the real entry point (``python -m dlmioc_ros.nodes.demo_recorder``) in the
 test's isolated ROS domain, with a helper node in a private context of the test process that
 publishes JointStates (stamped with synthetic times, at twice real time), listens on
 ``demos/trajectory`` and ``demo_recorder/status`` and calls the Trigger services.  The helper
-waits for the recorder's subscriptions, publishers and services before sending anything.
+waits for the recorder's subscriptions, publishers and services before sending anything.  The
+input-filter tests (joint limits, scene frame) also run the node in-process and call its
+callbacks directly, so that they can compare exact sample counts with a plain ``DemoSegmenter``.
 """
 
 from __future__ import annotations
@@ -37,11 +39,13 @@ from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
 import msg_adapters as ma  # noqa: E402
+from dlmioc_ros.learning import DEFAULT_LIMIT_TOLERANCE  # noqa: E402
 from dlmioc_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS  # noqa: E402
+from dlmioc_ros.nodes.demo_recorder import DemoRecorderNode  # noqa: E402
 from dlmioc_ros.planning import Sphere  # noqa: E402
 from dlmioc_ros.processes import node_command, stop_node_process  # noqa: E402
-from dlmioc_ros.recording import read_demo_bags  # noqa: E402
-from dlmioc_ros.robot import LWR_DEFAULT_POSTURE  # noqa: E402
+from dlmioc_ros.recording import DemoSegmenter, RecordedDemo, read_demo_bags  # noqa: E402
+from dlmioc_ros.robot import LWR_DEFAULT_POSTURE, default_lwr_model  # noqa: E402
 from ros_isolation import wait_until  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -51,10 +55,20 @@ Q0 = np.array(LWR_DEFAULT_POSTURE)
 HZ = 100.0
 SPEEDUP = 2.0  # stamps advance 10 ms per sample, samples go out every 5 ms
 SPHERE = Sphere(center=[0.6, 0.25, 0.45], radius=0.08)
+SPHERE_2 = Sphere(center=[0.3, -0.4, 0.6], radius=0.05)
+MODEL = default_lwr_model()
+LOWER, UPPER = MODEL.lower, MODEL.upper
+TOL = DEFAULT_LIMIT_TOLERANCE  # 0.05 rad: what the recorder (and the tuner) accept beyond a limit
 # Short rests and rolls keep the streams brief; a generous max_gap absorbs scheduling hiccups.
 FAST = {"rest_duration": 0.3, "pre_roll": 0.1, "post_roll": 0.1, "max_gap": 1.0, "status_period": 0.2}
 
 
+
+
+def with_joint(q: np.ndarray, index: int, value: float) -> np.ndarray:
+    out = np.array(q, dtype=float)
+    out[index] = value
+    return out
 
 
 def motion(q0: np.ndarray, q1: np.ndarray, seconds: float) -> list[np.ndarray]:
@@ -181,6 +195,60 @@ def recorder_factory(ros_env: dict[str, str], tmp_path: Path) -> Iterator[Callab
         recorder.close()
 
 
+class InProcess:
+    """A DemoRecorderNode in a private context of the test process, fed by direct callback calls."""
+
+    def __init__(self, tmp_path: Path) -> None:
+        self.tmp_path = tmp_path
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.nodes: list[DemoRecorderNode] = []
+        self.stamp_ns = 1_700_000_000 * 10**9
+
+    def node(self, name: str = "inprocess", **params: Any) -> DemoRecorderNode:
+        overrides = {"output_dir": str(self.tmp_path / name), **FAST, **params}
+        node = DemoRecorderNode(context=self.context, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+        self.nodes.append(node)
+        return node
+
+    def feed(self, node: DemoRecorderNode, positions: list[np.ndarray]) -> list[tuple[int, np.ndarray]]:
+        """Each sample to ``_on_joint_state``, stamps 10 ms apart; returns the (stamp ns, q) fed."""
+        fed = []
+        for q in positions:
+            self.stamp_ns += int(1e9 / HZ)
+            stamp = TYPES.Time(sec=self.stamp_ns // 10**9, nanosec=self.stamp_ns % 10**9)
+            node._on_joint_state(ma.positions_to_joint_state(q, NAMES, TYPES, stamp=stamp))
+            fed.append((self.stamp_ns, np.array(q)))
+        return fed
+
+    def close(self) -> None:
+        for node in self.nodes:
+            node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+@pytest.fixture
+def inprocess(ros_env: dict[str, str], tmp_path: Path) -> Iterator[InProcess]:
+    made = InProcess(tmp_path)
+    yield made
+    made.close()
+
+
+def within_limits(q: np.ndarray) -> bool:
+    return bool(np.all((q >= LOWER - TOL) & (q <= UPPER + TOL)))
+
+
+def reference_demos(node: DemoRecorderNode, samples: list[tuple[int, np.ndarray]]) -> tuple[list[RecordedDemo], DemoSegmenter]:
+    """What a plain segmenter with the node's options makes of ``samples``."""
+    segmenter = DemoSegmenter(NAMES, node.segmenter.options)
+    demos = [segmenter.feed(ns * 1e-9, q, stamp_ns=ns) for ns, q in samples]
+    return [d for d in demos if d is not None], segmenter
+
+
+def scene(obstacles: list[Sphere], frame: str) -> MarkerArray:
+    return ma.obstacles_to_marker_array(obstacles, frame, TYPES)
+
+
 def assert_matches_bags(published: list[JointTrajectory], output: Path) -> None:
     """Every published demo is in the bags, bit for bit, under its key."""
     bagged, errors = read_demo_bags(output)
@@ -258,6 +326,142 @@ def test_streamed_motions_become_bagged_and_published_demos(recorder_factory: Ca
     check_against_stream(third, rec.sent, q2, Q0)
     assert rec.terminate() == 0
     assert_matches_bags(published + [third], rec.output)
+
+
+@pytest.mark.ros
+def test_out_of_limit_joint_states_are_dropped_and_a_long_excursion_aborts_the_segment(inprocess: InProcess) -> None:
+    node = inprocess.node()
+    # demo 1: a 3-sample encoder glitch (a1 0.06 rad past its limit) in the middle of a motion that
+    # ends pushed 0.03 rad past a4's limit (within the tolerance: recorded as measured, not clipped)
+    q1 = with_joint(Q0 + np.array([0.4, 0.3, 0.0, 0.0, 0.0, 0.2, 0.0]), 3, UPPER[3] + 0.03)
+    move = motion(Q0, q1, 0.8)
+    glitch = [with_joint(q, 0, UPPER[0] + 0.06) for q in move[40:43]]
+    fed = inprocess.feed(node, rest(Q0, 0.6) + move[:40] + glitch + move[43:] + rest(q1, 0.6))
+    assert node.dropped["out_of_limits"] == 3 and node.segmenter.samples_accepted == len(fed) - 3
+    assert node.status_values()["dropped/out_of_limits"] == 3
+    # demo attempt 2: a4 beyond limit + tolerance for > max_gap = 1.0 s: the segment is aborted by
+    # the first sample back inside the limits
+    q_far = with_joint(q1, 3, UPPER[3] + 0.3)
+    fed += inprocess.feed(node, motion(q1, q_far, 0.4) + rest(q_far, 1.2))
+    assert node.segmenter.state == "moving" and node.segmenter.counts["gap"] == 0
+    back = motion(q_far, Q0, 0.6)
+    first_inside = next(k for k, q in enumerate(back) if within_limits(q))
+    fed += inprocess.feed(node, back[:first_inside + 1])
+    assert node.segmenter.state == "waiting_for_rest" and node.segmenter.counts["gap"] == 1
+    fed += inprocess.feed(node, back[first_inside + 1:] + rest(Q0, 0.6))
+    # demo 2: a clean motion afterwards
+    q2 = Q0 + np.array([-0.3, 0.1, 0.2, 0.0, 0.3, 0.0, 0.0])
+    fed += inprocess.feed(node, motion(Q0, q2, 0.6) + rest(q2, 0.6))
+
+    kept = [(ns, q) for ns, q in fed if within_limits(q)]
+    dropped = len(fed) - len(kept)
+    assert dropped > 3 + 120  # the glitch, the 1.2 s beyond the limit and the motions' outer parts
+    assert node.dropped["out_of_limits"] == dropped
+    assert node.segmenter.samples_accepted == len(kept)
+    assert node.segmenter.counts["gap"] == 1 and node.segmenter.demos_finished == 2
+    assert node.dropped["non_finite"] == node.dropped["missing_joints"] == 0
+    wait_until(lambda: node.demos_saved == 2, 10.0, "both demos to be bagged")
+
+    # the segmenter got exactly the in-limit samples: the same demos as a plain segmenter fed with them
+    expected, segmenter = reference_demos(node, kept)
+    assert len(expected) == 2 and segmenter.counts["gap"] == 1
+    bagged, errors = read_demo_bags(node.config.output_dir)
+    assert errors == [] and [b.key for b in bagged] == [f"demo_{k + 1:04d}/{d.key}" for k, d in enumerate(expected)]
+    for bag_demo, demo in zip(bagged, expected):
+        _, q = ma.joint_trajectory_arrays(bag_demo.message, NAMES)
+        np.testing.assert_array_equal(q, demo.positions)
+        assert within_limits(q)
+        ma.joint_trajectory_demo(bag_demo.message, MODEL)  # the tuner accepts it (it raised on the glitch)
+    _, q_first = ma.joint_trajectory_arrays(bagged[0].message, NAMES)
+    np.testing.assert_allclose(q_first[0], Q0, atol=1e-9)
+    assert q_first[-1, 3] == UPPER[3] + 0.03  # the state within the tolerance was kept as measured
+    _, q_second = ma.joint_trajectory_arrays(bagged[1].message, NAMES)
+    np.testing.assert_allclose(q_second[[0, -1]], [Q0, q2], atol=1e-9)
+
+
+@pytest.mark.ros
+def test_scenes_outside_world_frame_are_dropped_and_the_previous_scene_kept(inprocess: InProcess) -> None:
+    node = inprocess.node()
+    node._on_scene(scene([SPHERE], "world"))
+    node._on_scene(scene([SPHERE, SPHERE_2], "camera"))  # not transformed: dropped
+    mixed = scene([SPHERE, SPHERE_2], "world")
+    mixed.markers[-1].header.frame_id = ""  # one marker in '' and one in world: ambiguous, dropped
+    node._on_scene(mixed)
+    status = node.status_values()
+    assert status["bad_scenes"] == 2 and status["scene_obstacles"] == 1
+    np.testing.assert_array_equal(node._obstacles[0].center, SPHERE.center)
+    node._on_scene(scene([SPHERE, SPHERE_2], ""))  # '' alone is read as world_frame, as by the planner
+    assert node.status_values()["scene_obstacles"] == 2 and node.bad_scenes == 2
+    assert node.config.world_frame == "world"  # the default
+
+    # another world frame: the bagged scene is in it
+    other = inprocess.node("base", world_frame="base_link")
+    other._on_scene(scene([SPHERE, SPHERE_2], "world"))
+    assert other.bad_scenes == 1 and other.status_values()["scene_obstacles"] == "none"
+    other._on_scene(scene([SPHERE_2], "base_link"))
+    q1 = Q0 + np.array([0.3, 0.2, 0.0, -0.2, 0.0, 0.1, 0.0])
+    inprocess.feed(other, rest(Q0, 0.6) + motion(Q0, q1, 0.6) + rest(q1, 0.6))
+    wait_until(lambda: other.demos_saved == 1, 10.0, "the demo to be bagged")
+    (bagged,), errors = read_demo_bags(other.config.output_dir)
+    assert errors == [] and {m.header.frame_id for m in bagged.scene.markers if m.action == 0} == {"base_link"}
+    (obstacle,) = ma.marker_array_obstacles(bagged.scene, expected_frame="base_link")
+    np.testing.assert_allclose(obstacle.center, SPHERE_2.center)
+    assert obstacle.radius == pytest.approx(SPHERE_2.radius)
+
+    with pytest.raises(ValueError, match="world_frame must not be empty"):
+        inprocess.node("empty", world_frame=" ")
+
+
+@pytest.mark.ros
+def test_bad_input_is_counted_and_dropped_while_a_demo_records(recorder_factory: Callable[..., Recorder]) -> None:
+    rec = recorder_factory()
+    rec.scene.publish(scene([SPHERE], "world"))
+    wait_until(lambda: rec.latest_status().get("scene_obstacles") == "1", 10.0, "the scene")
+    rec.scene.publish(scene([SPHERE, SPHERE_2], "camera"))  # not in world_frame: dropped, the sphere stays
+    wait_until(lambda: rec.latest_status().get("bad_scenes") == "1", 10.0, "the camera scene to be counted")
+    assert rec.latest_status()["scene_obstacles"] == "1"
+    assert rec.set_parameter("world_frame", "camera").successful is False  # read-only
+
+    q1 = Q0 + np.array([0.4, 0.3, 0.0, -0.3, 0.0, 0.2, 0.0])
+    move = motion(Q0, q1, 0.8)
+    rec.send(rest(Q0, 0.6) + move[:40])
+    wait_until(lambda: rec.latest_status().get("state") == "moving", 10.0, "the motion to be recorded")
+    # one bad JointState at a time, mid-motion: each is counted under its reason, the demo goes on
+    wrong_names = [name.replace("lwr_", "") for name in NAMES]
+    bad = [
+        (JointState(), "missing_joints", 1),  # empty
+        (JointState(name=list(NAMES), position=list(with_joint(move[40], 2, np.nan))), "non_finite", 1),
+        (ma.positions_to_joint_state(move[40], wrong_names, TYPES), "missing_joints", 2),
+        (ma.positions_to_joint_state(with_joint(move[40], 0, UPPER[0] + 0.1), NAMES, TYPES), "out_of_limits", 1),
+    ]
+    for msg, reason, count in bad:
+        rec.send_raw(msg)
+        wait_until(lambda: rec.latest_status().get(f"dropped/{reason}") == str(count), 10.0, f"dropped/{reason} = {count}")
+    status = rec.latest_status()
+    assert status["state"] == "moving" and status["demos_saved"] == "0"
+    rec.send(move[40:] + rest(q1, 0.6))
+
+    (demo,) = rec.get_demos(1)
+    check_against_stream(demo, rec.sent, Q0, q1)
+    assert_matches_bags([demo], rec.output)
+    (bagged,), _ = read_demo_bags(rec.output)
+    (obstacle,) = ma.marker_array_obstacles(bagged.scene, expected_frame="world")  # the world scene, not the camera one
+    np.testing.assert_allclose(obstacle.center, SPHERE.center)
+    _, q = ma.joint_trajectory_arrays(demo, NAMES)
+    assert within_limits(q)
+    ma.joint_trajectory_demo(demo, MODEL)  # the tuner takes it
+    status = wait_until(lambda: rec.latest_status() if rec.latest_status().get("demos_saved") == "1" else None,
+                        10.0, "the status after the demo")
+    assert {key: status[key] for key in ("dropped/missing_joints", "dropped/non_finite", "dropped/out_of_limits",
+                                         "dropped/wrong_length", "dropped/malformed", "bad_scenes", "segmenter/gap",
+                                         "write_failures", "state")} == {
+        "dropped/missing_joints": "2", "dropped/non_finite": "1", "dropped/out_of_limits": "1",
+        "dropped/wrong_length": "0", "dropped/malformed": "0", "bad_scenes": "1", "segmenter/gap": "0",
+        "write_failures": "0", "state": "idle"}
+    log = rec.output_log()
+    assert "header.frame_id is 'camera', but expected_frame is 'world'" in log
+    assert "dropped a JointState (out_of_limits, 1 so far)" in log and "lwr_a1_joint = 3.0671 rad is 0.1000 rad beyond" in log
+    assert rec.terminate() == 0
 
 
 @pytest.mark.ros

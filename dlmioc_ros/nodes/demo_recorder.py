@@ -3,7 +3,8 @@
     ros2 run dlmioc_ros demo_recorder --ros-args -p output_dir:=/data/demos/session1
 
 Subscribes ``joint_states`` (sensor_msgs/JointState, SENSOR QoS; joints matched by name, extra
-joints ignored) and ``scene`` (visualization_msgs/MarkerArray, LATCHED).  Cuts demos
+joints ignored) and ``scene`` (visualization_msgs/MarkerArray, LATCHED; its markers must be in
+``world_frame``, an empty frame id counts as it — the recorder does not transform).  Cuts demos
 rest-to-rest (``auto_segment``) or between the ``~/start_recording`` and ``~/stop_recording``
 Trigger services (``dlmioc_ros.recording.DemoSegmenter``).  Every finished demo is first written
 to its own rosbag2 directory ``<output_dir>/demo_NNNN/`` (``/scene`` + ``/demos/trajectory``,
@@ -12,9 +13,20 @@ closed and fsynced: it survives a SIGKILL from then on), then published on ``dem
 ``demo_recorder/status`` (DiagnosticArray) reports the state, demos saved and every dropped
 sample by reason, each ``status_period`` seconds and after each demo.
 
+Bad input is logged (throttled), counted in the status and dropped; the node keeps running.  A
+JointState with NaN/inf, missing joints or mismatched lengths is dropped (``dropped/<reason>``),
+and so is one whose positions leave the model's joint limits by more than
+``learning.demos.DEFAULT_LIMIT_TOLERANCE`` (0.05 rad; ``dropped/out_of_limits``): the tuner would
+reject a demo containing it.  Only the sample is dropped, a segment in progress goes on (the
+segmenter bridges the hole by a straight line, which stays within the limits); if the arm stays
+beyond its limits for longer than ``max_gap``, the first sample back inside them aborts the
+segment like any other gap (``segmenter/gap``).  A scene in another frame than ``world_frame`` (or
+otherwise invalid) is dropped and counted (``bad_scenes``); the previous scene stays in use.
+
 Sample times are the JointState header stamps (the receive time when a stamp is zero).  Bags are
 written by one worker thread, in order, so a slow disk never stalls segmentation; demos cut before
-a SIGTERM / Ctrl-C are still saved on the way out (a segment still in progress is not).
+a SIGTERM / Ctrl-C are still saved on the way out, and so is a manual recording still running (an
+automatic segment still in motion is not).
 
 Parameters: the shared model ones (``declare_model_parameters``; the joint names come from the
 model) plus those declared in :func:`declare_recorder_parameters`.  Segmentation thresholds and
@@ -46,6 +58,7 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 from diagnostic_msgs.msg import DiagnosticArray
 
+from dlmioc_ros.learning.demos import DEFAULT_LIMIT_TOLERANCE
 from dlmioc_ros.nodes.common import (
     LATCHED_QOS,
     RELIABLE_QOS,
@@ -68,14 +81,22 @@ from dlmioc_ros.recording import (
     SegmenterOptions,
     demo_to_joint_trajectory,
 )
-from msg_adapters import AdapterError, diagnostics, joint_state_positions, marker_array_obstacles, rclpy_types
+from msg_adapters import (
+    AdapterError,
+    check_joint_limits,
+    diagnostics,
+    joint_state_positions,
+    marker_array_obstacles,
+    rclpy_types,
+)
+from msg_adapters.geometry import ADD
 
 __all__ = ["DemoRecorderNode", "RecorderConfig", "declare_recorder_parameters", "main", "read_recorder_config"]
 
 NODE_NAME = "demo_recorder"
 STATUS_NAME = "demo_recorder"
 DEFAULT_ROOT = "~/.dlmioc_ros/demos"
-DEFAULT_FRAME = "world"
+DEFAULT_FRAME = "world"  # default world_frame, as in the planner
 
 # Parameter name -> SegmenterOptions field (same names) that may change at runtime.
 _OPTION_NAMES = tuple(f.name for f in fields(SegmenterOptions))
@@ -100,7 +121,10 @@ JOINT_STATE_QOS = QoSProfile(
 )
 _WARN_PERIOD = 2.0  # s between warnings about the same kind of bad input
 # Reasons a JointState is dropped before it reaches the segmenter.
-_MESSAGE_DROPS = ("missing_joints", "wrong_length", "non_finite", "malformed")
+_MESSAGE_DROPS = ("missing_joints", "wrong_length", "non_finite", "malformed", "out_of_limits")
+# rad beyond a joint limit still recorded: the tuner's own tolerance, so that it never drops a demo
+# the recorder announced (resampling interpolates between recorded points, staying inside the box).
+LIMIT_TOLERANCE = DEFAULT_LIMIT_TOLERANCE
 
 
 @dataclass(frozen=True)
@@ -113,6 +137,7 @@ class RecorderConfig:
         storage: ``'mcap'`` or ``'sqlite3'``.
         segmenter: segmentation options.
         status_period: seconds between status messages.
+        world_frame: frame the scene markers must be in ('' counts as it); the bagged scene's frame.
     """
 
     model: ModelConfig
@@ -120,6 +145,7 @@ class RecorderConfig:
     storage: str
     segmenter: SegmenterOptions
     status_period: float
+    world_frame: str = DEFAULT_FRAME
 
 
 def declare_recorder_parameters(node: Node) -> None:
@@ -131,6 +157,9 @@ def declare_recorder_parameters(node: Node) -> None:
     declare(node, "storage", "mcap", f"rosbag2 storage of the demo bags: one of {list(STORAGES)}", read_only=True)
     declare(node, "status_period", 1.0, "seconds between demo_recorder/status messages", read_only=True,
             float_range=(0.05, 3600.0))
+    declare(node, "world_frame", DEFAULT_FRAME,
+            "frame of the scene markers ('' is read as this frame; other frames are dropped); bagged with each demo",
+            read_only=True)
     for name in _OPTION_NAMES:
         default = getattr(defaults, name)
         if isinstance(default, bool):
@@ -161,12 +190,16 @@ def read_recorder_config(node: Node) -> RecorderConfig:
     period = float(get("status_period"))
     if not (math.isfinite(period) and period > 0):
         raise ValueError(f"parameter status_period must be finite and > 0, got {period!r}")
+    world = str(get("world_frame"))
+    if not world.strip():
+        raise ValueError("parameter world_frame must not be empty")
     return RecorderConfig(
         model=read_model_config(node),
         output_dir=Path(output).expanduser(),
         storage=storage,
         segmenter=_segmenter_options({name: get(name) for name in _OPTION_NAMES}),
         status_period=period,
+        world_frame=world,
     )
 
 
@@ -197,6 +230,7 @@ class DemoRecorderNode(Node):
         self.config = read_recorder_config(self)
         model = self.config.model.spec.build_model()
         self.joint_names: tuple[str, ...] = model.joint_names
+        self._lower, self._upper = model.lower, model.upper
         try:
             self.writer = DemoBagWriter(self.config.output_dir, storage=self.config.storage)
         except RecordingError as err:
@@ -204,7 +238,7 @@ class DemoRecorderNode(Node):
         self.segmenter = DemoSegmenter(self.joint_names, self.config.segmenter)
         self._types = rclpy_types()
         self._obstacles: tuple[Obstacle, ...] | None = None  # None: no scene received yet
-        self._frame = DEFAULT_FRAME
+        self._limit_run = 0  # out-of-limit JointStates dropped since the last accepted sample
         self.dropped: Counter[str] = Counter({reason: 0 for reason in _MESSAGE_DROPS})
         self.bad_scenes = 0
         self.write_failures = 0
@@ -229,7 +263,7 @@ class DemoRecorderNode(Node):
         self.get_logger().info(
             f"recording {len(self.joint_names)} joints {list(self.joint_names)} into {self.config.output_dir} "
             f"({self.config.storage}, next bag demo_{self.writer.next_index():04d}, "
-            f"auto_segment={self.config.segmenter.auto_segment})"
+            f"auto_segment={self.config.segmenter.auto_segment}, scene frame {self.config.world_frame!r})"
         )
 
     # ------------------------------------------------------------------ parameters
@@ -263,27 +297,49 @@ class DemoRecorderNode(Node):
             self.dropped[reason] += 1
             self._warn_throttled(reason, f"dropped a JointState ({reason}, {self.dropped[reason]} so far): {err}")
             return
+        try:
+            check_joint_limits(q, self.joint_names, self._lower, self._upper, tolerance=LIMIT_TOLERANCE,
+                               where="JointState.position")
+        except AdapterError as err:
+            # Only this sample goes: a segment in progress survives a brief excursion (see the docstring).
+            self.dropped["out_of_limits"] += 1
+            self._limit_run += 1
+            excess = np.maximum(q - self._upper, self._lower - q)
+            worst = int(np.argmax(excess))
+            self._warn_throttled(
+                "out_of_limits",
+                f"dropped a JointState (out_of_limits, {self.dropped['out_of_limits']} so far): {err}; "
+                f"{self.joint_names[worst]} = {q[worst]:.4f} rad is {excess[worst]:.4f} rad beyond "
+                f"[{self._lower[worst]:.4f}, {self._upper[worst]:.4f}]",
+            )
+            return
         stamp = msg.header.stamp
         ns = int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
         if ns <= 0:
             ns = self.get_clock().now().nanoseconds
+        run, self._limit_run = self._limit_run, 0
         demo = self.segmenter.feed(ns * 1e-9, q, stamp_ns=ns)
-        self._log_events()
+        self._log_events(gap_note=f" ({run} out-of-limit joint states were dropped in it)" if run else "")
         if demo is not None:
             self._submit(demo)
 
     def _on_scene(self, msg: MarkerArray) -> None:
+        world = self.config.world_frame
         try:
-            obstacles = marker_array_obstacles(msg)
+            # '' means world_frame (as in the planner), but only if no marker names a frame: a mix
+            # of '' and world_frame is ambiguous and marker_array_obstacles rejects it.
+            unnamed = all(m.header.frame_id == "" for m in msg.markers if m.action == ADD)
+            obstacles = marker_array_obstacles(msg, expected_frame="" if unnamed else world)
         except AdapterError as err:
             self.bad_scenes += 1
             kept = "no scene" if self._obstacles is None else f"the previous scene ({len(self._obstacles)} obstacles)"
-            self.get_logger().error(f"ignored an invalid scene, keeping {kept}: {err}")
+            self.get_logger().error(
+                f"ignored an invalid scene ({self.bad_scenes} so far), keeping {kept}: {err} "
+                f"(scene markers must be in world_frame {world!r}; the recorder does not transform them)"
+            )
             return
-        frames = [m.header.frame_id for m in msg.markers if m.action == 0]
         self._obstacles = obstacles
-        self._frame = frames[0] if frames else DEFAULT_FRAME
-        self.get_logger().info(f"scene: {len(obstacles)} obstacles in frame {self._frame!r}")
+        self.get_logger().info(f"scene: {len(obstacles)} obstacles in frame {world!r}")
 
     def _on_start(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         result = self.segmenter.start()
@@ -313,13 +369,13 @@ class DemoRecorderNode(Node):
         """Queue ``demo`` for the bag worker (with the scene of now); a future of its bag path."""
         with self._pending_lock:
             self._pending += 1
-        return self._saver.submit(self._save, demo, self._obstacles, self._frame)
+        return self._saver.submit(self._save, demo, self._obstacles)
 
-    def _save(self, demo: RecordedDemo, obstacles: tuple[Obstacle, ...] | None, frame: str) -> Path | None:
+    def _save(self, demo: RecordedDemo, obstacles: tuple[Obstacle, ...] | None) -> Path | None:
         """Worker: bag first (closed, fsynced), then publish, then log; None if the bag failed."""
         try:
             try:
-                path = self.writer.write(demo, obstacles=obstacles, frame_id=frame)
+                path = self.writer.write(demo, obstacles=obstacles, frame_id=self.config.world_frame)
             except RecordingError as err:
                 self.write_failures += 1
                 self.get_logger().error(f"demo {demo.key} NOT saved (and not published): {err}")
@@ -371,12 +427,13 @@ class DemoRecorderNode(Node):
             self._saver.shutdown(wait=True)
         super().destroy_node()
 
-    def _log_events(self) -> None:
+    def _log_events(self, *, gap_note: str = "") -> None:
+        """Log the segmenter's events; ``gap_note`` explains a gap made of dropped out-of-limit states."""
         for event in self.segmenter.pop_events():
             if event.key in ("non_finite", "time_not_increasing"):
                 self._warn_throttled(f"segmenter/{event.key}", f"{event.text} ({self.segmenter.counts[event.key]} so far)")
             else:
-                self.get_logger().warning(event.text)
+                self.get_logger().warning(event.text + (gap_note if event.key == "gap" else ""))
 
     def _warn_throttled(self, key: str, text: str) -> None:
         """A warning at most every ``_WARN_PERIOD`` s per kind of bad input (the first one always)."""
