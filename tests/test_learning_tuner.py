@@ -366,3 +366,64 @@ def test_a_temporary_demo_steers_the_tuner_and_fades(problem, tmp_path):
     assert [r.advice for r in records] == [1, 1, 0]
     assert key not in tuner.demos and key not in tuner.temporary_demos and len(tuner.demos) == 3
     assert records[-1].epoch == during.epoch  # the permanent objective never changed
+
+
+# ---------------------------------------------------------------------- best plans, checkpointed edits
+def test_the_best_plans_are_the_plans_of_the_best_policy_and_survive_a_resume(problem, tmp_path):
+    model, evaluator, space, demos, _ = problem
+    counting = _CountingEvaluator(evaluator)
+    path = tmp_path / "t.ckpt"
+    tuner = Tuner(space, imitation_loss(), counting, model=model, rng=np.random.default_rng(12),
+                  options=TunerOptions(population_size=6), demos=demos, checkpoint=path)
+    assert tuner.best_plans == {}
+    for _ in range(3):
+        tuner.run_generation()
+        batch = counting.batches[-1]
+        plans = {job.demo_key: res for job, res in zip(batch, evaluator.evaluate(batch)) if job.candidate == 6}
+        if tuner.best.generation == tuner.generation - 1:  # improved: the anchored mean's cold plans
+            expected = {key: (res.trajectory, res.dt) for key, res in plans.items()}
+    assert set(tuner.best_plans) == set(tuner.demos) == {"demo000", "demo001", "demo002"}
+    for key, (trajectory, dt) in tuner.best_plans.items():
+        np.testing.assert_array_equal(trajectory, expected[key][0])
+        assert trajectory.shape == (HORIZON + 1, 7) and dt == expected[key][1] == pytest.approx(1.5 / HORIZON)
+        np.testing.assert_array_equal(trajectory[0], tuner.demos[key].context.q_start)  # a plan starts at q_start
+    resumed = Tuner.resume(path, model=model, evaluator=evaluator)
+    assert set(resumed.best_plans) == set(tuner.best_plans)
+    for key, (trajectory, dt) in resumed.best_plans.items():
+        np.testing.assert_array_equal(trajectory, tuner.best_plans[key][0])
+        assert dt == tuner.best_plans[key][1]
+    resumed.remove_demo("demo000")  # a permanent demo: a new objective, no best and no best plans yet
+    assert resumed.best is None and resumed.best_plans == {}
+
+
+def test_a_failed_plan_of_the_best_policy_is_no_best_plan(problem):
+    model, _, _, demos, _ = problem
+    unreachable = PlanningContext(q_start=demos[0].context.q_start, goal=PositionGoal([2.5, 0.0, 0.5]))
+    bad = JointTrajectoryDemo(unreachable, demos[0].positions, joint_names=demos[0].joint_names)
+    tuner = make_tuner(problem, 4, demos=[demos[0], bad])
+    tuner.run_generation()
+    assert tuner.best is not None and list(tuner.best_plans) == ["demo000"]
+
+
+def test_demo_and_term_changes_are_checkpointed_at_once(problem, tmp_path):
+    model, evaluator, _, demos, _ = problem
+    path = tmp_path / "t.ckpt"
+    tuner = make_tuner(problem, 4, demos=demos[:1], checkpoint=path)
+
+    def reopened() -> Tuner:  # what a tuner killed right now would resume with
+        return Tuner.resume(path, model=model, evaluator=evaluator)
+
+    key = tuner.add_demo(demos[1])
+    assert key == "demo001" and list(reopened().demos) == ["demo000", "demo001"]
+    np.testing.assert_array_equal(reopened().demos[key].positions, tuner.demos[key].positions)
+    assert reopened().epoch == tuner.epoch == 2
+    advice = tuner.add_temporary_demo(demos[2], key="advice", weight=2.0, half_life=4.0)
+    assert reopened().temporary_demos == {advice: tuner.temporary_demos[advice]} and advice in reopened().demos
+    tuner.remove_demo("demo000")
+    assert list(reopened().demos) == ["demo001", "advice"]
+    tuner.add_term(ElbowHeight(), 0.5)
+    assert "elbow_height" in reopened().loss.names and reopened().epoch == 4
+    tuner.remove_term("elbow_height")
+    assert "elbow_height" not in reopened().loss.names and reopened().epoch == 5
+    tuner.add_temporary_term(ElbowHeight(), 0.5, half_life=1.0)
+    assert [t.temporary for t in reopened().loss.terms if t.name == "elbow_height"] == [True]

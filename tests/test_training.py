@@ -206,3 +206,30 @@ def test_the_core_imports_without_rclpy(module: str) -> None:
                           cwd=Path(__file__).resolve().parents[1])
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "False"
+
+
+def test_bag_sketches_and_scenes_in_another_frame_are_reported_and_skipped(tmp_path: Path, teacher: Teacher) -> None:
+    import msg_adapters as ma
+    from dlmioc_ros.recording import DemoBagWriter
+    from dlmioc_ros.planning import Sphere
+
+    writer = DemoBagWriter(tmp_path / "bags")
+    rt = writer.types
+    names = list(teacher.model.joint_names)
+    q0 = np.asarray(teacher.model.default_posture, dtype=float)
+    trace = teacher.model.end_effector_positions(np.stack([q0, q0 + 0.1, q0 + 0.2]))
+    for k, (scene_frame, path_frame) in enumerate((("world", "world"), ("camera", "world"), ("world", "camera"), ("", ""))):
+        stamp = (1_700_000_400 + k) * 10**9
+        writer.write_messages([
+            ("/scene", ma.obstacles_to_marker_array([Sphere(center=[0.6, -0.4, 0.3], radius=0.05)], scene_frame, rt), stamp),
+            ("/joint_states", ma.positions_to_joint_state(q0, names, rt), stamp + 1),
+            ("/demos/sketch", ma.points_to_path(trace, path_frame, rt, stamp=stamp / 1e9), stamp + 2),
+        ])
+    demos, errors = load_bag_demos([tmp_path / "bags"], teacher.model)
+    assert sorted(k.split("/")[0] for k in demos) == ["demo_0001", "demo_0004"], (list(demos), errors)
+    assert [e.split(":")[0].split("/")[0] for e in errors] == ["demo_0002", "demo_0003"], errors
+    assert all("frame_id is 'camera'" in e and "expected" in e and "'world'" in e for e in errors), errors
+    demos, errors = load_bag_demos([tmp_path / "bags"], teacher.model, world_frame="camera")
+    assert sorted(k.split("/")[0] for k in demos) == ["demo_0004"] and len(errors) == 3, errors
+    demos, errors = load_bag_demos([tmp_path / "bags"], teacher.model, world_frame=None)  # no check
+    assert len(demos) == 4 and errors == []

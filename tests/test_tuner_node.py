@@ -51,6 +51,7 @@ from dlmioc_ros.planning import GraspObject, ParameterSpace, PlanningContext, Sp
 from dlmioc_ros.learning import PlanJob  # noqa: E402
 from dlmioc_ros.recording import DemoBagWriter, read_demo_bags  # noqa: E402
 from dlmioc_ros.processes import node_command, stop_node_process  # noqa: E402
+from dlmioc_ros.training import load_bag_demos  # noqa: E402
 from ros_isolation import wait_until  # noqa: E402
 from scenarios import HORIZON, HZ, THETA_B, Teacher  # noqa: E402
 
@@ -335,6 +336,50 @@ def test_bag_replay_trains_through_the_node(graph: Graph, teacher: Teacher, tmp_
         assert len(graph.thetas) >= 2  # it was published again as the best improved
 
 
+# -- 2b. best plans and their paths from a planner node ------------------------------------------------
+
+
+@pytest.mark.ros
+def test_best_plans_and_paths_are_published_with_a_planner_node(graph: Graph, teacher: Teacher, tmp_path: Path) -> None:
+    # Remote results carry no warm start: the best plans must come from the plans themselves.
+    demo_bags(teacher, tmp_path / "bags", 4)
+    demos, errors = load_bag_demos([str(tmp_path / "bags")], teacher.model)
+    assert len(demos) == 4 and errors == []
+    plans: queue.Queue[JointTrajectory] = queue.Queue()
+    paths: queue.Queue[PathMsg] = queue.Queue()
+    plan_sub = graph.node.create_subscription(JointTrajectory, "tuner/best_plans", plans.put, RELIABLE_QOS)
+    path_sub = graph.node.create_subscription(PathMsg, "tuner/best_paths", paths.put, RELIABLE_QOS)
+    generations = 3
+    graph.start("tuner", "tuner", {**TUNER, "bags": [str(tmp_path / "bags")], "max_generations": generations, "test_fraction": 0.0})
+    graph.wait_tuner()
+    wait_until(lambda: plan_sub.get_publisher_count() > 0 and path_sub.get_publisher_count() > 0, 30.0, "tuner/best_plans and best_paths")
+    graph.planner("planner_1")  # generation 0 waits for it (planner_wait)
+    graph.wait_ready(planners=("planner_1",))
+    graph.wait_log("tuner", "tuning finished", 120.0)
+    wait_until(lambda: len(graph.progress) == generations, 10.0, "every progress message")
+    assert min(int(v) for v in graph.progress_values("remote_remote")) > 0, graph.progress  # planned by the node
+    assert all(v == "0" for v in graph.progress_values("failed_plans")), graph.progress
+    best = [float(v) for v in graph.progress_values("best_so_far")]
+    improved = 1 + sum(b < a for a, b in zip(best, best[1:]))  # generation 0 always sets the best
+    wait_until(lambda: plans.qsize() == paths.qsize() == improved * len(demos), 10.0, f"{improved} × {len(demos)} plans and paths")
+    time.sleep(0.5)
+    assert plans.qsize() == paths.qsize() == improved * len(demos)  # and no more
+
+    names = list(teacher.model.joint_names)
+    for batch in range(improved):
+        got = [(plans.get_nowait(), paths.get_nowait()) for _ in demos]
+        assert sorted(plan.header.frame_id for plan, _ in got) == sorted(demos)  # one per demo key
+        for plan, path in got:
+            _, q = ma.joint_trajectory_arrays(plan, names)
+            assert q.shape == (HORIZON + 1, len(names))
+            np.testing.assert_allclose(q[0], demos[plan.header.frame_id].context.q_start, rtol=0, atol=1e-12)
+            # its path: the end-effector trace in the world frame, paired by stamp
+            assert path.header.frame_id == "world" and path.header.stamp == plan.header.stamp
+            np.testing.assert_allclose(ma.path_points(path, expected_frame="world"), teacher.model.end_effector_positions(q),
+                                       rtol=0, atol=1e-12)
+        assert len({(p.header.stamp.sec, p.header.stamp.nanosec) for p, _ in got}) == len(demos)  # unique stamps
+
+
 # -- 3. two planners, one killed -----------------------------------------------------------------------
 
 
@@ -529,7 +574,8 @@ class InProcess:
         self.progress_sub = self.helper.create_subscription(
             DiagnosticArray, "tuner/progress", lambda m: self.progress.put(ma.diagnostic_status(m, "tuner").values), RELIABLE_QOS)
         kinds = {"demos/trajectory": JointTrajectory, "demos/temporary/trajectory": JointTrajectory, "demos/sketch": PathMsg,
-                 "demos/grasp": PointStamped, "joint_states": JointState, "scene": MarkerArray}
+                 "demos/temporary/sketch": PathMsg, "demos/grasp": PointStamped, "demos/temporary/grasp": PointStamped,
+                 "joint_states": JointState, "scene": MarkerArray}
         qos = {"scene": LATCHED_QOS}
         self.pubs = {t: self.helper.create_publisher(k, t, qos.get(t, RELIABLE_QOS)) for t, k in kinds.items()}
         self.params = AsyncParameterClient(self.helper, "tuner")
@@ -624,6 +670,88 @@ def test_bad_demos_scenes_and_parameters_are_rejected_and_the_node_keeps_working
         assert {k: int(v) for k, v in progress.items() if k.startswith("dropped_")} == {f"dropped_{k}": v for k, v in want.items()}
         assert list(graph.tuner.tuner.demos) == ["topic/1700000100.000000000"]
         assert graph.tuner.done.wait(timeout=30.0) and graph.tuner.tuner.generation == 2
+    finally:
+        graph.close()
+
+
+@pytest.mark.ros
+def test_a_resumed_tuner_reports_the_temporary_demos_of_its_checkpoint(ros_env: dict[str, str], teacher: Teacher,
+                                                                       tmp_path: Path) -> None:
+    rng = np.random.default_rng(5)
+    _, plans = teacher.contexts(rng, 3, teacher.theta(), obstacle=False)
+    checkpoint = str(tmp_path / "tuner.ckpt")
+    graph = InProcess(checkpoint=checkpoint, min_demos=2, max_generations=1)
+    try:
+        graph.pubs["demos/temporary/trajectory"].publish(_trajectory(teacher, np.asarray(plans[0].trajectory), sec=1_700_000_400))
+        wait_until(lambda: len(graph.tuner.tuner.demos) == 1, 10.0, "the advice")
+        graph.pubs["demos/trajectory"].publish(_trajectory(teacher, np.asarray(plans[1].trajectory), sec=1_700_000_401))
+        first = graph.progress.get(timeout=30.0)
+        assert graph.tuner.done.wait(timeout=30.0)
+    finally:
+        graph.close()
+    assert (first["generation"], first["demos"], first["temporary_demos"]) == ("0", "2", "1")
+
+    # restarted: the advice is in the checkpoint and still active (half-life 3 generations)
+    graph = InProcess(checkpoint=checkpoint, min_demos=3, max_generations=2)
+    try:
+        assert list(graph.tuner.tuner.temporary_demos) == ["advice/1700000400.000000000"]
+        graph.pubs["demos/trajectory"].publish(_trajectory(teacher, np.asarray(plans[2].trajectory), sec=1_700_000_402))
+        resumed = graph.progress.get(timeout=30.0)
+    finally:
+        graph.close()
+    assert (resumed["generation"], resumed["demos"], resumed["temporary_demos"]) == ("1", "3", "1")
+
+
+@pytest.mark.ros
+def test_sketches_grasp_points_and_scenes_in_another_frame_are_dropped(ros_env: dict[str, str], teacher: Teacher,
+                                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    errors: list[tuple[str, str]] = []
+    drop = TunerNode._drop
+
+    def recording_drop(self: TunerNode, reason: str, error: str) -> None:
+        errors.append((reason, error))
+        drop(self, reason, error)
+    monkeypatch.setattr(TunerNode, "_drop", recording_drop)
+    rng = np.random.default_rng(3)
+    (_,), (plan,) = teacher.contexts(rng, 1, teacher.theta(), obstacle=False)
+    good = np.asarray(plan.trajectory)
+    trace = teacher.model.end_effector_positions(good)
+    on_object = GRASP_OBJECT.base + 0.1 * GRASP_OBJECT.axis
+    # the robot's world frame is "lab" here: "world" is the frame of some other setup
+    graph = InProcess(world_frame="lab", min_demos=100)
+    try:
+        graph.pubs["joint_states"].publish(JointState(name=list(teacher.model.joint_names), position=[float(v) for v in good[0]]))
+        wait_until(lambda: graph.tuner._q_current is not None, 10.0, "the joint state")
+        graph.pubs["scene"].publish(ma.scene_to_marker_array([], "world", TYPES, grasp_object=GRASP_OBJECT))
+        wait_until(lambda: graph.dropped() == {"scene": 1}, 10.0, "the scene in 'world' to be dropped")
+        assert graph.tuner._grasp_object is None
+        graph.pubs["scene"].publish(ma.scene_to_marker_array([], "lab", TYPES, grasp_object=GRASP_OBJECT))
+        wait_until(lambda: graph.tuner._grasp_object is not None, 10.0, "the scene in 'lab'")
+
+        def sketch(frame: str, sec: int) -> PathMsg:
+            msg = ma.points_to_path(trace, frame, TYPES)
+            msg.header.stamp = TYPES.Time(sec=sec, nanosec=0)
+            return msg
+        graph.pubs["demos/sketch"].publish(sketch("world", 1_700_000_500))
+        graph.pubs["demos/temporary/sketch"].publish(sketch("world", 1_700_000_501))
+        world_point, lab_point = ma.point_to_point_stamped(on_object, "world", TYPES), ma.point_to_point_stamped(on_object, "lab", TYPES)
+        world_point.header.stamp = lab_point.header.stamp = TYPES.Time(sec=1_700_000_502, nanosec=0)
+        graph.pubs["demos/grasp"].publish(world_point)
+        graph.pubs["demos/temporary/grasp"].publish(world_point)
+        want = {"scene": 1, "sketch": 1, "temporary_sketch": 1, "grasp": 1, "temporary_grasp": 1}
+        wait_until(lambda: graph.dropped() == want, 10.0, f"drops {want}")
+        assert len(errors) == 5
+        for reason, error in errors:  # every log names the frame it got and the one it expected
+            assert "frame_id is 'world'" in error and "'lab'" in error, (reason, error)
+
+        # the world frame, and '' (read as the world frame, as the planner does), are accepted
+        graph.pubs["demos/sketch"].publish(sketch("lab", 1_700_000_510))
+        graph.pubs["demos/sketch"].publish(sketch("", 1_700_000_511))
+        graph.pubs["demos/grasp"].publish(lab_point)
+        wait_until(lambda: len(graph.tuner.tuner.demos) == 3, 10.0, "three demos")
+        assert sorted(graph.tuner.tuner.demos) == ["topic/1700000502.000000000", "topic/1700000510.000000000",
+                                                   "topic/1700000511.000000000"]
+        assert graph.dropped() == want
     finally:
         graph.close()
 

@@ -43,6 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--domain", type=float, nargs=2, default=(0.0, 10.0), metavar=("LOW", "HIGH"))
     parser.add_argument("--test-fraction", type=float, default=0.25)
     parser.add_argument("--elbow-weight", type=float, default=0.0, help="weight of the average elbow height objective")
+    parser.add_argument("--world-frame", default="world", help="frame of sketches, grasp points and scenes in the bags ('' also passes)")
     parser.add_argument("--exposed", nargs="+", help="θ entries to search (default: joint velocity weights + task/cylinder/posture)")
     return parser
 
@@ -64,7 +65,7 @@ def main(args: Sequence[str] | None = None) -> int:
         print(f"train_from_bags: {err}", file=sys.stderr)
         return 2
     bags = opts.bags or [default_bag_path()]
-    demos, errors = load_bag_demos(bags, model)
+    demos, errors = load_bag_demos(bags, model, world_frame=opts.world_frame)
     for error in errors:
         print(f"skipped: {error}", file=sys.stderr)
     if len(demos) < 1:

@@ -8,9 +8,13 @@ One generation = (population + 1) × demos plans, handed as one batch to an ``Ev
 candidates, warm-started from cold-started plans of the previous CMA mean for the same demo, and
 the current CMA mean, cold-started (see ``TunerOptions.warm_start``).  Demos can be added and
 removed between generations (life-long learning); temporary loss terms and temporary demos decay
-away (advice); the tuner keeps going.  After every ask and every tell the whole state is checkpointed
-atomically, so a killed tuner loses at most the generation in flight and a resumed run continues
-bit-identically.
+away (advice); the tuner keeps going.  After every ask and every tell, and after every change of the
+demos or loss terms, the whole state is checkpointed atomically, so a killed tuner loses at most the
+generation in flight and a resumed run continues bit-identically.
+
+``Tuner.best_plans`` keeps, per demo, the plan (trajectory, dt) of ``Tuner.best`` from the generation
+it was found in; it comes from the plan results themselves, so it is there with any evaluator
+(remote planner results carry no warm start).
 
 Randomness: the tuner draws x0 and restart settings from the ``np.random.Generator`` it is given,
 and CMA samples from a child Generator seeded from it and installed as pycma's ``randn`` option.
@@ -340,6 +344,16 @@ def evaluate_policies(
     return reports, grid
 
 
+def _successful_plans(demos: Mapping[str, Demonstration], results: Sequence[PlanResultLike]) -> dict[str, tuple[np.ndarray, float]]:
+    """(trajectory, dt) per demo key of the successful ``results`` (in ``demos`` order), copied:
+    a failed plan may violate constraints and is nothing to show or execute."""
+    plans = {}
+    for key, res in zip(demos, results):
+        if res.success and res.trajectory is not None:
+            plans[key] = (np.array(res.trajectory, dtype=float), float(res.dt))
+    return plans
+
+
 class Tuner:
     """Ask/tell CMA-ES over θ with a demo set, a composite loss and a pluggable evaluator.
 
@@ -351,7 +365,14 @@ class Tuner:
         rng: the only source of randomness (x0, restarts, CMA sampling).
         options: CMA setup.
         demos: initial demonstrations (a mapping key → demo, or a sequence: keys are generated).
-        checkpoint: file the state is written to after every ask and tell (``None``: no checkpoints).
+        checkpoint: file the state is written to after every ask and tell and every demo or term
+            change (``None``: no checkpoints).
+
+    Attributes (read them, change them through the methods):
+        demos, temporary_demos, warm_starts, loss, best, history, generation, epoch: the state.
+        best_plans: per demo key, ``(trajectory (T + 1, n), dt)`` of the successful plan of
+            ``best`` in the generation it was found in; a demo whose plan failed there, or added
+            since, has none.  Empty while ``best`` is ``None``.
     """
 
     def __init__(
@@ -385,6 +406,7 @@ class Tuner:
         self.elapsed = 0.0
         self.epoch = 0
         self.best: BestPolicy | None = None
+        self.best_plans: dict[str, tuple[np.ndarray, float]] = {}
         self.history: list[GenerationRecord] = []
         self._next_id = 0
         self._restart = 0
@@ -396,8 +418,8 @@ class Tuner:
         self._popsize0 = self._large_popsize = int(self.es.popsize)
         items = demos.items() if isinstance(demos, Mapping) else ((None, d) for d in demos)
         for key, demo in items:
-            self.add_demo(demo, key=key)
-        self.save_checkpoint()
+            self._add_demo(demo, key)
+        self.save_checkpoint()  # once for all initial demos
 
     def _bind(self, model: ArmModel, evaluator: Evaluator, checkpoint: str | Path | None) -> None:
         self.model = model
@@ -450,8 +472,15 @@ class Tuner:
         return dict(self.es.stop())
 
     # ------------------------------------------------------------------ demos and terms
+    # Every public change below is checkpointed at once: a demo that arrived while the tuner waits
+    # for more (or between generations) must survive a kill.
     def add_demo(self, demo: Demonstration, *, key: str | None = None) -> str:
         """Validate a demo against the model, add it and return its key."""
+        key = self._add_demo(demo, key)
+        self.save_checkpoint()
+        return key
+
+    def _add_demo(self, demo: Demonstration, key: str | None) -> str:
         key = self._insert_demo(demo, key)
         self._objective_changed()
         return key
@@ -471,6 +500,7 @@ class Tuner:
         temporary = TemporaryDemo(weight, half_life, self.generation, drop_fraction)
         key = self._insert_demo(demo, key)
         self.temporary_demos[key] = temporary
+        self.save_checkpoint()
         return key
 
     def _insert_demo(self, demo: Demonstration, key: str | None) -> str:
@@ -494,10 +524,16 @@ class Tuner:
         return key
 
     def remove_demo(self, key: str) -> Demonstration:
+        demo = self._remove_demo(key)
+        self.save_checkpoint()
+        return demo
+
+    def _remove_demo(self, key: str) -> Demonstration:
         if key not in self.demos:
             raise LearningError(f"no demo with key {key!r}; demos are {list(self.demos)}")
         self._references.drop(key)
         self.warm_starts.pop(key, None)
+        self.best_plans.pop(key, None)
         demo = self.demos.pop(key)
         if self.temporary_demos.pop(key, None) is None:  # advice is not part of the permanent loss
             self._objective_changed()
@@ -507,6 +543,7 @@ class Tuner:
         """Add a permanent loss term (changes the objective: starts a new epoch)."""
         self.loss = self.loss.with_term(term, weight, label=label)
         self._objective_changed()
+        self.save_checkpoint()
 
     def add_temporary_term(
         self,
@@ -521,17 +558,20 @@ class Tuner:
         self.loss = self.loss.with_term(
             term, weight, half_life=half_life, generation=self.generation, drop_fraction=drop_fraction, label=label
         )
+        self.save_checkpoint()
 
     def remove_term(self, name: str) -> None:
         temporary = next((t.temporary for t in self.loss.terms if t.name == name), False)
         self.loss = self.loss.without(name)
         if not temporary:
             self._objective_changed()
+        self.save_checkpoint()
 
     def _objective_changed(self) -> None:
         # Losses of different objectives are not comparable: the best θ restarts with the epoch.
         self.epoch += 1
         self.best = None
+        self.best_plans = {}
 
     # ------------------------------------------------------------------ ask / tell
     def ask(self) -> list[np.ndarray]:
@@ -609,17 +649,18 @@ class Tuner:
         best_report = reports[i_best]
         mean_loss = math.nan
         if mode == "anchored":
-            policy, policy_report = thetas[-1], reports[-1]
+            policy, policy_report, policy_results = thetas[-1], reports[-1], results[-1]
             mean_loss = policy_report.permanent
             self._update_warm_starts(results[-1])
         else:
-            policy, policy_report = np.abs(candidates[i_best]), best_report
+            policy, policy_report, policy_results = np.abs(candidates[i_best]), best_report, results[i_best]
             if mode == "chained":
                 self._update_warm_starts(results[i_best])
         if advice or self.best is None or policy_report.permanent < self.best.loss:
             # While advice is active the permanent losses cannot tell whether it helped; follow
             # the search so that a live planner shows where the advice takes it.
             self.best = BestPolicy(policy, policy_report.permanent, generation, dict(policy_report.terms))
+            self.best_plans = _successful_plans(self.demos, policy_results)
         wall = time.perf_counter() - start
         self.elapsed += wall
         record = GenerationRecord(
@@ -651,7 +692,7 @@ class Tuner:
     def _fade_advice(self) -> None:
         self.loss = self.loss.pruned(self.generation)
         for key in [k for k, t in self.temporary_demos.items() if t.weight_at(self.generation) <= 0.0]:
-            self.remove_demo(key)
+            self._remove_demo(key)  # the caller checkpoints
 
     def _update_warm_starts(self, results: Sequence[PlanResultLike]) -> None:
         for key, res in zip(self.demos, results):
@@ -723,6 +764,7 @@ class Tuner:
             "next_id": self._next_id,
             "warm_starts": self.warm_starts,
             "best": self.best,
+            "best_plans": self.best_plans,
             "history": self.history,
             "generation": self.generation,
             "evaluations": self.evaluations,
@@ -767,6 +809,8 @@ class Tuner:
             tuner._next_id = int(state["next_id"])
             tuner.warm_starts = dict(state["warm_starts"])
             tuner.best = state["best"]
+            # Checkpoints written before best plans were kept have none: shown after the next improvement.
+            tuner.best_plans = dict(state.get("best_plans", {}))
             tuner.history = list(state["history"])
             tuner.generation = int(state["generation"])
             tuner.evaluations = int(state["evaluations"])

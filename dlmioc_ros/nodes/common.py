@@ -56,9 +56,14 @@ def declare(
     read_only: bool = False,
     float_range: tuple[float, float] | None = None,
     int_range: tuple[int, int] | None = None,
+    constraints: str = "",
 ) -> None:
-    """Declare one parameter with a full ``ParameterDescriptor``."""
-    descriptor = ParameterDescriptor(description=description, read_only=read_only)
+    """Declare one parameter with a full ``ParameterDescriptor``.
+
+    ``constraints`` goes to ``additional_constraints`` (shown by ``ros2 param describe``): the
+    allowed values of a choice or the shape of an array, which the numeric ranges cannot say.
+    """
+    descriptor = ParameterDescriptor(description=description, read_only=read_only, additional_constraints=constraints)
     if float_range is not None:
         descriptor.floating_point_range = [FloatingPointRange(from_value=float(float_range[0]), to_value=float(float_range[1]), step=0.0)]
     if int_range is not None:
@@ -74,9 +79,12 @@ def declare_model_parameters(node: Node) -> None:
     declare(node, "robot_description", "", "URDF XML of the arm (robot_state_publisher convention); wins over urdf_path", read_only=True)
     declare(node, "urdf_path", "", "URDF file of the arm; empty = the bundled KUKA LWR 4+", read_only=True)
     declare(node, "end_effector", "lwr_palm", "end-effector frame (goal and sketch frame)", read_only=True)
-    declare(node, "key_points", [kp.frame for kp in LWR_KEY_POINTS], "key-point frames for costs, losses and obstacle checks", read_only=True)
-    declare(node, "key_point_radii", [kp.radius for kp in LWR_KEY_POINTS], "collision radius in m of each key point", read_only=True)
-    declare(node, "default_posture", list(LWR_DEFAULT_POSTURE), "q_default in rad, model joint order; empty = mid-range", read_only=True)
+    declare(node, "key_points", [kp.frame for kp in LWR_KEY_POINTS], "key-point frames for costs, losses and obstacle checks", read_only=True,
+            constraints="frames of the URDF")
+    declare(node, "key_point_radii", [kp.radius for kp in LWR_KEY_POINTS], "collision radius in m of each key point", read_only=True,
+            constraints="one per key point, >= 0")
+    declare(node, "default_posture", list(LWR_DEFAULT_POSTURE), "q_default in rad, model joint order; empty = mid-range", read_only=True,
+            constraints="one per joint, or empty")
     declare(node, "horizon", 20, "optimized steps T per plan", read_only=True, int_range=(3, 1000))
     declare(node, "duration", 2.0, "motion duration in s", read_only=True, float_range=(0.1, 120.0))
     declare(
@@ -85,6 +93,7 @@ def declare_model_parameters(node: Node) -> None:
         [],
         "θ entries the tuner searches, in order; empty = per-joint velocity weights + task/cylinder/posture weights",
         read_only=True,
+        constraints="names of the θ registry (README), no repeats",
     )
 
 

@@ -154,7 +154,7 @@ def declare_recorder_parameters(node: Node) -> None:
     declare(node, "output_dir", "",
             f"directory of the demo bags (demo_NNNN/ inside); empty = {DEFAULT_ROOT}/<YYYYmmdd-HHMMSS>",
             read_only=True)
-    declare(node, "storage", "mcap", f"rosbag2 storage of the demo bags: one of {list(STORAGES)}", read_only=True)
+    declare(node, "storage", "mcap", "rosbag2 storage of the demo bags", read_only=True, constraints=" or ".join(STORAGES))
     declare(node, "status_period", 1.0, "seconds between demo_recorder/status messages", read_only=True,
             float_range=(0.05, 3600.0))
     declare(node, "world_frame", DEFAULT_FRAME,

@@ -83,7 +83,7 @@ def node_tables(name: str, node: Node) -> str:
             r = desc.integer_range[0]
             span = f"[{r.from_value}, {r.to_value}]"
         else:
-            span = ""
+            span = desc.additional_constraints.replace("|", "\\|")
         kind = param.type_.name.lower().replace("_array", "[]")
         if desc.dynamic_typing and param.value in ([], ()):
             kind = "string[]"  # declared empty: rclpy cannot type an empty list

@@ -6,6 +6,19 @@ core's ``Tuner`` (via ``dlmioc_ros.training``); generations are planned by plann
 
 Threads: the executor spins this node in the main thread (subscriptions only enqueue); the tuning
 loop runs in a worker thread, because a generation blocks until the planners have answered.
+
+Frames: sketches (``nav_msgs/Path``), grasp points (``PointStamped``) and ``scene`` markers must be
+in ``world_frame`` (read-only parameter, default ``world``; '' is read as it, as the planner does);
+a message in another frame is logged naming both frames, counted (``dropped_sketch``,
+``dropped_grasp``, ``dropped_scene``, …) and dropped.  Demo trajectories are joint-space: no frame.
+
+Best plans: after every generation in which ``Tuner.best`` changed, the tuner publishes, per demo
+(in demo order), the plan of the best θ from that generation (``Tuner.best_plans``, from any
+evaluator) on ``tuner/best_plans`` — a JointTrajectory whose ``header.frame_id`` is the demo key —
+and right after it the plan's end-effector trace on ``tuner/best_paths`` — a ``nav_msgs/Path`` in
+``world_frame`` (so RViz can draw it).  A plan and its path share ``header.stamp``, unique per demo
+(the publication time plus the demo's index in ns): that stamp pairs a path with its demo key.
+Demos whose best plan failed get neither.
 """
 
 from __future__ import annotations
@@ -48,6 +61,7 @@ from msg_adapters import (
     diagnostics,
     joint_state_positions,
     marker_array_scene,
+    points_to_path,
     rclpy_types,
     theta_to_multiarray,
     trajectory_to_joint_trajectory,
@@ -77,6 +91,7 @@ class TunerNodeConfig:
         heartbeat_timeout: s without heartbeat after which a planner counts as dead.
         planner_wait: s a generation waits for a first planner before using the fallback.
         exit_when_done: shut down after ``max_generations`` (and the report).
+        world_frame: frame of sketches, grasp points, scene markers and best paths.
     """
 
     model: ModelConfig
@@ -92,8 +107,11 @@ class TunerNodeConfig:
     heartbeat_timeout: float
     planner_wait: float
     exit_when_done: bool
+    world_frame: str = "world"
 
     def __post_init__(self) -> None:
+        if not self.world_frame.strip():
+            raise ValueError("parameter world_frame must not be empty")
         if self.evaluator not in _EVALUATORS:
             raise ValueError(f"parameter evaluator must be one of {_EVALUATORS}, got {self.evaluator!r}")
         if self.max_generations < 0 or self.min_demos < 1 or self.workers < 1:
@@ -107,16 +125,19 @@ def _declare_parameters(node: Node) -> None:
     declare(node, "checkpoint", "", "checkpoint file, resumed from if present; empty = <output_dir>/checkpoint.pkl or none", read_only=True)
     declare(node, "max_generations", 0, "stop after this many generations in total; 0 = run for ever", read_only=True, int_range=(0, 1_000_000))
     declare(node, "min_demos", 1, "start the generations once this many demos are in", read_only=True, int_range=(1, 100_000))
-    declare(node, "evaluator", "remote", "remote (planner nodes, in-process fallback) or inprocess", read_only=True)
+    declare(node, "evaluator", "remote", "remote (planner nodes, in-process fallback) or inprocess", read_only=True,
+            constraints="remote or inprocess")
     declare(node, "workers", 1, "processes of the in-process evaluator", read_only=True, int_range=(1, 256))
     declare(node, "job_timeout", 30.0, "s before a remote plan is re-dispatched", read_only=True, float_range=(0.1, 3600.0))
     declare(node, "heartbeat_timeout", 2.0, "s without heartbeat after which a planner is dead", read_only=True, float_range=(0.1, 600.0))
     declare(node, "planner_wait", 2.0, "s a generation waits for a first planner", read_only=True, float_range=(0.0, 600.0))
     declare(node, "exit_when_done", False, "shut down after max_generations and the report", read_only=True)
+    declare(node, "world_frame", "world", "frame of sketches, grasp points, scene markers and best paths ('' is read as this frame)", read_only=True)
     declare(node, "seed", 1, "seed of x0, CMA sampling and the train/test split", read_only=True, int_range=(0, 2**31 - 1))
-    declare(node, "domain", [0.0, 10.0], "search box [low, high] of every θ entry", read_only=True)
+    declare(node, "domain", [0.0, 10.0], "search box [low, high] of every θ entry", read_only=True,
+            constraints="2 values, low < high")
     declare(node, "population", 0, "CMA population λ; 0 = Hansen's default", read_only=True, int_range=(0, 10_000))
-    declare(node, "restarts", "none", "none, ipop or bipop", read_only=True)
+    declare(node, "restarts", "none", "CMA-ES restart strategy", read_only=True, constraints="none, ipop or bipop")
     declare(node, "test_fraction", 0.25, "share of bag demos held out for the report", read_only=True, float_range=(0.0, 0.9))
     declare(node, "elbow_weight", 0.0, "weight of the average elbow height objective", read_only=True, float_range=(0.0, 1e6))
     declare(node, "failure_penalty", 100.0, "loss of a failed plan", read_only=True, float_range=(1e-6, 1e9))
@@ -156,6 +177,7 @@ def read_config(node: Node) -> TunerNodeConfig:
         heartbeat_timeout=float(get("heartbeat_timeout")),
         planner_wait=float(get("planner_wait")),
         exit_when_done=bool(get("exit_when_done")),
+        world_frame=str(get("world_frame")),
     )
 
 
@@ -179,7 +201,6 @@ class TunerNode(Node):
         self._grasp_object: GraspObject | None = None  # from the latest scene
         self._q_current: np.ndarray | None = None
         self.dropped: dict[str, int] = {}
-        self.temporary_keys: set[str] = set()
         self._published_theta: np.ndarray | None = None
         self.done = threading.Event()
 
@@ -198,7 +219,7 @@ class TunerNode(Node):
         else:
             self.evaluator = ProcessPoolEvaluator(spec, workers=cfg.workers) if cfg.workers > 1 else fallback
 
-        demos, errors = load_bag_demos(cfg.bags, self.model) if cfg.bags else ({}, [])
+        demos, errors = load_bag_demos(cfg.bags, self.model, world_frame=cfg.world_frame) if cfg.bags else ({}, [])
         for error in errors:
             self._drop("bag", error)
         self.train, self.test = split_for_session(cfg.training, demos)
@@ -217,6 +238,7 @@ class TunerNode(Node):
         self.theta_pub = self.create_publisher(Float64MultiArray, "theta", LATCHED_QOS)
         self.progress_pub = self.create_publisher(DiagnosticArray, "tuner/progress", RELIABLE_QOS)
         self.best_plan_pub = self.create_publisher(JointTrajectory, "tuner/best_plans", RELIABLE_QOS)
+        self.best_path_pub = self.create_publisher(PathMsg, "tuner/best_paths", RELIABLE_QOS)
         self.create_subscription(MarkerArray, "scene", self._on_scene, LATCHED_QOS)
         self.create_subscription(JointState, "joint_states", self._on_joint_state, SENSOR_QOS)
         self.create_subscription(JointTrajectory, "demos/trajectory", lambda m: self._on_trajectory(m, False), RELIABLE_QOS)
@@ -247,9 +269,14 @@ class TunerNode(Node):
             self.dropped[reason] = self.dropped.get(reason, 0) + 1
         self.get_logger().error(f"dropped {reason}: {error}")
 
+    def _expected_frame(self, frame: str) -> str:
+        # '' is read as the world frame (the planner's rule); any other frame must be the world frame.
+        return "" if frame == "" else self.config.world_frame
+
     def _on_scene(self, msg: MarkerArray) -> None:
         try:
-            scene = marker_array_scene(msg)
+            first = next((m.header.frame_id for m in msg.markers if m.action == 0), "")  # 0 = ADD
+            scene = marker_array_scene(msg, expected_frame=self._expected_frame(first))
             self._scene, self._grasp_object = scene.obstacles, scene.grasp_object
         except ValueError as err:
             self._drop("scene", str(err))
@@ -275,7 +302,8 @@ class TunerNode(Node):
             return
         try:
             key = ("advice/" if temporary else "topic/") + demo_key(msg)
-            demo = sketch_demo(msg, self._q_current, self.model, obstacles=self._scene, label=key)
+            demo = sketch_demo(msg, self._q_current, self.model, obstacles=self._scene, label=key,
+                               expected_frame=self._expected_frame(msg.header.frame_id))
         except ValueError as err:
             self._drop("temporary_sketch" if temporary else "sketch", str(err))
             return
@@ -291,7 +319,8 @@ class TunerNode(Node):
             return
         try:
             key = ("advice/" if temporary else "topic/") + demo_key(msg)
-            demo = grasp_demo(msg, self._q_current, self.model, grasp_object=self._grasp_object, obstacles=self._scene, label=key)
+            demo = grasp_demo(msg, self._q_current, self.model, grasp_object=self._grasp_object, obstacles=self._scene, label=key,
+                              expected_frame=self._expected_frame(msg.header.frame_id))
         except ValueError as err:
             self._drop(reason, str(err))
             return
@@ -310,7 +339,6 @@ class TunerNode(Node):
                 if kind == "temporary":
                     weight, half_life = self._advice()
                     self.tuner.add_temporary_demo(demo, key=key, weight=weight, half_life=half_life)
-                    self.temporary_keys.add(key)
                 else:
                     self.tuner.add_demo(demo, key=key)
                 self.get_logger().info(f"added {kind} demo {key}; {len(self.tuner.demos)} demos in use")
@@ -328,10 +356,10 @@ class TunerNode(Node):
                     self._stop.wait(0.2)
                     continue
                 record = self.tuner.run_generation()
-                self.temporary_keys &= set(self.tuner.demos)  # faded advice is gone
                 self._publish_progress(record)
                 self._publish_theta()
-                self._publish_best_plans()
+                if self.tuner.best is not None and self.tuner.best.generation == record.generation:
+                    self._publish_best_plans()  # the best changed in this generation
             if not self._stop.is_set():
                 self._finish()
         except EvaluationCancelled as err:
@@ -389,7 +417,7 @@ class TunerNode(Node):
             "best_so_far": record.best_so_far,
             "evaluations": record.evaluations,
             "demos": record.demos,
-            "temporary_demos": len(self.temporary_keys),
+            "temporary_demos": len(self.tuner.temporary_demos),
             "failed_plans": record.failed_plans,
             "sigma": record.sigma,
             "wall_time": record.wall_time,
@@ -400,14 +428,19 @@ class TunerNode(Node):
         self.get_logger().info(
             f"generation {record.generation}: best {record.best_loss:.5g}, median {record.median_loss:.5g}, "
             f"best so far {record.best_so_far:.5g}, {record.evaluations} plans, {record.demos} demos "
-            f"({len(self.temporary_keys)} temporary), {record.failed_plans} failed, {record.wall_time:.2f} s"
+            f"({len(self.tuner.temporary_demos)} temporary), {record.failed_plans} failed, {record.wall_time:.2f} s"
         )
 
     def _publish_best_plans(self) -> None:
-        dt = self.config.model.spec.options.dt
-        for key, warm in self.tuner.warm_starts.items():
-            msg = trajectory_to_joint_trajectory(warm.trajectory, dt, self.model.joint_names, self.types, frame_id=key)
-            self.best_plan_pub.publish(msg)
+        """Each best plan (frame_id = demo key) and its end-effector path, paired by a unique stamp."""
+        now = self.get_clock().now().nanoseconds
+        for k, (key, (trajectory, dt)) in enumerate(self.tuner.best_plans.items()):
+            ns = now + k
+            stamp = self.types.Time(sec=ns // 10**9, nanosec=ns % 10**9)
+            plan = trajectory_to_joint_trajectory(trajectory, dt, self.model.joint_names, self.types, stamp=stamp, frame_id=key)
+            path = points_to_path(self.model.end_effector_positions(trajectory), self.config.world_frame, self.types, stamp=stamp)
+            self.best_plan_pub.publish(plan)
+            self.best_path_pub.publish(path)
 
     def destroy_node(self) -> None:
         self._stop.set()
