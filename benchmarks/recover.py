@@ -208,7 +208,7 @@ def print_table(rows: list[dict]) -> None:
                   f"min {min(ratios):.3f}, max {max(ratios):.3f}")
     print("\nloss columns: held-out mean loss per demo (oracle = θ*, learned = best θ); ratio = learned / oracle;")
     print("r(mean) = the same for the final CMA mean; random = initial random policy / oracle;")
-    print("evals/s@1.1x = plans / tuner seconds until the training loss was within 1.1x the oracle's;")
+    print("evals@1.1x, s@1.1x = plans and tuner seconds until the training loss was within 1.1x the oracle's;")
     print("kp cm = RMS key-point distance of learned plans to the noise-free")
     print("oracle plans on held-out contexts; θ rms = RMS error of the scale-normalized θ (θ0: the random start).")
     for r in rows:
@@ -236,6 +236,12 @@ def main(argv: list[str] | None = None) -> int:
                         help="noise correlation length of full demos as a fraction of the motion (0: white)")
     parser.add_argument("--json", type=Path, default=None, help="write the results to this file")
     args = parser.parse_args(argv)
+    for name, low in (("train", 1), ("test", 1), ("horizon", 3), ("max_generations", 1), ("workers", 0)):
+        value = getattr(args, name)
+        if value is not None and value < low:
+            parser.error(f"--{name.replace('_', '-')} must be >= {low}, got {value}")
+    if not args.max_time > 0:
+        parser.error(f"--max-time must be > 0, got {args.max_time}")
     if args.quick:
         args.train, args.test, args.horizon, args.max_time = 6, 4, 12, 20.0
         if args.variant == "all":
@@ -260,7 +266,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         setup = {k: v for k, v in vars(setups[0]).items() if k != "seed"} | {"seeds": args.seed}
-        args.json.write_text(json.dumps({"setup": setup, "results": rows}, indent=2) + "\n")
+        args.json.write_text(json.dumps({"benchmark": "recover", "setup": setup, "results": rows}, indent=2) + "\n")
     return 0
 
 

@@ -1,0 +1,150 @@
+"""Smoke tests of the ROS-free benchmarks: main() with tiny settings writes a sane --json file.
+
+planner_throughput.py starts planner nodes (ROS) and is not run here.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import sys
+from pathlib import Path
+
+import pytest
+
+BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
+LWR_KEY_POINTS = "lwr_upper_arm_mid,lwr_elbow,lwr_forearm_mid,lwr_wrist,lwr_palm,lwr_fingertip"
+
+
+def _load(name: str):
+    spec = importlib.util.spec_from_file_location(f"benchmark_{name}", BENCHMARKS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def plan_speed():
+    return _load("plan_speed")
+
+
+@pytest.fixture(scope="module")
+def recover():
+    return _load("recover")
+
+
+def _finite_positive(value) -> bool:
+    return isinstance(value, (int, float)) and math.isfinite(value) and value > 0
+
+
+def _check_cell(cell: dict, solves: int) -> None:
+    assert cell["solves"] == solves
+    assert sum(cell["status_counts"].values()) == solves
+    assert cell["success_rate"] == 1.0 and cell["successful_solves"] == solves
+    assert _finite_positive(cell["median_ms"]) and cell["p90_ms"] >= cell["median_ms"]
+    assert cell["median_gn_steps"] >= 1
+    assert 0.0 <= cell["max_violation"] <= 1e-3  # PlannerOptions.success_tolerance
+    assert 0.0 <= cell["max_goal_error_mm"] <= 1.0
+    assert cell["min_clearance_m"] >= 0.0
+
+
+def test_plan_speed_on_the_bundled_lwr_writes_its_figures(plan_speed, tmp_path, capsys):
+    out = tmp_path / "plan_speed.json"
+    assert plan_speed.main(["--horizons", "20", "--contexts", "2", "--repeats", "1", "--json", str(out)]) == 0
+    assert "successful solves only" in capsys.readouterr().out
+    payload = json.loads(out.read_text())
+    assert {"benchmark", "robot", "python", "load_average_1min", "settings", "contexts", "results"} <= set(payload)
+    assert payload["load_average_1min"]["cores"] >= 1
+    assert payload["benchmark"] == "plan_speed" and payload["robot"] == "kuka_lwr4"
+    assert "profile" not in payload
+    assert payload["settings"]["medians_over"] == "successful solves"
+    assert payload["contexts"]["kept"] == 2 and payload["contexts"]["attempts"] >= 2
+    assert set(payload["results"]) == {"T20"}
+    figures = payload["results"]["T20"]
+    for label in ("cold", "warm"):
+        _check_cell(figures[label], 2)
+    assert _finite_positive(figures["warm_speedup"]) and _finite_positive(figures["wall_s"])
+
+
+def test_plan_speed_profile_reports_where_the_cold_time_goes(plan_speed, tmp_path, capsys):
+    out = tmp_path / "profile.json"
+    assert plan_speed.main(["--horizons", "20", "--contexts", "2", "--repeats", "1", "--profile", "--json", str(out)]) == 0
+    assert "by own time" in capsys.readouterr().out
+    profile = json.loads(out.read_text())["profile"]
+    assert profile["horizon"] == 20 and profile["solves"] == profile["successful_solves"] == 2
+    assert _finite_positive(profile["plain_median_ms"]) and _finite_positive(profile["profiler_inflation"])
+    assert profile["gn_steps_per_solve"]["median"] >= 1
+    per_step = profile["evaluations_per_gn_step"]
+    assert per_step["with_derivatives"] >= 1.0  # every accepted full step is evaluated with derivatives
+    assert per_step["total"] == pytest.approx(per_step["with_derivatives"] + per_step["values_only"])
+    assert _finite_positive(profile["ms_per_gn_step"])
+    assert profile["blocks"][0]["block"] == "solve (total)" and profile["blocks"][0]["share"] == pytest.approx(1.0)
+    assert all(0.0 <= b["share"] <= 1.0 + 1e-9 for b in profile["blocks"])
+    for key, share in (("top_cumulative", "cumulative_share"), ("top_own", "own_share")):
+        rows = profile[key]
+        assert len(rows) == plan_speed.TOP
+        assert all(0.0 <= r[share] <= 1.0 + 1e-6 for r in rows)
+        assert [r[share] for r in rows] == sorted((r[share] for r in rows), reverse=True)
+        assert not any("plan_speed.py" in r["function"] for r in rows)  # the harness is not profiled
+    assert "optimizer.py" in profile["top_cumulative"][0]["function"]  # MotionOptimizer.solve
+    assert profile["top_cumulative"][0]["cumulative_share"] > 0.95
+
+
+def test_plan_speed_with_a_urdf_path_samples_reachable_goals(plan_speed, tmp_path):
+    from dlmioc_ros.robot import LWR_DEFAULT_POSTURE, bundled_urdf_path
+
+    out = tmp_path / "urdf.json"
+    posture = [str(v) for v in LWR_DEFAULT_POSTURE]
+    argv = ["--horizons", "20", "--contexts", "2", "--repeats", "1", "--urdf", str(bundled_urdf_path()),
+            "--end-effector", "lwr_palm", "--key-points", LWR_KEY_POINTS, "--default-posture", *posture, "--json", str(out)]
+    assert plan_speed.main(argv) == 0
+    payload = json.loads(out.read_text())
+    assert payload["settings"]["default_posture"] == pytest.approx(list(LWR_DEFAULT_POSTURE))
+    for label in ("cold", "warm"):
+        _check_cell(payload["results"]["T20"][label], 2)
+        assert "unreachable_goal" not in payload["results"]["T20"][label]["status_counts"]
+
+
+def test_plan_speed_rejects_a_default_posture_of_the_wrong_length(plan_speed):
+    from dlmioc_ros.robot import bundled_urdf_path
+
+    with pytest.raises(SystemExit) as exit_info:
+        plan_speed.main(["--urdf", str(bundled_urdf_path()), "--end-effector", "lwr_palm", "--default-posture", "0", "1"])
+    assert exit_info.value.code == 2
+
+
+def test_recover_has_the_three_variants(recover):
+    assert recover.VARIANTS == ("full", "sketch", "final")
+
+
+@pytest.mark.parametrize("variant", ["full", "sketch", "final"])
+def test_recover_smallest_run_writes_its_figures(recover, variant, tmp_path, capsys):
+    out = tmp_path / f"recover_{variant}.json"
+    argv = ["--variant", variant, "--train", "1", "--test", "1", "--horizon", "3", "--max-generations", "1",
+            "--workers", "0", "--json", str(out)]
+    assert recover.main(argv) == 0
+    assert "held-out mean loss" in capsys.readouterr().out
+    payload = json.loads(out.read_text())
+    assert payload["benchmark"] == "recover"
+    setup = payload["setup"]
+    assert (setup["train"], setup["test"], setup["horizon"], setup["max_generations"], setup["workers"]) == (1, 1, 3, 1, 0)
+    assert setup["seeds"] == [1]
+    (row,) = payload["results"]
+    assert row["variant"] == variant and row["seed"] == 1 and row["dim"] == 12
+    assert row["generations"] == 1 and row["evaluations"] >= 1 and row["failed_plans"] <= row["evaluations"]
+    for key in ("oracle_test_loss", "learned_test_loss", "heldout_ratio", "heldout_ratio_cma_mean",
+                "random_heldout_ratio", "train_ratio", "tuner_seconds", "wall_seconds", "parameter_rms_error"):
+        assert _finite_positive(row[key]), key
+    assert math.isfinite(row["scale"])
+    assert len(row["theta_star"]) == len(row["theta_learned_normalized"]) == len(row["parameter_abs_error"]) == 12
+    assert all(1.0 <= v <= 9.0 for v in row["theta_star"].values())
+    assert isinstance(row["reached_1.1x"], bool)
+    assert (row["evaluations_to_1.1x"] is None) == (not row["reached_1.1x"])
+
+
+def test_recover_rejects_an_empty_training_set(recover):
+    with pytest.raises(SystemExit) as exit_info:
+        recover.main(["--train", "0", "--workers", "0"])
+    assert exit_info.value.code == 2
