@@ -427,3 +427,23 @@ def test_demo_and_term_changes_are_checkpointed_at_once(problem, tmp_path):
     assert "elbow_height" not in reopened().loss.names and reopened().epoch == 5
     tuner.add_temporary_term(ElbowHeight(), 0.5, half_life=1.0)
     assert [t.temporary for t in reopened().loss.terms if t.name == "elbow_height"] == [True]
+
+
+def test_the_result_breaks_the_best_loss_down_by_term_and_demo(problem, tmp_path):
+    import yaml
+
+    from dlmioc_ros.learning import write_results
+
+    tuner = make_tuner(problem, 5)
+    for _ in range(2):
+        tuner.run_generation()
+    result = tuner.result()
+    demos = problem[3]
+    assert sorted(result.per_demo) == sorted(tuner.demos) and len(result.per_demo) == len(demos)
+    # the loss is the mean over the demos and the sum over the terms (no advice here)
+    assert np.mean(list(result.per_demo.values())) == pytest.approx(result.loss, rel=1e-12)
+    assert sum(result.terms.values()) == pytest.approx(result.loss, rel=1e-12)
+    assert result.terms["key_points"] > 0
+    document = yaml.safe_load(write_results(tmp_path, result, problem[2], plot=False)["result"].read_text())
+    assert document["per_demo_loss"] == pytest.approx(dict(result.per_demo))
+    assert document["loss_terms"] == pytest.approx(dict(result.terms))

@@ -106,6 +106,8 @@ def result_document(result: TunerResult, space: ParameterSpace) -> dict[str, Any
             "stop": {k: (v if isinstance(v, (int, float, str)) else str(v)) for k, v in result.stop.items()},
             "theta": None if theta is None else dict(zip(result.names, theta.tolist())),
             "cma_mean": dict(zip(result.names, np.asarray(result.mean, dtype=float).tolist())),
+            "loss_terms": {k: float(v) for k, v in result.terms.items()},
+            "per_demo_loss": {k: float(v) for k, v in sorted(result.per_demo.items())},
             "parameters": parameters,
         }
     )

@@ -176,12 +176,14 @@ class BestPolicy:
         loss: its permanent loss (temporary terms left out, they decay away).
         generation: generation it was found in.
         terms: mean contribution of each term over the demos.
+        per_demo: its permanent plan loss on each demo, by demo key.
     """
 
     theta: np.ndarray
     loss: float
     generation: int
     terms: Mapping[str, float]
+    per_demo: Mapping[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -248,6 +250,9 @@ class TunerResult:
         elapsed: tuner wall time in seconds.
         stop: why ``run`` returned (reason → value).
         history: one record per generation.
+        terms: the best θ's mean contribution of each loss term (they sum to ``loss`` when no
+            advice is active).
+        per_demo: the best θ's permanent plan loss on each demo, by demo key.
     """
 
     theta: np.ndarray | None
@@ -261,6 +266,8 @@ class TunerResult:
     elapsed: float
     stop: Mapping[str, Any]
     history: tuple[GenerationRecord, ...]
+    terms: Mapping[str, float] = field(default_factory=dict)
+    per_demo: Mapping[str, float] = field(default_factory=dict)
 
 
 class ReferenceCache:
@@ -659,7 +666,8 @@ class Tuner:
         if advice or self.best is None or policy_report.permanent < self.best.loss:
             # While advice is active the permanent losses cannot tell whether it helped; follow
             # the search so that a live planner shows where the advice takes it.
-            self.best = BestPolicy(policy, policy_report.permanent, generation, dict(policy_report.terms))
+            self.best = BestPolicy(policy, policy_report.permanent, generation, dict(policy_report.terms),
+                                   {key: loss.permanent for key, loss in policy_report.per_demo.items()})
             self.best_plans = _successful_plans(self.demos, policy_results)
         wall = time.perf_counter() - start
         self.elapsed += wall
@@ -747,6 +755,9 @@ class Tuner:
             elapsed=self.elapsed,
             stop=dict(stop or {}),
             history=tuple(self.history),
+            terms={} if self.best is None else dict(self.best.terms),
+            # checkpoints written before per_demo existed unpickle without it
+            per_demo={} if self.best is None else dict(getattr(self.best, "per_demo", {})),
         )
 
     # ------------------------------------------------------------------ checkpoints
