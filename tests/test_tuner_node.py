@@ -573,6 +573,9 @@ class InProcess:
         self.progress: queue.Queue[dict[str, str]] = queue.Queue()
         self.progress_sub = self.helper.create_subscription(
             DiagnosticArray, "tuner/progress", lambda m: self.progress.put(ma.diagnostic_status(m, "tuner").values), RELIABLE_QOS)
+        self.status: list[dict[str, str]] = []
+        self.status_sub = self.helper.create_subscription(
+            DiagnosticArray, "tuner/status", lambda m: self.status.append(ma.diagnostic_status(m, "tuner").values), RELIABLE_QOS)
         kinds = {"demos/trajectory": JointTrajectory, "demos/temporary/trajectory": JointTrajectory, "demos/sketch": PathMsg,
                  "demos/temporary/sketch": PathMsg, "demos/grasp": PointStamped, "demos/temporary/grasp": PointStamped,
                  "joint_states": JointState, "scene": MarkerArray}
@@ -889,5 +892,29 @@ def test_grasp_points_replay_from_bags_with_their_scene_and_start(ros_env: dict[
             np.testing.assert_allclose(demos[key].context.grasp_object.profile_radii, GRASP_OBJECT.profile_radii, atol=1e-12)
         assert graph.tuner.done.wait(timeout=60.0) and graph.tuner.tuner.generation == 1
         assert int(graph.progress.get(timeout=5.0)["failed_plans"]) == 0
+    finally:
+        graph.close()
+
+
+@pytest.mark.ros
+def test_status_shows_what_the_tuner_waits_for_and_what_it_dropped(ros_env: dict[str, str], teacher: Teacher) -> None:
+    rng = np.random.default_rng(3)
+    (_,), (plan,) = teacher.contexts(rng, 1, teacher.theta(), obstacle=False)
+    good = np.asarray(plan.trajectory)
+    nan = good.copy()
+    nan[3, 1] = math.nan
+    graph = InProcess(min_demos=2, max_generations=1, status_period=0.1)
+    try:
+        graph.pubs["demos/trajectory"].publish(_trajectory(teacher, nan))
+        graph.pubs["demos/trajectory"].publish(_trajectory(teacher, good))
+        # no generation yet (1 of 2 demos), so tuner/progress is silent; the status is not
+        status = wait_until(lambda: next((v for v in reversed(graph.status) if v.get("demos") == "1"), None), 10.0,
+                            "a status with the good demo")
+        assert status["state"] == "waiting_for_demos" and status["min_demos"] == "2" and status["generation"] == "0"
+        assert status["dropped_trajectory"] == "1" and graph.progress.empty()
+        graph.pubs["demos/trajectory"].publish(_trajectory(teacher, good, sec=1_700_000_101))
+        assert graph.tuner.done.wait(timeout=30.0)
+        done = wait_until(lambda: graph.status and graph.status[-1]["state"] == "finished" and graph.status[-1], 10.0, "finished")
+        assert done["generation"] == "1" and done["demos"] == "2" and float(done["best_loss"]) < 1.0
     finally:
         graph.close()

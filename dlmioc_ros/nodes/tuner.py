@@ -23,6 +23,7 @@ Demos whose best plan failed get neither.
 
 from __future__ import annotations
 
+import math
 import queue
 import threading
 from dataclasses import dataclass
@@ -92,6 +93,7 @@ class TunerNodeConfig:
         planner_wait: s a generation waits for a first planner before using the fallback.
         exit_when_done: shut down after ``max_generations`` (and the report).
         world_frame: frame of sketches, grasp points, scene markers and best paths.
+        status_period: s between ``tuner/status`` messages.
     """
 
     model: ModelConfig
@@ -108,8 +110,11 @@ class TunerNodeConfig:
     planner_wait: float
     exit_when_done: bool
     world_frame: str = "world"
+    status_period: float = 1.0
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.status_period) and self.status_period > 0):
+            raise ValueError(f"parameter status_period must be > 0 s, got {self.status_period!r}")
         if not self.world_frame.strip():
             raise ValueError("parameter world_frame must not be empty")
         if self.evaluator not in _EVALUATORS:
@@ -133,6 +138,7 @@ def _declare_parameters(node: Node) -> None:
     declare(node, "planner_wait", 2.0, "s a generation waits for a first planner", read_only=True, float_range=(0.0, 600.0))
     declare(node, "exit_when_done", False, "shut down after max_generations and the report", read_only=True)
     declare(node, "world_frame", "world", "frame of sketches, grasp points, scene markers and best paths ('' is read as this frame)", read_only=True)
+    declare(node, "status_period", 1.0, "seconds between tuner/status messages", read_only=True, float_range=(0.05, 60.0))
     declare(node, "seed", 1, "seed of x0, CMA sampling and the train/test split", read_only=True, int_range=(0, 2**31 - 1))
     declare(node, "domain", [0.0, 10.0], "search box [low, high] of every θ entry", read_only=True,
             constraints="2 values, low < high")
@@ -178,6 +184,7 @@ def read_config(node: Node) -> TunerNodeConfig:
         planner_wait=float(get("planner_wait")),
         exit_when_done=bool(get("exit_when_done")),
         world_frame=str(get("world_frame")),
+        status_period=float(get("status_period")),
     )
 
 
@@ -239,6 +246,10 @@ class TunerNode(Node):
         self.progress_pub = self.create_publisher(DiagnosticArray, "tuner/progress", RELIABLE_QOS)
         self.best_plan_pub = self.create_publisher(JointTrajectory, "tuner/best_plans", RELIABLE_QOS)
         self.best_path_pub = self.create_publisher(PathMsg, "tuner/best_paths", RELIABLE_QOS)
+        # Between generations (and before the first) progress says nothing: status shows what the
+        # node is waiting for and what it dropped, every status_period.
+        self.status_pub = self.create_publisher(DiagnosticArray, "tuner/status", RELIABLE_QOS)
+        self.create_timer(cfg.status_period, self._publish_status)
         self.create_subscription(MarkerArray, "scene", self._on_scene, LATCHED_QOS)
         self.create_subscription(JointState, "joint_states", self._on_joint_state, SENSOR_QOS)
         self.create_subscription(JointTrajectory, "demos/trajectory", lambda m: self._on_trajectory(m, False), RELIABLE_QOS)
@@ -405,6 +416,34 @@ class TunerNode(Node):
         self.theta_pub.publish(theta_to_multiarray(best.theta, self.space.names, self.types))
         self._published_theta = best.theta.copy()
         self.get_logger().info(f"published θ (loss {best.loss:.5g}, generation {best.generation})")
+
+    def status_values(self) -> dict[str, object]:
+        """The key/values of ``tuner/status`` (read from the executor thread: plain reads only)."""
+        demos = len(self.tuner.demos)
+        if self.done.is_set():
+            state = "finished"
+        elif demos + self._inbox.qsize() < self.config.min_demos:
+            state = "waiting_for_demos"
+        else:
+            state = "tuning"
+        best = self.tuner.best
+        with self._lock:
+            dropped = dict(self.dropped)
+        return {
+            "state": state,
+            "generation": self.tuner.generation,
+            "demos": demos,
+            "min_demos": self.config.min_demos,
+            "queued_demos": self._inbox.qsize(),
+            "temporary_demos": len(self.tuner.temporary_demos),
+            "best_loss": math.inf if best is None else best.loss,
+            **{f"dropped_{k}": v for k, v in sorted(dropped.items())},
+        }
+
+    def _publish_status(self) -> None:
+        values = self.status_values()
+        self.status_pub.publish(diagnostics("tuner", values, self.types, message=str(values["state"]),
+                                            stamp=self.get_clock().now().nanoseconds * 1e-9))
 
     def _publish_progress(self, record: Any) -> None:
         stats = getattr(self.evaluator, "last_batch", {}) or {}
