@@ -557,6 +557,19 @@ def test_a_temporary_demo_pulls_theta_towards_it_and_fades(graph: Graph, teacher
           f"{[round(v, 5) for v in losses[1:]]}; temporary_demos per generation {temporary}")
     assert min(losses[1:]) < 0.7 * losses[0]
 
+    # ... and once it has faded, θ goes back to the permanent (style A) demos: away from B, and as
+    # good on fresh style-A reaches as before the advice.
+    with graph.lock:
+        after = graph.thetas[-1][0]
+        assert graph.thetas[-1][1] > off, "no θ was published after the advice faded"
+    (advice_after,) = teacher.losses([after], {"B": demo_b})
+    style_a = held_out(teacher)
+    a_before, a_during, a_after = teacher.losses([before, during[int(np.argmin(losses[1:]))], after], style_a)
+    print(f"after the fade: loss on B {advice_after:.5f}; on style A before {a_before:.5f}, "
+          f"at the advice's pull {a_during:.5f}, after {a_after:.5f}")
+    assert advice_after > min(losses[1:])
+    assert a_after < a_during and a_after < 1.5 * a_before
+
 
 # -- 6. bad input, in-process -------------------------------------------------------------------------------
 
