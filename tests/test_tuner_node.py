@@ -931,3 +931,22 @@ def test_status_shows_what_the_tuner_waits_for_and_what_it_dropped(ros_env: dict
         assert done["generation"] == "1" and done["demos"] == "2" and float(done["best_loss"]) < 1.0
     finally:
         graph.close()
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize(("module", "params", "message"), [
+    ("tuner", {"domain": [5.0, 1.0]}, "domain"),
+    ("tuner", {"evaluator": "gpu"}, "evaluator must be one of"),
+    ("tuner", {"exposed_parameters": ["no_such_weight"]}, "no_such_weight"),
+    ("tuner", {"world_frame": " "}, "world_frame"),
+    ("planner", {"horizon": 2}, "horizon"),
+    ("planner", {"key_points": ["lwr_elbow"], "key_point_radii": [0.1, 0.2]}, "key_point_radii has 2 entries for 1 key_points"),
+    ("planner", {"urdf_path": "/nonexistent/arm.urdf"}, "urdf_path"),
+])
+def test_bad_start_parameters_exit_2_with_a_message_naming_them(ros_env: dict[str, str], module: str, params: dict,
+                                                                message: str) -> None:
+    done = subprocess.run(node_command(module, params), env={**ros_env, "PYTHONPATH": str(ROOT)}, capture_output=True,
+                          text=True, timeout=60, cwd=ROOT)
+    assert done.returncode == 2, (done.returncode, done.stdout[-2000:], done.stderr[-2000:])
+    assert message in done.stdout + done.stderr, (done.stdout + done.stderr)[-2000:]
+    assert "Traceback" not in done.stdout + done.stderr
