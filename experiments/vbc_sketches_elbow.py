@@ -164,6 +164,18 @@ class VBCResult:
 
 
 # ---------------------------------------------------------------------- scene and demos
+# ``planner_spec``, ``make_space``, ``teacher_theta``, ``make_demos`` and ``training_loss`` are the
+# sketch task's pieces; ``vd_optimizer_settings`` reuses them for its sketch tasks.
+def planner_spec(horizon: int, duration: float = 2.0) -> PlannerSpec:
+    """The bundled LWR planner at horizon T with default options (V-B/V-C sketches around a cylinder)."""
+    return PlannerSpec.bundled_lwr(PlannerOptions(horizon=horizon, duration=duration))
+
+
+def make_space(model) -> ParameterSpace:
+    """θ of the sketch task: the 7 joint velocity weights, task_velocity, the cylinder metric, posture."""
+    return ParameterSpace(model.joint_names, tuple(f"joint_velocity/{j}" for j in model.joint_names) + EXPOSED_EXTRA)
+
+
 def draw_context(rng: np.random.Generator, start_optimizer, start_weights) -> PlanningContext | None:
     """One context: a vertical cylinder, a start configuration and a goal on its other side."""
     xc, yc = rng.uniform(0.5, 0.62), rng.uniform(-0.08, 0.08)
@@ -225,11 +237,10 @@ def training_loss(config: VBCConfig, with_elbow: bool) -> CompositeLoss:
 # ---------------------------------------------------------------------- the experiment
 def run(config: VBCConfig, seed: int, *, log=print) -> VBCResult:
     start = time.perf_counter()
-    options = PlannerOptions(horizon=config.horizon, duration=config.duration)
-    spec = PlannerSpec.bundled_lwr(options)
+    spec = planner_spec(config.horizon, config.duration)
     model = spec.build_model()
     optimizer = spec.build_optimizer()
-    space = ParameterSpace(model.joint_names, tuple(f"joint_velocity/{j}" for j in model.joint_names) + EXPOSED_EXTRA)
+    space = make_space(model)
     serial = SerialEvaluator(optimizer)
     evaluator = ProcessPoolEvaluator(spec, workers=config.workers) if config.workers > 1 else serial
     root = np.random.default_rng(seed)

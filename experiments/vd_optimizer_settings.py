@@ -2,15 +2,23 @@
 
     python experiments/vd_optimizer_settings.py               # V-A "level" task, domains 1/5/10, 4 seeds each + BIPOP
     python experiments/vd_optimizer_settings.py --quick       # 2 domains × 2 seeds, tiny task
+    python experiments/vd_optimizer_settings.py --task level sketch-I   # two motion problems in one run
     python experiments/vd_optimizer_settings.py --task forearm --seeds 6 --out /tmp/vd
 
 Setup (paper, Sec. V-D):
 
-* Task: one V-A style (``va_motion_shaping``: scripted teacher, noisy full joint demos, free-space
-  reaches from palm-level starts, 11 exposed weights, key-point imitation loss), by default
-  ``level`` with 4 training and 4 held-out demos.  The demos are fixed by ``--seed``; only the
+* Tasks (``--task``, one or several; each is run and tested on its own):
+  - a V-A style (``va_motion_shaping``: scripted teacher, noisy full joint demos, free-space
+    reaches from palm-level starts, 11 exposed weights, key-point imitation loss), by default
+    ``level``;
+  - ``sketch-I`` / ``sketch-II``: a V-B sketch task (``vbc_sketches_elbow``: the type I or type II
+    teacher's end-effector sketches around a cylinder, 1 cm noise, 11 exposed weights with the
+    cylinder metric, ``SketchImitation`` loss, failed plans 1.0), its planner, space, teacher and
+    demos built by that script's own functions.
+  Each with 4 training and 4 held-out demos.  The demos are fixed by ``--seed``; only the
   optimizer's seed varies between runs (independent seeds per setting; ``--common-seeds`` gives
-  every setting the same draws, which are then equal up to the domain's scale).
+  every setting the same draws, which are then equal up to the domain's scale).  Every task gets
+  the same optimizer seeds, so adding a task does not change another task's numbers.
 * Domains [0, 1], [0, 5], [0, 10]: x0 ~ U(domain), σ0 = range / 5, identity covariance, Hansen's
   λ, anchored warm starts (``TunerOptions``); 4 optimizer seeds per domain.  Beside them BIPOP
   restarts on [0, 10].  Every run has the same budget of plans (60 generations of Hansen's λ plus
@@ -41,6 +49,7 @@ import sys
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 from scipy import stats
@@ -48,7 +57,9 @@ from scipy import stats
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
 
 from dlmioc_ros.learning import PlannerSpec, Tuner, TunerOptions, atomic_write_text, evaluate_policies, imitation_loss  # noqa: E402
+from dlmioc_ros.planning import ParameterSpace  # noqa: E402
 from experiments import va_motion_shaping as va  # noqa: E402
+from experiments import vbc_sketches_elbow as vbc  # noqa: E402
 from experiments.common import fmt, make_evaluator, markdown_table, normalize_theta, write_csv  # noqa: E402
 
 DEFAULT_OUT = Path("results/experiments/vd")
@@ -58,12 +69,15 @@ TABLE_CSV = "vd_table.csv"
 RUNS_CSV = "vd_runs.csv"
 TESTS_CSV = "vd_tests.csv"
 CURVES_CSV = "vd_curves.csv"
+# V-B sketch tasks: task name -> teacher type of ``vbc_sketches_elbow``
+SKETCH_TASKS = {"sketch-I": "I", "sketch-II": "II"}
+TASK_NAMES = tuple(va.STYLE_NAMES) + tuple(SKETCH_TASKS)
 
 
 @dataclass(frozen=True)
 class VDConfig:
-    task: str = "level"
-    """V-A style whose demos are learned."""
+    tasks: tuple[str, ...] = ("level",)
+    """Motion problems, each run on its own: V-A styles and/or V-B sketch tasks (``TASK_NAMES``)."""
     domains: tuple[float, ...] = (1.0, 5.0, 10.0)
     """Upper bounds of the domains [0, b]."""
     seeds: int = 4
@@ -83,8 +97,9 @@ class VDConfig:
     workers: int = 2
 
     def __post_init__(self) -> None:
-        if self.task not in va.STYLES:
-            raise ValueError(f"unknown task {self.task!r}; known: {list(va.STYLES)}")
+        unknown = [t for t in self.tasks if t not in TASK_NAMES]
+        if not self.tasks or unknown or len(set(self.tasks)) != len(self.tasks):
+            raise ValueError(f"need distinct known tasks, got {list(self.tasks)}; known: {list(TASK_NAMES)}")
         if self.seeds < 1 or not self.domains or any(b <= 0 for b in self.domains):
             raise ValueError("need seeds >= 1 and positive domain bounds")
         if self.threshold < 1:
@@ -125,6 +140,9 @@ class VDResult:
     oracle_test: float
     budget: int
     elapsed: float
+    task: str = "level"
+    description: str = ""
+    dim: int = len(va.EXPOSED)
 
     @property
     def target(self) -> float:
@@ -147,20 +165,67 @@ def setting_name(domain: float, restarts: str) -> str:
     return label if restarts == "none" else f"{label} {restarts.upper()}"
 
 
-def run(config: VDConfig, seed: int) -> VDResult:
-    started = time.perf_counter()
-    va_config = va.VAConfig(styles=(config.task,), train=config.train, test=config.test, horizon=config.horizon,
-                            noise=config.noise, workers=config.workers)
+@dataclass(frozen=True)
+class Task:
+    """One motion problem: its planner, θ space, loss, the teacher's θ* and the demos."""
+
+    name: str
+    description: str
+    spec: PlannerSpec
+    space: ParameterSpace
+    loss: object
+    theta_star: np.ndarray
+    train: dict
+    test: dict
+
+
+def task_planner(name: str, config: VDConfig) -> tuple[PlannerSpec, ParameterSpace, object, str]:
+    """(planner spec, θ space, loss, description) of a task, before any demos."""
+    if name in SKETCH_TASKS:
+        spec = vbc.planner_spec(config.horizon)
+        space = vbc.make_space(spec.build_model())
+        loss = vbc.training_loss(vbc.VBCConfig(horizon=config.horizon), with_elbow=False)
+        description = f"V-B type {SKETCH_TASKS[name]} sketches around a cylinder (sketch distance, m)"
+        return spec, space, loss, description
     spec = PlannerSpec.bundled_lwr(va.planner_options(config.horizon))
+    return spec, va.make_space(spec.build_model()), imitation_loss(), f"V-A '{name}' noisy joint demos (key-point loss, m²)"
+
+
+def make_task(name: str, config: VDConfig, seed: int, evaluator) -> Task:
+    """The task's demos (fixed by ``seed``), planned through ``evaluator`` (built from ``task_planner``'s spec)."""
+    spec, space, loss, description = task_planner(name, config)
     model = spec.build_model()
-    space = va.make_space(model)
-    loss = imitation_loss()
+    if name in SKETCH_TASKS:
+        kind = SKETCH_TASKS[name]
+        vbc_config = vbc.VBCConfig(horizon=config.horizon, workers=config.workers)
+        demos, _ = vbc.make_demos(kind, config.train + config.test, np.random.default_rng([seed, 20, list(SKETCH_TASKS).index(name)]),
+                                  space=space, model=model, optimizer=spec.build_optimizer(), evaluator=evaluator,
+                                  config=vbc_config)
+        keys = list(demos)  # contexts are drawn at random, so the first ones are as good a split as any
+        return Task(name, description, spec, space, loss, vbc.teacher_theta(space, kind),
+                    {k: demos[k] for k in keys[: config.train]}, {k: demos[k] for k in keys[config.train:]})
+    va_config = va.VAConfig(styles=(name,), train=config.train, test=config.test, horizon=config.horizon,
+                            noise=config.noise, workers=config.workers)
+    _, data = va.make_task_data(va_config, model, space, evaluator, seed)
+    style = data[name]
+    return Task(name, description, spec, space, loss, style.theta_star, style.train, style.test)
+
+
+def run(config: VDConfig, seed: int) -> tuple[VDResult, ...]:
+    """Every task of ``config.tasks``, one after another."""
+    return tuple(run_task(name, config, seed) for name in config.tasks)
+
+
+def run_task(name: str, config: VDConfig, seed: int) -> VDResult:
+    started = time.perf_counter()
+    spec, _, _, _ = task_planner(name, config)
+    model = spec.build_model()
     evaluator = make_evaluator(spec, config.workers)
     settings = [(b, "none") for b in config.domains] + ([(config.bipop_domain, "bipop")] if config.bipop else [])
     runs = []
     try:
-        _, data = va.make_task_data(va_config, model, space, evaluator, seed)
-        task = data[config.task]
+        task = make_task(name, config, seed, evaluator)
+        space, loss = task.space, task.loss
         (oracle_train,), _ = evaluate_policies([task.theta_star], task.train, space=space, loss=loss, model=model,
                                                evaluator=evaluator)
         (oracle_test,), _ = evaluate_policies([task.theta_star], task.test, space=space, loss=loss, model=model,
@@ -173,7 +238,7 @@ def run(config: VDConfig, seed: int) -> VDResult:
             options = TunerOptions(domain=(0.0, domain), restarts=restarts,
                                    cma_options={"tolfunrel": config.tolfunrel})
             # Independent runs per setting; with common_seeds every setting gets the same draws
-            # (x0 and CMA samples identical up to the domain's scale).
+            # (x0 and CMA samples identical up to the domain's scale).  The same seeds for every task.
             rng = np.random.default_rng([seed, 10, k] if config.common_seeds else [seed, 10, settings.index((domain, restarts)), k])
             tuner = Tuner(space, loss, evaluator, model=model, rng=rng, options=options, demos=task.train)
             result = tuner.run(max_evaluations=budget)
@@ -183,7 +248,7 @@ def run(config: VDConfig, seed: int) -> VDResult:
             # plans when the first CMA run stopped: its last generation (before a restart, or at the end)
             first_run = [r.evaluations for r in result.history if r.restart == 0]
             restarted = any(r.restart > 0 for r in result.history)
-            stopped = restarted or any(k.startswith("cma_") for k in result.stop)
+            stopped = restarted or any(key.startswith("cma_") for key in result.stop)
             first_stop = first_run[-1] if stopped and first_run else None
             runs.append(Run(
                 setting=setting_name(domain, restarts), domain=domain, restarts=restarts, seed=k,
@@ -198,7 +263,8 @@ def run(config: VDConfig, seed: int) -> VDResult:
     finally:
         evaluator.close()
     return VDResult(config=config, seed=seed, runs=tuple(runs), oracle_train=oracle_train.total,
-                    oracle_test=oracle_test.total, budget=budget, elapsed=time.perf_counter() - started)
+                    oracle_test=oracle_test.total, budget=budget, elapsed=time.perf_counter() - started,
+                    task=name, description=task.description, dim=space.dim)
 
 
 # ----------------------------------------------------------------------------- statistics
@@ -242,33 +308,38 @@ def metric_values(result: VDResult, setting: str, metric: str) -> list[float]:
 
 
 def tests(result: VDResult) -> list[dict[str, object]]:
-    """Kruskal–Wallis over the plain domains and Welch's t-tests (pairs, BIPOP vs plain)."""
+    """Kruskal–Wallis over the plain domains and Welch's t-tests (pairs, BIPOP vs plain), for one task."""
     plain = [setting_name(b, "none") for b in result.config.domains]
     rows = []
+
+    def add(metric: str, test: str, groups: str, statistic: float, p: float) -> None:
+        rows.append({"task": result.task, "metric": metric, "test": test, "groups": groups, "statistic": statistic, "p": p})
+
     for label, metric in METRICS.items():
         if len(plain) >= 2:
             h, p = _kruskal([metric_values(result, s, metric) for s in plain])
-            rows.append({"metric": label, "test": "Kruskal–Wallis", "groups": " / ".join(plain), "statistic": h, "p": p})
+            add(label, "Kruskal–Wallis", " / ".join(plain), h, p)
         for a, b in itertools.combinations(plain, 2):
             t, p = _welch(metric_values(result, a, metric), metric_values(result, b, metric))
-            rows.append({"metric": label, "test": "Welch t", "groups": f"{a} vs {b}", "statistic": t, "p": p})
+            add(label, "Welch t", f"{a} vs {b}", t, p)
         if result.config.bipop:
             a, b = setting_name(result.config.bipop_domain, "none"), setting_name(result.config.bipop_domain, "bipop")
             if a in result.settings():
                 t, p = _welch(metric_values(result, a, metric), metric_values(result, b, metric))
-                rows.append({"metric": label, "test": "Welch t", "groups": f"{a} vs {b}", "statistic": t, "p": p})
+                add(label, "Welch t", f"{a} vs {b}", t, p)
     return rows
 
 
 # ----------------------------------------------------------------------------- reporting
 def summary_rows(result: VDResult) -> list[dict[str, object]]:
+    """One row per setting of one task."""
     rows = []
     for setting in result.settings():
         runs = result.group(setting)
         conv = metric_values(result, setting, "convergence")
         stops = [r.first_stop for r in runs if r.first_stop is not None]
         rows.append({
-            "setting": setting, "runs": len(runs),
+            "task": result.task, "setting": setting, "runs": len(runs),
             "reached": sum(r.evaluations_to(result.target) is not None for r in runs),
             "convergence_mean": float(np.mean(conv)), "convergence_std": float(np.std(conv)),
             "first_stop_mean": float(np.mean(stops)) if stops else math.nan,
@@ -278,104 +349,123 @@ def summary_rows(result: VDResult) -> list[dict[str, object]]:
             "theta_error_mean": float(np.mean([r.theta_error for r in runs])),
             "restarts_mean": float(np.mean([r.restarts_done for r in runs])),
             "seconds_mean": float(np.mean([r.seconds for r in runs])),
+            "oracle_train": result.oracle_train, "oracle_test": result.oracle_test, "target": result.target,
         })
     return rows
 
 
-def format_tables(result: VDResult) -> str:
-    cfg = result.config
+def _as_results(results: VDResult | Sequence[VDResult]) -> tuple[VDResult, ...]:
+    return (results,) if isinstance(results, VDResult) else tuple(results)
+
+
+def format_tables(results: VDResult | Sequence[VDResult]) -> str:
+    results = _as_results(results)
+    cfg = results[0].config
     lines = [
-        f"V-D — optimizer settings on the V-A '{cfg.task}' task ({cfg.train} training + {cfg.test} held-out demos, "
-        f"T = {cfg.horizon}, d = 11), {cfg.seeds} optimizer seeds per setting, budget {result.budget} plans per run, "
-        f"CMA stop tolfunrel = {cfg.tolfunrel:g}, task seed {result.seed}",
-        "",
-        f"Convergence = plans until the best training loss ≤ {cfg.threshold:g} × the best final loss of all runs "
-        f"({fmt(result.target, 4)}; the teacher's θ* has {fmt(result.oracle_train, 4)} on these demos, "
-        f"{fmt(result.oracle_test, 4)} held out); runs that never get there count with their total plans. "
-        "Mean ± std over seeds; θ̃ error = RMS distance of the learned θ from θ*, both normalized to a "
-        "joint-velocity mean of 5.",
+        f"V-D — optimizer settings on {len(results)} task(s) ({cfg.train} training + {cfg.test} held-out demos each, "
+        f"T = {cfg.horizon}), {cfg.seeds} optimizer seeds per setting, CMA stop tolfunrel = {cfg.tolfunrel:g}, "
+        f"task seed {results[0].seed}",
         "",
     ]
-    header = ["setting", "plans to convergence", "reached", "plans at CMA stop", "final training loss",
+    for r in results:
+        lines.append(f"- {r.task}: {r.description}, d = {r.dim}, budget {r.budget} plans per run; the teacher's θ* has "
+                     f"{fmt(r.oracle_train, 4)} on the training demos, {fmt(r.oracle_test, 4)} held out; convergence "
+                     f"target {fmt(r.target, 4)}; {r.elapsed:.0f} s wall")
+    lines += [
+        "",
+        f"Convergence = plans until the best training loss ≤ {cfg.threshold:g} × the best final loss of all runs of the "
+        "task (the target above); runs that never get there count with their total plans. Mean ± std over seeds; "
+        "θ̃ error = RMS distance of the learned θ from θ*, both normalized to a joint-velocity mean of 5.",
+        "",
+    ]
+    header = ["task", "setting", "plans to convergence", "reached", "plans at CMA stop", "final training loss",
               "held-out loss", "θ̃ error", "restarts", "s / run"]
-    rows = [[r["setting"], f"{fmt(r['convergence_mean'])} ± {fmt(r['convergence_std'])}", f"{r['reached']}/{r['runs']}",
+    rows = [[r["task"], r["setting"], f"{fmt(r['convergence_mean'])} ± {fmt(r['convergence_std'])}", f"{r['reached']}/{r['runs']}",
              (f"{fmt(r['first_stop_mean'])} ± {fmt(r['first_stop_std'])} ({r['stopped']}/{r['runs']})" if r["stopped"]
               else f"never (0/{r['runs']})"),
              f"{fmt(r['final_mean'], 4)} ± {fmt(r['final_std'], 2)}", f"{fmt(r['test_mean'], 4)} ± {fmt(r['test_std'], 2)}",
-             r["theta_error_mean"], r["restarts_mean"], r["seconds_mean"]] for r in summary_rows(result)]
-    lines += [markdown_table(header, rows), "", "Significance tests (p < 0.05 would indicate an effect):", ""]
-    rows = [[t["metric"], t["test"], t["groups"], t["statistic"], t["p"]] for t in tests(result)]
-    lines += [markdown_table(["metric", "test", "groups", "statistic", "p"], rows, align="lllrr"), ""]
-    lines += [f"run {result.elapsed:.0f} s wall"]
+             r["theta_error_mean"], r["restarts_mean"], r["seconds_mean"]]
+            for result in results for r in summary_rows(result)]
+    lines += [markdown_table(header, rows, align="ll" + "r" * (len(header) - 2)), "",
+              "Significance tests per task (p < 0.05 would indicate an effect):", ""]
+    rows = [[t["task"], t["metric"], t["test"], t["groups"], t["statistic"], t["p"]] for result in results for t in tests(result)]
+    lines += [markdown_table(["task", "metric", "test", "groups", "statistic", "p"], rows, align="llllrr"), ""]
+    lines += [f"run {sum(r.elapsed for r in results):.0f} s wall"]
     return "\n".join(lines) + "\n"
 
 
 def run_rows(result: VDResult) -> list[dict[str, object]]:
-    return [{"setting": r.setting, "domain": r.domain, "restarts": r.restarts, "seed": r.seed,
+    return [{"task": result.task, "setting": r.setting, "domain": r.domain, "restarts": r.restarts, "seed": r.seed,
              "final_loss": r.final_loss, "test_loss": r.test_loss, "theta_error": r.theta_error,
              "plans_to_convergence": result.to_convergence(r), "reached": r.evaluations_to(result.target) is not None,
              "plans_at_first_stop": "" if r.first_stop is None else r.first_stop, "plans": r.evaluations,
              "restarts_done": r.restarts_done, "stop": r.stop, "seconds": r.seconds} for r in result.runs]
 
 
-def plot(path: Path, result: VDResult) -> None:
-    """Fig. 7 layout: plans to convergence and final loss per setting (mean ± std), plus curves."""
+def plot(path: Path, results: VDResult | Sequence[VDResult]) -> None:
+    """Fig. 7 layout, one row of panels per task: plans to convergence and final loss per setting
+    (mean ± std), plus every run's learning curve."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = summary_rows(result)
-    fig, (ax_bar, ax_curve) = plt.subplots(1, 2, figsize=(13, 4.6))
-    x = np.arange(len(rows))
-    ax_bar.bar(x - 0.2, [r["convergence_mean"] for r in rows], 0.4, yerr=[r["convergence_std"] for r in rows],
-               color="tab:green", capsize=3, label="plans to convergence")
-    ax_bar.set_ylabel("plans (function evaluations)", color="tab:green")
-    ax_bar.set_xticks(x)
-    ax_bar.set_xticklabels([r["setting"] for r in rows])
-    ax_loss = ax_bar.twinx()
-    ax_loss.bar(x + 0.2, [r["final_mean"] for r in rows], 0.4, yerr=[r["final_std"] for r in rows],
-                color="tab:blue", capsize=3, label="final training loss")
-    ax_loss.axhline(result.oracle_train, color="tab:blue", ls="--", lw=0.8, label="teacher θ* (noise floor)")
-    ax_loss.set_ylabel("final training loss (m²)", color="tab:blue")
-    ax_loss.set_ylim(0, 1.6 * max(r["final_mean"] + r["final_std"] for r in rows))
-    handles = ax_bar.get_legend_handles_labels()[0] + ax_loss.get_legend_handles_labels()[0]
-    ax_bar.legend(handles, [h.get_label() for h in handles], fontsize=8, loc="upper left")
-    ax_bar.set_title(f"{result.config.task}: mean ± std over {result.config.seeds} seeds")
-    for k, setting in enumerate(result.settings()):
-        for i, r in enumerate(result.group(setting)):
-            ax_curve.plot(*zip(*r.curve), color=f"C{k}", lw=1, alpha=0.8, label=setting if i == 0 else None)
-    ax_curve.axhline(result.target, color="k", lw=0.6, ls=":", label=f"{result.config.threshold:g} × best final")
-    ax_curve.axhline(result.oracle_train, color="k", lw=0.6, ls="--", label="teacher θ*")
-    ax_curve.set_yscale("log")
-    ax_curve.set_xlabel("plans evaluated")
-    ax_curve.set_ylabel("best training loss so far")
-    ax_curve.legend(fontsize=8)
-    ax_curve.set_title("learning curves (every run)")
+    results = _as_results(results)
+    fig, axes = plt.subplots(len(results), 2, figsize=(13, 4.6 * len(results)), squeeze=False)
+    for (ax_bar, ax_curve), result in zip(axes, results):
+        rows = summary_rows(result)
+        x = np.arange(len(rows))
+        ax_bar.bar(x - 0.2, [r["convergence_mean"] for r in rows], 0.4, yerr=[r["convergence_std"] for r in rows],
+                   color="tab:green", capsize=3, label="plans to convergence")
+        ax_bar.set_ylabel("plans (function evaluations)", color="tab:green")
+        ax_bar.set_xticks(x)
+        ax_bar.set_xticklabels([r["setting"] for r in rows])
+        ax_loss = ax_bar.twinx()
+        ax_loss.bar(x + 0.2, [r["final_mean"] for r in rows], 0.4, yerr=[r["final_std"] for r in rows],
+                    color="tab:blue", capsize=3, label="final training loss")
+        ax_loss.axhline(result.oracle_train, color="tab:blue", ls="--", lw=0.8, label="teacher θ* (noise floor)")
+        ax_loss.set_ylabel("final training loss", color="tab:blue")
+        ax_loss.set_ylim(0, 1.6 * max(r["final_mean"] + r["final_std"] for r in rows))
+        handles = ax_bar.get_legend_handles_labels()[0] + ax_loss.get_legend_handles_labels()[0]
+        ax_bar.legend(handles, [h.get_label() for h in handles], fontsize=8, loc="upper left")
+        ax_bar.set_title(f"{result.task}: mean ± std over {result.config.seeds} seeds")
+        for k, setting in enumerate(result.settings()):
+            for i, r in enumerate(result.group(setting)):
+                ax_curve.plot(*zip(*r.curve), color=f"C{k}", lw=1, alpha=0.8, label=setting if i == 0 else None)
+        ax_curve.axhline(result.target, color="k", lw=0.6, ls=":", label=f"{result.config.threshold:g} × best final")
+        ax_curve.axhline(result.oracle_train, color="k", lw=0.6, ls="--", label="teacher θ*")
+        ax_curve.set_yscale("log")
+        ax_curve.set_xlabel("plans evaluated")
+        ax_curve.set_ylabel("best training loss so far")
+        ax_curve.legend(fontsize=8)
+        ax_curve.set_title(f"{result.task}: learning curves (every run)")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
 
 
-def write_outputs(result: VDResult, out: Path) -> dict[str, Path]:
+def write_outputs(results: VDResult | Sequence[VDResult], out: Path) -> dict[str, Path]:
+    results = _as_results(results)
     out.mkdir(parents=True, exist_ok=True)
     paths = {"table_md": out / TABLE_MD, "table_csv": out / TABLE_CSV, "runs_csv": out / RUNS_CSV,
              "tests_csv": out / TESTS_CSV, "curves_csv": out / CURVES_CSV, "png": out / PNG_NAME}
-    atomic_write_text(paths["table_md"], format_tables(result))
-    write_csv(paths["table_csv"], summary_rows(result))
-    write_csv(paths["runs_csv"], run_rows(result))
-    write_csv(paths["tests_csv"], tests(result))
-    write_csv(paths["curves_csv"], [{"setting": r.setting, "seed": r.seed, "plans": e, "best_so_far": v}
-                                    for r in result.runs for e, v in r.curve])
-    plot(paths["png"], result)
+    atomic_write_text(paths["table_md"], format_tables(results))
+    write_csv(paths["table_csv"], [row for result in results for row in summary_rows(result)])
+    write_csv(paths["runs_csv"], [row for result in results for row in run_rows(result)])
+    write_csv(paths["tests_csv"], [row for result in results for row in tests(result)])
+    write_csv(paths["curves_csv"], [{"task": result.task, "setting": r.setting, "seed": r.seed, "plans": e, "best_so_far": v}
+                                    for result in results for r in result.runs for e, v in r.curve])
+    plot(paths["png"], results)
     return paths
 
 
 def config_from_args(args: argparse.Namespace) -> VDConfig:
     cfg = QUICK if args.quick else VDConfig()
-    overrides = {name: getattr(args, name) for name in ("task", "seeds", "train", "test", "horizon", "generations",
+    overrides = {name: getattr(args, name) for name in ("seeds", "train", "test", "horizon", "generations",
                                                          "tolfunrel", "threshold", "workers")
                  if getattr(args, name) is not None}
+    if args.task:
+        overrides["tasks"] = tuple(dict.fromkeys(args.task))
     if args.domains:
         overrides["domains"] = tuple(args.domains)
     if args.no_bipop:
@@ -387,14 +477,15 @@ def config_from_args(args: argparse.Namespace) -> VDConfig:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--task", choices=va.STYLE_NAMES, default=None, help="V-A style (default level)")
+    parser.add_argument("--task", "--tasks", choices=TASK_NAMES, nargs="+", default=None, metavar="TASK",
+                        help=f"one or more of {', '.join(TASK_NAMES)} (V-A styles, V-B sketch types; default level)")
     parser.add_argument("--domains", type=float, nargs="+", default=None, help="upper bounds b of [0, b] (default 1 5 10)")
     parser.add_argument("--seeds", type=int, default=None, help="optimizer seeds per setting (default 4)")
     parser.add_argument("--no-bipop", action="store_true", help="leave out the BIPOP runs")
     parser.add_argument("--common-seeds", action="store_true",
                         help="ablation: the same optimizer seeds in every setting (x0 and samples equal up to scale)")
-    parser.add_argument("--train", type=int, default=None, help="training demos (default 4)")
-    parser.add_argument("--test", type=int, default=None, help="held-out demos (default 4)")
+    parser.add_argument("--train", type=int, default=None, help="training demos per task (default 4)")
+    parser.add_argument("--test", type=int, default=None, help="held-out demos per task (default 4)")
     parser.add_argument("--horizon", type=int, default=None, help="planner T (default 16)")
     parser.add_argument("--generations", type=int, default=None, help="budget in generations of Hansen's λ (default 60)")
     parser.add_argument("--tolfunrel", type=float, default=None, help="CMA stop criterion (default 0.05)")
@@ -404,9 +495,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
     parser.add_argument("--quick", action="store_true", help="a small run (2 domains x 2 seeds, tiny task)")
     args = parser.parse_args(argv)
-    result = run(config_from_args(args), args.seed)
-    paths = write_outputs(result, args.out)
-    print(format_tables(result))
+    results = run(config_from_args(args), args.seed)
+    paths = write_outputs(results, args.out)
+    print(format_tables(results))
     print(f"wrote {', '.join(str(p) for p in paths.values())}")
     return 0
 

@@ -10,9 +10,11 @@ What the small runs assert, and why only that:
   0.92 vs 3.04, 0.23 vs 0.28).  The stronger form "shoulder < 1 < forearm" is NOT asserted: it
   failed in seed 4 (forearm 0.28).  Nothing about the straight / level styles is asserted at this
   size (they are not in the quick run).
-* V-D, ``--quick`` (domains [0, 1] and [0, 10] plus BIPOP, 2 seeds each, 5 generations): only
-  structure — files, one table row per setting, p-values in [0, 1], monotone learning curves
-  within the budget.  Whether the domain matters is what the full run is for.
+* V-D, ``--quick --task level sketch-I`` (a V-A and a V-B sketch task; domains [0, 1] and
+  [0, 10] plus BIPOP, 2 seeds each, 5 generations): only structure — files, one table row per
+  task × setting, tests per task with p-values in [0, 1], monotone learning curves within the
+  budget, the sketch task's demos really being sketches.  Whether the domain matters is what the
+  full run is for.
 """
 
 from __future__ import annotations
@@ -31,7 +33,9 @@ from dlmioc_ros.planning import ParameterSpace  # noqa: E402
 from dlmioc_ros.robot import default_lwr_model  # noqa: E402
 from experiments import common  # noqa: E402
 from experiments import va_motion_shaping as va  # noqa: E402
+from experiments import vbc_sketches_elbow as vbc  # noqa: E402
 from experiments import vd_optimizer_settings as vd  # noqa: E402
+from dlmioc_ros.learning import SketchDemo  # noqa: E402
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -108,10 +112,33 @@ def test_convergence_is_censored_at_the_budget() -> None:
         vd.Run("[0, 1]", 1.0, "none", 1, 2.0, 2.0, 0.0, 300, None, 0, "", ((100, 3.0), (200, 2.5), (300, 2.0)), 0.0),
     )
     result = vd.VDResult(cfg, 0, runs, 1.0, 1.0, 300, 0.0)
-    assert result.target == pytest.approx(1.1)
+    assert result.target == pytest.approx(1.1) and result.task == "level"
     assert result.to_convergence(runs[0]) == 200 and result.to_convergence(runs[1]) == 300
     (row,) = vd.summary_rows(result)
     assert row["reached"] == 1 and row["convergence_mean"] == pytest.approx(250.0)
+
+
+def test_vd_config_tasks() -> None:
+    assert vd.VDConfig().tasks == ("level",)
+    assert set(vd.TASK_NAMES) == set(va.STYLE_NAMES) | {"sketch-I", "sketch-II"}
+    for bad in ((), ("level", "level"), ("nope",)):
+        with pytest.raises(ValueError, match="tasks"):
+            vd.VDConfig(tasks=bad)
+
+
+def test_vd_sketch_task_reuses_the_vbc_pieces() -> None:
+    cfg = vd.VDConfig(tasks=("sketch-II",), train=2, test=1, horizon=8, workers=0)
+    spec, space, loss, description = vd.task_planner("sketch-II", cfg)
+    assert space.names == vbc.make_space(spec.build_model()).names and "cylinder_radial" in space.names
+    evaluator = common.make_evaluator(spec, 0)
+    try:
+        task = vd.make_task("sketch-II", cfg, 0, evaluator)
+    finally:
+        evaluator.close()
+    assert len(task.train) == 2 and len(task.test) == 1 and not set(task.train) & set(task.test)
+    assert all(isinstance(d, SketchDemo) and d.context.obstacles for d in (*task.train.values(), *task.test.values()))
+    np.testing.assert_array_equal(task.theta_star, vbc.teacher_theta(space, "II"))
+    assert "type II" in description
 
 
 # ----------------------------------------------------------------------------- V-A smoke run
@@ -156,10 +183,14 @@ def test_va_quick_outputs(va_quick: Path) -> None:
 
 
 # ----------------------------------------------------------------------------- V-D smoke run
+VD_QUICK_TASKS = ("level", "sketch-I")
+VD_QUICK_SETTINGS = ["[0, 1]", "[0, 10]", "[0, 10] BIPOP"]
+
+
 @pytest.fixture(scope="module")
 def vd_quick(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("vd")
-    assert vd.main(["--quick", "--workers", "0", "--seed", "0", "--out", str(out)]) == 0
+    assert vd.main(["--quick", "--workers", "0", "--seed", "0", "--task", *VD_QUICK_TASKS, "--out", str(out)]) == 0
     return out
 
 
@@ -168,26 +199,38 @@ def test_vd_quick_outputs_and_rows(vd_quick: Path) -> None:
         assert (vd_quick / name).stat().st_size > 0
     assert (vd_quick / vd.PNG_NAME).read_bytes()[:8] == PNG_MAGIC
     summary = _rows(vd_quick / vd.TABLE_CSV)
-    assert [r["setting"] for r in summary] == ["[0, 1]", "[0, 10]", "[0, 10] BIPOP"]
+    # one row group per task, one row per setting within it
+    assert [(r["task"], r["setting"]) for r in summary] == [(t, s) for t in VD_QUICK_TASKS for s in VD_QUICK_SETTINGS]
     assert all(int(r["runs"]) == vd.QUICK.seeds for r in summary)
+    for task in VD_QUICK_TASKS:
+        oracle = {float(r["oracle_train"]) for r in summary if r["task"] == task}
+        assert len(oracle) == 1 and min(oracle) > 0  # one teacher per task
     runs = _rows(vd_quick / vd.RUNS_CSV)
-    assert len(runs) == 3 * vd.QUICK.seeds
+    assert len(runs) == len(VD_QUICK_TASKS) * 3 * vd.QUICK.seeds
+    assert [r["task"] for r in runs] == [t for t in VD_QUICK_TASKS for _ in range(3 * vd.QUICK.seeds)]
     for run in runs:
         assert math.isfinite(float(run["final_loss"])) and float(run["final_loss"]) > 0
         assert int(run["plans_to_convergence"]) <= int(run["plans"])
+    # the sketch task's loss is a sketch distance in metres (1 cm noise: a few cm at this size), not m² key points
+    sketch_final = [float(r["final_loss"]) for r in runs if r["task"] == "sketch-I"]
+    assert all(0.005 < v < 0.2 for v in sketch_final)
     tests = _rows(vd_quick / vd.TESTS_CSV)
     assert {t["test"] for t in tests} == {"Kruskal–Wallis", "Welch t"}
+    assert {t["task"] for t in tests} == set(VD_QUICK_TASKS)
+    assert len([t for t in tests if t["task"] == "level"]) == len([t for t in tests if t["task"] == "sketch-I"])
     assert all(0.0 <= float(t["p"]) <= 1.0 for t in tests)
     table = (vd_quick / vd.TABLE_MD).read_text()
-    assert "| [0, 10] BIPOP |" in table and "Kruskal–Wallis" in table
+    for task in VD_QUICK_TASKS:
+        assert f"| {task} | [0, 10] BIPOP |" in table and f"| {task} | final training loss | Kruskal–Wallis |" in table
+    assert "- sketch-I: V-B type I sketches" in table
 
 
 def test_vd_quick_curves_are_monotone_within_budget(vd_quick: Path) -> None:
     budget = vd.QUICK.generations * (4 + int(3 * math.log(len(va.EXPOSED))) + 1) * vd.QUICK.train
-    curves: dict[tuple[str, str], list[tuple[int, float]]] = {}
+    curves: dict[tuple[str, str, str], list[tuple[int, float]]] = {}
     for r in _rows(vd_quick / vd.CURVES_CSV):
-        curves.setdefault((r["setting"], r["seed"]), []).append((int(r["plans"]), float(r["best_so_far"])))
-    assert len(curves) == 3 * vd.QUICK.seeds
+        curves.setdefault((r["task"], r["setting"], r["seed"]), []).append((int(r["plans"]), float(r["best_so_far"])))
+    assert len(curves) == len(VD_QUICK_TASKS) * 3 * vd.QUICK.seeds
     for points in curves.values():
         losses = [v for _, v in points]
         assert all(b <= a for a, b in zip(losses, losses[1:]))

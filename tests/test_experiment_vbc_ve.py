@@ -158,3 +158,56 @@ def test_ve_small_run(tmp_path) -> None:
     assert set(result.claims()) >= {"learned beats random on train", "system change raises the error on train"}
     text = paths["table_md"].read_text()
     assert "| recalibrated | test |" in text
+
+
+# ---------------------------------------------------------------------- the scripts' --quick runs
+# docs/EXPERIMENTS.md: "each script's --quick variant runs as a smoke test".  These go through
+# main() (argument parsing, config, run, write_outputs) with the documented --quick config, in
+# process (--workers 1); only structure is asserted.  ~30 s (V-B/C) and ~10 s (V-E) on 2 cores.
+def test_vbc_main_quick(tmp_path, capsys) -> None:
+    assert vbc.main(["--quick", "--workers", "1", "--seed", "0", "--out", str(tmp_path)]) == 0
+    for name in ("vbc_table.md", "vbc_table.csv", "vbc_per_demo.csv", "vbc_theta.csv", "vbc_history.csv"):
+        assert (tmp_path / name).stat().st_size > 0
+    for name in ("vbc_fig6.png", "vbc_sketches.png"):
+        assert (tmp_path / name).read_bytes()[:8] == PNG_MAGIC
+    policies = (*vbc.POLICIES, *vbc.REFERENCES)
+    with (tmp_path / "vbc_table.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert [(r["policy"], r["set"]) for r in rows] == [(p, s) for s in vbc.SETS for p in policies]
+    train, test = vbc.QUICK.demos_per_type - vbc.QUICK.test_per_type, vbc.QUICK.test_per_type
+    assert [int(r["demos"]) for r in rows] == [n for n in (train, test, train, test) for _ in policies]
+    with (tmp_path / "vbc_per_demo.csv").open() as fh:
+        assert len(list(csv.DictReader(fh))) == 2 * vbc.QUICK.demos_per_type * len(policies)
+    with (tmp_path / "vbc_theta.csv").open() as fh:
+        assert [r["policy"] for r in csv.DictReader(fh)] == [*vbc.REFERENCES, *vbc.POLICIES]
+    with (tmp_path / "vbc_history.csv").open() as fh:
+        history = list(csv.DictReader(fh))
+    assert {r["policy"] for r in history} == set(vbc.LEARNED)
+    assert all(sum(r["policy"] == p for r in history) == vbc.QUICK.generations for p in vbc.LEARNED)
+    text = (tmp_path / "vbc_table.md").read_text()
+    for p in policies:
+        assert f"\n| {p} |" in text
+    assert f"{vbc.QUICK.demos_per_type} sketches per type" in text and "Claims:" in text
+    assert "wrote" in capsys.readouterr().out
+
+
+def test_ve_main_quick(tmp_path, capsys) -> None:
+    assert ve.main(["--quick", "--workers", "1", "--seed", "0", "--out", str(tmp_path)]) == 0
+    for name in ("ve_table.md", "ve_table.csv", "ve_per_demo.csv", "ve_theta.csv", "ve_history.csv"):
+        assert (tmp_path / name).stat().st_size > 0
+    assert (tmp_path / "ve_grasp.png").read_bytes()[:8] == PNG_MAGIC
+    with (tmp_path / "ve_table.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert [(r["phase"], r["set"]) for r in rows] == [(p, s) for p in ve.PHASES for s in ve.SETS]
+    per_set = {"train": ve.QUICK.train_per_object, "test": ve.QUICK.test_per_object}
+    assert all(int(r["demos"]) == len(ve.OBJECTS) * per_set[r["set"]] for r in rows)
+    assert all(float(r["error_mm"]) >= 0 for r in rows)
+    with (tmp_path / "ve_per_demo.csv").open() as fh:
+        per_demo = list(csv.DictReader(fh))
+    assert len(per_demo) == len(ve.PHASES) * len(ve.OBJECTS) * sum(per_set.values())
+    with (tmp_path / "ve_history.csv").open() as fh:
+        history = list(csv.DictReader(fh))
+    assert len(history) == 2 * ve.QUICK.generations  # learning + recalibration
+    text = (tmp_path / "ve_table.md").read_text()
+    assert "| learned | train |" in text and "| recalibrated | test |" in text
+    assert "wrote" in capsys.readouterr().out
