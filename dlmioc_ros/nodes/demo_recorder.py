@@ -114,10 +114,11 @@ _DESCRIPTIONS = {
     "max_samples": "most joint states in one demo; longer demos are aborted",
     "max_points": "most points of a published/bagged demo (resampled along its joint-space path)",
 }
-# SENSOR_QOS (best effort, volatile: matches any joint-state publisher) with a deeper queue: 1 s at
-# 100 Hz, so that a scheduling hiccup of the recorder does not drop samples.
+# SENSOR_QOS (best effort, volatile: matches any joint-state publisher) with a deep queue: 1 s of a
+# 1 kHz driver, 10 s at 100 Hz, so that a scheduling hiccup of the recorder on a loaded machine
+# does not drop samples (a run of lost samples longer than max_gap aborts the demo).
 JOINT_STATE_QOS = QoSProfile(
-    history=SENSOR_QOS.history, depth=100, reliability=SENSOR_QOS.reliability, durability=SENSOR_QOS.durability
+    history=SENSOR_QOS.history, depth=1000, reliability=SENSOR_QOS.reliability, durability=SENSOR_QOS.durability
 )
 _WARN_PERIOD = 2.0  # s between warnings about the same kind of bad input
 # Reasons a JointState is dropped before it reaches the segmenter.
