@@ -459,3 +459,32 @@ def test_goal_for_a_frame_on_the_fixed_base_is_unreachable(arm, optimizer, weigh
     context = PlanningContext(q_start=Q_START, goal=PositionGoal(position=[0.2, 0.2, 0.6], frame="lwr_base_link"))
     res = optimizer.solve(context, weights)
     assert res.status == "unreachable_goal" and not res.success and res.solve_time < 1.0
+
+
+@pytest.mark.parametrize("mu", [300.0, 3e4])
+def test_model_step_sees_obstacle_rows_the_plain_step_would_activate(arm, weights, mu):
+    # From the IK-interpolated start the straight path runs through the sphere; the plain GN step
+    # only models the rows active there and pushes other time steps into the obstacle margin —
+    # at a large penalty so far that the full step raises the merit.  The active-set refined
+    # step stays a descent direction and the full step lowers the merit.
+    from dlmioc_ros.planning.objective import Problem
+
+    optimizer = MotionOptimizer(arm, PlannerOptions(horizon=T))
+    problem = Problem(arm, optimizer.options, PlanningContext(q_start=Q_START, goal=PositionGoal(position=GOAL), obstacles=(SPHERE,)), weights)
+    Q, lam_eq, lam_in, _ = optimizer._initial_state(problem, None)
+    ev = problem.evaluate(Q, derivatives=True)
+    grad, blocks = optimizer._constraint_terms(ev, lam_eq, lam_in, mu)
+    plain = ev.system.solve(optimizer._index, 1e-6, extra_grad=grad, extra_diagonal_blocks=blocks)
+    refined = optimizer._model_step(ev, lam_eq, lam_in, mu, 1e-6, plain, grad)
+    assert refined is not plain
+
+    def merit_after(step):
+        trial = Q.copy()
+        trial[1:] += step
+        return optimizer._merit(problem.evaluate(trial, derivatives=False), lam_eq, lam_in, mu)
+
+    merit = optimizer._merit(ev, lam_eq, lam_in, mu)
+    assert float(np.sum((ev.system.grad[1:] + grad[1:]) * refined)) < 0.0
+    assert merit_after(refined) < min(merit, merit_after(plain))
+    if mu > 1e4:
+        assert merit_after(plain) > merit  # the plain full step would be rejected

@@ -542,3 +542,24 @@ def test_cylindrical_coordinates_and_gradients(rng, obstacle):
     np.testing.assert_allclose(g_theta[keep], fd_theta[keep], atol=1e-5 * np.abs(fd_theta[keep]).max())
     np.testing.assert_allclose(g_rho @ axis, 0.0, atol=1e-12)
     np.testing.assert_allclose(np.einsum("ij,ij->i", g_theta, g_rho), 0.0, atol=1e-9)
+
+
+def test_block_system_resolves_with_other_constraint_blocks_at_the_same_damping(arm, trajectory, rng):
+    """solve() reuses the damped objective part between calls: extra blocks must not leak into it."""
+    problem = make_problem(arm, trajectory, CostWeights(**all_weights()))
+    system = problem.evaluate(trajectory, derivatives=True).system
+    index, damping = BandedIndex(T, N), 1e-3
+    H0 = dense_hessian(system)[N:, N:] + damping * np.eye(T * N)
+    for _ in range(3):
+        A = rng.standard_normal((T + 1, N, N))
+        extra_blocks = A @ np.swapaxes(A, 1, 2)  # symmetric PSD diagonal blocks
+        extra_grad = rng.standard_normal((T + 1, N))
+        step = system.solve(index, damping, extra_grad=extra_grad, extra_diagonal_blocks=extra_blocks)
+        H = H0.copy()
+        for t in range(T):
+            H[t * N:(t + 1) * N, t * N:(t + 1) * N] += extra_blocks[t + 1]
+        dense = np.linalg.solve(H, -(system.grad[1:] + extra_grad[1:]).reshape(-1))
+        np.testing.assert_allclose(step.reshape(-1), dense, rtol=1e-8, atol=1e-10 * np.abs(dense).max())
+    plain = system.solve(index, damping)
+    dense = np.linalg.solve(H0, -system.grad[1:].reshape(-1))
+    np.testing.assert_allclose(plain.reshape(-1), dense, rtol=1e-8, atol=1e-10 * np.abs(dense).max())

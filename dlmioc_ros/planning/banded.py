@@ -41,12 +41,22 @@ class BandedIndex:
         self._src = np.concatenate(src)
         self._dst = np.concatenate(dst)
         self.shape = (self.bandwidth + 1, dim)
+        # The lower triangles of the diagonal blocks alone, from a (T, n, n) array.
+        diag = np.arange(n_steps * n * n).reshape(n_steps, n, n)
+        rows, cols = np.tril_indices(n)
+        t = np.arange(n_steps)[:, None]
+        self._diag_src = diag[:, rows, cols].reshape(-1)
+        self._diag_dst = ((rows - cols)[None, :] * dim + t * n + cols[None, :]).reshape(-1)
 
     def to_banded(self, blocks: np.ndarray) -> np.ndarray:
         """(T, 3, n, n) lower blocks -> (3n, T n) lower banded storage."""
         banded = np.zeros(self.shape)
         banded.flat[self._dst] = blocks.reshape(-1)[self._src]
         return banded
+
+    def add_diagonal_blocks(self, banded: np.ndarray, blocks: np.ndarray) -> None:
+        """Add (T, n, n) symmetric diagonal blocks to lower banded storage in place."""
+        banded.flat[self._diag_dst] += blocks.reshape(-1)[self._diag_src]
 
 
 class BlockSystem:
@@ -59,6 +69,7 @@ class BlockSystem:
     def __init__(self, n_steps: int, n_joints: int, *, blocks: np.ndarray | None = None) -> None:
         self.grad = np.zeros((n_steps + 1, n_joints))
         self.blocks = np.zeros((n_steps + 1, 3, n_joints, n_joints)) if blocks is None else blocks
+        self._banded: tuple[BandedIndex, float, np.ndarray] | None = None  # see solve()
 
     def add_residuals(self, rows: np.ndarray, residual: np.ndarray, jacobians: Sequence[tuple[int, np.ndarray]]) -> None:
         """Add Σ‖r‖² for residuals r_s (S, m) that depend on q_{rows[s]+offset}.
@@ -66,6 +77,7 @@ class BlockSystem:
         ``jacobians`` lists (offset, J) with J (S, m, n) = ∂r_s / ∂q_{rows[s]+offset}; offsets must
         lie within a window of three steps.  ``rows`` must be unique (no repeated time index).
         """
+        self._banded = None
         r_row = residual[:, None, :]
         for offset, jac in jacobians:
             self.grad[rows + offset] += 2.0 * (r_row @ jac)[:, 0]
@@ -77,6 +89,7 @@ class BlockSystem:
 
     def add_diagonal(self, grad: np.ndarray, hess_diag: np.ndarray) -> None:
         """Add a separable term: gradient (T+1, n) and Hessian diagonal (T+1, n)."""
+        self._banded = None
         self.grad += grad
         idx = np.arange(self.grad.shape[1])
         self.blocks[:, 0, idx, idx] += hess_diag
@@ -91,18 +104,25 @@ class BlockSystem:
     ) -> np.ndarray | None:
         """Newton step −H⁻¹ g over q_1..q_T with Levenberg damping; ``None`` if H is not PD.
 
+        ``blocks`` must not be written directly between solves (``add_*`` reset the cache).
+
         ``extra_grad`` (T+1, n) and ``extra_diagonal_blocks`` (T+1, n, n) are added for this solve
         only (the augmented-Lagrangian terms, which change with the multipliers).
         """
         # Row 0 is the fixed q_0; blocks coupling to it fall outside BandedIndex (t − k < 0).
-        blocks = self.blocks[1:].copy()
+        # The damped objective part is assembled once per (index, damping) and reused: the
+        # optimizer re-solves with other constraint blocks at the same damping.
+        cached = self._banded
+        if cached is None or cached[0] is not index or cached[1] != damping:
+            banded = index.to_banded(self.blocks[1:])
+            banded[0] += damping
+            self._banded = cached = (index, damping, banded)
+        banded = cached[2]
         grad = self.grad[1:] if extra_grad is None else self.grad[1:] + extra_grad[1:]
         if extra_diagonal_blocks is not None:
-            blocks[:, 0] += extra_diagonal_blocks[1:]
-        n = blocks.shape[-1]
-        idx = np.arange(n)
-        blocks[:, 0, idx, idx] += damping
-        banded = index.to_banded(blocks)
+            banded = banded.copy()
+            index.add_diagonal_blocks(banded, extra_diagonal_blocks[1:])
+        n = self.grad.shape[-1]
         try:
             factor = cholesky_banded(banded, lower=True, check_finite=False)
         except (LinAlgError, ValueError):

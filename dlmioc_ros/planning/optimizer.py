@@ -4,7 +4,9 @@
 
 The inner loop minimizes the augmented Lagrangian with Gauss-Newton steps on the block-banded
 system (banded Cholesky) and an Armijo backtracking line search; the outer loop updates the
-multipliers (PHR rule) and grows the penalty when the violation stalls.  A ``WarmStart`` — the
+multipliers (PHR rule) and grows the penalty when the violation stalls.  Early outer iterations
+solve the inner problem inexactly (two steps), and each step's inequality active set is refined on
+the linearized PHR model, so that the full step is almost always accepted.  A ``WarmStart`` — the
 previous trajectory, its multipliers and penalty — lets a nearby problem (the tuner's next θ) start
 close to its solution.
 """
@@ -209,21 +211,57 @@ class MotionOptimizer:
         value += 0.5 * mu * float(np.sum(shifted**2) - np.sum((lam_in / mu) ** 2))
         return value
 
-    def _constraint_terms(self, ev: Evaluation, lam_eq: np.ndarray, lam_in: np.ndarray, mu: float) -> tuple[np.ndarray, np.ndarray]:
-        """Gradient (T+1, n) and diagonal Hessian blocks (T+1, n, n) of the AL constraint terms."""
+    def _constraint_terms(
+        self, ev: Evaluation, lam_eq: np.ndarray, lam_in: np.ndarray, mu: float, active: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Gradient (T+1, n) and diagonal Hessian blocks (T+1, n, n) of the AL constraint terms.
+
+        ``active`` (T, m_i) overrides which inequality rows count as active (default: the PHR
+        active set at ``ev``, where g + λ/μ > 0); the rows' shifted values g + λ/μ enter as given.
+        """
         T, n = ev.ineq.shape[0], ev.ineq_jac.shape[-1]
         grad = np.zeros((T + 1, n))
         blocks = np.zeros((T + 1, n, n))
         if ev.eq.size:
             grad[-1] += ev.eq_jac.T @ (lam_eq + mu * ev.eq)
             blocks[-1] += mu * ev.eq_jac.T @ ev.eq_jac
-        active = np.maximum(ev.ineq + lam_in / mu, 0.0)  # (T, m_i)
-        if np.any(active > 0.0):
+        shifted = ev.ineq + lam_in / mu  # (T, m_i)
+        if active is None:
+            active = shifted > 0.0
+        if np.any(active):
             J = ev.ineq_jac  # (T, m_i, n); only active rows contribute
-            grad[1:] += mu * (active[:, None, :] @ J)[:, 0]
-            Jw = J * (active > 0.0)[:, :, None]
+            grad[1:] += mu * (np.where(active, shifted, 0.0)[:, None, :] @ J)[:, 0]
+            Jw = J * active[:, :, None]
             blocks[1:] += mu * (Jw.transpose(0, 2, 1) @ J)
         return grad, blocks
+
+    def _model_step(self, ev: Evaluation, lam_eq, lam_in, mu, damping, step, extra_grad) -> np.ndarray:
+        """Refine the Gauss-Newton step on the piecewise-quadratic PHR model of the inequalities.
+
+        The plain step models only the rows active at ``ev``; rows it pushes across g + λ/μ = 0
+        (an obstacle constraint entered at another time step) are invisible to it, so the line
+        search has to cut it back — at large μ to tiny steps.  A few semismooth-Newton passes on
+        the linearized model  ½ μ Σ max(g + λ/μ + J d, 0)²  (active set from the previous step,
+        re-solved until it repeats) find the model's minimizer instead.  Falls back to the plain
+        step if a pass fails or the result is no descent direction of the true merit function.
+        """
+        shifted = ev.ineq + lam_in / mu
+        active = shifted > 0.0
+        refined = step
+        for _ in range(_MODEL_PASSES):
+            predicted = shifted + (ev.ineq_jac @ refined[:, :, None])[..., 0]
+            new_active = predicted > 0.0
+            if np.array_equal(new_active, active):
+                break
+            active = new_active
+            grad, blocks = self._constraint_terms(ev, lam_eq, lam_in, mu, active)
+            candidate = ev.system.solve(self._index, damping, extra_grad=grad, extra_diagonal_blocks=blocks)
+            if candidate is None:
+                return step
+            refined = candidate
+        if refined is not step and float(np.sum((ev.system.grad[1:] + extra_grad[1:]) * refined)) >= 0.0:
+            return step
+        return refined
 
     def _augmented_lagrangian(self, problem: Problem, Q, lam_eq, lam_in, mu, start) -> PlanResult:
         opts = self.options
@@ -236,7 +274,12 @@ class MotionOptimizer:
         outer = 0
         for outer in range(1, opts.max_outer_iterations + 1):
             inner_converged = False
-            for _ in range(opts.max_inner_iterations):
+            # Inexact inner solves while the multipliers are still far off: minimizing the AL
+            # precisely for multipliers about to change is wasted work.
+            inner_limit = opts.max_inner_iterations
+            if prev_violation > _EARLY_VIOLATION * opts.constraint_tolerance:
+                inner_limit = min(inner_limit, _EARLY_INNER_STEPS)
+            for _ in range(inner_limit):
                 if ev.system is None:
                     ev = problem.evaluate(Q, derivatives=True)
                 merit = self._merit(ev, lam_eq, lam_in, mu)
@@ -247,6 +290,8 @@ class MotionOptimizer:
                     if damping > 1e6:
                         return self._result(problem, Q, ev, "numerical_failure", "Gauss-Newton system is not positive definite", total_steps, outer, start, (lam_eq, lam_in, mu))
                     step = ev.system.solve(self._index, damping, extra_grad=extra_grad, extra_diagonal_blocks=extra_blocks)
+                if ev.ineq.size:
+                    step = self._model_step(ev, lam_eq, lam_in, mu, damping, step, extra_grad)
                 slope = float(np.sum((ev.system.grad[1:] + extra_grad[1:]) * step))
                 total_steps += 1
                 # Backtracking (Armijo).  The full step is evaluated with derivatives: it is
@@ -324,6 +369,13 @@ class MotionOptimizer:
             warm_start=warm,
         )
 
+
+# Inner loop: at most this many Gauss-Newton steps per outer iteration while the violation at the
+# last multiplier update exceeds _EARLY_VIOLATION × constraint_tolerance (inexact early AL solves).
+_EARLY_INNER_STEPS = 2
+_EARLY_VIOLATION = 10.0
+# Semismooth-Newton passes that refine a step's inequality active set (MotionOptimizer._model_step).
+_MODEL_PASSES = 5
 
 _INPUT_FAILURES = ("invalid_start", "start_in_collision", "unreachable_goal", "goal_in_collision", "numerical_failure")
 

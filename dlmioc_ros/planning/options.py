@@ -57,7 +57,7 @@ class PlannerOptions:
     constraint_tolerance: float = 1e-4
     success_tolerance: float = 1e-3
     step_tolerance: float = 1e-3
-    penalty_initial: float = 100.0
+    penalty_initial: float = 300.0
     penalty_growth: float = 10.0
     penalty_max: float = 1e8
     max_solve_time: float = 10.0
