@@ -3,8 +3,11 @@
 Things the package does not offer and these experiments need, kept out of ``dlmioc_ros/``:
 
 * ``ScaledParameterSpace``: a ``ParameterSpace`` whose normalization factors can be overridden
-  per entry (the registry's factors are fixed).  V-E uses it for ``grasp_surface_scale``, whose
-  registry factor (2) makes the surface-width cost ~300× the centre-of-mass pull at θ = 5.
+  per entry (the registry's factors are fixed) and whose chosen entries can be *signed*
+  (raw = factor × (|θ| − offset), so θ ∈ [0, 10] covers raw ∈ [−5 factor, 5 factor]).  V-E uses
+  it for ``grasp_surface_scale``, whose registry factor (2) makes the surface-width cost ~300× the
+  centre-of-mass pull at θ = 5, and for the three α entries ``grasp_surface/*``, which the paper
+  has in ℝ³ but the registry's |θ| × factor keeps ≥ 0.
 * ``UpwardPlannerSpec`` / ``UpwardPotentialOptimizer``: the planner plus a fixed extra terminal
   potential ``k (H − z)`` on the palm height along the grasp object's axis — the "system change"
   of V-E (an upward potential).  The optimizer has no hook for extra cost terms, so this
@@ -57,14 +60,26 @@ __all__ = [
 
 # ---------------------------------------------------------------------- θ encoding
 class ScaledParameterSpace(ParameterSpace):
-    """A ``ParameterSpace`` with some normalization factors replaced (raw = |θ| × factor).
+    """A ``ParameterSpace`` with some normalization factors replaced and some entries signed.
+
+    Unsigned entries decode as in the package, raw = |θ| × factor.  A *signed* entry decodes to
+    raw = factor × (|θ| − offset): θ = offset is raw 0, the domain [0, 10] with offset 5 covers
+    [−5 factor, 5 factor].  It is still a function of |θ| because the tuner folds the policies it
+    plans (the anchor ``|mean|``) to |θ|; with it, every θ the tuner plans means the same raw
+    weight, and raw values below −offset × factor cannot be reached.  Only entries whose
+    ``CostWeights`` field accepts negative values may be signed (the ``grasp_surface/*`` α).
 
     Args:
         factors: new factor by θ name (names must be exposed).
+        signed: exposed names decoded as factor × (|θ| − offset).
+        offset: θ of raw 0 for the signed entries (default 5, the middle of [0, 10]).
     """
 
+    SIGNABLE_PREFIX = "grasp_surface/"
+
     def __init__(self, joint_names: Sequence[str], exposed: Sequence[str] | None = None, *,
-                 defaults: Mapping[str, float] | None = None, factors: Mapping[str, float] | None = None) -> None:
+                 defaults: Mapping[str, float] | None = None, factors: Mapping[str, float] | None = None,
+                 signed: Sequence[str] = (), offset: float = 5.0) -> None:
         super().__init__(joint_names, exposed, defaults=defaults)
         self.factors = self.factors.copy()
         for name, factor in (factors or {}).items():
@@ -73,11 +88,44 @@ class ScaledParameterSpace(ParameterSpace):
             if not (np.isfinite(factor) and factor > 0):
                 raise ValueError(f"factor of {name!r} must be > 0, got {factor!r}")
             self.factors[self.names.index(name)] = float(factor)
+        for name in signed:
+            if name not in self.names:
+                raise ValueError(f"signed entry {name!r} is not exposed: {list(self.names)}")
+            if not name.startswith(self.SIGNABLE_PREFIX):
+                raise ValueError(f"{name!r} cannot be signed: its cost weight must be >= 0")
+        if not (np.isfinite(offset) and offset > 0):
+            raise ValueError(f"offset must be finite and > 0, got {offset!r}")
+        self.offset = float(offset)
+        self.signed = np.array([name in signed for name in self.names], dtype=bool)
+
+    def raw_values(self, theta: np.ndarray) -> dict[str, float]:
+        raw = super().raw_values(theta)  # validates θ; |θ| × factor
+        theta = np.asarray(theta, dtype=float)
+        for i in np.flatnonzero(self.signed):
+            raw[self.names[i]] = float(self.factors[i] * (abs(theta[i]) - self.offset))
+        return raw
+
+    def exposed_raw(self, theta: np.ndarray) -> np.ndarray:
+        """The raw weights of the exposed entries for θ, in ``names`` order (signed where signed)."""
+        raw = self.raw_values(theta)
+        return np.array([raw[n] for n in self.names])
+
+    def encode(self, raw: Mapping[str, float]) -> np.ndarray:
+        """θ (non-negative) for raw weights of the exposed names (missing names: their defaults);
+        a signed raw value below −offset × factor has no θ and raises ``ValueError``."""
+        theta = super().encode(raw)
+        theta[self.signed] += self.offset
+        bad = [n for n, t, s in zip(self.names, theta, self.signed) if s and t < 0]
+        if bad:
+            raise ValueError(f"raw values of {bad} are below −offset × factor, which no θ decodes to")
+        return theta
 
     def describe(self) -> list[dict[str, object]]:
         rows = super().describe()
         for row in rows:
-            row["factor"] = float(self.factors[row["index"]])
+            i = row["index"]
+            row["factor"] = float(self.factors[i])
+            row["encoding"] = f"factor × (|θ| − {self.offset:g})" if self.signed[i] else "|θ| × factor"
         return rows
 
 

@@ -1,38 +1,54 @@
 """V-E of the paper: learn a combined reach-and-grasp motion from grasp points only, then recalibrate.
 
-    python experiments/ve_reach_grasp.py              # 3 objects x 5 placements, 2 x 70 generations (~6 min, 2 cores)
-    python experiments/ve_reach_grasp.py --quick      # 3 objects x 2 placements, few generations
+    python experiments/ve_reach_grasp.py              # 2 concepts x 4 objects x 5 placements, 2 x 2 x 70 generations
+    python experiments/ve_reach_grasp.py --quick      # 2 concepts x 4 objects x 2 placements, few generations
+    python experiments/ve_reach_grasp.py --concept bulge   # one grasp concept only
+    python experiments/ve_reach_grasp.py --concept bulge --surface-scale-factor 0.1 --out results/experiments/ve_bulge_s01
     python experiments/ve_reach_grasp.py --upward 1 --out results/experiments/ve_upward1   # a milder change
 
 Setup (paper V-E; choices the paper leaves open are ours):
 
-* Objects: three rotationally symmetric objects, 60 cm tall, standing upright on the base plane
+* Objects: four rotationally symmetric objects, 60 cm tall, standing upright on the base plane
   in front of the arm (``GraspObject`` profiles sampled every 2 cm): a bottle (body radius 4.5 cm,
   neck 1.8 cm from 36 cm up, centre of mass at 22 cm), a vase (bulge 4.8 cm at 22 cm, neck 2.4 cm
-  at 40 cm, lip; centre of mass 26 cm) and a waisted cylinder (5 cm, waist 3 cm at 27 cm; centre of
-  mass 31 cm).  Each placement: base at x ∈ [0.74, 0.86] m, y ∈ [−0.2, 0.2] m.
+  at 40 cm, lip; centre of mass 26 cm), a waisted cylinder (5 cm, waist 3 cm at 27 cm; centre of
+  mass 31 cm) and a gourd (3 cm, a bulb of 5 cm at 24 cm; centre of mass 30 cm).  Each placement:
+  base at x ∈ [0.74, 0.86] m, y ∈ [−0.2, 0.2] m.
 * Context: start = a pre-grasp configuration (damped-least-squares IK) with the palm 15 cm in
   front of the object's axis at a random height in [0.30, 0.45] m and the hand horizontal towards
   it; ``goal=None`` with ``grasp_object`` — the terminal grasp potential alone decides where the
   hand ends.  The object is also a capped ``Cylinder`` obstacle of its widest radius for the arm's
   key points (upper arm, elbow, forearm, wrist) but not the hand (palm, fingertip):
   ``PlannerOptions.collision_key_points``.
-* Teacher: its grasp concept is a hidden grasp potential of the planner's own family — centre pull
-  20, end barriers 10, surface scale 0.05, α = (2, 0, 0) on (width, slope, curvature): "the narrow
-  section closest to the centre of mass" — minimized over the object's height *without* the arm
-  (so the demos do not depend on the approach motion or the planner).  Its heights: bottle 34.7 cm
-  (just below the neck), vase 34.8 cm (below the neck), waisted cylinder 27.7 cm (the waist); along
-  [0.15, 0.5] m its only other local minimum is the vase's at 17.5 cm, below every start.
-  Demo = ``GraspPointDemo`` at that height on the axis plus 3 mm isotropic noise (``--noise``).
+* Teachers (``TEACHERS``, one learning experiment each on the same placements): a grasp concept is
+  a hidden grasp potential of the planner's own family, minimized over the object's height
+  *without* the arm (so the demos do not depend on the approach motion or the planner).
+  ``narrow``: centre pull 20, end barriers 10, surface scale 0.05, α = (2, 0, 0) on (width, slope,
+  curvature) — "the narrow section closest to the centre of mass"; heights bottle 34.7 cm (just
+  below the neck), vase 34.8 cm (below the neck), waisted cylinder 27.7 cm (the waist), gourd
+  33.2 cm (above the bulb); its other local minima along [0.15, 0.5] m (vase 17.3 cm, gourd
+  19.3 cm) lie below every start.  ``bulge`` (the paper's concept): centre pull 2, end barriers 10,
+  surface scale 0.1, α = (−1, 0, 0) — a *negative* width α, "the wide section near the centre of
+  mass"; heights bottle 23.6 cm (the body), vase 25.7 cm, waisted cylinder 33.1 cm (above the
+  waist), gourd 27.0 cm (on the bulb's flank towards the centre of mass), each wider than the
+  object at its centre of mass; one minimum per object.  With α_w < 0 the surface term
+  (e^{αᵀf} − 1) e^{−β/2 (z − z_c)²} is a well centred on the centre of mass whose depth grows with
+  the width, so it pulls the grasp *towards* a bulge but never onto its crest (its window,
+  ``PlannerOptions.grasp_surface_length`` = 0.1 m, is wider than the bulges).
+  Demo = ``GraspPointDemo`` at the teacher's height on the axis plus 3 mm isotropic noise
+  (``--noise``).
 * θ (d = 6): ``grasp_center``, ``grasp_ends``, ``grasp_surface_scale``, ``grasp_surface/{width,
   width_slope, width_curvature}``; every other weight at its registry default, except the axis pull
   ``grasp_axis`` fixed at 3000 (the default 100 leaves the palm 3-4 cm short of the axis against
   the arm's posture costs).  ``grasp_surface_scale`` is encoded with factor 0.01 instead of the
   registry's 2 (``ScaledParameterSpace``): with 2, the surface cost at θ = 5 is ~300× the
-  centre-of-mass pull and the useful range is θ ≈ 0.01-0.5.
+  centre-of-mass pull and the useful range is θ ≈ 0.01-0.5.  The three α entries are *signed*
+  (the paper's α ∈ ℝ³; the registry's |θ| × 0.2 keeps α ≥ 0): α = 0.5 (|θ| − 5), so θ = 5 is
+  α = 0 and the domain [0, 10] covers α ∈ [−2.5, 2.5] (α < −2.5 has no θ: the tuner plans |θ|).
+  Every other entry is |θ| × factor as in the paper.
 * Loss: ``GraspPointImitation`` (palm at t = T to the demonstrated point, metres); failed plans
   cost 1.0.  Tuner defaults (domain [0, 10], x0 ~ U, σ0 = 2, λ = 9, anchored warm starts).
-* Split: per object 3 placements train, 2 held out (9 / 6 demos).
+* Split: per object 3 placements train, 2 held out (12 / 8 demos).
 * System change: a fixed extra terminal potential ``k (H − z)`` on the palm height along the
   object's axis (``--upward`` k = 3.0 per metre; an upward push, e.g. a mis-calibrated
   gravity compensation), added by ``UpwardPotentialOptimizer`` (``experiments/sketch_helpers.py``).
@@ -40,8 +56,10 @@ Setup (paper V-E; choices the paper leaves open are ours):
   demos under the changed system (a fresh random start) — the recalibration.
 
 Outputs in ``--out`` (default ``results/experiments/ve``): ``ve_table.md`` (also printed),
-``ve_table.csv`` (per phase and set: mean / max grasp-point error, height error, horizontal error),
-``ve_per_demo.csv`` (every plan's final palm height and errors), ``ve_theta.csv``, ``ve_history.csv`` and ``ve_grasp.png`` (Fig. 8-like grasp potentials + errors).
+``ve_table.csv`` (per concept, phase and set: mean / max grasp-point error, height error, horizontal
+error), ``ve_per_demo.csv`` (every plan's final palm height and errors), ``ve_theta.csv`` (θ and raw
+weights), ``ve_history.csv`` and ``ve_grasp.png`` (Fig. 8-like grasp potentials + errors, one row per
+concept).
 """
 
 from __future__ import annotations
@@ -88,10 +106,31 @@ HEIGHT = 0.6
 ARM_KEY_POINTS = ("lwr_upper_arm_mid", "lwr_elbow", "lwr_forearm_mid", "lwr_wrist")
 EXPOSED = ("grasp_center", "grasp_ends", "grasp_surface_scale", "grasp_surface/width", "grasp_surface/width_slope",
            "grasp_surface/width_curvature")
-FACTORS = {"grasp_surface_scale": 0.01}
+SURFACE = ("grasp_surface/width", "grasp_surface/width_slope", "grasp_surface/width_curvature")
+# α = ALPHA_FACTOR (|θ| − 5): θ ∈ [0, 10] covers α ∈ [−2.5, 2.5] (ScaledParameterSpace, signed).
+ALPHA_FACTOR = 0.5
+FACTORS = {"grasp_surface_scale": 0.01, **{name: ALPHA_FACTOR for name in SURFACE}}
 FIXED_RAW = {"grasp_axis": 3000.0}
-# The teacher's hidden grasp potential (raw weights).
-TEACHER_RAW = {"grasp_center": 20.0, "grasp_ends": 10.0, "grasp_surface_scale": 0.05, "grasp_surface": (2.0, 0.0, 0.0)}
+
+
+@dataclass(frozen=True)
+class Concept:
+    """A grasp concept: the teacher's hidden grasp potential (raw weights)."""
+
+    description: str
+    raw: dict
+
+
+TEACHERS: dict[str, Concept] = {
+    "narrow": Concept("the narrow section closest to the centre of mass",
+                      {"grasp_center": 20.0, "grasp_ends": 10.0, "grasp_surface_scale": 0.05,
+                       "grasp_surface": (2.0, 0.0, 0.0)}),
+    # α_w < 0: the surface term is a well around the centre of mass, deeper where the object is wider.
+    "bulge": Concept("the wide section (bulge) near the centre of mass",
+                     {"grasp_center": 2.0, "grasp_ends": 10.0, "grasp_surface_scale": 0.1,
+                      "grasp_surface": (-1.0, 0.0, 0.0)}),
+}
+TEACHER_RAW = TEACHERS["narrow"].raw  # the original V-E teacher
 FAILURE_PENALTY = 1.0
 PHASES = ("random", "teacher θ*", "learned", "learned, system changed", "recalibrated")
 SETS = ("train", "test")
@@ -112,6 +151,9 @@ OBJECTS: dict[str, tuple[np.ndarray, float]] = {
     "bottle": (0.045 - 0.027 * _step(0.36, 0.02), 0.22),
     "vase": (0.032 + 0.016 * _bump(0.22, 0.07) - 0.008 * _bump(0.40, 0.04) + 0.008 * _bump(0.56, 0.04), 0.26),
     "waisted cylinder": (0.05 - 0.02 * _bump(0.27, 0.05), 0.31),
+    # A distinct bulge 6 cm below the centre of mass (for the bulge concept; the others' wide
+    # sections are flat or within 4 cm of their centres of mass).
+    "gourd": (0.03 + 0.02 * _bump(0.24, 0.035), 0.30),
 }
 
 
@@ -127,6 +169,8 @@ class VEConfig:
     upward: float = 3.0
     generations: int = 70
     workers: int = 2
+    concepts: tuple[str, ...] = tuple(TEACHERS)
+    surface_scale_factor: float = FACTORS["grasp_surface_scale"]
 
 
 QUICK = VEConfig(train_per_object=1, test_per_object=1, generations=8)
@@ -134,7 +178,10 @@ QUICK = VEConfig(train_per_object=1, test_per_object=1, generations=8)
 
 @dataclass
 class VEResult:
+    """One grasp concept's experiment (demos, learning, system change, recalibration)."""
+
     config: VEConfig
+    concept: str
     space: ScaledParameterSpace
     thetas: dict[str, np.ndarray]
     teacher_heights: dict[str, float]
@@ -169,24 +216,38 @@ class VEResult:
         return out
 
 
+@dataclass
+class VERun:
+    """Every concept's ``VEResult`` of one run (same seed, so the same placements and noise)."""
+
+    config: VEConfig
+    results: dict[str, VEResult]
+    elapsed: float
+
+    def __getitem__(self, concept: str) -> VEResult:
+        return self.results[concept]
+
+
 # ---------------------------------------------------------------------- scene, teacher, demos
-def make_space(joint_names) -> ScaledParameterSpace:
-    return ScaledParameterSpace(joint_names, EXPOSED, defaults=FIXED_RAW, factors=FACTORS)
+def make_space(joint_names, surface_scale_factor: float | None = None) -> ScaledParameterSpace:
+    factors = dict(FACTORS)
+    if surface_scale_factor is not None:
+        factors["grasp_surface_scale"] = surface_scale_factor
+    return ScaledParameterSpace(joint_names, EXPOSED, defaults=FIXED_RAW, factors=factors, signed=SURFACE)
 
 
-def teacher_weights(space: ScaledParameterSpace) -> CostWeights:
-    base = space.decode(np.zeros(space.dim))
-    raw = dict(TEACHER_RAW)
+def teacher_weights(space: ScaledParameterSpace, concept: str = "narrow") -> CostWeights:
+    base = space.decode(space.default_theta())
+    raw = dict(TEACHERS[concept].raw)
     surface = np.asarray(raw.pop("grasp_surface"), dtype=float)
     return replace(base, grasp_surface=surface, **raw)
 
 
-def teacher_theta(space: ScaledParameterSpace) -> np.ndarray:
-    """θ of the teacher's potential in this encoding (its raw weights / factors)."""
-    raw = {k: v for k, v in TEACHER_RAW.items() if k != "grasp_surface"}
-    raw.update(zip(("grasp_surface/width", "grasp_surface/width_slope", "grasp_surface/width_curvature"),
-                   TEACHER_RAW["grasp_surface"]))
-    return np.array([raw[n] for n in space.names]) / space.factors
+def teacher_theta(space: ScaledParameterSpace, concept: str = "narrow") -> np.ndarray:
+    """θ of the teacher's potential in this encoding."""
+    raw = {k: v for k, v in TEACHERS[concept].raw.items() if k != "grasp_surface"}
+    raw.update(zip(SURFACE, TEACHERS[concept].raw["grasp_surface"]))
+    return space.encode(raw)
 
 
 def grasp_object(name: str, base: np.ndarray) -> GraspObject:
@@ -195,12 +256,14 @@ def grasp_object(name: str, base: np.ndarray) -> GraspObject:
                        center_of_mass_height=com)
 
 
-def teacher_height(model, options: PlannerOptions, space: ScaledParameterSpace, name: str) -> float:
+def teacher_height(model, options: PlannerOptions, space: ScaledParameterSpace, name: str,
+                   concept: str = "narrow") -> float:
     """Where the teacher's potential g*(z) is lowest along the object (5 mm margin at the ends)."""
     obj = grasp_object(name, np.zeros(3))
     context = PlanningContext(q_start=np.asarray(model.default_posture), goal=None, grasp_object=obj)
     heights = np.linspace(0.005, HEIGHT - 0.005, 1181)
-    return float(heights[np.argmin(grasp_height_cost(model, options, context, teacher_weights(space), heights))])
+    g = grasp_height_cost(model, options, context, teacher_weights(space, concept), heights)
+    return float(heights[np.argmin(g)])
 
 
 def draw_context(name: str, rng: np.random.Generator, model, optimizer, space) -> PlanningContext | None:
@@ -275,20 +338,33 @@ def _learn(space, evaluator, model, demos, rng, generations):
     return result, time.perf_counter() - t0
 
 
-def run(config: VEConfig, seed: int, *, log=print) -> VEResult:
+def run(config: VEConfig, seed: int, *, log=print) -> VERun:
+    """Every concept of ``config.concepts``, each with the same seed (same placements, noise, random θ)."""
+    start = time.perf_counter()
+    unknown = [c for c in config.concepts if c not in TEACHERS]
+    if unknown or not config.concepts:
+        raise ValueError(f"unknown grasp concepts {unknown}; known: {list(TEACHERS)}")
+    results = {}
+    for concept in config.concepts:
+        log(f"concept {concept!r}: {TEACHERS[concept].description}")
+        results[concept] = run_concept(config, seed, concept, log=log)
+    return VERun(config, results, time.perf_counter() - start)
+
+
+def run_concept(config: VEConfig, seed: int, concept: str = "narrow", *, log=print) -> VEResult:
     start = time.perf_counter()
     options = PlannerOptions(horizon=config.horizon, duration=config.duration, collision_key_points=ARM_KEY_POINTS)
     spec = PlannerSpec.bundled_lwr(options)
     model = spec.build_model()
     optimizer = spec.build_optimizer()
-    space = make_space(model.joint_names)
+    space = make_space(model.joint_names, config.surface_scale_factor)
     root = np.random.default_rng(seed)
-    heights = {name: teacher_height(model, options, space, name) for name in OBJECTS}
+    heights = {name: teacher_height(model, options, space, name, concept) for name in OBJECTS}
     demos, truth = make_demos(config, np.random.default_rng(root.integers(2**63)), model, optimizer, space, heights)
     log("teacher grasp heights: " + ", ".join(f"{n} {100 * z:.1f} cm" for n, z in heights.items())
         + f"; {sum(len(d) for d in demos.values())} demos ready ({time.perf_counter() - start:.1f} s)")
     thetas: dict[str, np.ndarray] = {"random": random_policy(space, np.random.default_rng(root.integers(2**63))),
-                                     "teacher θ*": teacher_theta(space)}
+                                     "teacher θ*": teacher_theta(space, concept)}
     errors: dict[tuple[str, str], dict[str, np.ndarray]] = {}
     histories: dict[str, tuple] = {}
     learn_seconds: dict[str, float] = {}
@@ -323,8 +399,8 @@ def run(config: VEConfig, seed: int, *, log=print) -> VEResult:
         changed.close()
     log(f"recalibrated: train error {1000 * np.mean(errors[('recalibrated', 'train')]['error']):.1f} mm, test "
         f"{1000 * np.mean(errors[('recalibrated', 'test')]['error']):.1f} mm ({learn_seconds['recalibrated']:.0f} s)")
-    return VEResult(config, space, thetas, heights, errors, histories, demos, truth, time.perf_counter() - start,
-                    learn_seconds)
+    return VEResult(config, concept, space, thetas, heights, errors, histories, demos, truth,
+                    time.perf_counter() - start, learn_seconds)
 
 
 # ---------------------------------------------------------------------- reporting
@@ -334,7 +410,8 @@ def table_rows(result: VEResult) -> list[dict[str, object]]:
         for s in SETS:
             e = result.errors[(phase, s)]
             rows.append({
-                "phase": phase, "set": s, "demos": len(e["error"]), "failed": int(np.sum(~e["success"])),
+                "concept": result.concept, "phase": phase, "set": s, "demos": len(e["error"]),
+                "failed": int(np.sum(~e["success"])),
                 "error_mm": 1000 * float(np.mean(e["error"])), "max_error_mm": 1000 * float(np.max(e["error"])),
                 "teacher_point_error_mm": 1000 * float(np.mean(e["truth"])),
                 "height_error_mm": 1000 * float(np.mean(e["height"])),
@@ -343,12 +420,10 @@ def table_rows(result: VEResult) -> list[dict[str, object]]:
     return rows
 
 
-def format_table(result: VEResult) -> str:
-    cfg = result.config
+def format_concept(result: VEResult) -> str:
+    concept = TEACHERS[result.concept]
     lines = [
-        f"V-E — 3 objects × {cfg.train_per_object + cfg.test_per_object} placements ({cfg.train_per_object} train / "
-        f"{cfg.test_per_object} test per object), T = {cfg.horizon}, {cfg.generations} generations per learning run, "
-        f"demo noise {1000 * cfg.noise:g} mm, upward potential k = {cfg.upward:g}, run {result.elapsed:.0f} s",
+        f"## Concept {result.concept!r}: {concept.description} (run {result.elapsed:.0f} s)",
         "",
         "error = distance of the palm at t = T to the demonstrated grasp point (what the loss measures; it includes "
         f"the demo noise: a plan ending exactly at the teacher's point scores {1000 * result.noise_floor('train'):.1f} "
@@ -362,142 +437,162 @@ def format_table(result: VEResult) -> str:
                                  "failed"], body, align="llrrrrrr"))
     lines += ["Teacher grasp heights: " + ", ".join(f"{n} {100 * z:.1f} cm (centre of mass {100 * OBJECTS[n][1]:.0f} cm)"
                                                    for n, z in result.teacher_heights.items()), ""]
-    theta_rows = [[p, *(f"{abs(v) * f:.4g}" for v, f in zip(result.thetas[p], result.space.factors))]
+    theta_rows = [[p, *(f"{v:.4g}" for v in result.space.exposed_raw(result.thetas[p]))]
                   for p in ("random", "teacher θ*", "learned", "recalibrated")]
-    lines += ["Raw grasp weights (|θ| × factor):", "",
+    lines += [f"Raw grasp weights (|θ| × factor; α = {ALPHA_FACTOR:g} (|θ| − 5)):", "",
               markdown_table(["policy", *result.space.names], theta_rows), "Claims:", ""]
     lines += [f"- {name}: {'yes' if ok else 'NO'}" for name, ok in result.claims().items()]
     lines += ["", "Learning time: " + ", ".join(f"{p} {s:.0f} s" for p, s in result.learn_seconds.items())]
     return "\n".join(lines) + "\n"
 
 
-def write_table_csv(path: Path, result: VEResult) -> None:
-    rows = table_rows(result)
+def format_table(run_: VERun) -> str:
+    cfg = run_.config
+    header = (f"V-E — {len(OBJECTS)} objects × {cfg.train_per_object + cfg.test_per_object} placements "
+              f"({cfg.train_per_object} train / {cfg.test_per_object} test per object), T = {cfg.horizon}, "
+              f"{cfg.generations} generations per learning run, demo noise {1000 * cfg.noise:g} mm, upward potential "
+              f"k = {cfg.upward:g}, concepts {', '.join(run_.results)}, grasp_surface_scale factor "
+        f"{cfg.surface_scale_factor:g}, run {run_.elapsed:.0f} s\n")
+    return "\n".join([header, *(format_concept(r) for r in run_.results.values())])
+
+
+def _csv_text(header, rows) -> str:
     buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=list(rows[0]), lineterminator="\n")
-    writer.writeheader()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(header)
     writer.writerows(rows)
-    atomic_write_text(path, buffer.getvalue())
+    return buffer.getvalue()
 
 
-def write_per_demo_csv(path: Path, result: VEResult) -> None:
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(["phase", "set", "demo", "palm_height_m", "teacher_height_m", "error_m", "teacher_point_error_m",
-                     "success"])
-    for (phase, demo_set), e in result.errors.items():
-        for i, (key, demo) in enumerate(result.demos[demo_set].items()):
-            obj = demo.context.grasp_object
-            writer.writerow([phase, demo_set, key, e["z"][i], float((result.truth[key] - obj.base) @ obj.axis),
-                             e["error"][i], e["truth"][i], int(e["success"][i])])
-    atomic_write_text(path, buffer.getvalue())
+def write_table_csv(path: Path, run_: VERun) -> None:
+    rows = [row for r in run_.results.values() for row in table_rows(r)]
+    atomic_write_text(path, _csv_text(list(rows[0]), [list(r.values()) for r in rows]))
 
 
-def write_theta_csv(path: Path, result: VEResult) -> None:
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(["policy", *(f"theta:{n}" for n in result.space.names), *(f"raw:{n}" for n in result.space.names)])
-    for p, theta in result.thetas.items():
-        writer.writerow([p, *np.abs(theta).tolist(), *(np.abs(theta) * result.space.factors).tolist()])
-    atomic_write_text(path, buffer.getvalue())
+def write_per_demo_csv(path: Path, run_: VERun) -> None:
+    rows = []
+    for result in run_.results.values():
+        for (phase, demo_set), e in result.errors.items():
+            for i, (key, demo) in enumerate(result.demos[demo_set].items()):
+                obj = demo.context.grasp_object
+                rows.append([result.concept, phase, demo_set, key, e["z"][i],
+                             float((result.truth[key] - obj.base) @ obj.axis), e["error"][i], e["truth"][i],
+                             int(e["success"][i])])
+    atomic_write_text(path, _csv_text(["concept", "phase", "set", "demo", "palm_height_m", "teacher_height_m", "error_m",
+                                       "teacher_point_error_m", "success"], rows))
 
 
-def write_history_csv(path: Path, result: VEResult) -> None:
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(["run", "generation", "evaluations", "best_loss", "median_loss", "mean_loss", "best_so_far",
-                     "failed_plans", "wall_time"])
-    for run_name, history in result.histories.items():
-        for r in history:
-            writer.writerow([run_name, r.generation, r.evaluations, r.best_loss, r.median_loss, r.mean_loss,
-                             r.best_so_far, r.failed_plans, r.wall_time])
-    atomic_write_text(path, buffer.getvalue())
+def write_theta_csv(path: Path, run_: VERun) -> None:
+    rows = []
+    names = next(iter(run_.results.values())).space.names
+    for result in run_.results.values():
+        for p, theta in result.thetas.items():
+            rows.append([result.concept, p, *np.abs(theta).tolist(), *result.space.exposed_raw(theta).tolist()])
+    atomic_write_text(path, _csv_text(["concept", "policy", *(f"theta:{n}" for n in names),
+                                       *(f"raw:{n}" for n in names)], rows))
 
 
-def plot(path: Path, result: VEResult) -> None:
-    """Per object (Fig. 8-like): half profile, teacher / learned / recalibrated potentials g(z)
-    (each scaled to [0, 1] over 12-48 cm), centre of mass, teacher height and planned heights; plus error bars."""
+def write_history_csv(path: Path, run_: VERun) -> None:
+    rows = [[result.concept, run_name, r.generation, r.evaluations, r.best_loss, r.median_loss, r.mean_loss,
+             r.best_so_far, r.failed_plans, r.wall_time]
+            for result in run_.results.values() for run_name, history in result.histories.items() for r in history]
+    atomic_write_text(path, _csv_text(["concept", "run", "generation", "evaluations", "best_loss", "median_loss",
+                                       "mean_loss", "best_so_far", "failed_plans", "wall_time"], rows))
+
+
+def plot(path: Path, run_: VERun) -> None:
+    """Per concept a row; per object (Fig. 8-like): half profile, teacher / learned / recalibrated
+    potentials g(z) (each scaled to [0, 1] over 12-48 cm), centre of mass, teacher height and
+    planned heights; last column: error bars."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     from dlmioc_ros.robot import default_lwr_model
 
     model = default_lwr_model()
-    options = PlannerOptions(horizon=result.config.horizon, collision_key_points=ARM_KEY_POINTS)
-    space = result.space
-    fig = Figure(figsize=(15, 4.6), dpi=100)
+    options = PlannerOptions(horizon=run_.config.horizon, collision_key_points=ARM_KEY_POINTS)
+    rows, cols = len(run_.results), len(OBJECTS) + 1
+    fig = Figure(figsize=(3.6 * cols, 4.4 * rows), dpi=90)
     FigureCanvasAgg(fig)
     heights = np.linspace(0.005, HEIGHT - 0.005, 400)
-    for i, name in enumerate(OBJECTS):
-        ax = fig.add_subplot(1, 4, i + 1)
-        radii, com = OBJECTS[name]
-        ax.fill_betweenx(_Z, 0, radii / radii.max(), color="0.85", label="profile r(z) / r_max")
-        obj = grasp_object(name, np.zeros(3))
-        context = PlanningContext(q_start=np.asarray(model.default_posture), goal=None, grasp_object=obj)
-        for label, weights, color in (("teacher g*", teacher_weights(space), "k"),
-                                      ("learned g", space.decode(result.thetas["learned"]), "tab:red"),
-                                      ("recalibrated g (+ k(H−z))", space.decode(result.thetas["recalibrated"]), "tab:green")):
-            g = grasp_height_cost(model, options, context, weights, heights)
-            if color == "tab:green":
-                g = g + result.config.upward * (HEIGHT - heights)
-            inner = (heights > 0.12) & (heights < HEIGHT - 0.12)  # the end barriers would swamp the scale
-            g = np.clip((g - g[inner].min()) / max(g[inner].max() - g[inner].min(), 1e-12), 0.0, 1.0)
-            ax.plot(g, heights, color=color, lw=1.3, label=label)
-        ax.axhline(com, color="tab:blue", ls=":", label="centre of mass")
-        ax.axhline(result.teacher_heights[name], color="k", ls="--", lw=0.8, label="teacher height")
-        prefix = name.split()[0]
-        for phase, color, marker in (("learned", "tab:red", "o"), ("learned, system changed", "tab:orange", "x"),
-                                     ("recalibrated", "tab:green", "s")):
-            zs = [z for s in SETS for key, z in zip(result.demos[s], result.errors[(phase, s)]["z"]) if key.startswith(prefix)]
-            ax.scatter(np.full(len(zs), 1.05), zs, color=color, marker=marker, s=18,
-                       label=f"planned palm height: {phase}")
-        ax.set_xlim(0, 1.12)
-        ax.set_ylim(0.12, 0.48)
-        ax.set_xlabel("normalized")
-        ax.set_ylabel("height along the axis (m)")
-        ax.set_title(name, fontsize=10)
-        if i == 0:
-            ax.legend(fontsize=6, loc="upper right")
-    ax = fig.add_subplot(1, 4, 4)
-    width = 0.38
-    for k, s in enumerate(SETS):
-        values = [1000 * result.mean_error(p, s) for p in PHASES]
-        ax.bar(np.arange(len(PHASES)) + (k - 0.5) * width, values, width, label=f"{s}: to the demo point")
-        truth = [1000 * result.mean_error(p, s, "truth") for p in PHASES]
-        ax.scatter(np.arange(len(PHASES)) + (k - 0.5) * width, truth, color="k", marker="_", s=120, zorder=3,
-                   label="to the teacher's point" if k == 0 else None)
-    ax.axhline(1000 * result.noise_floor("train"), color="0.4", ls=":", lw=1, label="demo noise (mean distance)")
-    ax.set_xticks(np.arange(len(PHASES)))
-    ax.set_xticklabels(["random", "teacher θ*", "learned", "learned,\nchanged", "recali-\nbrated"], fontsize=8)
-    ax.set_yscale("log")
-    ax.set_ylabel("grasp-point error (mm, log)")
-    ax.set_title("mean grasp-point error", fontsize=10)
-    ax.legend(fontsize=8)
-    ax.grid(True, axis="y", alpha=0.3)
+    for row, result in enumerate(run_.results.values()):
+        space = result.space
+        for i, name in enumerate(OBJECTS):
+            ax = fig.add_subplot(rows, cols, row * cols + i + 1)
+            radii, com = OBJECTS[name]
+            ax.fill_betweenx(_Z, 0, radii / max(r.max() for r, _ in OBJECTS.values()), color="0.85",
+                             label="profile r(z) / max r")
+            obj = grasp_object(name, np.zeros(3))
+            context = PlanningContext(q_start=np.asarray(model.default_posture), goal=None, grasp_object=obj)
+            for label, weights, color in (
+                    ("teacher g*", teacher_weights(space, result.concept), "k"),
+                    ("learned g", space.decode(result.thetas["learned"]), "tab:red"),
+                    ("recalibrated g (+ k(H−z))", space.decode(result.thetas["recalibrated"]), "tab:green")):
+                g = grasp_height_cost(model, options, context, weights, heights)
+                if color == "tab:green":
+                    g = g + result.config.upward * (HEIGHT - heights)
+                inner = (heights > 0.12) & (heights < HEIGHT - 0.12)  # the end barriers would swamp the scale
+                g = np.clip((g - g[inner].min()) / max(g[inner].max() - g[inner].min(), 1e-12), 0.0, 1.0)
+                ax.plot(g, heights, color=color, lw=1.3, label=label)
+            ax.axhline(com, color="tab:blue", ls=":", label="centre of mass")
+            ax.axhline(result.teacher_heights[name], color="k", ls="--", lw=0.8, label="teacher height")
+            prefix = name.split()[0]
+            for phase, color, marker in (("learned", "tab:red", "o"), ("learned, system changed", "tab:orange", "x"),
+                                         ("recalibrated", "tab:green", "s")):
+                zs = [z for s in SETS for key, z in zip(result.demos[s], result.errors[(phase, s)]["z"])
+                      if key.startswith(prefix + "-")]
+                ax.scatter(np.full(len(zs), 1.05), zs, color=color, marker=marker, s=18,
+                           label=f"planned palm height: {phase}")
+            ax.set_xlim(0, 1.12)
+            ax.set_ylim(0.12, 0.48)
+            ax.set_xlabel("normalized")
+            if i == 0:
+                ax.set_ylabel(f"{result.concept!r}: height along the axis (m)")
+            ax.set_title(f"{name} — {result.concept}", fontsize=10)
+            if i == 0 and row == 0:
+                ax.legend(fontsize=6, loc="upper right")
+        ax = fig.add_subplot(rows, cols, row * cols + cols)
+        width = 0.38
+        for k, s in enumerate(SETS):
+            values = [1000 * result.mean_error(p, s) for p in PHASES]
+            ax.bar(np.arange(len(PHASES)) + (k - 0.5) * width, values, width, label=f"{s}: to the demo point")
+            truth = [1000 * result.mean_error(p, s, "truth") for p in PHASES]
+            ax.scatter(np.arange(len(PHASES)) + (k - 0.5) * width, truth, color="k", marker="_", s=120, zorder=3,
+                       label="to the teacher's point" if k == 0 else None)
+        ax.axhline(1000 * result.noise_floor("train"), color="0.4", ls=":", lw=1, label="demo noise (mean distance)")
+        ax.set_xticks(np.arange(len(PHASES)))
+        ax.set_xticklabels(["random", "teacher θ*", "learned", "learned,\nchanged", "recali-\nbrated"], fontsize=8)
+        ax.set_yscale("log")
+        ax.set_ylabel("grasp-point error (mm, log)")
+        ax.set_title(f"mean grasp-point error — {result.concept}", fontsize=10)
+        ax.legend(fontsize=7)
+        ax.grid(True, axis="y", alpha=0.3)
     fig.tight_layout()
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png")
     atomic_write_bytes(path, buffer.getvalue())
 
 
-def write_outputs(result: VEResult, out: Path) -> dict[str, Path]:
+def write_outputs(run_: VERun, out: Path) -> dict[str, Path]:
     out.mkdir(parents=True, exist_ok=True)
     paths = {"table_md": out / "ve_table.md", "table_csv": out / "ve_table.csv", "per_demo_csv": out / "ve_per_demo.csv",
              "theta_csv": out / "ve_theta.csv",
              "history_csv": out / "ve_history.csv", "png": out / "ve_grasp.png"}
-    atomic_write_text(paths["table_md"], format_table(result))
-    write_table_csv(paths["table_csv"], result)
-    write_per_demo_csv(paths["per_demo_csv"], result)
-    write_theta_csv(paths["theta_csv"], result)
-    write_history_csv(paths["history_csv"], result)
-    plot(paths["png"], result)
+    atomic_write_text(paths["table_md"], format_table(run_))
+    write_table_csv(paths["table_csv"], run_)
+    write_per_demo_csv(paths["per_demo_csv"], run_)
+    write_theta_csv(paths["theta_csv"], run_)
+    write_history_csv(paths["history_csv"], run_)
+    plot(paths["png"], run_)
     return paths
 
 
 def config_from_args(args: argparse.Namespace) -> VEConfig:
     cfg = QUICK if args.quick else VEConfig()
-    overrides = {name: getattr(args, name) for name in ("generations", "upward", "noise", "workers", "horizon")
-                 if getattr(args, name) is not None}
+    overrides = {name: getattr(args, name) for name in ("generations", "upward", "noise", "workers", "horizon",
+                                                        "surface_scale_factor") if getattr(args, name) is not None}
+    if args.concept:
+        overrides["concepts"] = tuple(args.concept)
     return replace(cfg, **overrides)
 
 
@@ -511,6 +606,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--noise", type=float, default=None, help="grasp-point demo noise in m (default 0.003)")
     parser.add_argument("--workers", type=int, default=None, help="planner processes (default 2; 1 = in-process)")
     parser.add_argument("--horizon", type=int, default=None, help="planner horizon T (default 15)")
+    parser.add_argument("--concept", action="append", choices=list(TEACHERS), default=None,
+                        help="grasp concept to learn (repeatable; default: all of " + ", ".join(TEACHERS) + ")")
+    parser.add_argument("--surface-scale-factor", type=float, default=None,
+                        help="θ factor of grasp_surface_scale (default 0.01; the registry's is 2)")
     args = parser.parse_args(argv)
     result = run(config_from_args(args), args.seed)
     paths = write_outputs(result, args.out)

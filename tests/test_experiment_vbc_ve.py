@@ -39,10 +39,42 @@ def test_scaled_space_overrides_only_the_named_factor(arm) -> None:
     assert weights.grasp_surface_scale == pytest.approx(5.0 * 0.01)
     assert weights.grasp_center == pytest.approx(5.0 * 2.0)  # registry factor
     assert weights.grasp_axis == pytest.approx(3000.0)  # fixed raw default
+    np.testing.assert_allclose(weights.grasp_surface, [0.0, 0.0, 0.0])  # θ = 5 is α = 0 (signed)
     np.testing.assert_allclose(space.encode({"grasp_surface_scale": 0.05})[space.names.index("grasp_surface_scale")], 5.0)
     np.testing.assert_allclose(space.decode(ve.teacher_theta(space)).grasp_surface, [2.0, 0.0, 0.0])
+    np.testing.assert_allclose(space.decode(ve.teacher_theta(space, "bulge")).grasp_surface, [-1.0, 0.0, 0.0])
     with pytest.raises(ValueError):
         helpers.ScaledParameterSpace(arm.joint_names, ("grasp_center",), factors={"posture": 1.0})
+
+
+def test_signed_alpha_decodes_negative_below_5_and_positive_above(arm) -> None:
+    space = ve.make_space(arm.joint_names)
+    surface = [space.names.index(n) for n in ve.SURFACE]
+    others = [i for i in range(space.dim) if i not in surface]
+    for k, i in enumerate(surface):
+        alphas = []
+        for value in (0.0, 2.0, 4.9, 5.0, 5.1, 8.0, 10.0):
+            theta = np.full(space.dim, 5.0)
+            theta[i] = value
+            alphas.append(space.decode(theta).grasp_surface[k])
+        np.testing.assert_allclose(alphas, [ve.ALPHA_FACTOR * (v - 5.0) for v in (0.0, 2.0, 4.9, 5.0, 5.1, 8.0, 10.0)])
+        assert alphas[0] < alphas[1] < alphas[2] < 0.0 == alphas[3] < alphas[4] < alphas[5] < alphas[6]
+    # A function of |θ| like every entry (the tuner plans |mean|): θ and −θ decode alike.
+    theta = np.array([3.0, 7.0, 4.0, 1.5, 6.0, 9.0])
+    np.testing.assert_allclose(space.decode(-theta).grasp_surface, space.decode(theta).grasp_surface)
+    np.testing.assert_allclose(space.decode(theta).grasp_surface, [-1.75, 0.5, 2.0])
+    # The other entries stay |θ| × factor, and encode inverts decode.
+    raw = space.exposed_raw(theta)
+    np.testing.assert_allclose(raw[others], np.abs(theta[others]) * space.factors[others])
+    np.testing.assert_allclose(space.encode(dict(zip(space.names, raw))), theta)
+    assert [r["encoding"] for r in space.describe()] == ["|θ| × factor"] * 3 + ["factor × (|θ| − 5)"] * 3
+    with pytest.raises(ValueError):  # α below −5 × factor has no θ
+        space.encode({"grasp_surface/width": -3.0})
+    with pytest.raises(ValueError):  # a weight that must stay >= 0 cannot be signed
+        helpers.ScaledParameterSpace(arm.joint_names, ("grasp_center",), signed=("grasp_center",))
+    # Without ``signed`` the space decodes as the package does (V-B/C).
+    plain = helpers.ScaledParameterSpace(arm.joint_names, ve.EXPOSED)
+    np.testing.assert_allclose(plain.decode(theta).grasp_surface, np.abs(theta[surface]) * 0.2)
 
 
 def _grasp_context(arm, rng):
@@ -83,6 +115,11 @@ def test_upward_spec_builds_the_modified_planner() -> None:
     assert isinstance(optimizer, helpers.UpwardPotentialOptimizer) and optimizer.upward == 0.5
 
 
+def _radius(name: str, z: float) -> float:
+    radii, _ = ve.OBJECTS[name]
+    return float(np.interp(z, ve._Z, radii))
+
+
 def test_teacher_heights_sit_at_the_narrow_sections_near_the_centre_of_mass(arm) -> None:
     options = PlannerOptions(collision_key_points=ve.ARM_KEY_POINTS)
     space = ve.make_space(arm.joint_names)
@@ -90,8 +127,31 @@ def test_teacher_heights_sit_at_the_narrow_sections_near_the_centre_of_mass(arm)
     assert 0.33 < heights["bottle"] < 0.36  # below the neck step at 0.36
     assert 0.33 < heights["vase"] < 0.37  # between the bulge (0.22) and the neck (0.40)
     assert 0.26 < heights["waisted cylinder"] < 0.29  # the waist at 0.27
+    assert 0.31 < heights["gourd"] < 0.36  # above the bulb (0.24), past the centre of mass (0.30)
     for name, z in heights.items():
         assert abs(z - ve.OBJECTS[name][1]) > 0.03  # not simply the centre of mass
+        assert _radius(name, z) < _radius(name, ve.OBJECTS[name][1]) - 0.002  # narrower than at the centre of mass
+
+
+def test_bulge_teacher_heights_sit_at_the_wide_sections_near_the_centre_of_mass(arm) -> None:
+    options = PlannerOptions(collision_key_points=ve.ARM_KEY_POINTS)
+    space = ve.make_space(arm.joint_names)
+    assert ve.TEACHERS["bulge"].raw["grasp_surface"][0] < 0  # the width α is negative
+    heights = {name: ve.teacher_height(arm, options, space, name, "bulge") for name in ve.OBJECTS}
+    assert 0.22 < heights["bottle"] < 0.30  # on the body (radius 4.5 cm up to ~0.33), far below the neck
+    assert _radius("bottle", heights["bottle"]) > 0.0445
+    assert 0.22 <= heights["vase"] < 0.26  # between the bulge crest (0.22) and the centre of mass (0.26)
+    assert 0.32 < heights["waisted cylinder"] < 0.36  # moved up from the centre of mass (0.31), away from the waist
+    assert 0.24 < heights["gourd"] < 0.28  # on the bulb (crest 0.24), 3 cm from the centre of mass (0.30)
+    for name, z in heights.items():
+        com = ve.OBJECTS[name][1]
+        if name == "bottle":  # its body is flat around the centre of mass: as wide as there
+            assert _radius(name, z) > _radius(name, com) - 1e-4
+        else:  # wider than at the centre of mass (the vase only slightly: its bulge crest is 4 cm away)
+            assert _radius(name, z) > _radius(name, com) + 0.0002
+    assert heights["waisted cylinder"] - 0.31 > 0.015 and 0.30 - heights["gourd"] > 0.02  # not simply the centre of mass
+    assert _radius("waisted cylinder", heights["waisted cylinder"]) > _radius("waisted cylinder", 0.31) + 0.003
+    assert _radius("gourd", heights["gourd"]) > _radius("gourd", 0.30) + 0.005
 
 
 def test_fig6_bars_and_markdown(tmp_path) -> None:
@@ -137,27 +197,36 @@ def test_vbc_small_run(tmp_path) -> None:
     assert all(np.isfinite(t).all() for t in result.thetas.values())
 
 
-# Seeds 0-4 of SMALL_VE, mean grasp-point error on the training placements (mm): learned vs random
-# 5/29, 27/95, 7/43, 7/50, 27/34; with the upward potential the learned θ got worse in every seed
-# (10, 55, 30, 18, 48).  Held-out errors and the recalibration were mixed at this size.
+# Seeds 0-4 of SMALL_VE (both concepts, signed α, four objects), mean grasp-point error on the training
+# placements (mm), learned vs random: narrow 6/34, 30/67, 29/47, 18/59, 29/31; bulge 13/67, 18/119,
+# 16/100, 16/111, 30/78.  With the upward potential the learned θ got worse in every seed and concept
+# (narrow 78, 85, 87, 95, 106; bulge 43, 44, 42, 42, 71).  Held-out errors and the recalibration were
+# mixed at this size.
 SMALL_VE = ve.VEConfig(train_per_object=1, test_per_object=1, generations=12, workers=1)
 
 
 def test_ve_small_run(tmp_path) -> None:
-    result = ve.run(SMALL_VE, seed=0, log=lambda *_: None)
-    paths = ve.write_outputs(result, tmp_path)
+    run = ve.run(SMALL_VE, seed=0, log=lambda *_: None)
+    paths = ve.write_outputs(run, tmp_path)
     assert paths["png"].read_bytes()[:8] == PNG_MAGIC
     with paths["table_csv"].open() as fh:
         rows = list(csv.DictReader(fh))
-    assert [(r["phase"], r["set"]) for r in rows] == [(p, s) for p in ve.PHASES for s in ve.SETS]
-    assert all(int(r["demos"]) == 3 for r in rows)
+    assert [(r["concept"], r["phase"], r["set"]) for r in rows] == [
+        (c, p, s) for c in ve.TEACHERS for p in ve.PHASES for s in ve.SETS]
+    assert all(int(r["demos"]) == len(ve.OBJECTS) for r in rows)
     with paths["per_demo_csv"].open() as fh:
-        assert len(list(csv.DictReader(fh))) == len(ve.PHASES) * 6
-    assert result.mean_error("learned", "train") < result.mean_error("random", "train")
-    assert result.mean_error("learned, system changed", "train") > result.mean_error("learned", "train")
-    assert set(result.claims()) >= {"learned beats random on train", "system change raises the error on train"}
+        assert len(list(csv.DictReader(fh))) == len(ve.TEACHERS) * len(ve.PHASES) * 2 * len(ve.OBJECTS)
+    for concept in ve.TEACHERS:
+        result = run[concept]
+        assert result.mean_error("learned", "train") < result.mean_error("random", "train")
+        assert result.mean_error("learned, system changed", "train") > result.mean_error("learned", "train")
+        assert set(result.claims()) >= {"learned beats random on train", "system change raises the error on train"}
+    # Both concepts on the same placements; the demo points differ by the concepts' heights.
+    narrow, bulge = run["narrow"], run["bulge"]
+    assert [d.context.grasp_object.base.tolist() for d in narrow.demos["train"].values()] == \
+        [d.context.grasp_object.base.tolist() for d in bulge.demos["train"].values()]
     text = paths["table_md"].read_text()
-    assert "| recalibrated | test |" in text
+    assert "| recalibrated | test |" in text and "Concept 'bulge'" in text
 
 
 # ---------------------------------------------------------------------- the scripts' --quick runs
@@ -198,16 +267,32 @@ def test_ve_main_quick(tmp_path, capsys) -> None:
     assert (tmp_path / "ve_grasp.png").read_bytes()[:8] == PNG_MAGIC
     with (tmp_path / "ve_table.csv").open() as fh:
         rows = list(csv.DictReader(fh))
-    assert [(r["phase"], r["set"]) for r in rows] == [(p, s) for p in ve.PHASES for s in ve.SETS]
+    concepts = ve.QUICK.concepts
+    assert concepts == tuple(ve.TEACHERS) == ("narrow", "bulge")
+    assert [(r["concept"], r["phase"], r["set"]) for r in rows] == [
+        (c, p, s) for c in concepts for p in ve.PHASES for s in ve.SETS]
     per_set = {"train": ve.QUICK.train_per_object, "test": ve.QUICK.test_per_object}
     assert all(int(r["demos"]) == len(ve.OBJECTS) * per_set[r["set"]] for r in rows)
     assert all(float(r["error_mm"]) >= 0 for r in rows)
     with (tmp_path / "ve_per_demo.csv").open() as fh:
         per_demo = list(csv.DictReader(fh))
-    assert len(per_demo) == len(ve.PHASES) * len(ve.OBJECTS) * sum(per_set.values())
+    assert len(per_demo) == len(concepts) * len(ve.PHASES) * len(ve.OBJECTS) * sum(per_set.values())
     with (tmp_path / "ve_history.csv").open() as fh:
         history = list(csv.DictReader(fh))
-    assert len(history) == 2 * ve.QUICK.generations  # learning + recalibration
+    assert len(history) == len(concepts) * 2 * ve.QUICK.generations  # learning + recalibration per concept
+    with (tmp_path / "ve_theta.csv").open() as fh:
+        theta = {(r["concept"], r["policy"]): r for r in csv.DictReader(fh)}
+    assert float(theta[("bulge", "teacher θ*")]["raw:grasp_surface/width"]) == pytest.approx(-1.0)
+    assert float(theta[("bulge", "teacher θ*")]["theta:grasp_surface/width"]) == pytest.approx(3.0)
     text = (tmp_path / "ve_table.md").read_text()
     assert "| learned | train |" in text and "| recalibrated | test |" in text
+    assert "Concept 'narrow'" in text and "Concept 'bulge'" in text
     assert "wrote" in capsys.readouterr().out
+
+
+def test_ve_main_one_concept(tmp_path) -> None:
+    assert ve.main(["--quick", "--workers", "1", "--generations", "1", "--concept", "bulge", "--out", str(tmp_path)]) == 0
+    with (tmp_path / "ve_table.csv").open() as fh:
+        assert {r["concept"] for r in csv.DictReader(fh)} == {"bulge"}
+    with pytest.raises(SystemExit):
+        ve.main(["--concept", "handle", "--out", str(tmp_path)])
