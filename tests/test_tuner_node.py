@@ -525,50 +525,47 @@ def test_a_temporary_demo_pulls_theta_towards_it_and_fades(graph: Graph, teacher
     msg_b = ma.trajectory_to_joint_trajectory(np.asarray(plan.trajectory), plan.dt, teacher.model.joint_names, TYPES)
     msg_b.header.stamp = TYPES.Time(sec=1_750_000_000, nanosec=0)
     advice = graph.node.create_publisher(JointTrajectory, "demos/temporary/trajectory", RELIABLE_QOS)
-    generations = 14  # advice from generation ~3, weight × 2^-g, dropped below 1 % after 7 generations
+    generations = 14  # advice weight × 2^-g from generation 1, dropped below 1 % after 7 generations
 
-    # temporary_weight 30 against 5 permanent demos: the advice dominates at first, then fades
+    # temporary_weight 30 against 5 permanent demos: the advice dominates at first, then fades.
+    # Generation 0 waits for a first planner (planner_wait); the advice published meanwhile is
+    # taken at the start of generation 1 whatever the machine's load (and with remote planners and
+    # no warm-start cache the run is then deterministic).
     graph.start("tuner", "tuner", {**TUNER, "bags": [str(tmp_path / "bags")], "max_generations": generations,
                                    "test_fraction": 0.0, "temporary_half_life": 1.0, "temporary_weight": 30.0})
     graph.wait_tuner()
+    wait_until(lambda: advice.get_subscription_count() > 0, 30.0, "the tuner's advice subscription")
+    advice.publish(msg_b)
+    time.sleep(1.0)  # delivered (reliable, same host) long before generation 0 can end
     graph.planner("planner_1")
     graph.wait_ready(planners=("planner_1",))
-    wait_until(lambda: advice.get_subscription_count() > 0, 30.0, "the tuner's advice subscription")
-    wait_until(lambda: len(graph.progress) >= 3, 60.0, "generation 2")
-    with graph.lock:
-        assert graph.thetas, "no θ published before the advice"
-        before = graph.thetas[-1][0]
-    advice.publish(msg_b)
     graph.wait_log("tuner", "added temporary demo advice/", 30.0)
     graph.wait_log("tuner", "tuning finished", 120.0)
     wait_until(lambda: len(graph.progress) == generations, 10.0, "every progress message")
 
     temporary = graph.progress_values("temporary_demos")
-    assert "1" in temporary, temporary
-    on = temporary.index("1")
-    assert "0" in temporary[on:], f"the advice never faded: {temporary}"
-    off = on + temporary[on:].index("0")
-    assert set(temporary[on:off]) == {"1"} and set(temporary[off:]) == {"0"}, temporary
+    assert temporary[:2] == ["0", "1"], temporary
+    assert "0" in temporary[1:], f"the advice never faded: {temporary}"
+    off = 1 + temporary[1:].index("0")
+    assert set(temporary[1:off]) == {"1"} and set(temporary[off:]) == {"0"}, temporary
     with graph.lock:
-        during = [theta for theta, seen in graph.thetas if on < seen <= off]  # published after progress on .. off - 1
-    assert during, f"no θ was published while the advice was active (generations {on}..{off - 1})"
-    losses = teacher.losses([before, *during], {"B": demo_b})
-    print(f"loss on the advice demo: θ before {losses[0]:.5f}, θ published while active "
-          f"{[round(v, 5) for v in losses[1:]]}; temporary_demos per generation {temporary}")
-    assert min(losses[1:]) < 0.7 * losses[0]
-
-    # ... and once it has faded, θ goes back to the permanent (style A) demos: away from B, and as
-    # good on fresh style-A reaches as before the advice.
-    with graph.lock:
+        during = [theta for theta, seen in graph.thetas if 1 < seen <= off]  # published after progress 1 .. off - 1
         after = graph.thetas[-1][0]
         assert graph.thetas[-1][1] > off, "no θ was published after the advice faded"
-    (advice_after,) = teacher.losses([after], {"B": demo_b})
+    assert during, f"no θ was published while the advice was active (generations 1..{off - 1})"
+    x0 = teacher.initial_policy(SEED)
+    losses = teacher.losses([x0, *during, after], {"B": demo_b})
+    start_b, during_b, after_b = losses[0], losses[1:-1], losses[-1]
+    print(f"loss on the advice demo: x0 {start_b:.5f}, θ published while active {[round(v, 5) for v in during_b]}, "
+          f"after the fade {after_b:.5f}; temporary_demos per generation {temporary}")
+    # While active the advice pulls θ towards B, closer than where the permanent demos alone put it ...
+    assert min(during_b) < 0.7 * after_b and min(during_b) < 0.7 * start_b
+    # ... and once it has faded, θ goes back to the permanent (style A) demos: better on fresh
+    # style-A reaches than at the advice's pull and than the random start.
     style_a = held_out(teacher)
-    a_before, a_during, a_after = teacher.losses([before, during[int(np.argmin(losses[1:]))], after], style_a)
-    print(f"after the fade: loss on B {advice_after:.5f}; on style A before {a_before:.5f}, "
-          f"at the advice's pull {a_during:.5f}, after {a_after:.5f}")
-    assert advice_after > min(losses[1:])
-    assert a_after < a_during and a_after < 1.5 * a_before
+    a_start, a_during, a_after = teacher.losses([x0, during[int(np.argmin(during_b))], after], style_a)
+    print(f"on style A: x0 {a_start:.5f}, at the advice's pull {a_during:.5f}, after the fade {a_after:.5f}")
+    assert a_after < a_during and a_after < a_start
 
 
 # -- 6. bad input, in-process -------------------------------------------------------------------------------
