@@ -28,7 +28,6 @@ What it does (deterministic given --seed; a numpy Generator drives every random 
 from __future__ import annotations
 
 import argparse
-import math
 import shlex
 import shutil
 import sys
@@ -40,7 +39,7 @@ from scipy.interpolate import CubicSpline
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
 
 from dlmioc_ros.learning import PlannerSpec  # noqa: E402
-from dlmioc_ros.learning.synthetic import SAMPLE_BAGS_THETA  # noqa: E402
+from dlmioc_ros.learning.synthetic import SAMPLE_BAGS_THETA, smooth_wobble  # noqa: E402
 from dlmioc_ros.planning import ParameterSpace, PlannerOptions, PlanningContext, PositionGoal, Sphere  # noqa: E402
 from dlmioc_ros.recording import (  # noqa: E402
     PARTIAL_PREFIX,
@@ -83,24 +82,6 @@ def draw_context(model: ArmModel, rng: np.random.Generator, *, obstacle: bool) -
                 continue
             obstacles = (Sphere(centre, radius),)
         return PlanningContext(q_start=q0, goal=PositionGoal(eeg), obstacles=obstacles)
-
-
-def smooth_wobble(model: ArmModel, q: np.ndarray, rng: np.random.Generator, rms_metres: float) -> np.ndarray:
-    """(M, n) smooth joint noise, zero (and flat) at both ends, RMS key-point shift ``rms_metres``."""
-    rows, n = q.shape
-    sigma = 0.15 * HZ
-    half = int(math.ceil(3 * sigma))
-    kernel = np.exp(-0.5 * (np.arange(-half, half + 1) / sigma) ** 2)
-    white = rng.standard_normal((rows + 2 * half, n))
-    noise = np.stack([np.convolve(white[:, j], kernel, mode="valid") for j in range(n)], axis=1)
-    window = np.sin(np.linspace(0.0, math.pi, rows)) ** 2  # 0 with zero slope at both ends
-    noise *= window[:, None]
-    base = model.key_point_positions(q)
-    for _ in range(3):  # the key-point shift is nearly linear in the noise
-        shift = model.key_point_positions(q + noise) - base
-        rms = float(np.sqrt(np.mean(np.sum(shift**2, axis=2))))
-        noise *= rms_metres / max(rms, 1e-12)
-    return noise
 
 
 def quintic(q0: np.ndarray, q1: np.ndarray, seconds: float) -> np.ndarray:
@@ -174,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
         times = plan.time_from_start
         fine = np.arange(0.0, times[-1] + 1e-9, 1.0 / HZ)
         motion = CubicSpline(times, plan.trajectory, bc_type="clamped")(fine)
-        motion = np.clip(motion + smooth_wobble(model, motion, rng, args.noise), model.lower, model.upper)
+        motion = np.clip(motion + smooth_wobble(model, motion, rng, args.noise, sample_rate=HZ), model.lower, model.upper)
         stream(motion[1:], context)
         q_now = motion[-1]
         stream(np.repeat(q_now[None], int(REST * HZ), axis=0), context)

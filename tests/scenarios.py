@@ -13,7 +13,6 @@ tuner uses (``dlmioc_ros.training.build_loss``).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -30,7 +29,7 @@ from dlmioc_ros.learning import (
     evaluate_policies,
     random_policy,
 )
-from dlmioc_ros.learning.synthetic import SAMPLE_BAGS_THETA, random_reach_contexts
+from dlmioc_ros.learning.synthetic import SAMPLE_BAGS_THETA, random_reach_contexts, smooth_wobble
 from dlmioc_ros.planning import ParameterSpace, PlannerOptions, PlanningContext, PositionGoal
 from dlmioc_ros.recording import DemoBagWriter, RecordedDemo
 from dlmioc_ros.robot import ArmModel
@@ -121,7 +120,7 @@ class Teacher:
         fine = np.arange(0.0, times[-1] + 1e-9, 1.0 / HZ)
         q = CubicSpline(times, np.asarray(plan.trajectory), bc_type="clamped")(fine)
         if noise > 0:
-            q = np.clip(q + smooth_wobble(self.model, q, rng, noise), self.model.lower, self.model.upper)
+            q = np.clip(q + smooth_wobble(self.model, q, rng, noise, sample_rate=HZ), self.model.lower, self.model.upper)
         return q
 
     def recorded(self, plan, rng: np.random.Generator, start_ns: int, *, noise: float) -> RecordedDemo:
@@ -166,20 +165,3 @@ class Teacher:
     def initial_policy(self, seed: int, domain: tuple[float, float] = (0.0, 10.0)) -> np.ndarray:
         """The tuner's x0 for ``seed`` (its first draw from ``default_rng(seed)``)."""
         return random_policy(self.space, np.random.default_rng(seed), domain)
-
-
-def smooth_wobble(model: ArmModel, q: np.ndarray, rng: np.random.Generator, rms_metres: float) -> np.ndarray:
-    """(M, n) smooth joint noise, zero (and flat) at both ends, RMS key-point shift ``rms_metres``."""
-    rows, n = q.shape
-    sigma = 0.15 * HZ
-    half = int(math.ceil(3 * sigma))
-    kernel = np.exp(-0.5 * (np.arange(-half, half + 1) / sigma) ** 2)
-    white = rng.standard_normal((rows + 2 * half, n))
-    noise = np.stack([np.convolve(white[:, j], kernel, mode="valid") for j in range(n)], axis=1)
-    noise *= (np.sin(np.linspace(0.0, math.pi, rows)) ** 2)[:, None]
-    base = model.key_point_positions(q)
-    for _ in range(3):
-        shift = model.key_point_positions(q + noise) - base
-        rms = float(np.sqrt(np.mean(np.sum(shift**2, axis=2))))
-        noise *= rms_metres / max(rms, 1e-12)
-    return noise

@@ -33,6 +33,7 @@ __all__ = [
     "random_reach_contexts",
     "sketch_demo",
     "smooth_noise",
+    "smooth_wobble",
 ]
 
 # The hidden policy of the bundled ``bags/sample`` demos (written by ``bags/make_sample_bags.py``,
@@ -211,3 +212,25 @@ def noisy_final_configuration_demo(
             direction *= key_point_noise / max(float(np.sqrt(np.mean(np.sum(shift**2, axis=1)))), 1e-12)
         q = np.clip(q + direction, model.lower, model.upper)
     return FinalConfigurationDemo(context=context, positions=q, joint_names=model.joint_names)
+
+
+def smooth_wobble(
+    model: ArmModel, q: np.ndarray, rng: np.random.Generator, rms_metres: float, *, sample_rate: float = 100.0
+) -> np.ndarray:
+    """(M, n) smooth joint noise for (M, n) samples ``q`` at ``sample_rate`` Hz: Gaussian-filtered
+    over 0.15 s, faded to zero (with zero slope) at both ends, scaled so that the RMS key-point shift
+    is ``rms_metres`` (a hand-guided arm wobbles between rest-to-rest ends)."""
+    rows, n = q.shape
+    sigma = 0.15 * sample_rate
+    half = int(math.ceil(3 * sigma))
+    kernel = np.exp(-0.5 * (np.arange(-half, half + 1) / sigma) ** 2)
+    white = rng.standard_normal((rows + 2 * half, n))
+    noise = np.stack([np.convolve(white[:, j], kernel, mode="valid") for j in range(n)], axis=1)
+    window = np.sin(np.linspace(0.0, math.pi, rows)) ** 2  # 0 with zero slope at both ends
+    noise *= window[:, None]
+    base = model.key_point_positions(q)
+    for _ in range(3):  # the key-point shift is nearly linear in the noise
+        shift = model.key_point_positions(q + noise) - base
+        rms = float(np.sqrt(np.mean(np.sum(shift**2, axis=2))))
+        noise *= rms_metres / max(rms, 1e-12)
+    return noise
