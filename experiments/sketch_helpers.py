@@ -10,9 +10,9 @@ Things the package does not offer and these experiments need, kept out of ``dlmi
   has in ℝ³ but the registry's |θ| × factor keeps ≥ 0.
 * ``UpwardPlannerSpec`` / ``UpwardPotentialOptimizer``: the planner plus a fixed extra terminal
   potential ``k (H − z)`` on the palm height along the grasp object's axis — the "system change"
-  of V-E (an upward potential).  The optimizer has no hook for extra cost terms, so this
-  subclasses ``Problem`` and re-implements ``MotionOptimizer.solve`` (five lines) around it; the
-  spec subclass is what ``ProcessPoolEvaluator`` workers build their planner from.
+  of V-E (an upward potential): a ``Problem`` subclass returned by the optimizer's
+  ``make_problem`` hook; the spec subclass is what ``ProcessPoolEvaluator`` workers build their
+  planner from.
 * ``grasp_height_cost``: the planner's own height cost g(z) of the grasp potential at a point on
   the object's axis (evaluated by ``Problem._grasp``, not re-implemented).
 * ``reach_start`` / ``pre_grasp_configuration``: natural start configurations (a plan from the
@@ -25,7 +25,6 @@ Things the package does not offer and these experiments need, kept out of ``dlmi
 from __future__ import annotations
 
 import io
-import time
 from dataclasses import dataclass
 from typing import Mapping, Sequence
 
@@ -41,7 +40,6 @@ from dlmioc_ros.planning import (
     PositionGoal,
 )
 from dlmioc_ros.planning.objective import Problem
-from dlmioc_ros.planning.optimizer import PlanResult, WarmStart
 from dlmioc_ros.robot import ArmModel
 
 __all__ = [
@@ -155,11 +153,8 @@ class _UpwardProblem(Problem):
 
 
 class UpwardPotentialOptimizer(MotionOptimizer):
-    """``MotionOptimizer`` whose grasp potential has a fixed extra linear term pushing the hand up.
-
-    ``solve`` repeats ``MotionOptimizer.solve`` with ``_UpwardProblem`` in place of ``Problem``
-    (the optimizer offers no hook for extra terms).
-    """
+    """``MotionOptimizer`` whose grasp potential has a fixed extra linear term pushing the hand up
+    (``make_problem`` returns ``_UpwardProblem`` in place of ``Problem``)."""
 
     def __init__(self, model: ArmModel, options: PlannerOptions | None = None, *, upward: float = 0.0) -> None:
         super().__init__(model, options)
@@ -167,16 +162,10 @@ class UpwardPotentialOptimizer(MotionOptimizer):
             raise ValueError(f"upward must be finite and >= 0, got {upward!r}")
         self.upward = float(upward)
 
-    def solve(self, context: PlanningContext, weights: CostWeights, *, warm_start: WarmStart | None = None) -> PlanResult:
-        start = time.perf_counter()
+    def make_problem(self, context: PlanningContext, weights: CostWeights) -> Problem:
         problem = _UpwardProblem(self.model, self.options, context, weights)
         problem.upward = self.upward
-        failure = self._precheck(problem)
-        if failure is not None:
-            status, message = failure
-            return self._result(problem, np.tile(context.q_start, (problem.T + 1, 1)), None, status, message, 0, 0, start, None)
-        Q, lam_eq, lam_in, mu = self._initial_state(problem, warm_start)
-        return self._augmented_lagrangian(problem, Q, lam_eq, lam_in, mu, start)
+        return problem
 
 
 @dataclass(frozen=True)

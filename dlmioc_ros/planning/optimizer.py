@@ -114,13 +114,18 @@ class MotionOptimizer:
         with a status for infeasible problems (start out of limits, unreachable goal, …).
         """
         start = time.perf_counter()
-        problem = Problem(self.model, self.options, context, weights)
+        problem = self.make_problem(context, weights)
         failure = self._precheck(problem)
         if failure is not None:
             status, message = failure
             return self._result(problem, np.tile(context.q_start, (problem.T + 1, 1)), None, status, message, 0, 0, start, None)
         Q, lam_eq, lam_in, mu = self._initial_state(problem, warm_start)
         return self._augmented_lagrangian(problem, Q, lam_eq, lam_in, mu, start)
+
+    def make_problem(self, context: PlanningContext, weights: CostWeights) -> Problem:
+        """The objective and constraints ``solve`` minimizes; a subclass returning a ``Problem``
+        subclass adds cost terms (e.g. the V-E experiment's upward potential)."""
+        return Problem(self.model, self.options, context, weights)
 
     # ------------------------------------------------------------------ checks
     def _precheck(self, problem: Problem) -> tuple[str, str] | None:
