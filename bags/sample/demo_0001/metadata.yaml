@@ -3,7 +3,7 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     dlmioc_ros.sha256: "/scene 12227c62a1bf9433978c1cbd88da16832bfb138693d363de5eb71fbd65e1ffd7\n\
-      /demos/trajectory b48ba8262e4ed9b0afb3c02dea7fcc11d1d1613894f3cd945ae5280f23710d2f"
+      /demos/trajectory eb090d46691961f8e919773a94747e4be49e85581e8cde3fdc5ff3b7ff7c013f"
   duration:
     nanoseconds: 2439999819
   files:

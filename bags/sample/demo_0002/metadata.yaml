@@ -3,7 +3,7 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     dlmioc_ros.sha256: "/scene 52a1496ceae70825c374fc81339f60e1de082c42a010d5df5a2f0482d0f4c413\n\
-      /demos/trajectory 2c5b2cb32a25a537738f725166a5c53d9aed1694178b517b5737157707c7fcb6"
+      /demos/trajectory 228b6782be783140a695eb25d358f316758312aaa4559b726e342284834352c4"
   duration:
     nanoseconds: 2509999990
   files:

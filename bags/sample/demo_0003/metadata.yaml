@@ -2,8 +2,8 @@ rosbag2_bagfile_information:
   compression_format: ''
   compression_mode: ''
   custom_data:
-    dlmioc_ros.sha256: "/scene ce17cbfa5ec1cd7c998a5517c77026cd8cdd9d9b796b5fc4e303985d59213154\n\
-      /demos/trajectory 41879d89534bb13a1a2dcb3c41ef78329a4a3c34154005235af437d39b96f681"
+    dlmioc_ros.sha256: "/scene 3cc2aef60e11d3e3d02ce3cd490b949dbade5738063b62bd5936a3a2309287d5\n\
+      /demos/trajectory b4740f834c8e745f6b2aacf22f3a6a37d27982327f221ccd69adbf0302b2101d"
   duration:
     nanoseconds: 2480000019
   files:
@@ -12,13 +12,13 @@ rosbag2_bagfile_information:
     message_count: 2
     path: demo_0003.mcap
     starting_time:
-      nanoseconds_since_epoch: 1700000070490000000
+      nanoseconds_since_epoch: 1700000070510000000
   message_count: 2
   relative_file_paths:
   - demo_0003.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1700000070490000000
+    nanoseconds_since_epoch: 1700000070510000000
   storage_identifier: mcap
   topics_with_message_count:
   - message_count: 1

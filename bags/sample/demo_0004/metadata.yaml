@@ -2,23 +2,23 @@ rosbag2_bagfile_information:
   compression_format: ''
   compression_mode: ''
   custom_data:
-    dlmioc_ros.sha256: "/scene 974519cdd12bd27774b02bd95cf358033540afbfa6cea84971ffd4d461c1efa9\n\
-      /demos/trajectory 316778088f1e524e4772f1111c6ca8a0871d8b3ce478940182292a291a29bd5a"
+    dlmioc_ros.sha256: "/scene b0a99eb68ab4205177c47fde8b4cd74128c7fb72aaad5560e3065352fee12f8b\n\
+      /demos/trajectory e140e2ddb956edd616607c86cffcf4fdeb2310633aa2f9e033cc6d588405bccf"
   duration:
-    nanoseconds: 2509999990
+    nanoseconds: 2509999752
   files:
   - duration:
-      nanoseconds: 2509999990
+      nanoseconds: 2509999752
     message_count: 2
     path: demo_0004.mcap
     starting_time:
-      nanoseconds_since_epoch: 1700000110930000000
+      nanoseconds_since_epoch: 1700000110950000000
   message_count: 2
   relative_file_paths:
   - demo_0004.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1700000110930000000
+    nanoseconds_since_epoch: 1700000110950000000
   storage_identifier: mcap
   topics_with_message_count:
   - message_count: 1

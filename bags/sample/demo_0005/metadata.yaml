@@ -2,23 +2,23 @@ rosbag2_bagfile_information:
   compression_format: ''
   compression_mode: ''
   custom_data:
-    dlmioc_ros.sha256: "/scene 261a0a9b55fcbfa60bb51d160c81b2fffeca6aef767ae8539461988ceb17a2d2\n\
-      /demos/trajectory 0c71fbbeca14396d49d9dd4e7735d406292d8481c78aba557d8e7a5836b636ef"
+    dlmioc_ros.sha256: "/scene 24c038fc62f5d9fbd0ef40df4b1d3c9d5f6adfb80e4eda83d5d88f0ae35049e0\n\
+      /demos/trajectory 1d532da9de3842c61b24cba6969a6659dbf2b28582e85de08979b162a529fa1e"
   duration:
-    nanoseconds: 2489999771
+    nanoseconds: 2480000019
   files:
   - duration:
-      nanoseconds: 2489999771
+      nanoseconds: 2480000019
     message_count: 2
     path: demo_0005.mcap
     starting_time:
-      nanoseconds_since_epoch: 1700000149150000000
+      nanoseconds_since_epoch: 1700000149170000000
   message_count: 2
   relative_file_paths:
   - demo_0005.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1700000149150000000
+    nanoseconds_since_epoch: 1700000149170000000
   storage_identifier: mcap
   topics_with_message_count:
   - message_count: 1

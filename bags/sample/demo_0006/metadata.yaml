@@ -2,23 +2,23 @@ rosbag2_bagfile_information:
   compression_format: ''
   compression_mode: ''
   custom_data:
-    dlmioc_ros.sha256: "/scene 9e6baccf7e976e11af862e7613003c70012563003a1365a467d3721e4715aa46\n\
-      /demos/trajectory ad5a5a37ef619e61fa5e45887dd70c0107481b8de2cc7baf31864ca9f427052a"
+    dlmioc_ros.sha256: "/scene ba1066a5eb2dc395933a2010ac188320a883445b9cc560beac831a52bdfea05d\n\
+      /demos/trajectory fe08d1be0bec55b3a36d6874c6d5ed9c9c022f67d387cc18a663e71ce3d2c59a"
   duration:
-    nanoseconds: 2480000019
+    nanoseconds: 2479999781
   files:
   - duration:
-      nanoseconds: 2480000019
+      nanoseconds: 2479999781
     message_count: 2
     path: demo_0006.mcap
     starting_time:
-      nanoseconds_since_epoch: 1700000181990000000
+      nanoseconds_since_epoch: 1700000182020000000
   message_count: 2
   relative_file_paths:
   - demo_0006.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1700000181990000000
+    nanoseconds_since_epoch: 1700000182020000000
   storage_identifier: mcap
   topics_with_message_count:
   - message_count: 1

@@ -2,23 +2,23 @@ rosbag2_bagfile_information:
   compression_format: ''
   compression_mode: ''
   custom_data:
-    dlmioc_ros.sha256: "/scene b7cab71b2b2f0a1c53df8a418a0a31d2bd3e69ee884b908e587c2b009fc98017\n\
-      /demos/trajectory f1fba80cc0c3b024a3e2a203e89315c1dee201611b69ba41ba48cb4a9709b38e"
+    dlmioc_ros.sha256: "/scene ab42e25f482eaa5833fb420745ac175a8eefb15c73522a3ee1a0d3a53eb4b6b2\n\
+      /demos/trajectory e77486b86618f748492139fe759cef6aacc34bb73de02f636a553669c9ac6d9b"
   duration:
-    nanoseconds: 2509999990
+    nanoseconds: 2510000229
   files:
   - duration:
-      nanoseconds: 2509999990
+      nanoseconds: 2510000229
     message_count: 2
     path: demo_0007.mcap
     starting_time:
-      nanoseconds_since_epoch: 1700000214260000000
+      nanoseconds_since_epoch: 1700000214290000000
   message_count: 2
   relative_file_paths:
   - demo_0007.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1700000214260000000
+    nanoseconds_since_epoch: 1700000214290000000
   storage_identifier: mcap
   topics_with_message_count:
   - message_count: 1

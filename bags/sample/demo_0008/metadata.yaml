@@ -2,23 +2,23 @@ rosbag2_bagfile_information:
   compression_format: ''
   compression_mode: ''
   custom_data:
-    dlmioc_ros.sha256: "/scene 7f225d3ffda9b165e8063563e3447b86e6da82c05c26976a294b08a70e1be4d6\n\
-      /demos/trajectory 5c39935152bc38cdf10f46c5a78dc9e33a4335a88550b891aca753783e0cd0b1"
+    dlmioc_ros.sha256: "/scene 08b9e85c713d990bf1adf73e2ef2f6e310bfc65b55a6c2388b0f950368f5847f\n\
+      /demos/trajectory 365c6ff4cbe134173dafd40041e0152823fff4984dcc277873534a35bd5c42ef"
   duration:
-    nanoseconds: 2509999752
+    nanoseconds: 2509999990
   files:
   - duration:
-      nanoseconds: 2509999752
+      nanoseconds: 2509999990
     message_count: 2
     path: demo_0008.mcap
     starting_time:
-      nanoseconds_since_epoch: 1700000255860000000
+      nanoseconds_since_epoch: 1700000255900000000
   message_count: 2
   relative_file_paths:
   - demo_0008.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1700000255860000000
+    nanoseconds_since_epoch: 1700000255900000000
   storage_identifier: mcap
   topics_with_message_count:
   - message_count: 1

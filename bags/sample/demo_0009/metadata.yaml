@@ -2,8 +2,8 @@ rosbag2_bagfile_information:
   compression_format: ''
   compression_mode: ''
   custom_data:
-    dlmioc_ros.sha256: "/scene a022d9beed80351afc5b41bc10ca1946ddf61332c7c0329684fdbe4296ee434b\n\
-      /demos/trajectory f133157ea2d753db1494f49df1c3fb9af04d0f30046df4219f5c302987b7c60b"
+    dlmioc_ros.sha256: "/scene aee541d131b847a0559ebd3c2aaabd97ec965defc2795ea0aeb9407531416d3d\n\
+      /demos/trajectory 2d29e16fe32ca71db65e367d97202102b9ceac42ccc37e8b57a6bb5c0533a128"
   duration:
     nanoseconds: 2480000019
   files:
@@ -12,13 +12,13 @@ rosbag2_bagfile_information:
     message_count: 2
     path: demo_0009.mcap
     starting_time:
-      nanoseconds_since_epoch: 1700000295290000000
+      nanoseconds_since_epoch: 1700000295340000000
   message_count: 2
   relative_file_paths:
   - demo_0009.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1700000295290000000
+    nanoseconds_since_epoch: 1700000295340000000
   storage_identifier: mcap
   topics_with_message_count:
   - message_count: 1

@@ -2,23 +2,23 @@ rosbag2_bagfile_information:
   compression_format: ''
   compression_mode: ''
   custom_data:
-    dlmioc_ros.sha256: "/scene 666e393837fb91c42874c136f375e9faa2a824a301dc222fa6c00d63f66171ba\n\
-      /demos/trajectory 7baba610f66c245edffef76315f5697455fbc18e7ccca5398a3797e28c78c585"
+    dlmioc_ros.sha256: "/scene 0039a071afb8cf4eb66e3c8f584619193b07882b91aa3adfb7788cc98b34d6f4\n\
+      /demos/trajectory 207e326c279a682ed888b3855d75147705faf1dcb40d2db7b264824cf6d93de0"
   duration:
-    nanoseconds: 2490000010
+    nanoseconds: 2490000248
   files:
   - duration:
-      nanoseconds: 2490000010
+      nanoseconds: 2490000248
     message_count: 2
     path: demo_0010.mcap
     starting_time:
-      nanoseconds_since_epoch: 1700000333310000000
+      nanoseconds_since_epoch: 1700000333370000000
   message_count: 2
   relative_file_paths:
   - demo_0010.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1700000333310000000
+    nanoseconds_since_epoch: 1700000333370000000
   storage_identifier: mcap
   topics_with_message_count:
   - message_count: 1
