@@ -14,7 +14,7 @@ import sys
 import time
 from collections.abc import Mapping, Sequence
 
-__all__ = ["DISCOVERY_WIDENING_VARIABLES", "isolated_environment", "node_command", "ros_arg_value", "stop_node_process", "stop_node_processes"]
+__all__ = ["DISCOVERY_RANGES", "DISCOVERY_WIDENING_VARIABLES", "isolated_environment", "node_command", "ros_arg_value", "stop_node_process", "stop_node_processes"]
 
 # Variables that would widen discovery beyond this host or override the range set below.
 DISCOVERY_WIDENING_VARIABLES = ("ROS_LOCALHOST_ONLY", "ROS_STATIC_PEERS", "ROS_DISCOVERY_SERVER")
@@ -46,20 +46,30 @@ def node_command(module: str, params: Mapping[str, object] | None = None, *, nod
     return cmd
 
 
-def isolated_environment(domain_id: int, base: Mapping[str, str] | None = None) -> dict[str, str]:
+DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF")
+
+
+def isolated_environment(domain_id: int, base: Mapping[str, str] | None = None, *, discovery_range: str = "LOCALHOST",
+                         static_peers: Sequence[str] = ()) -> dict[str, str]:
     """A copy of ``base`` (default ``os.environ``) that confines ROS to ``domain_id`` on this host.
 
-    Sets ``ROS_DOMAIN_ID`` and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and removes
-    :data:`DISCOVERY_WIDENING_VARIABLES` (``ROS_LOCALHOST_ONLY`` is deprecated in Jazzy and
-    conflicts with the range).  Raises ``ValueError`` for a domain id outside 0..232.
+    Sets ``ROS_DOMAIN_ID`` and ``ROS_AUTOMATIC_DISCOVERY_RANGE`` (``LOCALHOST`` by default;
+    ``SUBNET`` reaches planners on other machines) and removes :data:`DISCOVERY_WIDENING_VARIABLES`
+    (``ROS_LOCALHOST_ONLY`` is deprecated in Jazzy and conflicts with the range); ``static_peers``
+    (hosts or addresses) become ``ROS_STATIC_PEERS``.  Raises ``ValueError`` for a domain id
+    outside 0..232 or an unknown range.
     """
     if not 0 <= domain_id <= 232:
         raise ValueError(f"domain_id must be in 0..232, got {domain_id}")
+    if discovery_range not in DISCOVERY_RANGES:
+        raise ValueError(f"discovery_range must be one of {DISCOVERY_RANGES}, got {discovery_range!r}")
     env = dict(os.environ if base is None else base)
     for name in DISCOVERY_WIDENING_VARIABLES:
         env.pop(name, None)
     env["ROS_DOMAIN_ID"] = str(domain_id)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = discovery_range
+    if static_peers:
+        env["ROS_STATIC_PEERS"] = ";".join(static_peers)
     return env
 
 

@@ -245,7 +245,8 @@ def write_report(
         eval_loss = build_loss(config, tuner.model)
         table = cross_validate(
             {"learned": result.theta, "initial random": initial},
-            {"train": tuner.demos, "test": test_demos},
+            # the permanent demos: advice still fading at the end is not what θ was judged on
+            {"train": {k: d for k, d in tuner.demos.items() if k not in tuner.temporary_demos}, "test": test_demos},
             space=tuner.space,
             loss=eval_loss,
             model=tuner.model,

@@ -8,8 +8,8 @@ raises :class:`AdapterError` (a ``ValueError``) naming the field, the shape and 
 
 Modules: ``types`` (namespaces), ``stamps`` (Time/Duration/Header), ``joints`` (JointState,
 JointTrajectory), ``geometry`` (Path, PointStamped, PoseStamped goal, MarkerArray obstacles),
-``params`` (θ as Float64MultiArray), ``diagnostics`` (DiagnosticArray), ``requests`` (tuner → planner
-evaluation requests as Float64MultiArray, results as JointTrajectory with a result tag), ``demos``
+``params`` (θ as Float64MultiArray), ``diagnostics`` (DiagnosticArray), ``requests`` (the evaluation wire
+protocol: tuner → planner requests and their results, both as labelled Float64MultiArray), ``demos``
 (demo JointTrajectory / Path / PointStamped → learning demos with their context, demo keys), ``errors``.
 
 ``demos`` needs ``dlmioc_ros.learning`` (cma, matplotlib): its names are exported lazily, so
@@ -47,15 +47,19 @@ from msg_adapters.joints import (
 )
 from msg_adapters.params import multiarray_theta, theta_to_multiarray
 from msg_adapters.requests import (
+    PlanRequest,
+    RecordError,
     RemotePlanResult,
     check_request_key,
     decode_plan_request,
+    decode_plan_requests,
     decode_plan_result,
+    decode_plan_results,
     encode_plan_request,
+    encode_plan_requests,
     encode_plan_result,
-    parse_result_tag,
+    encode_plan_results,
     peek_request_key,
-    result_tag,
 )
 from msg_adapters.stamps import (
     duration_to_seconds,
@@ -78,6 +82,8 @@ __all__ = [
     "MAX_POINTS",
     "MAX_VALUES",
     "MessageTypes",
+    "PlanRequest",
+    "RecordError",
     "RemotePlanResult",
     "SPHERE_SCALE_TOLERANCE",
     "SceneContents",
@@ -85,12 +91,16 @@ __all__ = [
     "demo_key",
     "check_request_key",
     "decode_plan_request",
+    "decode_plan_requests",
     "decode_plan_result",
+    "decode_plan_results",
     "diagnostic_status",
     "diagnostics",
     "duration_to_seconds",
     "encode_plan_request",
+    "encode_plan_requests",
     "encode_plan_result",
+    "encode_plan_results",
     "grasp_demo",
     "grasp_object_marker",
     "joint_state_positions",
@@ -103,7 +113,6 @@ __all__ = [
     "matrix_to_quaternion",
     "multiarray_theta",
     "obstacles_to_marker_array",
-    "parse_result_tag",
     "path_points",
     "peek_request_key",
     "point_stamped_array",
@@ -114,7 +123,6 @@ __all__ = [
     "positions_to_joint_state",
     "quaternion_to_matrix",
     "rclpy_types",
-    "result_tag",
     "rosbags_types",
     "scene_to_marker_array",
     "seconds_to_duration",

@@ -1,49 +1,70 @@
-"""Evaluation requests (tuner → planner) and their results (planner → tuner) as standard messages.
+"""The evaluation wire protocol: requests (tuner → planner) and results (planner → tuner).
 
 A tuner generation is a batch of :class:`~dlmioc_ros.learning.PlanJob`\\ s; a remote planner node
-gets each job as one request and answers with one result.  Request and result are correlated by a
-**request key** (the tuner uses ``"<tuner id>/<batch counter>/<job index>"``): a non-empty string of
-at most :data:`MAX_KEY_LENGTH` printable characters without ``';'`` and ``'='``.
+gets each job as one request and answers with one result.  **A request carries everything its
+plan depends on** — the raw cost weights, the context and the initialization (cold, or an explicit
+warm start: trajectory, multipliers and penalty) — so the plan is a pure function of the request
+and of the planner's configuration (which its heartbeat announces, see
+``dlmioc_ros.nodes.planner``).  Every float travels as a float64, every joint array is mapped by
+joint name: a decoded request rebuilds the job's context and weights bit for bit, and a decoded
+result the planner's result, warm start included.
 
-Request: ``std_msgs/Float64MultiArray``
----------------------------------------
-``layout.data_offset = 0``; one ``MultiArrayDimension`` per field, in the order of ``data``.  A
-dimension's ``label`` is ``"<field>:<meta>"`` (``"<field>"`` alone where there is no meta, the
-first ``':'`` separates), ``size = stride`` = the number of floats of that field in ``data``; the
-sizes add up to ``len(data)``.  Fields:
+Request and result are correlated by a **request key** (the tuner uses
+``"<tuner id>/<batch counter>/<job index>"``): a non-empty string of at most
+:data:`MAX_KEY_LENGTH` printable characters without ``';'`` and ``'='``.
 
+Both are ``std_msgs/Float64MultiArray`` with ``layout.data_offset = 0`` and one
+``MultiArrayDimension`` per field, in the order of ``data``.  A dimension's ``label`` is
+``"<field>:<meta>"`` (``"<field>"`` alone where there is no meta; the first ``':'`` separates),
+``size = stride`` = the number of floats of that field in ``data``; the sizes add up to
+``len(data)``.
+
+Request fields
+--------------
 =====================  ====================================  ==================  ==========
 field                  meta                                  floats              count
 =====================  ====================================  ==================  ==========
 ``request``            the request key                       0                   exactly 1
-``demo``               the demo key (warm-start cache key)   0                   exactly 1
-``theta``              comma-joined θ names                  d                   exactly 1
+``demo``               the demo key (for logs)               0                   exactly 1
+``weights``            comma-joined joint names              2n + 14 (see below) exactly 1
 ``q_start``            comma-joined joint names              n (rad)             exactly 1
 ``goal_position``      frame that must reach it ('' = EE)    3 (m, world)        ≤ 1
-``goal_orientation``   —                                     4 (x, y, z, w)      ≤ 1, needs goal_position
+``goal_rotation``      —                                     9 (row-major R)     ≤ 1, needs goal_position
 ``goal_joints``        comma-joined joint names              n (rad)             ≤ 1, not with goal_position
 ``sphere``             —                                     4: cx cy cz r       any
 ``cylinder``           —                                     8: c(3) axis(3) r h any (h = half length)
 ``grasp_object``       —                                     9 + 2M (see below)  ≤ 1
+``warm_trajectory``    number of rows R (= T + 1)            R·n (rad, row-major) ≤ 1
+``warm_eq``            —                                     m_e                 ≤ 1, with warm_trajectory
+``warm_ineq``          number of rows T                      T·m_i (row-major)   ≤ 1, with warm_trajectory
+``warm_penalty``       —                                     1                   ≤ 1, with warm_trajectory
 =====================  ====================================  ==================  ==========
 
+``weights`` data: ``CostWeights.to_vector()`` — joint_velocity (n) and joint_acceleration (n) in
+the label's joint order, the scalar weights in ``COST_WEIGHT_SCALARS`` order, grasp_surface (3).
 ``grasp_object`` data: base (3), axis (3), height, centre-of-mass height, M, profile heights (M),
-profile radii (M).  A context needs a goal or a grasp object.  θ and joint values are reordered
-by name to the reader's ``theta_names`` / ``joint_names``; a different name set is an error.
+profile radii (M).  ``warm_trajectory`` columns follow the joint order of ``q_start``'s label.  A
+request without ``warm_trajectory`` is planned cold.  A context needs a goal or a grasp object.
 
-Result: ``trajectory_msgs/JointTrajectory``
--------------------------------------------
-The plan's (T+1) positions at ``time_from_start = k·dt`` (finite-difference velocities and
-accelerations, as :func:`~msg_adapters.trajectory_to_joint_trajectory` makes them); a failed plan
-still carries its trajectory when it has one, no points when it has none (a solver exception).
-``header.frame_id`` is the **result tag**::
+Result fields
+-------------
+=====================  ====================================  ==================  ==========
+``result``             the request key                       0                   exactly 1
+``planner``            the planner id                        0                   exactly 1
+``status``             ``converged``, …, or ``rejected`` /    0                   exactly 1
+                       ``busy`` (the job is handed back)
+``message``            free text (≤ MAX_MESSAGE_LENGTH)      0                   exactly 1
+``summary``            —                                     4: success (0/1),   exactly 1
+                                                             max violation, solve
+                                                             time (s), dt (s)
+``trajectory``         comma-joined joint names              (T+1)·n (rad)       ≤ 1
+``warm_eq``            —                                     m_e                 ≤ 1, with trajectory
+``warm_ineq``          number of rows T                      T·m_i               ≤ 1, with trajectory
+``warm_penalty``       —                                     1                   ≤ 1, with trajectory
+=====================  ====================================  ==================  ==========
 
-    key=<request key>;status=<status>;success=<0|1>;violation=<float repr>;solve_time=<float repr>;
-    dt=<float repr>;planner=<planner id>;message=<free text>
-
-(one line; ``message`` is last and may contain anything, it is cut to :data:`MAX_MESSAGE_LENGTH`
-characters; the other values contain neither ``';'`` nor ``'='``).  ``dt`` is carried exactly in
-the tag because ``time_from_start`` is rounded to nanoseconds.  The tag's order is fixed.
+The warm start of a result is its trajectory with the multipliers and penalty (the state the
+planner ended in).  A failed plan still carries its trajectory when it has one.
 
 Readers take any message with the right field names (rclpy or rosbags); builders take a
 :class:`~msg_adapters.MessageTypes`.  Everything malformed raises :class:`AdapterError`.
@@ -52,12 +73,15 @@ Readers take any message with the right field names (rclpy or rosbags); builders
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from dlmioc_ros.planning.optimizer import WarmStart
+from dlmioc_ros.planning.parameters import COST_WEIGHT_SCALARS, CostWeights
 from dlmioc_ros.planning.scene import (
     Cylinder,
     GraspObject,
@@ -70,7 +94,6 @@ from dlmioc_ros.planning.scene import (
 from msg_adapters.errors import (
     MAX_JOINTS,
     MAX_MARKERS,
-    MAX_PARAMETERS,
     AdapterError,
     _check_finite,
     _float_vector,
@@ -78,8 +101,6 @@ from msg_adapters.errors import (
     _names,
     _preview,
 )
-from msg_adapters.geometry import matrix_to_quaternion, quaternion_to_matrix
-from msg_adapters.joints import joint_trajectory_arrays, trajectory_to_joint_trajectory
 from msg_adapters.types import MessageTypes
 
 if TYPE_CHECKING:  # the learning package is not needed at run time (duck typing)
@@ -90,49 +111,82 @@ __all__ = [
     "MAX_MESSAGE_LENGTH",
     "MAX_PROFILE_SAMPLES",
     "REQUEST_FIELDS",
+    "RESULT_FIELDS",
+    "PlanRequest",
+    "RecordError",
     "RemotePlanResult",
     "check_request_key",
     "decode_plan_request",
+    "decode_plan_requests",
     "decode_plan_result",
+    "decode_plan_results",
     "encode_plan_request",
+    "encode_plan_requests",
     "encode_plan_result",
-    "parse_result_tag",
+    "encode_plan_results",
     "peek_request_key",
-    "result_tag",
 ]
 
 MAX_KEY_LENGTH = 256
 """Longest request key, demo key, planner id or status accepted."""
 
 MAX_MESSAGE_LENGTH = 1_000
-"""A result message longer than this is cut (the tag is a frame id, not a log)."""
+"""A result message longer than this is cut."""
 
 MAX_PROFILE_SAMPLES = 10_000
 """Most profile samples M of a grasp object in a request."""
 
-_MAX_DIMS = 2 * MAX_MARKERS + 8
-_MAX_VALUES = 8 * MAX_MARKERS + MAX_PARAMETERS + 2 * MAX_JOINTS + 2 * MAX_PROFILE_SAMPLES + 32
-_MAX_LABEL = 4 * MAX_KEY_LENGTH + 64 * (MAX_PARAMETERS + 2 * MAX_JOINTS)
+MAX_WARM_ROWS = 1_001
+"""Most rows of a warm-start trajectory (horizon ≤ 1000)."""
+
+MAX_INEQUALITIES = 200_000
+"""Most inequality rows per step of a warm start (joint limits + key points × obstacles)."""
+
+_N_WEIGHT_EXTRA = len(COST_WEIGHT_SCALARS) + 3
+_MAX_DIMS = 2 * MAX_MARKERS + 16
+_MAX_VALUES = 8 * MAX_MARKERS + 2 * MAX_PROFILE_SAMPLES + MAX_WARM_ROWS * (MAX_JOINTS + 2 * MAX_JOINTS + 64) + 4 * MAX_JOINTS + 64
+_MAX_LABEL = 4 * MAX_KEY_LENGTH + MAX_MESSAGE_LENGTH + 64 * 3 * MAX_JOINTS
 
 REQUEST_FIELDS: dict[str, int | None] = {
     "request": 0,
     "demo": 0,
-    "theta": None,  # d
+    "weights": None,  # 2n + 14
     "q_start": None,  # n
     "goal_position": 3,
-    "goal_orientation": 4,
+    "goal_rotation": 9,
     "goal_joints": None,  # n
     "sphere": 4,
     "cylinder": 8,
     "grasp_object": None,  # 9 + 2M
+    "warm_trajectory": None,  # R·n
+    "warm_eq": None,
+    "warm_ineq": None,
+    "warm_penalty": 1,
 }
 """Request field name → fixed float count (``None``: depends on names / content)."""
 
-_ONCE = ("request", "demo", "theta", "q_start")
-_AT_MOST_ONCE = ("goal_position", "goal_orientation", "goal_joints", "grasp_object")
-_NO_META = ("goal_orientation", "sphere", "cylinder", "grasp_object")
-_TAG_FIELDS = ("key", "status", "success", "violation", "solve_time", "dt", "planner")
+RESULT_FIELDS: dict[str, int | None] = {
+    "result": 0,
+    "planner": 0,
+    "status": 0,
+    "message": 0,
+    "summary": 4,
+    "trajectory": None,
+    "warm_eq": None,
+    "warm_ineq": None,
+    "warm_penalty": 1,
+}
+"""Result field name → fixed float count (``None``: depends on names / content)."""
+
 _SEP = ","
+_PLANNER_TOKEN = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,63}$")
+_REQUEST_ONCE = ("request", "demo", "weights", "q_start")
+_REQUEST_AT_MOST_ONCE = ("goal_position", "goal_rotation", "goal_joints", "grasp_object", "warm_trajectory", "warm_eq",
+                         "warm_ineq", "warm_penalty")
+_RESULT_ONCE = ("result", "planner", "status", "message", "summary")
+_RESULT_AT_MOST_ONCE = ("trajectory", "warm_eq", "warm_ineq", "warm_penalty")
+_NO_META = ("goal_rotation", "sphere", "cylinder", "grasp_object", "warm_eq", "warm_penalty", "summary")
+_FREE_TEXT_META = ("message",)
 
 
 # -- keys and names ----------------------------------------------------------------------------
@@ -176,7 +230,7 @@ def _reorder(values: np.ndarray, got: list[str], wanted: list[str], where: str) 
     return values[[position[name] for name in wanted]]
 
 
-# -- requests ----------------------------------------------------------------------------------
+# -- the labelled Float64MultiArray -------------------------------------------------------------
 
 
 def _vec(values: Any, size: int, where: str) -> np.ndarray:
@@ -187,46 +241,275 @@ def _vec(values: Any, size: int, where: str) -> np.ndarray:
     return arr
 
 
-def encode_plan_request(
-    job: "PlanJob",
-    request_key: str,
-    theta_names: Sequence[str],
-    joint_names: Sequence[str],
-    types: MessageTypes,
-) -> Any:
-    """The ``Float64MultiArray`` request of one plan job (schema in the module docstring).
+def _pack(fields: list[tuple[str, np.ndarray]], types: MessageTypes) -> Any:
+    dims = [types.MultiArrayDimension(label=label, size=int(v.shape[0]), stride=int(v.shape[0])) for label, v in fields]
+    data = np.concatenate([np.ravel(v) for _, v in fields]).astype(np.float64, copy=False)
+    return types.Float64MultiArray(layout=types.MultiArrayLayout(dim=dims, data_offset=0), data=data)
+
+
+@dataclass(frozen=True)
+class _Field:
+    name: str
+    meta: str
+    values: np.ndarray
+    where: str
+    index: int  # position among the message's dimensions
+
+
+def _parse(msg: Any, what: str, known: dict[str, int | None]) -> list[_Field]:
+    """Every field of a labelled array, in message order, checked against the layout and sizes."""
+    layout = _get(msg, "layout", what)
+    dims = list(_get(layout, "dim", f"{what}.layout"))
+    if not dims:
+        raise AdapterError(f"{what} has no dimensions")
+    if len(dims) > _MAX_DIMS:
+        raise AdapterError(f"{what} has {len(dims)} dimensions, more than the cap of {_MAX_DIMS}")
+    offset = int(_get(layout, "data_offset", f"{what}.layout"))
+    if offset != 0:
+        raise AdapterError(f"{what} layout.data_offset must be 0, got {offset}")
+    raw = _get(msg, "data", what)
+    try:  # rclpy hands float64[] as array.array: a zero-copy view, then one copy below
+        data = np.frombuffer(raw, dtype=np.float64) if not isinstance(raw, np.ndarray) else np.asarray(raw, dtype=np.float64)
+    except (TypeError, ValueError, BufferError):
+        data = _float_vector(raw, f"{what} data")
+    if data.ndim != 1:
+        raise AdapterError(f"{what} data must be 1-D, got shape {data.shape}")
+    if data.shape[0] > _MAX_VALUES:
+        raise AdapterError(f"{what} data has {data.shape[0]} entries, more than the cap of {_MAX_VALUES}")
+    data = data.copy()
+    fields: list[_Field] = []
+    cursor = 0
+    label_chars = 0
+    for k, dim in enumerate(dims):
+        where = f"{what} dim[{k}]"
+        label = _get(dim, "label", where)
+        if not isinstance(label, str):
+            raise AdapterError(f"{where}.label must be a string, got {type(label).__name__}")
+        label_chars += len(label)
+        if label_chars > _MAX_LABEL:
+            raise AdapterError(f"{what} labels exceed {_MAX_LABEL} characters")
+        name, _, meta = label.partition(":")
+        if name not in known:
+            raise AdapterError(f"{where}.label {label[:80]!r} names an unknown field {name!r}; known {list(known)}")
+        size, stride = int(_get(dim, "size", where)), int(_get(dim, "stride", where))
+        if size != stride or size < 0:
+            raise AdapterError(f"{where} ({name}) size {size} and stride {stride} must be equal and ≥ 0")
+        if cursor + size > data.shape[0]:
+            raise AdapterError(f"{what} dims need more than the {data.shape[0]} data values (at dim[{k}] {name})")
+        fields.append(_Field(name, meta, data[cursor:cursor + size], where, k))
+        cursor += size
+    if cursor != data.shape[0]:
+        raise AdapterError(f"{what} dims cover {cursor} values but data has {data.shape[0]}")
+    return fields
+
+
+def _records(fields: list[_Field], start: str, what: str) -> list[list[_Field]]:
+    """The records of a message: each begins with a ``start`` field (a request or a result)."""
+    if not fields or fields[0].name != start:
+        raise AdapterError(f"{what} must begin with a {start!r} field")
+    records: list[list[_Field]] = []
+    for entry in fields:
+        if entry.name == start:
+            records.append([])
+        records[-1].append(entry)
+    return records
+
+
+def _schema(record: list[_Field], what: str, known: dict[str, int | None], once: Sequence[str],
+            at_most_once: Sequence[str]) -> dict[str, list[_Field]]:
+    """One record's fields by name, checked against the schema (sizes, meta, counts, finite)."""
+    fields: dict[str, list[_Field]] = {name: [] for name in known}
+    for entry in record:
+        if entry.name in _NO_META and entry.meta:
+            raise AdapterError(f"{entry.where}: field {entry.name!r} takes no meta, got {entry.meta[:80]!r}")
+        fixed = known[entry.name]
+        if fixed is not None and entry.values.shape[0] != fixed:
+            raise AdapterError(f"{entry.where} ({entry.name}) must have size {fixed}, got {entry.values.shape[0]}")
+        _check_finite(entry.values, f"{entry.where} ({entry.name}) data")
+        fields[entry.name].append(entry)
+    for name in once:
+        if len(fields[name]) != 1:
+            raise AdapterError(f"{what} needs exactly one {name!r} field, got {len(fields[name])}")
+    for name in at_most_once:
+        if len(fields[name]) > 1:
+            raise AdapterError(f"{what} has {len(fields[name])} {name!r} fields; at most one is allowed")
+    return fields
+
+
+@dataclass(frozen=True)
+class RecordError:
+    """A record of a batch message that could not be decoded.
+
+    Attributes:
+        key: its request key (``None`` if not even that could be read).
+        planner_id: the planner id of a result record ('' for requests or if unreadable).
+        error: what is wrong with it.
+    """
+
+    key: str | None
+    planner_id: str
+    error: AdapterError
+
+
+def _record_key(record: list[_Field]) -> str | None:
+    try:
+        return check_request_key(record[0].meta)
+    except AdapterError:
+        return None
+
+
+def _label_names(meta: str, where: str, maximum: int) -> list[str]:
+    if not meta:
+        raise AdapterError(f"{where} must list the names after ':'")
+    return _name_list([part.strip() for part in meta.split(_SEP)], where, maximum)
+
+
+def _rows(meta: str, where: str, maximum: int) -> int:
+    try:
+        rows = int(meta)
+    except ValueError as err:
+        raise AdapterError(f"{where} meta must be the number of rows, got {meta[:40]!r}") from err
+    if not 1 <= rows <= maximum or str(rows) != meta:
+        raise AdapterError(f"{where} row count must be an integer in [1, {maximum}], got {meta[:40]!r}")
+    return rows
+
+
+def _warm_fields(warm: WarmStart, n: int, columns: list[int] | None = None) -> list[tuple[str, np.ndarray]]:
+    trajectory = np.asarray(warm.trajectory, dtype=np.float64)
+    ineq = np.asarray(warm.ineq_multipliers, dtype=np.float64)
+    if trajectory.ndim != 2 or trajectory.shape[1] != n or not 1 <= trajectory.shape[0] <= MAX_WARM_ROWS:
+        raise AdapterError(f"WarmStart.trajectory must have shape (R, {n}) with R ≤ {MAX_WARM_ROWS}, got {trajectory.shape}")
+    if ineq.ndim != 2 or ineq.shape[0] < 1:
+        raise AdapterError(f"WarmStart.ineq_multipliers must have shape (T, m_i), got {ineq.shape}")
+    eq = np.asarray(warm.eq_multipliers, dtype=np.float64).ravel()
+    for where, arr in (("WarmStart.trajectory", trajectory), ("WarmStart.eq_multipliers", eq),
+                       ("WarmStart.ineq_multipliers", ineq), ("WarmStart.penalty", np.array([warm.penalty], dtype=float))):
+        _check_finite(arr, where)
+    if columns is not None:
+        trajectory = trajectory[:, columns]
+    return [
+        (f"warm_trajectory:{trajectory.shape[0]}", trajectory.ravel()),
+        ("warm_eq", eq),
+        (f"warm_ineq:{ineq.shape[0]}", ineq.ravel()),
+        ("warm_penalty", np.array([float(warm.penalty)])),
+    ]
+
+
+def _read_warm(fields: dict[str, list[_Field]], trajectory: np.ndarray, what: str) -> WarmStart:
+    """The warm start of a message whose trajectory is already decoded (rows × n, reader order)."""
+    missing = [name for name in ("warm_eq", "warm_ineq", "warm_penalty") if not fields[name]]
+    if missing:
+        raise AdapterError(f"{what} has a trajectory but lacks {missing} of its warm start")
+    ineq_field = fields["warm_ineq"][0]
+    rows = _rows(ineq_field.meta, f"{ineq_field.where} (warm_ineq)", MAX_WARM_ROWS)
+    if ineq_field.values.shape[0] % rows or ineq_field.values.shape[0] // rows > MAX_INEQUALITIES:
+        raise AdapterError(f"{ineq_field.where} (warm_ineq) has {ineq_field.values.shape[0]} values, not {rows} rows of ≤ {MAX_INEQUALITIES}")
+    penalty = float(fields["warm_penalty"][0].values[0])
+    if not penalty > 0:
+        raise AdapterError(f"{what} warm_penalty must be > 0, got {penalty!r}")
+    return WarmStart(
+        trajectory=trajectory,
+        eq_multipliers=fields["warm_eq"][0].values.copy(),
+        ineq_multipliers=ineq_field.values.reshape(rows, -1).copy(),
+        penalty=penalty,
+    )
+
+
+def _joint_values(entry: _Field, wanted: list[str]) -> np.ndarray:
+    got = _label_names(entry.meta, f"{entry.where} ({entry.name}) label", MAX_JOINTS)
+    if entry.values.shape[0] != len(got):
+        raise AdapterError(f"{entry.where} ({entry.name}) has {entry.values.shape[0]} values for {len(got)} joint names")
+    return _reorder(entry.values, got, wanted, f"{entry.where} ({entry.name}) label")
+
+
+def _joint_matrix(entry: _Field, got: list[str], wanted: list[str]) -> np.ndarray:
+    """A row-major (R, n) field whose columns follow ``got``, reordered to ``wanted``."""
+    rows = entry.values.shape[0] // len(got) if got else 0
+    if rows < 1 or rows * len(got) != entry.values.shape[0] or rows > MAX_WARM_ROWS:
+        raise AdapterError(f"{entry.where} ({entry.name}) has {entry.values.shape[0]} values, not rows of {len(got)} joints")
+    matrix = entry.values.reshape(rows, len(got))
+    if got == wanted:
+        return matrix.copy()
+    position = {name: i for i, name in enumerate(got)}
+    return matrix[:, [position[name] for name in wanted]].copy()
+
+
+# -- requests ----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PlanRequest:
+    """A decoded evaluation request.
+
+    Attributes:
+        key: the request key.
+        demo_key: the demo the job plans (for logs; '' if none).
+        weights: raw cost weights, reader's joint order.
+        context: the planning context γ, reader's joint order.
+        warm_start: the initialization, or ``None`` = cold.
+    """
+
+    key: str
+    demo_key: str
+    weights: CostWeights
+    context: PlanningContext
+    warm_start: WarmStart | None
+
+
+def encode_plan_request(job: "PlanJob", request_key: str, joint_names: Sequence[str], types: MessageTypes) -> Any:
+    """The ``Float64MultiArray`` request of one plan job (schema in the module docstring); see
+    :func:`encode_plan_requests` for several jobs in one message."""
+    return encode_plan_requests([(request_key, job)], joint_names, types)
+
+
+def encode_plan_requests(requests: Sequence[tuple[str, "PlanJob"]], joint_names: Sequence[str], types: MessageTypes) -> Any:
+    """One ``Float64MultiArray`` carrying ``(request key, job)`` records back to back.
+
+    A planner answers such a message with one result message holding a record per request.
+    """
+    j_names = _name_list(joint_names, "joint_names", MAX_JOINTS)
+    if not requests:
+        raise AdapterError("a plan request message needs at least one request")
+    fields: list[tuple[str, np.ndarray]] = []
+    for key, job in requests:
+        fields.extend(_request_fields(job, key, j_names))
+    return _pack(fields, types)
+
+
+def _request_fields(job: "PlanJob", request_key: str, j_names: list[str]) -> list[tuple[str, np.ndarray]]:
+    """The fields of one request record (schema in the module docstring).
 
     Args:
-        job: the job (its ``demo_key``, ``theta`` and ``context`` are sent; ``weights`` and
-            ``warm_start`` are not: the planner decodes θ with its own ``ParameterSpace`` and
-            warm-starts from its own cache).
-        request_key: correlation key, echoed in the result tag.
-        theta_names: the d θ names, in ``job.theta`` order.
-        joint_names: the n joint names, in the order of the context's joint arrays.
+        job: the job; its ``demo_key``, ``weights``, ``context`` and ``warm_start`` are sent
+            (``theta`` is not: the weights are what the plan depends on).
+        request_key: correlation key, echoed in the result.
+        joint_names: the n joint names, in the order of the context's and weights' joint arrays.
         types: message classes.
     """
     key = check_request_key(request_key)
     demo = _token(job.demo_key, "PlanJob.demo_key", allow_empty=True)
-    t_names = _name_list(theta_names, "theta_names", MAX_PARAMETERS)
-    j_names = _name_list(joint_names, "joint_names", MAX_JOINTS)
     context = job.context
     if not isinstance(context, PlanningContext):
         raise AdapterError(f"PlanJob.context must be a PlanningContext, got {type(context).__name__}")
     n = len(j_names)
+    label = _SEP.join(j_names)
+    weights = job.weights
+    if not isinstance(weights, CostWeights) or weights.joint_velocity.shape != (n,):
+        raise AdapterError(f"PlanJob.weights must be CostWeights for {n} joints")
     fields: list[tuple[str, np.ndarray]] = [
         (f"request:{key}", np.zeros(0)),
         (f"demo:{demo}", np.zeros(0)),
-        (f"theta:{_SEP.join(t_names)}", _vec(job.theta, len(t_names), "PlanJob.theta")),
-        (f"q_start:{_SEP.join(j_names)}", _vec(context.q_start, n, "PlanJob.context.q_start")),
+        (f"weights:{label}", _vec(weights.to_vector(), 2 * n + _N_WEIGHT_EXTRA, "PlanJob.weights")),
+        (f"q_start:{label}", _vec(context.q_start, n, "PlanJob.context.q_start")),
     ]
     goal = context.goal
     if isinstance(goal, PositionGoal):
         frame = "" if goal.frame is None else _token(goal.frame, "PositionGoal.frame")
         fields.append((f"goal_position:{frame}", np.asarray(goal.position, dtype=np.float64)))
         if goal.orientation is not None:
-            fields.append(("goal_orientation", matrix_to_quaternion(goal.orientation)))
+            fields.append(("goal_rotation", np.asarray(goal.orientation, dtype=np.float64).ravel()))
     elif isinstance(goal, JointGoal):
-        fields.append((f"goal_joints:{_SEP.join(j_names)}", _vec(goal.positions, n, "JointGoal.positions")))
+        fields.append((f"goal_joints:{label}", _vec(goal.positions, n, "JointGoal.positions")))
     if len(context.obstacles) > MAX_MARKERS:
         raise AdapterError(f"PlanJob.context has {len(context.obstacles)} obstacles, more than the cap of {MAX_MARKERS}")
     for obstacle in context.obstacles:
@@ -242,154 +525,124 @@ def encode_plan_request(
         values = np.r_[grasp.base, grasp.axis, grasp.height, grasp.center_of_mass_height, m,
                        grasp.profile_heights, grasp.profile_radii]
         fields.append(("grasp_object", values))
-    dims = [types.MultiArrayDimension(label=label, size=int(v.shape[0]), stride=int(v.shape[0])) for label, v in fields]
-    data = np.concatenate([v for _, v in fields]).astype(np.float64)
-    return types.Float64MultiArray(layout=types.MultiArrayLayout(dim=dims, data_offset=0), data=data)
+    if job.warm_start is not None:
+        fields.extend(_warm_fields(job.warm_start, n))
+    return fields
 
 
-def _split_label(label: Any, where: str) -> tuple[str, str]:
-    if not isinstance(label, str):
-        raise AdapterError(f"{where}.label must be a string, got {type(label).__name__}")
-    field, _, meta = label.partition(":")
-    if field not in REQUEST_FIELDS:
-        raise AdapterError(f"{where}.label {label[:80]!r} names an unknown field {field!r}; known {list(REQUEST_FIELDS)}")
-    if field in _NO_META and meta:
-        raise AdapterError(f"{where}: field {field!r} takes no meta, got {meta[:80]!r}")
-    return field, meta
+def decode_plan_request(msg: Any, joint_names: Sequence[str]) -> PlanRequest:
+    """The :class:`PlanRequest` of a one-request message (see :func:`decode_plan_requests`)."""
+    decoded = decode_plan_requests(msg, joint_names)
+    if len(decoded) != 1:
+        raise AdapterError(f"plan request message holds {len(decoded)} requests, expected 1")
+    if isinstance(decoded[0], RecordError):
+        raise decoded[0].error
+    return decoded[0]
 
 
-def _label_names(meta: str, where: str, maximum: int) -> list[str]:
-    if not meta:
-        raise AdapterError(f"{where} must list the names after ':'")
-    return _name_list([part.strip() for part in meta.split(_SEP)], where, maximum)
+def decode_plan_requests(msg: Any, joint_names: Sequence[str]) -> list[PlanRequest | RecordError]:
+    """Every request of a message, joints in ``joint_names`` order; a record that cannot be
+    decoded becomes a :class:`RecordError` (with its key when readable), the others still count.
+
+    Raises:
+        AdapterError: the message as a whole is malformed (layout, sizes, caps, unknown fields,
+            no leading ``request`` field).
+    """
+    j_wanted = _name_list(joint_names, "joint_names", MAX_JOINTS)
+    out: list[PlanRequest | RecordError] = []
+    for record in _records(_parse(msg, "plan request", REQUEST_FIELDS), "request", "plan request"):
+        try:
+            out.append(_decode_request_record(record, j_wanted))
+        except AdapterError as err:
+            out.append(RecordError(_record_key(record), "", err))
+    return out
 
 
-def decode_plan_request(
-    msg: Any, theta_names: Sequence[str], joint_names: Sequence[str]
-) -> tuple[str, str, np.ndarray, PlanningContext]:
-    """``(request_key, demo_key, theta, context)`` of a request, θ and joints in the given orders.
+def _decode_request_record(record: list[_Field], j_wanted: list[str]) -> PlanRequest:
+    """One request record.
 
     Raises:
         AdapterError: an unknown field, a field missing or repeated, sizes/strides disagreeing
-            with the data or the names, another θ or joint name set, NaN/inf, more dimensions or
+            with the data or the names, another joint name set, NaN/inf, more dimensions or
             values than the caps, or values that make no valid context (a negative radius, a
-            zero axis, an orientation without a position goal, no goal and no grasp object).
+            zero axis, a rotation without a position goal, no goal and no grasp object).
     """
-    t_wanted = _name_list(theta_names, "theta_names", MAX_PARAMETERS)
-    j_wanted = _name_list(joint_names, "joint_names", MAX_JOINTS)
-    layout = _get(msg, "layout", "plan request")
-    dims = list(_get(layout, "dim", "plan request.layout"))
-    if not dims:
-        raise AdapterError("plan request has no dimensions")
-    if len(dims) > _MAX_DIMS:
-        raise AdapterError(f"plan request has {len(dims)} dimensions, more than the cap of {_MAX_DIMS}")
-    offset = int(_get(layout, "data_offset", "plan request.layout"))
-    if offset != 0:
-        raise AdapterError(f"plan request layout.data_offset must be 0, got {offset}")
-    data = _float_vector(_get(msg, "data", "plan request"), "plan request data", max_len=_MAX_VALUES)
-    parsed: list[tuple[str, str, np.ndarray, str]] = []
-    cursor = 0
-    label_chars = 0
-    for k, dim in enumerate(dims):
-        where = f"plan request dim[{k}]"
-        label = _get(dim, "label", where)
-        label_chars += len(label) if isinstance(label, str) else 0
-        if label_chars > _MAX_LABEL:
-            raise AdapterError(f"plan request labels exceed {_MAX_LABEL} characters")
-        field, meta = _split_label(label, where)
-        size, stride = int(_get(dim, "size", where)), int(_get(dim, "stride", where))
-        if size != stride or size < 0:
-            raise AdapterError(f"{where} ({field}) size {size} and stride {stride} must be equal and ≥ 0")
-        fixed = REQUEST_FIELDS[field]
-        if fixed is not None and size != fixed:
-            raise AdapterError(f"{where} ({field}) must have size {fixed}, got {size}")
-        if cursor + size > data.shape[0]:
-            raise AdapterError(f"plan request dims need more than the {data.shape[0]} data values (at dim[{k}] {field})")
-        values = data[cursor:cursor + size]
-        cursor += size
-        _check_finite(values, f"{where} ({field}) data")
-        parsed.append((field, meta, values, where))
-    if cursor != data.shape[0]:
-        raise AdapterError(f"plan request dims cover {cursor} values but data has {data.shape[0]}")
-    counts = {name: sum(1 for p in parsed if p[0] == name) for name in REQUEST_FIELDS}
-    for name in _ONCE:
-        if counts[name] != 1:
-            raise AdapterError(f"plan request needs exactly one {name!r} field, got {counts[name]}")
-    for name in _AT_MOST_ONCE:
-        if counts[name] > 1:
-            raise AdapterError(f"plan request has {counts[name]} {name!r} fields; at most one is allowed")
-    if counts["goal_orientation"] and not counts["goal_position"]:
-        raise AdapterError("plan request has goal_orientation without goal_position")
-    if counts["goal_position"] and counts["goal_joints"]:
+    n = len(j_wanted)
+    fields = _schema(record, "plan request", REQUEST_FIELDS, _REQUEST_ONCE, _REQUEST_AT_MOST_ONCE)
+    if fields["goal_rotation"] and not fields["goal_position"]:
+        raise AdapterError("plan request has goal_rotation without goal_position")
+    if fields["goal_position"] and fields["goal_joints"]:
         raise AdapterError("plan request has both goal_position and goal_joints")
-    first = {p[0]: p for p in parsed}
-    key = check_request_key(first["request"][1])
-    demo = _token(first["demo"][1], "plan request demo key", allow_empty=True)
+    key = check_request_key(fields["request"][0].meta)
+    demo = _token(fields["demo"][0].meta, "plan request demo key", allow_empty=True)
 
-    _, meta, values, where = first["theta"]
-    got = _label_names(meta, f"{where} (theta) label", MAX_PARAMETERS)
-    if values.shape[0] != len(got):
-        raise AdapterError(f"{where} (theta) has {values.shape[0]} values for {len(got)} names")
-    theta = _reorder(values, got, t_wanted, f"{where} (theta) label")
-
-    def joint_values(field: str) -> np.ndarray:
-        _, meta, values, where = first[field]
-        got = _label_names(meta, f"{where} ({field}) label", MAX_JOINTS)
-        if values.shape[0] != len(got):
-            raise AdapterError(f"{where} ({field}) has {values.shape[0]} values for {len(got)} joint names")
-        return _reorder(values, got, j_wanted, f"{where} ({field}) label")
-
+    entry = fields["weights"][0]
+    got = _label_names(entry.meta, f"{entry.where} (weights) label", MAX_JOINTS)
+    if entry.values.shape[0] != 2 * len(got) + _N_WEIGHT_EXTRA:
+        raise AdapterError(f"{entry.where} (weights) has {entry.values.shape[0]} values; {len(got)} joints need {2 * len(got) + _N_WEIGHT_EXTRA}")
+    m = len(got)
+    velocity = _reorder(entry.values[:m], got, j_wanted, f"{entry.where} (weights) label")
+    acceleration = _reorder(entry.values[m:2 * m], got, j_wanted, f"{entry.where} (weights) label")
     try:
-        q_start = joint_values("q_start")
+        weights = CostWeights.from_vector(np.r_[velocity, acceleration, entry.values[2 * m:]])
+        q_entry = fields["q_start"][0]
+        q_start = _joint_values(q_entry, j_wanted)
         goal: PositionGoal | JointGoal | None = None
-        if counts["goal_position"]:
-            _, frame, position, _ = first["goal_position"]
-            frame = _token(frame, "goal_position frame", allow_empty=True)
-            rotation = None
-            if counts["goal_orientation"]:
-                quaternion = first["goal_orientation"][2]
-                if float(np.linalg.norm(quaternion)) < 1e-9:
-                    raise AdapterError("plan request goal_orientation has zero norm")
-                rotation = quaternion_to_matrix(quaternion)
-            goal = PositionGoal(position=position.copy(), frame=frame or None, orientation=rotation)
-        elif counts["goal_joints"]:
-            goal = JointGoal(positions=joint_values("goal_joints"))
-        obstacles: list[Sphere | Cylinder] = []
-        for field, _, values, _ in parsed:
-            if field == "sphere":
-                obstacles.append(Sphere(center=values[:3].copy(), radius=float(values[3])))
-            elif field == "cylinder":
-                obstacles.append(Cylinder(center=values[:3].copy(), axis=values[3:6].copy(),
-                                          radius=float(values[6]), half_length=float(values[7])))
-        grasp = _grasp_object(first["grasp_object"]) if counts["grasp_object"] else None
+        if fields["goal_position"]:
+            position = fields["goal_position"][0]
+            frame = _token(position.meta, "goal_position frame", allow_empty=True)
+            rotation = fields["goal_rotation"][0].values.reshape(3, 3).copy() if fields["goal_rotation"] else None
+            goal = PositionGoal(position=position.values.copy(), frame=frame or None, orientation=rotation)
+        elif fields["goal_joints"]:
+            goal = JointGoal(positions=_joint_values(fields["goal_joints"][0], j_wanted))
+        placed: list[tuple[int, Sphere | Cylinder]] = []  # the message's order, spheres and cylinders mixed
+        for entry in fields["sphere"]:
+            placed.append((entry.index, Sphere(center=entry.values[:3].copy(), radius=float(entry.values[3]))))
+        for entry in fields["cylinder"]:
+            v = entry.values
+            placed.append((entry.index, Cylinder(center=v[:3].copy(), axis=v[3:6].copy(), radius=float(v[6]),
+                                                 half_length=float(v[7]))))
+        obstacles = [obstacle for _, obstacle in sorted(placed, key=lambda item: item[0])]
+        grasp = _grasp_object(fields["grasp_object"][0]) if fields["grasp_object"] else None
         context = PlanningContext(q_start=q_start, goal=goal, obstacles=tuple(obstacles), grasp_object=grasp)
+        warm = None
+        if fields["warm_trajectory"]:
+            t_entry = fields["warm_trajectory"][0]
+            rows = _rows(t_entry.meta, f"{t_entry.where} (warm_trajectory)", MAX_WARM_ROWS)
+            q_names = _label_names(q_entry.meta, f"{q_entry.where} (q_start) label", MAX_JOINTS)
+            if t_entry.values.shape[0] != rows * n:
+                raise AdapterError(f"{t_entry.where} (warm_trajectory) has {t_entry.values.shape[0]} values for {rows} rows of {n} joints")
+            warm = _read_warm(fields, _joint_matrix(t_entry, q_names, j_wanted), "plan request")
+        elif fields["warm_eq"] or fields["warm_ineq"] or fields["warm_penalty"]:
+            raise AdapterError("plan request has warm-start multipliers without warm_trajectory")
     except PlanningError as err:
         raise AdapterError(f"plan request {key!r} makes no valid planning context: {err}") from err
-    return key, demo, theta, context
+    return PlanRequest(key, demo, weights, context, warm)
 
 
-def peek_request_key(msg: Any) -> str | None:
+def peek_request_key(msg: Any, *, field: str = "request") -> str | None:
     """The request key of a (possibly malformed) request, or ``None`` if it has no valid one.
 
     Lets a planner answer a request it cannot decode with a ``rejected`` result instead of
-    leaving the tuner to time out.
+    leaving the tuner to time out; with ``field="result"`` the key a malformed result answers.
     """
+    prefix = f"{field}:"
     try:
         dims = list(msg.layout.dim)
     except (AttributeError, TypeError):
         return None
     for dim in dims[:_MAX_DIMS]:
         label = getattr(dim, "label", None)
-        if isinstance(label, str) and label.startswith("request:"):
+        if isinstance(label, str) and label.startswith(prefix):
             try:
-                return check_request_key(label[len("request:"):])
+                return check_request_key(label[len(prefix):])
             except AdapterError:
                 return None
     return None
 
 
-def _grasp_object(entry: tuple[str, str, np.ndarray, str]) -> GraspObject:
-    _, _, values, where = entry
+def _grasp_object(entry: _Field) -> GraspObject:
+    values, where = entry.values, entry.where
     if values.shape[0] < 9:
         raise AdapterError(f"{where} (grasp_object) needs at least 9 values, got {values.shape[0]}")
     m_value = float(values[8])
@@ -416,14 +669,15 @@ class RemotePlanResult:
     """A plan result received from a planner node (satisfies ``learning.PlanResultLike``).
 
     Attributes:
-        trajectory: (T+1, n) joint positions in rad (read-only), model joint order, or ``None``.
+        trajectory: (T+1, n) joint positions in rad (read-only), reader's joint order, or ``None``.
         dt: time step in s (NaN without a trajectory).
         success: the planner judged the plan successful.
-        status: the planner's status (``converged``, ``unreachable_goal``, ``exception``, …).
+        status: the planner's status (``converged``, ``unreachable_goal``, ``exception``, …, or
+            ``rejected`` / ``busy`` for a job handed back).
         message: the planner's explanation (cut to ``MAX_MESSAGE_LENGTH``).
         max_violation: worst constraint violation (inf if unknown).
         solve_time: seconds the planner spent solving.
-        warm_start: always ``None`` (warm starts stay in the planner's own cache).
+        warm_start: the state the solve ended in (trajectory, multipliers, penalty), or ``None``.
         request_key: the request this answers.
         planner_id: the planner that solved it.
     """
@@ -435,79 +689,14 @@ class RemotePlanResult:
     message: str
     max_violation: float
     solve_time: float
-    warm_start: None = None
+    warm_start: WarmStart | None = None
     request_key: str = ""
     planner_id: str = ""
 
 
-def _float_text(value: Any, where: str) -> str:
-    try:
-        return repr(float(value))
-    except (TypeError, ValueError) as err:
-        raise AdapterError(f"{where} must be a number, got {value!r}") from err
-
-
-def result_tag(
-    *,
-    request_key: str,
-    status: str,
-    success: bool,
-    max_violation: float,
-    solve_time: float,
-    dt: float,
-    planner_id: str,
-    message: str = "",
-) -> str:
-    """The result tag (``header.frame_id`` of a result, see the module docstring)."""
-    values = {
-        "key": check_request_key(request_key),
-        "status": _token(status, "status"),
-        "success": "1" if bool(success) else "0",
-        "violation": _float_text(max_violation, "max_violation"),
-        "solve_time": _float_text(solve_time, "solve_time"),
-        "dt": _float_text(dt, "dt"),
-        "planner": _token(planner_id, "planner id"),
-    }
+def _message_text(message: Any) -> str:
     text = message if isinstance(message, str) else str(message)
-    text = "".join(c if c.isprintable() else " " for c in text[:MAX_MESSAGE_LENGTH])
-    return ";".join(f"{k}={v}" for k, v in values.items()) + f";message={text}"
-
-
-def parse_result_tag(tag: Any) -> dict[str, Any]:
-    """The values of a result tag: ``key``, ``status``, ``planner``, ``message`` (str), ``success``
-    (bool), ``violation``, ``solve_time``, ``dt`` (float); AdapterError if malformed."""
-    if not isinstance(tag, str):
-        raise AdapterError(f"result tag must be a string, got {type(tag).__name__}")
-    head, sep, message = tag.partition(";message=")
-    if not sep:
-        raise AdapterError(f"result tag {tag[:120]!r} lacks the final ';message=' field")
-    parts = head.split(";")
-    if len(parts) > len(_TAG_FIELDS) or len(head) > len(_TAG_FIELDS) * (MAX_KEY_LENGTH + 16):
-        raise AdapterError(f"result tag {tag[:120]!r} has too many fields")
-    pairs = [part.partition("=") for part in parts]
-    names = tuple(p[0] for p in pairs)
-    if names != _TAG_FIELDS or any(not p[1] for p in pairs):
-        raise AdapterError(f"result tag fields are {list(names)}, expected {list(_TAG_FIELDS)} then message")
-    raw = {p[0]: p[2] for p in pairs}
-    out: dict[str, Any] = {
-        "key": check_request_key(raw["key"]),
-        "status": _token(raw["status"], "result tag status"),
-        "planner": _token(raw["planner"], "result tag planner"),
-        "message": message,
-    }
-    if raw["success"] not in ("0", "1"):
-        raise AdapterError(f"result tag success must be 0 or 1, got {raw['success']!r}")
-    out["success"] = raw["success"] == "1"
-    for name in ("violation", "solve_time", "dt"):
-        try:
-            out[name] = float(raw[name])
-        except ValueError as err:
-            raise AdapterError(f"result tag {name} must be a float, got {raw[name]!r}") from err
-    if not (math.isfinite(out["solve_time"]) and out["solve_time"] >= 0):
-        raise AdapterError(f"result tag solve_time must be finite and ≥ 0, got {out['solve_time']!r}")
-    if math.isnan(out["violation"]) or out["violation"] < 0:
-        raise AdapterError(f"result tag violation must be ≥ 0 (inf allowed), got {out['violation']!r}")
-    return out
+    return "".join(c if c.isprintable() else " " for c in text[:MAX_MESSAGE_LENGTH])
 
 
 def encode_plan_result(
@@ -517,65 +706,138 @@ def encode_plan_result(
     joint_names: Sequence[str],
     types: MessageTypes,
 ) -> Any:
-    """The ``JointTrajectory`` result of a solve (``planning.PlanResult`` or ``learning.FailedPlan``).
+    """The ``Float64MultiArray`` result of one solve; see :func:`encode_plan_results`."""
+    return encode_plan_results([(request_key, result)], planner_id, joint_names, types)
+
+
+def encode_plan_results(results: Sequence[tuple[str, "PlanResultLike"]], planner_id: str, joint_names: Sequence[str],
+                        types: MessageTypes) -> Any:
+    """One ``Float64MultiArray`` with a ``(request key, result)`` record per solve
+    (``planning.PlanResult`` or ``learning.FailedPlan``), back to back."""
+    names = _name_list(joint_names, "joint_names", MAX_JOINTS)
+    if not results:
+        raise AdapterError("a plan result message needs at least one result")
+    fields: list[tuple[str, np.ndarray]] = []
+    for key, result in results:
+        fields.extend(_result_fields(result, key, planner_id, names))
+    return _pack(fields, types)
+
+
+def _result_fields(result: "PlanResultLike", request_key: str, planner_id: str, names: list[str]) -> list[tuple[str, np.ndarray]]:
+    """The fields of one result record.
 
     Raises:
         AdapterError: a bad key / planner id / status, or a trajectory that is not (N, n) finite
-            with N ≥ 1 and a finite dt > 0 (the planner should send such a plan without trajectory).
+            with a finite dt > 0 (the planner should send such a plan without trajectory).
     """
-    names = _name_list(joint_names, "joint_names", MAX_JOINTS)
-    trajectory = result.trajectory
+    key = check_request_key(request_key)
+    status = _token(result.status, "status")
+    planner = _token(planner_id, "planner id")
     dt = float(result.dt)
-    if trajectory is not None and not (math.isfinite(dt) and dt > 0):
-        raise AdapterError(f"result dt must be finite and > 0 with a trajectory, got {dt!r}")
-    tag = result_tag(
-        request_key=request_key,
-        status=result.status,
-        success=result.success,
-        max_violation=result.max_violation,
-        solve_time=result.solve_time,
-        dt=dt,
-        planner_id=planner_id,
-        message=result.message,
-    )
-    if trajectory is None:
-        return types.JointTrajectory(header=types.Header(stamp=types.Time(sec=0, nanosec=0), frame_id=tag),
-                                     joint_names=list(names), points=[])
-    return trajectory_to_joint_trajectory(trajectory, dt, names, types, frame_id=tag)
+    trajectory = result.trajectory
+    violation = float(result.max_violation)
+    solve_time = float(result.solve_time)
+    if math.isnan(violation) or violation < 0 or not (math.isfinite(solve_time) and solve_time >= 0):
+        raise AdapterError(f"result max_violation must be ≥ 0 and solve_time finite ≥ 0, got {violation!r}, {solve_time!r}")
+    fields: list[tuple[str, np.ndarray]] = [
+        (f"result:{key}", np.zeros(0)),
+        (f"planner:{planner}", np.zeros(0)),
+        (f"status:{status}", np.zeros(0)),
+        (f"message:{_message_text(result.message)}", np.zeros(0)),
+        # inf violation travels as the largest float (data must be finite)
+        ("summary", np.array([1.0 if result.success else 0.0, min(violation, np.finfo(float).max), solve_time,
+                              dt if math.isfinite(dt) else 0.0])),
+    ]
+    if trajectory is not None:
+        q = np.asarray(trajectory, dtype=np.float64)
+        if q.ndim != 2 or q.shape[1] != len(names) or not 1 <= q.shape[0] <= MAX_WARM_ROWS:
+            raise AdapterError(f"result trajectory must have shape (N, {len(names)}), got {q.shape}")
+        _check_finite(q, "result trajectory", names)
+        if not (math.isfinite(dt) and dt > 0):
+            raise AdapterError(f"result dt must be finite and > 0 with a trajectory, got {dt!r}")
+        fields.append((f"trajectory:{_SEP.join(names)}", q.ravel()))
+        warm = getattr(result, "warm_start", None)
+        if warm is not None:
+            fields.extend(_warm_fields(warm, len(names))[1:])  # the warm trajectory is the trajectory
+    elif result.success:
+        raise AdapterError("a successful result needs its trajectory")
+    return fields
 
 
 def decode_plan_result(msg: Any, joint_names: Sequence[str]) -> RemotePlanResult:
-    """A :class:`RemotePlanResult` of a result message, joints reordered to ``joint_names``.
+    """The :class:`RemotePlanResult` of a one-result message (see :func:`decode_plan_results`)."""
+    decoded = decode_plan_results(msg, joint_names)
+    if len(decoded) != 1:
+        raise AdapterError(f"plan result message holds {len(decoded)} results, expected 1")
+    if isinstance(decoded[0], RecordError):
+        raise decoded[0].error
+    return decoded[0]
+
+
+def decode_plan_results(msg: Any, joint_names: Sequence[str]) -> list[RemotePlanResult | RecordError]:
+    """Every result of a message, joints reordered to ``joint_names``; a record that cannot be
+    decoded becomes a :class:`RecordError` (with its key and planner when readable).
 
     Raises:
-        AdapterError: a malformed tag, joint names of another arm, ragged/NaN points, or point
-            times that are not k·dt (within 1 µs).
+        AdapterError: the message as a whole is malformed.
     """
-    header = _get(msg, "header", "plan result")
-    tag = parse_result_tag(_get(header, "frame_id", "plan result.header"))
-    points = list(_get(msg, "points", "plan result"))
+    wanted = _name_list(joint_names, "joint_names", MAX_JOINTS)
+    out: list[RemotePlanResult | RecordError] = []
+    for record in _records(_parse(msg, "plan result", RESULT_FIELDS), "result", "plan result"):
+        try:
+            out.append(_decode_result_record(record, wanted))
+        except AdapterError as err:
+            planner = next((e.meta for e in record if e.name == "planner"), "")
+            out.append(RecordError(_record_key(record), planner if _PLANNER_TOKEN.match(planner) else "", err))
+    return out
+
+
+def _decode_result_record(record: list[_Field], wanted: list[str]) -> RemotePlanResult:
+    """One result record.
+
+    Raises:
+        AdapterError: a malformed field, joint names of another arm, NaN/inf, a claimed success
+            without trajectory, or a warm start that does not fit.
+    """
+    fields = _schema(record, "plan result", RESULT_FIELDS, _RESULT_ONCE, _RESULT_AT_MOST_ONCE)
+    key = check_request_key(fields["result"][0].meta)
+    planner = _token(fields["planner"][0].meta, "plan result planner")
+    status = _token(fields["status"][0].meta, "plan result status")
+    message = fields["message"][0].meta
+    success_value, violation, solve_time, dt = (float(v) for v in fields["summary"][0].values)
+    if success_value not in (0.0, 1.0):
+        raise AdapterError(f"plan result {key!r} success must be 0 or 1, got {success_value!r}")
+    if violation < 0 or solve_time < 0:
+        raise AdapterError(f"plan result {key!r} violation and solve time must be ≥ 0, got {violation!r}, {solve_time!r}")
+    if violation == np.finfo(float).max:
+        violation = math.inf
     trajectory = None
-    dt = tag["dt"]
-    if points:
-        times, trajectory = joint_trajectory_arrays(msg, joint_names)
-        if not (math.isfinite(dt) and dt > 0):
-            raise AdapterError(f"plan result {tag['key']!r} has points but dt {dt!r}")
-        error = float(np.max(np.abs(times - dt * np.arange(times.shape[0]))))
-        if error > 1e-6:
-            raise AdapterError(f"plan result {tag['key']!r} point times are not k·dt for dt = {dt!r} s (off by {error:.3g} s)")
+    warm = None
+    if fields["trajectory"]:
+        entry = fields["trajectory"][0]
+        got = _label_names(entry.meta, f"{entry.where} (trajectory) label", MAX_JOINTS)
+        _reorder(np.zeros(len(got)), got, wanted, f"{entry.where} (trajectory) label")  # same joint set
+        trajectory = _joint_matrix(entry, got, wanted)
+        if not dt > 0:
+            raise AdapterError(f"plan result {key!r} has a trajectory but dt {dt!r}")
+        if fields["warm_eq"] or fields["warm_ineq"] or fields["warm_penalty"]:
+            warm = _read_warm(fields, trajectory.copy(), f"plan result {key!r}")
         trajectory.setflags(write=False)
     else:
-        _name_list(_get(msg, "joint_names", "plan result"), "plan result joint_names", MAX_JOINTS)
-        if tag["success"]:
-            raise AdapterError(f"plan result {tag['key']!r} claims success but carries no trajectory")
+        if success_value == 1.0:
+            raise AdapterError(f"plan result {key!r} claims success but carries no trajectory")
+        if fields["warm_eq"] or fields["warm_ineq"] or fields["warm_penalty"]:
+            raise AdapterError(f"plan result {key!r} has warm-start multipliers without a trajectory")
+        dt = math.nan
     return RemotePlanResult(
         trajectory=trajectory,
         dt=dt,
-        success=tag["success"],
-        status=tag["status"],
-        message=tag["message"],
-        max_violation=tag["violation"],
-        solve_time=tag["solve_time"],
-        request_key=tag["key"],
-        planner_id=tag["planner"],
+        success=success_value == 1.0,
+        status=status,
+        message=message,
+        max_violation=violation,
+        solve_time=solve_time,
+        warm_start=warm,
+        request_key=key,
+        planner_id=planner,
     )

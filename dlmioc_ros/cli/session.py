@@ -29,13 +29,14 @@ from typing import Sequence
 import numpy as np
 import yaml
 
-from dlmioc_ros.processes import isolated_environment, node_command, stop_node_processes
+from dlmioc_ros.processes import DISCOVERY_RANGES, isolated_environment, node_command, stop_node_processes
 from dlmioc_ros.training import default_bag_path
 
 
-def session_environment(domain_id: int) -> dict[str, str]:
-    """This machine only, our own domain: nothing else sees the session, and it sees nothing else."""
-    env = isolated_environment(domain_id)
+def session_environment(domain_id: int, *, discovery_range: str = "LOCALHOST", static_peers: Sequence[str] = ()) -> dict[str, str]:
+    """Our own domain, this machine only by default: nothing else sees the session, and it sees
+    nothing else (``discovery_range="SUBNET"`` / ``static_peers`` admit planners on other hosts)."""
+    env = isolated_environment(domain_id, discovery_range=discovery_range, static_peers=static_peers)
     env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
     env["PYTHONUNBUFFERED"] = "1"
     return env
@@ -57,27 +58,61 @@ def _pump(proc: subprocess.Popen, prefix: str, lines: list[str], show: bool) -> 
     return thread
 
 
-def live_plan_request(env: dict[str, str], *, timeout: float) -> dict[str, object]:
-    """Publish a start joint state and a goal pose; wait for the planner's trajectory and θ."""
-    os.environ.update(env)  # rclpy reads the domain from the environment at init
-    os.environ.pop("ROS_LOCALHOST_ONLY", None)
-    import rclpy
-    from geometry_msgs.msg import PoseStamped
-    from nav_msgs.msg import Path as PathMsg
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
-    from trajectory_msgs.msg import JointTrajectory
+class SessionClient:
+    """This process's ROS node: watches ``tuner/status`` and asks for the live plan."""
 
-    from dlmioc_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS
-    from dlmioc_ros.robot import default_lwr_model
-    from msg_adapters import joint_trajectory_arrays, path_points, positions_to_joint_state, rclpy_types
+    def __init__(self, env: dict[str, str]) -> None:
+        os.environ.update(env)  # rclpy reads the domain from the environment at init
+        for name in ("ROS_LOCALHOST_ONLY", "ROS_STATIC_PEERS"):
+            if name not in env:
+                os.environ.pop(name, None)
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
 
-    model = default_lwr_model()
-    types = rclpy_types()
-    rclpy.init()
-    node = rclpy.create_node("dlmioc_session_client")
-    got: dict[str, object] = {}
-    try:
+        from dlmioc_ros.nodes.common import LATCHED_QOS
+
+        self._rclpy = rclpy
+        rclpy.init()
+        self.node = rclpy.create_node("dlmioc_session_client")
+        self.status: dict[str, str] = {}
+        self.node.create_subscription(DiagnosticArray, "tuner/status", self._on_status, LATCHED_QOS)
+
+    def _on_status(self, msg: object) -> None:
+        from msg_adapters import AdapterError, diagnostic_status
+
+        try:
+            self.status = diagnostic_status(msg, "tuner").values
+        except AdapterError:
+            pass
+
+    def wait_for_tuner(self, tuner: subprocess.Popen, *, timeout: float) -> str:
+        """Spin until ``tuner/status`` says ``finished`` (or ``failed``); '' if the tuner exited
+        first, 'timeout' if it took longer than ``timeout`` s."""
+        deadline = time.monotonic() + timeout
+        while self.status.get("state") not in ("finished", "failed"):
+            if tuner.poll() is not None:
+                return ""
+            if time.monotonic() > deadline:
+                return "timeout"
+            self._rclpy.spin_once(self.node, timeout_sec=0.2)
+        return self.status["state"]
+
+    def live_plan_request(self, *, timeout: float) -> dict[str, object]:
+        """Publish a start joint state and a goal pose; wait for the planner's trajectory and θ."""
+        rclpy, node = self._rclpy, self.node
+        from geometry_msgs.msg import PoseStamped
+        from nav_msgs.msg import Path as PathMsg
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
+        from trajectory_msgs.msg import JointTrajectory
+
+        from dlmioc_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS
+        from dlmioc_ros.robot import default_lwr_model
+        from msg_adapters import joint_trajectory_arrays, path_points, positions_to_joint_state, rclpy_types
+
+        model = default_lwr_model()
+        types = rclpy_types()
+        got: dict[str, object] = {}
         node.create_subscription(JointTrajectory, "planned_trajectory", lambda m: got.setdefault("trajectory", m), RELIABLE_QOS)
         node.create_subscription(PathMsg, "planned_path", lambda m: got.setdefault("path", m), RELIABLE_QOS)
         node.create_subscription(Float64MultiArray, "theta", lambda m: got.__setitem__("theta", m), LATCHED_QOS)
@@ -112,9 +147,10 @@ def live_plan_request(env: dict[str, str], *, timeout: float) -> dict[str, objec
                 "path_points": int(len(path_points(got["path"]))) if "path" in got else 0,
             }
         return got
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self._rclpy.try_shutdown()
 
 
 def main(args: Sequence[str] | None = None) -> int:
@@ -127,17 +163,22 @@ def main(args: Sequence[str] | None = None) -> int:
     parser.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: random in 120..219)")
     parser.add_argument("--timeout", type=float, default=600.0, help="s the tuner may take")
     parser.add_argument("--quiet-planners", action="store_true", help="do not echo the planners' logs")
+    parser.add_argument("--discovery-range", default="LOCALHOST", choices=DISCOVERY_RANGES,
+                        help="ROS_AUTOMATIC_DISCOVERY_RANGE (SUBNET: planners on other machines may join)")
+    parser.add_argument("--static-peers", nargs="*", default=(), help="ROS_STATIC_PEERS: hosts of remote planners")
     opts = parser.parse_args(args)
     bags = opts.bags or default_bag_path()
     output = opts.output or Path("results") / f"session-{datetime.now():%Y%m%d-%H%M%S}"
     output = output.resolve()
     domain = opts.domain_id if opts.domain_id is not None else 120 + int.from_bytes(os.urandom(2), "little") % 100
-    env = session_environment(domain)
+    env = session_environment(domain, discovery_range=opts.discovery_range, static_peers=opts.static_peers)
     python = sys.executable
-    print(f"dlmioc_session: ROS_DOMAIN_ID={domain} (localhost only), bags {bags}, results {output}", flush=True)
+    where = "localhost only" if opts.discovery_range == "LOCALHOST" and not opts.static_peers else f"discovery {opts.discovery_range}"
+    print(f"dlmioc_session: ROS_DOMAIN_ID={domain} ({where}), bags {bags}, results {output}", flush=True)
     started = time.monotonic()
     procs: list[tuple[str, subprocess.Popen]] = []
     logs: dict[str, list[str]] = {}
+    client = SessionClient(env)
     try:
         for i in range(1, opts.planners + 1):
             name = f"planner_{i}"
@@ -159,17 +200,14 @@ def main(args: Sequence[str] | None = None) -> int:
         procs.append(("tuner", tuner))
         logs["tuner"] = []
         _pump(tuner, "tuner", logs["tuner"], True)
-        deadline = time.monotonic() + opts.timeout
-        while not any(line.endswith("tuning finished") for line in logs["tuner"][-5:]):
-            if tuner.poll() is not None:
-                print(f"dlmioc_session: the tuner exited with {tuner.returncode} before finishing", file=sys.stderr)
-                return 1
-            if time.monotonic() > deadline:
-                print(f"dlmioc_session: the tuner did not finish within {opts.timeout} s", file=sys.stderr)
-                return 1
-            time.sleep(0.2)
+        state = client.wait_for_tuner(tuner, timeout=opts.timeout)
+        if state != "finished":
+            why = {"": f"exited with {tuner.returncode} before finishing", "timeout": f"did not finish within {opts.timeout} s",
+                   "failed": "reports state failed (see its log)"}[state]
+            print(f"dlmioc_session: the tuner {why}", file=sys.stderr)
+            return 1
         print("\n--- live plan request with the learned θ ---", flush=True)
-        answer = live_plan_request(env, timeout=30.0)
+        answer = client.live_plan_request(timeout=30.0)
         if "summary" not in answer:
             print("dlmioc_session: no planned_trajectory came back from the planners", file=sys.stderr)
             return 1
@@ -190,6 +228,7 @@ def main(args: Sequence[str] | None = None) -> int:
         print(f"dlmioc_session: done in {time.monotonic() - started:.0f} s")
         return 0
     finally:
+        client.close()
         stop_node_processes([proc for _, proc in reversed(procs)], sig=signal.SIGINT)
 
 

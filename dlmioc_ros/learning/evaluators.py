@@ -7,7 +7,11 @@ one batch of ``PlanJob``s; the evaluator returns one result per job, in job orde
 * ``ProcessPoolEvaluator``: a process pool over the machine's cores.  Workers build their own
   optimizer from a picklable ``PlannerSpec`` (URDF XML + key points + options): Pinocchio objects
   are never pickled.
-* remote planner nodes (``dlmioc_ros.nodes``) implement the same protocol over topics.
+* ``dispatch.Dispatcher``: remote planner nodes, over a transport (ROS topics in
+  ``dlmioc_ros.nodes.remote_evaluator``).
+
+A job carries its whole initialization (``warm_start`` or cold), so every evaluator returns the same
+bits for the same jobs.
 
 A result is anything with the ``PlanResultLike`` attributes; ``planning.PlanResult`` is one.  A
 solver crash inside a job (a numerical exception) becomes a ``FailedPlan`` so that one bad θ costs
@@ -16,13 +20,14 @@ the failure penalty instead of ending the run; malformed input (``PlanningError`
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import math
 import multiprocessing
 import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from typing import Protocol, Sequence, runtime_checkable
+from typing import Callable, Optional, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
@@ -37,6 +42,7 @@ __all__ = [
     "PlanResultLike",
     "PlannerSpec",
     "ProcessPoolEvaluator",
+    "ResultCallback",
     "SerialEvaluator",
     "solve_job",
 ]
@@ -49,12 +55,13 @@ class PlanJob:
     """One plan to compute.
 
     Attributes:
-        demo_key: key of the demonstration whose context is planned (for warm starts and logs).
+        demo_key: key of the demonstration whose context is planned (for logs).
         candidate: index of the candidate θ in its generation.
         context: planning context γ of that demo.
         theta: (d,) search vector of the candidate (as CMA proposed it; the cost uses |θ|).
         weights: raw cost weights ``ParameterSpace.decode(theta)``.
-        warm_start: previous solution for the same context, or ``None``.
+        warm_start: the initialization: a previous solution for the same context chosen by the
+            tuner, or ``None`` = cold start.  Part of the job: the plan depends on it.
     """
 
     demo_key: str
@@ -98,8 +105,16 @@ class FailedPlan:
     warm_start: None = None
 
 
+ResultCallback = Callable[[int, "PlanResultLike"], None]
+"""``on_result(job index, result)``: called once per job, in the caller's thread, as soon as that
+job's result is final (so the caller can score plans while later ones are still being planned)."""
+
+
 class Evaluator(Protocol):
     """Computes a batch of plans; returns one result per job, in job order.
+
+    ``on_result``, when given, is called once per job with its final result before ``evaluate``
+    returns (in completion order; the same results as the returned list).
 
     Attributes:
         horizon: the planner's T; every trajectory has T + 1 rows.
@@ -107,7 +122,7 @@ class Evaluator(Protocol):
 
     horizon: int
 
-    def evaluate(self, jobs: Sequence[PlanJob]) -> list[PlanResultLike]: ...
+    def evaluate(self, jobs: Sequence[PlanJob], on_result: Optional[ResultCallback] = None) -> list[PlanResultLike]: ...
 
     def close(self) -> None: ...
 
@@ -162,6 +177,12 @@ class PlannerSpec:
             options=options,
         )
 
+    def fingerprint(self) -> str:
+        """A short hash of everything besides the request that a plan depends on (URDF, key points,
+        end effector, posture, options): planners with equal fingerprints give equal plans."""
+        text = repr((self.urdf_xml, self.key_points, self.end_effector, self.default_posture, self.options))
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
     def build_model(self) -> ArmModel:
         return ArmModel.from_urdf_string(
             self.urdf_xml,
@@ -181,8 +202,13 @@ class SerialEvaluator:
         self.optimizer = optimizer
         self.horizon = int(optimizer.options.horizon)
 
-    def evaluate(self, jobs: Sequence[PlanJob]) -> list[PlanResultLike]:
-        return [solve_job(self.optimizer, job) for job in jobs]
+    def evaluate(self, jobs: Sequence[PlanJob], on_result: Optional[ResultCallback] = None) -> list[PlanResultLike]:
+        results = []
+        for i, job in enumerate(jobs):
+            results.append(solve_job(self.optimizer, job))
+            if on_result is not None:
+                on_result(i, results[-1])
+        return results
 
     def close(self) -> None:
         pass
@@ -233,14 +259,19 @@ class ProcessPoolEvaluator:
             initargs=(spec,),
         )
 
-    def evaluate(self, jobs: Sequence[PlanJob]) -> list[PlanResultLike]:
+    def evaluate(self, jobs: Sequence[PlanJob], on_result: Optional[ResultCallback] = None) -> list[PlanResultLike]:
         if self._pool is None:
             raise LearningError("ProcessPoolEvaluator is closed")
         if not jobs:
             return []
         # Small chunks balance uneven solve times (10-150 ms) at ~0.1 ms IPC cost per job.
         chunksize = max(1, len(jobs) // (8 * self.workers))
-        return list(self._pool.map(_solve_in_worker, jobs, chunksize=chunksize))
+        results = []
+        for i, result in enumerate(self._pool.map(_solve_in_worker, jobs, chunksize=chunksize)):  # in order, as they come
+            results.append(result)
+            if on_result is not None:
+                on_result(i, result)
+        return results
 
     def close(self) -> None:
         if self._pool is not None:

@@ -44,6 +44,7 @@ from dlmioc_ros.learning.losses import (
     CompositeLoss,
     LossReport,
     LossTerm,
+    PlanLoss,
     decayed_weight,
 )
 from dlmioc_ros.planning import ParameterSpace, WarmStart
@@ -328,24 +329,25 @@ def evaluate_policies(
         weights = space.decode(theta)
         for key in keys:
             jobs.append(PlanJob(key, i, demos[key].context, theta, weights, None if cold[i] else warm_starts.get(key)))
-    results = evaluator.evaluate(jobs)
+    scores: list[PlanLoss | None] = [None] * len(jobs)
+
+    def score(j: int, res: PlanResultLike) -> None:
+        # Called as each plan arrives: scoring overlaps with the plans still being computed.
+        key = keys[j % len(keys)]
+        scores[j] = loss.evaluate(references.get(key, demos[key], rows), model=model, trajectory=res.trajectory,
+                                  dt=res.dt, success=res.success, generation=generation)
+
+    results = evaluator.evaluate(jobs, on_result=score)
     if len(results) != len(jobs):
         raise LearningError(f"the evaluator returned {len(results)} results for {len(jobs)} jobs")
+    for j, res in enumerate(results):
+        if scores[j] is None:  # an evaluator that does not stream
+            score(j, res)
     reports: list[LossReport] = []
     grid: list[list[PlanResultLike]] = []
     for i in range(len(thetas)):
         row = results[i * len(keys) : (i + 1) * len(keys)]
-        per_demo = {
-            key: loss.evaluate(
-                references.get(key, demos[key], rows),
-                model=model,
-                trajectory=res.trajectory,
-                dt=res.dt,
-                success=res.success,
-                generation=generation,
-            )
-            for key, res in zip(keys, row)
-        }
+        per_demo = {key: scores[i * len(keys) + k] for k, key in enumerate(keys)}
         reports.append(LossReport.combine(per_demo, demo_weights))
         grid.append(list(row))
     return reports, grid

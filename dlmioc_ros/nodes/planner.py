@@ -9,8 +9,9 @@ Topics (``docs/ROS_INTERFACES.md``; all names relative):
 * out: ``planned_trajectory`` + ``planned_path`` (a live goal's plan), ``plan_results`` (one
   result per request), ``planner_heartbeat`` (DiagnosticArray every ``heartbeat_period`` s,
   status name = ``planner_id``; values: served, failed, dropped (+ one ``dropped_<input>`` per
-  input), pending, live_plans, horizon, theta_names, theta_hash, joint_names, theta_source and
-  session (random per start, so a tuner notices a restart under the same id)).
+  input), pending, live_plans, horizon, theta_names, theta_hash, joint_names, planner_hash (the
+  fingerprint of model + planner options: a tuner uses only planners whose plans equal its own),
+  theta_source and session (random per start, so a tuner notices a restart under the same id)).
 
 Parameters: the shared model ones (read-only) and
 
@@ -21,15 +22,17 @@ Parameters: the shared model ones (read-only) and
 * ``live_requests`` (bool, read-only, true): subscribe to ``goal_pose`` / ``goal_joints``; with
   several planners on one graph, leave it true on one of them only.
 * ``heartbeat_period`` (double, runtime, [0.05, 60] s, 0.5).
-* ``warm_start_cache`` (int, read-only, 64): demos whose last successful solution warm-starts the
-  next request for the same demo key (least recently used evicted); 0 = always cold (bit-for-bit
-  the in-process result).
 * ``max_pending`` (int, read-only, 1000): queued plans at most; more are answered ``busy``.
 
 Policy:
 
 * θ: the latest valid ``theta`` message (labels must name exactly ``exposed_parameters``);
-  ``ParameterSpace.default_theta()`` until one arrives.  Evaluation requests carry their own θ.
+  ``ParameterSpace.default_theta()`` until one arrives.
+* Evaluation requests carry everything their plan depends on — raw weights, context and the
+  initialization (cold or an explicit warm start) — and the planner keeps no state between them:
+  the same request gives the same bits on any planner with the same ``planner_hash``.
+* Live goals are planned **cold**, from the latest joint state: the initialization the tuner
+  scores θ with (its best θ is judged on cold plans), so the robot gets the plan that was scored.
 * Live goals plan from the latest valid joint state with the obstacles of the latest valid
   ``scene`` (none until a scene arrives).  No joint state yet, a goal in an unknown frame or
   with NaN: logged error, counted, nothing published.  A plan that fails
@@ -86,14 +89,17 @@ from dlmioc_ros.nodes.common import (
     reject_non_finite,
     run_node,
 )
-from dlmioc_ros.planning import JointGoal, PlanningContext, PlanningError, WarmStart
+from dlmioc_ros.planning import CostWeights, JointGoal, PlanningContext, PlanningError, WarmStart
 from dlmioc_ros.robot import RobotModelError
 from msg_adapters import (
     AdapterError,
+    PlanRequest,
+    RecordError,
     check_joint_limits,
-    decode_plan_request,
+    decode_plan_requests,
     diagnostics,
     encode_plan_result,
+    encode_plan_results,
     joint_state_positions,
     marker_array_obstacles,
     multiarray_theta,
@@ -140,7 +146,6 @@ class PlannerNodeConfig:
     use_goal_orientation: bool
     live_requests: bool
     heartbeat_period: float
-    warm_start_cache: int
     max_pending: int
 
     @classmethod
@@ -157,7 +162,6 @@ class PlannerNodeConfig:
             use_goal_orientation=bool(get("use_goal_orientation")),
             live_requests=bool(get("live_requests")),
             heartbeat_period=_check_heartbeat_period(get("heartbeat_period")),
-            warm_start_cache=int(get("warm_start_cache")),
             max_pending=int(get("max_pending")),
         )
 
@@ -169,8 +173,10 @@ class _Work:
     kind: str
     key: str
     demo: str
-    context: PlanningContext
-    theta: np.ndarray
+    context: PlanningContext | None
+    weights: CostWeights | None
+    warm_start: WarmStart | None = None
+    requests: tuple[PlanRequest, ...] = ()  # an evaluation chunk: answered with one message
 
 
 class PlannerNode(Node):
@@ -180,11 +186,11 @@ class PlannerNode(Node):
         self._lock = threading.Lock()
         self._wake = threading.Condition(self._lock)
         self._queue: collections.deque[_Work] = collections.deque()
+        self._pending_jobs = 0  # plans queued or being solved (a chunk counts its jobs)
         self._busy = False
         self._stop = threading.Event()
         self._worker: threading.Thread | None = None
         self._counts = {"served": 0, "failed": 0, "live_plans": 0, **{f"dropped_{name}": 0 for name in _INPUTS}}
-        self._warm: collections.OrderedDict[str, WarmStart] = collections.OrderedDict()
         self._q_latest: np.ndarray | None = None
         self._obstacles: tuple = ()
         self._scene_ok = True
@@ -209,6 +215,7 @@ class PlannerNode(Node):
             "theta_names": label,
             "theta_hash": f"{zlib.crc32(label.encode()):08x}",
             "joint_names": ",".join(self.joint_names),
+            "planner_hash": self.config.model.spec.fingerprint(),
             "session": secrets.token_hex(4),  # new at every start: a restart under the same id is visible
         }
 
@@ -217,7 +224,7 @@ class PlannerNode(Node):
 
         self._pub_trajectory = self.create_publisher(JointTrajectory, "planned_trajectory", RELIABLE_QOS)
         self._pub_path = self.create_publisher(Path, "planned_path", RELIABLE_QOS)
-        self._pub_results = self.create_publisher(JointTrajectory, "plan_results", RELIABLE_QOS)
+        self._pub_results = self.create_publisher(Float64MultiArray, "plan_results", RELIABLE_QOS)
         self._pub_heartbeat = self.create_publisher(DiagnosticArray, "planner_heartbeat", RELIABLE_QOS)
         self.create_subscription(JointState, "joint_states", self._on_joint_state, SENSOR_QOS)
         self.create_subscription(MarkerArray, "scene", self._on_scene, LATCHED_QOS)
@@ -247,7 +254,6 @@ class PlannerNode(Node):
         declare(self, "use_goal_orientation", False, "live goal_pose also constrains the end-effector orientation")
         declare(self, "live_requests", True, "answer goal_pose / goal_joints (false: serve only tuner requests)", read_only=True)
         declare(self, "heartbeat_period", 0.5, "seconds between planner_heartbeat messages", float_range=(0.05, 60.0))
-        declare(self, "warm_start_cache", 64, "demos whose last solution warm-starts the next request (0: cold)", read_only=True, int_range=(0, 100_000))
         declare(self, "max_pending", 1000, "queued plans at most; further requests are answered 'busy'", read_only=True, int_range=(1, 100_000))
 
     def _on_set_parameters(self, params: Sequence[Parameter]) -> SetParametersResult:
@@ -344,33 +350,44 @@ class PlannerNode(Node):
             self.model.frame_id(goal.frame)
         context = PlanningContext(q_start=q, goal=goal, obstacles=self._obstacles)
         with self._lock:
-            if len(self._queue) >= self.config.max_pending:
-                raise AdapterError(f"{len(self._queue)} plans are pending (max_pending); goal dropped")
-            self._queue.appendleft(_Work("live", "", "", context, self._theta))
+            if self._pending_jobs >= self.config.max_pending:
+                raise AdapterError(f"{self._pending_jobs} plans are pending (max_pending); goal dropped")
+            self._queue.appendleft(_Work("live", "", "", context, self.space.decode(self._theta)))
+            self._pending_jobs += 1
             self._wake.notify()
 
     def _on_request(self, msg: Float64MultiArray) -> None:
-        key = None
         try:
-            key, demo, theta, context = decode_plan_request(msg, self.space.names, self.joint_names)
-            goal = context.goal
-            if getattr(goal, "frame", None) is not None:
-                self.model.frame_id(goal.frame)
-            if context.q_start.shape != (len(self.joint_names),):
-                raise AdapterError(f"q_start has shape {context.q_start.shape}")
-            self.space.decode(theta)
+            decoded = decode_plan_requests(msg, self.joint_names)
         except _INPUT_ERRORS as err:
             self._drop("request", err, throttle=True)
-            self._reply_failure(key or peek_request_key(msg), "rejected", str(err))
+            self._reply_failure(peek_request_key(msg), "rejected", str(err))
+            return
+        accepted: list[PlanRequest] = []
+        for item in decoded:
+            try:
+                if isinstance(item, RecordError):
+                    raise item.error
+                goal = item.context.goal
+                if getattr(goal, "frame", None) is not None:
+                    self.model.frame_id(goal.frame)
+                accepted.append(item)
+            except _INPUT_ERRORS as err:
+                self._drop("request", err, throttle=True)
+                self._reply_failure(getattr(item, "key", None), "rejected", str(err))
+        if not accepted:
             return
         with self._lock:
-            if len(self._queue) < self.config.max_pending:
-                self._queue.append(_Work("eval", key, demo, context, theta))
+            if self._pending_jobs + len(accepted) <= self.config.max_pending:
+                self._queue.append(_Work("eval", "", "", None, None, requests=tuple(accepted)))
+                self._pending_jobs += len(accepted)
                 self._wake.notify()
                 return
-            self._counts["dropped_request"] += 1
-        self.get_logger().warn(f"request {key}: {self.config.max_pending} plans pending, answered busy", throttle_duration_sec=2.0)
-        self._reply_failure(key, "busy", f"planner {self.config.planner_id} has {self.config.max_pending} plans pending")
+            self._counts["dropped_request"] += len(accepted)
+        self.get_logger().warn(f"{len(accepted)} requests: {self.config.max_pending} plans pending, answered busy",
+                               throttle_duration_sec=2.0)
+        for request in accepted:
+            self._reply_failure(request.key, "busy", f"planner {self.config.planner_id} has {self.config.max_pending} plans pending")
 
     def _reply_failure(self, key: str | None, status: str, message: str) -> None:
         if key is None:
@@ -390,21 +407,24 @@ class PlannerNode(Node):
                 self._busy = True
             try:
                 if work.kind == "live":
-                    self._solve_live(work)
+                    try:
+                        self._solve_live(work)
+                    finally:
+                        with self._lock:
+                            self._pending_jobs -= 1
                 else:
                     self._solve_request(work)
             except Exception as err:  # noqa: BLE001 - the worker must survive anything
                 if self._stop.is_set():  # the node is being destroyed under us
                     return
-                self.get_logger().error(f"{work.kind} plan {work.key or ''} crashed: {type(err).__name__}: {err}")
-                if work.kind == "eval":
-                    self._reply_failure(work.key, "exception", f"{type(err).__name__}: {err}")
+                self.get_logger().error(f"{work.kind} plan {', '.join(r.key for r in work.requests)} crashed: {type(err).__name__}: {err}")
+                # An evaluation chunk that could not be answered times out at the tuner and is re-sent.
             finally:
                 with self._lock:
                     self._busy = False
 
-    def _solve(self, work: _Work, warm: WarmStart | None) -> Any:
-        job = PlanJob(work.demo, -1, work.context, work.theta, self.space.decode(work.theta), warm)
+    def _solve(self, context: PlanningContext, weights: CostWeights, warm_start: WarmStart | None, key: str = "") -> Any:
+        job = PlanJob(key, -1, context, np.zeros(0), weights, warm_start)
         result = solve_job(self.optimizer, job)
         with self._lock:
             self._counts["served"] += 1
@@ -412,30 +432,28 @@ class PlannerNode(Node):
         return result
 
     def _solve_request(self, work: _Work) -> None:
-        warm = None
-        if self.config.warm_start_cache > 0:
-            with self._lock:
-                warm = self._warm.get(work.demo)
-        try:
-            result = self._solve(work, warm)
-        except PlanningError as err:
-            self._reply_failure(work.key, "rejected", str(err))
-            return
-        if self.config.warm_start_cache > 0 and result.success and getattr(result, "warm_start", None) is not None:
-            with self._lock:
-                self._warm[work.demo] = result.warm_start
-                self._warm.move_to_end(work.demo)
-                while len(self._warm) > self.config.warm_start_cache:
-                    self._warm.popitem(last=False)
-        try:
-            msg = encode_plan_result(result, work.key, self.config.planner_id, self.joint_names, self._types)
-        except AdapterError as err:  # e.g. a non-finite trajectory: send the failure without it
-            msg = encode_plan_result(FailedPlan(status="numerical_failure", message=str(err)), work.key,
-                                     self.config.planner_id, self.joint_names, self._types)
-        self._pub_results.publish(msg)
+        """Solve a chunk of requests in order and answer them in one message."""
+        answers: list[tuple[str, Any]] = []
+        for request in work.requests:
+            try:
+                result = self._solve(request.context, request.weights, request.warm_start, request.demo_key)
+            except PlanningError as err:
+                result = FailedPlan(status="rejected", message=str(err))
+            except Exception as err:  # noqa: BLE001 - one bad job must not lose the chunk's other answers
+                self.get_logger().error(f"eval plan {request.key} crashed: {type(err).__name__}: {err}")
+                result = FailedPlan(status="exception", message=f"{type(err).__name__}: {err}")
+            finally:
+                with self._lock:
+                    self._pending_jobs -= 1
+            try:  # e.g. a non-finite trajectory: send the failure without it
+                encode_plan_result(result, request.key, self.config.planner_id, self.joint_names, self._types)
+            except AdapterError as err:
+                result = FailedPlan(status="numerical_failure", message=str(err))
+            answers.append((request.key, result))
+        self._pub_results.publish(encode_plan_results(answers, self.config.planner_id, self.joint_names, self._types))
 
     def _solve_live(self, work: _Work) -> None:
-        result = self._solve(work, None)
+        result = self._solve(work.context, work.weights, None)
         if not result.success or result.trajectory is None:
             self.get_logger().error(
                 f"live plan failed ({result.status}): {result.message}; violation {result.max_violation:.3g}; nothing published"
@@ -482,7 +500,7 @@ class PlannerNode(Node):
         """Counters of the heartbeat (served, failed, dropped, dropped_<input>, pending, live_plans)."""
         with self._lock:
             out = dict(self._counts)
-            out["pending"] = len(self._queue) + (1 if self._busy else 0)
+            out["pending"] = self._pending_jobs
         out["dropped"] = sum(out[f"dropped_{name}"] for name in _INPUTS)
         return out
 

@@ -36,6 +36,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Path as PathMsg
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -54,7 +55,8 @@ from dlmioc_ros.nodes.common import (
     reject_non_finite,
     run_node,
 )
-from dlmioc_ros.nodes.remote_evaluator import EvaluationCancelled, RemoteEvaluatorOptions, RemotePlannerEvaluator
+from dlmioc_ros.learning.dispatch import DispatchOptions, EvaluationCancelled
+from dlmioc_ros.nodes.remote_evaluator import RemotePlannerEvaluator
 from dlmioc_ros.planning import GraspObject
 from dlmioc_ros.training import TrainingConfig, format_table, load_bag_demos, open_tuner, split_for_session, write_report
 from msg_adapters import (
@@ -134,7 +136,8 @@ def _declare_parameters(node: Node) -> None:
             constraints="remote or inprocess")
     declare(node, "workers", 1, "processes of the in-process evaluator", read_only=True, int_range=(1, 256))
     declare(node, "job_timeout", 30.0, "s before a remote plan is re-dispatched", read_only=True, float_range=(0.1, 3600.0))
-    declare(node, "heartbeat_timeout", 2.0, "s without heartbeat after which a planner is dead", read_only=True, float_range=(0.1, 600.0))
+    declare(node, "heartbeat_timeout", 5.0, "s without heartbeat or result after which a planner is gone (the floor: a planner "
+            "whose messages arrive late gets 4x its longest recent gap)", read_only=True, float_range=(0.1, 600.0))
     declare(node, "planner_wait", 2.0, "s a generation waits for a first planner", read_only=True, float_range=(0.0, 600.0))
     declare(node, "exit_when_done", False, "shut down after max_generations and the report", read_only=True)
     declare(node, "world_frame", "world", "frame of sketches, grasp points, scene markers and best paths ('' is read as this frame)", read_only=True)
@@ -210,16 +213,16 @@ class TunerNode(Node):
         self.dropped: dict[str, int] = {}
         self._published_theta: np.ndarray | None = None
         self.done = threading.Event()
+        self._failed = ""  # why the tuning loop died, if it did
 
         fallback = SerialEvaluator(spec.build_optimizer())
         if cfg.evaluator == "remote":
             self.evaluator = RemotePlannerEvaluator(
                 self,
-                theta_names=self.space.names,
+                spec=spec,
                 joint_names=self.model.joint_names,
-                horizon=spec.options.horizon,
                 fallback=fallback,
-                options=RemoteEvaluatorOptions(
+                options=DispatchOptions(
                     job_timeout=cfg.job_timeout, heartbeat_timeout=cfg.heartbeat_timeout, planner_wait=cfg.planner_wait
                 ),
             )
@@ -248,7 +251,7 @@ class TunerNode(Node):
         self.best_path_pub = self.create_publisher(PathMsg, "tuner/best_paths", RELIABLE_QOS)
         # Between generations (and before the first) progress says nothing: status shows what the
         # node is waiting for and what it dropped, every status_period.
-        self.status_pub = self.create_publisher(DiagnosticArray, "tuner/status", RELIABLE_QOS)
+        self.status_pub = self.create_publisher(DiagnosticArray, "tuner/status", LATCHED_QOS)  # the latest state counts
         self.create_timer(cfg.status_period, self._publish_status)
         self.create_subscription(MarkerArray, "scene", self._on_scene, LATCHED_QOS)
         self.create_subscription(JointState, "joint_states", self._on_joint_state, SENSOR_QOS)
@@ -378,10 +381,16 @@ class TunerNode(Node):
             # told to CMA-ES before it (and the published θ) stands.
             self.get_logger().info(f"tuning stopped during generation {self.tuner.generation}: {err}")
         except Exception as err:  # the loop must never die silently
-            self.get_logger().fatal(f"tuning loop stopped: {type(err).__name__}: {err}")
+            self._failed = f"{type(err).__name__}: {err}"
+            self.get_logger().fatal(f"tuning loop stopped: {self._failed}")
             raise
         finally:
             self.done.set()
+            if not self._stop.is_set():
+                # The final state goes out now, not at the next status tick, and is acknowledged by
+                # its subscribers before an exit_when_done shutdown can take it with the process.
+                self._publish_status()
+                self.status_pub.wait_for_all_acked(Duration(seconds=5.0))
             if cfg.exit_when_done and not self._stop.is_set():
                 self.context.try_shutdown()
 
@@ -403,7 +412,7 @@ class TunerNode(Node):
                     self.get_logger().info(line)
             for label, path in paths.items():
                 self.get_logger().info(f"{label}: {path}")
-        # The session runner waits for this line; θ stays latched while the node lives.
+        # θ stays latched while the node lives; tuner/status says "finished" right after this line.
         self.get_logger().info("tuning finished")
 
     # ------------------------------------------------------------------ outputs
@@ -421,7 +430,7 @@ class TunerNode(Node):
         """The key/values of ``tuner/status`` (read from the executor thread: plain reads only)."""
         demos = len(self.tuner.demos)
         if self.done.is_set():
-            state = "finished"
+            state = "failed" if self._failed else "finished"
         elif demos + self._inbox.qsize() < self.config.min_demos:
             state = "waiting_for_demos"
         else:

@@ -17,7 +17,7 @@ import numpy as np
 
 from dlmioc_ros.planning.scene import PlanningError
 
-__all__ = ["CostWeights", "ParameterSpec", "ParameterSpace", "parameter_registry", "default_exposed", "DEFAULT_EXPOSED"]
+__all__ = ["COST_WEIGHT_SCALARS", "CostWeights", "ParameterSpec", "ParameterSpace", "parameter_registry", "default_exposed", "DEFAULT_EXPOSED"]
 
 
 @dataclass(frozen=True)
@@ -101,6 +101,29 @@ class CostWeights:
                 raise PlanningError(f"CostWeights.{name} must be finite and >= 0, got {value!r}")
             object.__setattr__(self, name, value)
 
+    def to_vector(self) -> np.ndarray:
+        """(2n + 14,) all weights: joint_velocity (n), joint_acceleration (n), the scalar weights in
+        ``COST_WEIGHT_SCALARS`` order, grasp_surface (3); exact (``from_vector`` inverts it)."""
+        scalars = np.array([getattr(self, name) for name in _SCALAR_FIELDS], dtype=float)
+        return np.concatenate([self.joint_velocity, self.joint_acceleration, scalars, self.grasp_surface])
+
+    @classmethod
+    def from_vector(cls, values: np.ndarray) -> "CostWeights":
+        """The inverse of ``to_vector``; PlanningError for a length that is not 2n + 14."""
+        values = np.asarray(values, dtype=float)
+        extra = len(_SCALAR_FIELDS) + 3
+        n2 = values.shape[0] - extra if values.ndim == 1 else -1
+        if n2 < 2 or n2 % 2:
+            raise PlanningError(f"CostWeights vector must have 2n + {extra} entries (n >= 1), got shape {values.shape}")
+        n = n2 // 2
+        scalars = values[2 * n : 2 * n + len(_SCALAR_FIELDS)]
+        return cls(
+            joint_velocity=values[:n].copy(),
+            joint_acceleration=values[n : 2 * n].copy(),
+            grasp_surface=values[-3:].copy(),
+            **{name: float(v) for name, v in zip(_SCALAR_FIELDS, scalars)},
+        )
+
 
 _SCALAR_FIELDS = (
     "task_velocity",
@@ -115,6 +138,9 @@ _SCALAR_FIELDS = (
     "grasp_ends",
     "grasp_surface_scale",
 )
+
+COST_WEIGHT_SCALARS = _SCALAR_FIELDS
+"""The scalar fields of ``CostWeights`` in ``CostWeights.to_vector`` order."""
 
 # (name, meaning, factor, default raw).  Factors: θ = 5 gives the hand-tuned raw weight.
 _SCALAR_SPECS: tuple[tuple[str, str, float, float], ...] = (

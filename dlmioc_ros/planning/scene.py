@@ -51,7 +51,10 @@ def _unit(value: object, name: str) -> np.ndarray:
     norm = float(np.linalg.norm(arr))
     if norm < 1e-9:
         raise PlanningError(f"{name} must be a non-zero 3-vector, got {arr}")
-    arr /= norm
+    # A vector that is already unit (to rounding) is kept bit for bit, so normalizing twice (a
+    # context sent over the wire and rebuilt) changes nothing: remote plans equal in-process ones.
+    if abs(norm - 1.0) > 8 * np.finfo(float).eps:
+        arr /= norm
     arr.setflags(write=False)
     return arr
 
