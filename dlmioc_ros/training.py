@@ -254,8 +254,10 @@ def write_report(
         )
         text = format_table(table)
         atomic_write_text(output_dir / "cross_validation.md", text + "\n")
+        table.to_csv(output_dir / "cross_validation.csv")  # full precision, for scripts
         plot_cross_validation(output_dir / "cross_validation.png", table, title="loss per policy and demo set")
         paths["cross_validation"] = output_dir / "cross_validation.md"
+        paths["cross_validation_csv"] = output_dir / "cross_validation.csv"
         paths["cross_validation_plot"] = output_dir / "cross_validation.png"
     return paths, table
 

@@ -302,9 +302,9 @@ class _CountingEvaluator:
     def __init__(self, inner) -> None:
         self.inner, self.horizon, self.batches = inner, inner.horizon, []
 
-    def evaluate(self, jobs):
+    def evaluate(self, jobs, on_result=None):
         self.batches.append(list(jobs))
-        return self.inner.evaluate(jobs)
+        return self.inner.evaluate(jobs, on_result=on_result)
 
     def close(self) -> None:
         pass

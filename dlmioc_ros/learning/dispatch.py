@@ -272,12 +272,15 @@ class Dispatcher:
         if planner is None:
             planner = self._planners[event.planner_id] = _Planner(event.planner_id, event.at, session=session)
             self._log.info(f"planner {event.planner_id} is alive")
+        elif session != planner.session:
+            planner.session = session
+            planner.incarnation += 1  # its queue is gone: jobs in flight to it are lost
+            # The downtime before a restart says nothing about the new process's message gaps.
+            planner.gaps.clear()
+            planner.last_heard = max(planner.last_heard, event.at)
+            self._log.warning(f"planner {event.planner_id} restarted")
         else:
             planner.heard(event.at)
-            if session != planner.session:
-                planner.session = session
-                planner.incarnation += 1  # its queue is gone: jobs in flight to it are lost
-                self._log.warning(f"planner {event.planner_id} restarted")
         planner.ready = bool(event.ready)
         wrong = {k: (event.values.get(k), v) for k, v in self.expected.items() if event.values.get(k) != v}
         if wrong and planner.compatible:
@@ -538,6 +541,9 @@ class _Batch:
         return to_fallback
 
     def _solve_in_process(self, indices: list[int]) -> None:
+        indices = [i for i in indices if self.results[i] is None]  # a late remote answer may have come meanwhile
+        if not indices:
+            return
         self.owner._log.info(f"batch {self.number}: {len(indices)} jobs solved in-process by the fallback evaluator")
         for i, result in zip(indices, self.owner.fallback.evaluate([self.jobs[i] for i in indices])):
             if self.results[i] is None:
