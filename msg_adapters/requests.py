@@ -110,6 +110,7 @@ __all__ = [
     "MAX_KEY_LENGTH",
     "MAX_MESSAGE_LENGTH",
     "MAX_PROFILE_SAMPLES",
+    "MAX_RECORDS",
     "REQUEST_FIELDS",
     "RESULT_FIELDS",
     "PlanRequest",
@@ -143,9 +144,14 @@ MAX_INEQUALITIES = 200_000
 """Most inequality rows per step of a warm start (joint limits + key points × obstacles)."""
 
 _N_WEIGHT_EXTRA = len(COST_WEIGHT_SCALARS) + 3
-_MAX_DIMS = 2 * MAX_MARKERS + 16
-_MAX_VALUES = 8 * MAX_MARKERS + 2 * MAX_PROFILE_SAMPLES + MAX_WARM_ROWS * (MAX_JOINTS + 2 * MAX_JOINTS + 64) + 4 * MAX_JOINTS + 64
-_MAX_LABEL = 4 * MAX_KEY_LENGTH + MAX_MESSAGE_LENGTH + 64 * 3 * MAX_JOINTS
+MAX_RECORDS = 64
+"""Most requests (or results) in one message: a dispatcher chunk (``DispatchOptions.max_batch``)."""
+
+# Caps of a whole message: one record's worst case (labels, dims) times MAX_RECORDS; values are
+# capped at 2**24 floats (128 MiB) — far above any real chunk, low enough to refuse garbage.
+_MAX_DIMS = MAX_RECORDS * (2 * MAX_MARKERS + 16)
+_MAX_VALUES = 2**24
+_MAX_LABEL = MAX_RECORDS * (4 * MAX_KEY_LENGTH + MAX_MESSAGE_LENGTH + 64 * 3 * MAX_JOINTS)
 
 REQUEST_FIELDS: dict[str, int | None] = {
     "request": 0,
@@ -242,6 +248,11 @@ def _vec(values: Any, size: int, where: str) -> np.ndarray:
 
 
 def _pack(fields: list[tuple[str, np.ndarray]], types: MessageTypes) -> Any:
+    # What the builder makes, the reader must accept: check the whole-message caps here too.
+    if len(fields) > _MAX_DIMS or sum(len(label) for label, _ in fields) > _MAX_LABEL:
+        raise AdapterError(f"message would have {len(fields)} fields / too long labels, beyond the readers' caps")
+    if sum(int(np.size(v)) for _, v in fields) > _MAX_VALUES:
+        raise AdapterError(f"message would carry more than {_MAX_VALUES} values, the readers' cap")
     dims = [types.MultiArrayDimension(label=label, size=int(v.shape[0]), stride=int(v.shape[0])) for label, v in fields]
     data = np.concatenate([np.ravel(v) for _, v in fields]).astype(np.float64, copy=False)
     return types.Float64MultiArray(layout=types.MultiArrayLayout(dim=dims, data_offset=0), data=data)
@@ -382,9 +393,13 @@ def _warm_fields(warm: WarmStart, n: int, columns: list[int] | None = None) -> l
     if ineq.ndim != 2 or ineq.shape[0] < 1:
         raise AdapterError(f"WarmStart.ineq_multipliers must have shape (T, m_i), got {ineq.shape}")
     eq = np.asarray(warm.eq_multipliers, dtype=np.float64).ravel()
+    if ineq.shape[0] != trajectory.shape[0] - 1:
+        raise AdapterError(f"WarmStart.ineq_multipliers has {ineq.shape[0]} rows for a trajectory of {trajectory.shape[0]} (needs T and T + 1)")
     for where, arr in (("WarmStart.trajectory", trajectory), ("WarmStart.eq_multipliers", eq),
                        ("WarmStart.ineq_multipliers", ineq), ("WarmStart.penalty", np.array([warm.penalty], dtype=float))):
         _check_finite(arr, where)
+    if not float(warm.penalty) > 0:
+        raise AdapterError(f"WarmStart.penalty must be > 0, got {warm.penalty!r}")
     if columns is not None:
         trajectory = trajectory[:, columns]
     return [
@@ -404,6 +419,8 @@ def _read_warm(fields: dict[str, list[_Field]], trajectory: np.ndarray, what: st
     rows = _rows(ineq_field.meta, f"{ineq_field.where} (warm_ineq)", MAX_WARM_ROWS)
     if ineq_field.values.shape[0] % rows or ineq_field.values.shape[0] // rows > MAX_INEQUALITIES:
         raise AdapterError(f"{ineq_field.where} (warm_ineq) has {ineq_field.values.shape[0]} values, not {rows} rows of ≤ {MAX_INEQUALITIES}")
+    if rows != trajectory.shape[0] - 1:
+        raise AdapterError(f"{ineq_field.where} (warm_ineq) has {rows} rows for a trajectory of {trajectory.shape[0]} (needs T and T + 1)")
     penalty = float(fields["warm_penalty"][0].values[0])
     if not penalty > 0:
         raise AdapterError(f"{what} warm_penalty must be > 0, got {penalty!r}")
@@ -468,8 +485,8 @@ def encode_plan_requests(requests: Sequence[tuple[str, "PlanJob"]], joint_names:
     A planner answers such a message with one result message holding a record per request.
     """
     j_names = _name_list(joint_names, "joint_names", MAX_JOINTS)
-    if not requests:
-        raise AdapterError("a plan request message needs at least one request")
+    if not 1 <= len(requests) <= MAX_RECORDS:
+        raise AdapterError(f"a plan request message holds 1..{MAX_RECORDS} requests, got {len(requests)}")
     fields: list[tuple[str, np.ndarray]] = []
     for key, job in requests:
         fields.extend(_request_fields(job, key, j_names))
@@ -715,8 +732,8 @@ def encode_plan_results(results: Sequence[tuple[str, "PlanResultLike"]], planner
     """One ``Float64MultiArray`` with a ``(request key, result)`` record per solve
     (``planning.PlanResult`` or ``learning.FailedPlan``), back to back."""
     names = _name_list(joint_names, "joint_names", MAX_JOINTS)
-    if not results:
-        raise AdapterError("a plan result message needs at least one result")
+    if not 1 <= len(results) <= MAX_RECORDS:
+        raise AdapterError(f"a plan result message holds 1..{MAX_RECORDS} results, got {len(results)}")
     fields: list[tuple[str, np.ndarray]] = []
     for key, result in results:
         fields.extend(_result_fields(result, key, planner_id, names))

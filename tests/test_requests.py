@@ -319,6 +319,10 @@ def test_a_request_key_may_hold_colons_and_the_demo_key_may_be_empty(types: ma.M
 # -- a real solve: a plan from a decoded request is the in-process plan ---------------------------
 
 
+# normalizing this axis twice changes its last bits: a reader that normalized again would plan differently
+TILTED_AXIS = (-0.8, -0.5, 0.6)
+
+
 @pytest.fixture(scope="module")
 def lwr() -> SimpleNamespace:
     optimizer = PlannerSpec.bundled_lwr(PlannerOptions()).build_optimizer()
@@ -338,7 +342,7 @@ def lwr() -> SimpleNamespace:
             # a rotation that is not axis-aligned, a cylinder axis normalized on construction
             "pose_tilted_cylinder": PlanningContext(
                 q_start=q0, goal=PositionGoal(position[0], orientation=rotation[0]),
-                obstacles=(Cylinder([0.6, 0.25, 0.45], [1.0, -1.0, 1.0], 0.04, 0.12),)),
+                obstacles=(Cylinder([0.6, 0.25, 0.45], TILTED_AXIS, 0.04, 0.12),)),
         },
     )
 
@@ -347,7 +351,10 @@ def lwr() -> SimpleNamespace:
 def test_a_plan_from_a_decoded_request_equals_the_in_process_plan(all_types: dict[str, ma.MessageTypes], lwr: SimpleNamespace,
                                                                   kind: str) -> None:
     optimizer, joints, context = lwr.optimizer, lwr.joints, lwr.contexts[kind]
-    assert not np.all(np.isin(context.obstacles[0].center, [0.0, 1.0]))
+    if kind == "pose_tilted_cylinder":
+        axis = context.obstacles[0].axis
+        assert not np.array_equal(axis / np.linalg.norm(axis), axis)  # see TILTED_AXIS
+        assert np.all(np.abs(context.goal.orientation) > 0.1)  # not axis-aligned
     cold = optimizer.solve(context, lwr.first)
     assert cold.success, cold.message
     warm = optimizer.solve(context, lwr.second, warm_start=cold.warm_start)  # in process
@@ -357,12 +364,14 @@ def test_a_plan_from_a_decoded_request_equals_the_in_process_plan(all_types: dic
     for name, types in all_types.items():
         # planner → tuner: the cold result with its warm start
         result_msg = ma.encode_plan_result(cold, KEY, "planner_a", joints, types)
-        for wire in wire_copies(result_msg):
-            remote = ma.decode_plan_result(wire, joints)
+        remotes = [ma.decode_plan_result(wire, joints) for wire in wire_copies(result_msg)]
+        for remote in remotes:
             assert_bits(remote.trajectory, cold.trajectory)
             assert_same_warm(remote.warm_start, cold.warm_start)
-        # tuner → planner: a cold and a warm request (the warm start as the tuner received it)
-        for cost, start, want in ((lwr.first, None, cold), (lwr.second, remote.warm_start, warm)):
+        # tuner → planner: a cold request, and warm ones from the in-process warm start and from
+        # the one the tuner received over the wire (read by rclpy)
+        cases = ((lwr.first, None, cold), (lwr.second, cold.warm_start, warm), (lwr.second, remotes[-1].warm_start, warm))
+        for cost, start, want in cases:
             request_msg = ma.encode_plan_request(job(context, rng, warm=start, cost=cost), KEY, joints, types)
             for wire in wire_copies(request_msg):
                 request = ma.decode_plan_request(wire, joints)
@@ -460,7 +469,7 @@ def _swap(i: int, j: int) -> Callable[[SimpleNamespace], None]:
 
 
 def _many_dims(msg: SimpleNamespace) -> None:
-    msg.layout.dim.extend(SimpleNamespace(label="sphere", size=4, stride=4) for _ in range(20_010))
+    msg.layout.dim.extend(SimpleNamespace(label="sphere", size=4, stride=4) for _ in range(ma.requests._MAX_DIMS + 10))
 
 
 def _duplicate(field: str) -> Callable[[SimpleNamespace], None]:
@@ -591,8 +600,6 @@ def test_a_warm_start_may_have_no_multipliers(types: ma.MessageTypes, rng: np.ra
         assert_same_warm(got, warm)
 
 
-@pytest.mark.xfail(strict=True, reason="decode_plan_request does not check that warm_ineq has one row less than "
-                                       "warm_trajectory (T vs R = T + 1 in the schema)")
 def test_warm_rows_must_agree(all_types: dict[str, ma.MessageTypes], rng: np.random.Generator) -> None:
     msg = editable(ma.encode_plan_request(job(contexts(rng)["position"], rng, warm=warm_start(rng)), KEY, JOINTS, all_types["rclpy"]))
     _replace("warm_ineq", np.ones(2 * WARM_INEQ), f"warm_ineq:2")(msg)  # 2 rows for a 6-row trajectory
@@ -692,8 +699,6 @@ def test_request_builder_rejects_bad_warm_starts(all_types: dict[str, ma.Message
         encode(penalty=math.nan)
 
 
-@pytest.mark.xfail(strict=True, reason="encode_plan_request sends a warm start with penalty ≤ 0, which "
-                                       "decode_plan_request then rejects (the builder does not check μ > 0)")
 def test_request_builder_rejects_a_penalty_the_reader_rejects(all_types: dict[str, ma.MessageTypes], rng: np.random.Generator) -> None:
     good = warm_start(rng)
     zero = WarmStart(good.trajectory, good.eq_multipliers, good.ineq_multipliers, 0.0)
@@ -786,6 +791,7 @@ def test_result_reorders_joints(types: ma.MessageTypes, rng: np.random.Generator
 BAD_RESULTS = [
     ("missing result", _drop_dim("result"), r"plan result must begin with a 'result' field"),
     ("second result", _append("result:other", []), r"plan result message holds 2 results, expected 1"),
+    ("result not first", _swap(0, 1), r"plan result must begin with a 'result' field"),
     ("missing planner", _drop_dim("planner"), r"exactly one 'planner' field, got 0"),
     ("missing status", _drop_dim("status"), r"exactly one 'status' field, got 0"),
     ("missing message", _drop_dim("message"), r"exactly one 'message' field, got 0"),
@@ -898,3 +904,83 @@ def test_result_builder_errors(all_types: dict[str, ma.MessageTypes], rng: np.ra
         encode(warm_start=WarmStart(result.trajectory, np.array([math.nan]), np.zeros((20, 2)), 1.0))
     with raises(r"joint_names must not contain commas"):
         encode(names=["a,1", "a2", "a3", "a4"])
+
+
+# -- batches: several records back to back in one message ----------------------------------------
+
+
+def test_request_batch_round_trip(types: ma.MessageTypes, rng: np.random.Generator) -> None:
+    ctx = contexts(rng)
+    jobs = [(f"t/1/{i}", job(ctx[kind], rng, warm=warm_start(rng) if i % 2 else None)) for i, kind in enumerate(KINDS)]
+    msg = ma.encode_plan_requests(jobs, JOINTS, types)
+    assert [label for label, _, _ in labels(msg)].count("warm_penalty") == 3
+    for wire in wire_copies(msg):
+        decoded = ma.decode_plan_requests(wire, JOINTS)
+        assert [d.key for d in decoded] == [key for key, _ in jobs]
+        for got, (_, want) in zip(decoded, jobs):
+            assert isinstance(got, ma.PlanRequest)
+            assert_same_weights(got.weights, want.weights)
+            assert_same_context(got.context, want.context)  # obstacles stay with their own record
+            assert_same_warm(got.warm_start, want.warm_start)
+        with raises(r"plan request message holds 6 requests, expected 1"):
+            ma.decode_plan_request(wire, JOINTS)
+    single = ma.encode_plan_request(jobs[1][1], jobs[1][0], JOINTS, types)
+    assert labels(single) == labels(ma.encode_plan_requests(jobs[1:2], JOINTS, types))
+    with raises(r"holds 1..64 requests"):
+        ma.encode_plan_requests([], JOINTS, types)
+    with raises(r"request key 'a;b' must not contain"):  # one bad job spoils the message it would go in
+        ma.encode_plan_requests([jobs[0], ("a;b", jobs[1][1])], JOINTS, types)
+
+
+def test_a_bad_request_record_spoils_only_itself(all_types: dict[str, ma.MessageTypes], rng: np.random.Generator) -> None:
+    ctx = contexts(rng)
+    jobs = [("t/1/0", job(ctx["position"], rng)), ("t/1/1", job(ctx["joints"], rng, warm=warm_start(rng))),
+            ("t/1/2", job(ctx["pose_in_frame"], rng))]
+    msg = editable(ma.encode_plan_requests(jobs, JOINTS, all_types["rclpy"]))
+    starts = [k for k, d in enumerate(msg.layout.dim) if d.label.startswith("request:")]
+    second = SimpleNamespace(layout=SimpleNamespace(dim=msg.layout.dim[starts[1]:starts[2]]))
+    _replace("warm_penalty", [0.0])(msg)  # the second record's only warm start
+    decoded = ma.decode_plan_requests(msg, JOINTS)
+    assert [type(d) for d in decoded] == [ma.PlanRequest, ma.RecordError, ma.PlanRequest]
+    assert (decoded[1].key, decoded[1].planner_id) == ("t/1/1", "")
+    assert "warm_penalty must be > 0" in str(decoded[1].error) and isinstance(decoded[1].error, AdapterError)
+    assert_same_context(decoded[2].context, jobs[2][1].context)
+    assert ma.peek_request_key(second) == "t/1/1"
+    msg.layout.dim[starts[2]].label = "request:x=y"
+    assert ma.decode_plan_requests(msg, JOINTS)[2].key is None  # no readable key
+    msg.layout.dim[starts[2]].label = "box"
+    with raises(r"names an unknown field 'box'"):  # the message as a whole is malformed
+        ma.decode_plan_requests(msg, JOINTS)
+
+
+def test_result_batch_round_trip(types: ma.MessageTypes, rng: np.random.Generator) -> None:
+    answers = [("t/1/0", plan_result(rng, warm=True)), ("t/1/1", FailedPlan(status="exception", message="boom")),
+               ("t/1/2", plan_result(rng, success=False, status="iteration_limit")),
+               ("t/1/3", SimpleNamespace(trajectory=None, dt=math.nan, success=False, status="busy", message="queue full",
+                                         max_violation=math.inf, solve_time=0.0))]
+    msg = ma.encode_plan_results(answers, "planner_a", JOINTS, types)
+    for wire in wire_copies(msg):
+        decoded = ma.decode_plan_results(wire, JOINTS)
+        assert [(d.request_key, d.planner_id, d.status) for d in decoded] == [
+            ("t/1/0", "planner_a", "converged"), ("t/1/1", "planner_a", "exception"), ("t/1/2", "planner_a", "iteration_limit"),
+            ("t/1/3", "planner_a", "busy")]
+        assert_bits(decoded[0].trajectory, answers[0][1].trajectory)
+        assert_same_warm(decoded[0].warm_start, answers[0][1].warm_start)
+        assert decoded[1].trajectory is None and decoded[1].max_violation == math.inf
+        assert_bits(decoded[2].trajectory, answers[2][1].trajectory) and decoded[2].warm_start is None
+        with raises(r"plan result message holds 4 results, expected 1"):
+            ma.decode_plan_result(wire, JOINTS)
+    with raises(r"holds 1..64 results"):
+        ma.encode_plan_results([], "p", JOINTS, types)
+    bad = editable(msg)
+    _nan_in("trajectory", 3)(bad)  # the first record's
+    decoded = ma.decode_plan_results(bad, JOINTS)
+    assert isinstance(decoded[0], ma.RecordError) and (decoded[0].key, decoded[0].planner_id) == ("t/1/0", "planner_a")
+    assert [d.request_key for d in decoded[1:]] == ["t/1/1", "t/1/2", "t/1/3"]
+
+
+def test_a_batch_the_builder_makes_is_decodable(all_types: dict[str, ma.MessageTypes]) -> None:
+    joints = [f"lwr_a{i}_joint" for i in range(1, 8)]
+    crashes = [(f"tuner_abcdef12/17/{i}", FailedPlan(status="exception", message="LinAlgError: " + "x" * 2000)) for i in range(16)]
+    msg = ma.encode_plan_results(crashes, "planner_host_1", joints, all_types["rclpy"])  # 16 = default max_in_flight
+    assert len(ma.decode_plan_results(msg, joints)) == 16

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import os
 from pathlib import Path
 
@@ -22,12 +23,18 @@ def test_the_main_job_learns_from_the_sample_bags_and_plans_with_the_learned_the
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [str(Path(__file__).resolve().parents[1]), os.environ.get("PYTHONPATH")])))
     output = tmp_path / "session"
     domain = int(ros_env["ROS_DOMAIN_ID"])
-    code = session.main(["--generations", "3", "--output", str(output), "--domain-id", str(domain), "--quiet-planners"])
+    code = session.main(["--generations", "5", "--output", str(output), "--domain-id", str(domain), "--quiet-planners"])
     out = capsys.readouterr().out
     assert code == 0, out[-3000:]
     assert "that θ is the learned one in result.yaml" in out
     assert "end-effector goal error" in out
     result = yaml.safe_load((output / "result.yaml").read_text())
-    assert result["generations"] == 3 and len(result["theta"]) == 12
+    assert result["generations"] == 5 and len(result["theta"]) == 12
+    # The report scores what the tuner scored: the learned/train row is result.yaml's loss.
+    with open(output / "cross_validation.csv", newline="") as handle:
+        table = {(row["policy"], row["set"]): float(row["total"]) for row in csv.DictReader(handle)}
+    assert table[("learned", "train")] == pytest.approx(result["loss"], rel=1e-9)
+    assert table[("learned", "train")] < table[("initial random", "train")]
+    assert table[("learned", "test")] < table[("initial random", "test")]
     for name in ("learning_curve.png", "cross_validation.md", "cross_validation.png", "history.csv"):
         assert (output / name).is_file(), name

@@ -6,9 +6,10 @@ Multi-process tests start ``python -m dlmioc_ros.nodes.<node>`` in the test's is
 stop every process with SIGTERM, then SIGKILL, asserting exit codes (see ``check_exit``).  In-process tests run a
 ``TunerNode`` in a private context with ``parameter_overrides`` and ``evaluator:=inprocess``.
 
-Sizes are small (horizon 12, 4-8 demos, λ = 6-8, ≤ 14 generations); planners run with
-``warm_start_cache:=0`` so that a remote plan equals the in-process one.  Demos come from the
-virtual teacher of ``tests/scenarios.py`` (oracle plans at a hidden θ* plus a small wobble).
+Sizes are small (horizon 12, 4-8 demos, λ = 6-8, ≤ 14 generations).  Planners are stateless (a
+request carries the weights, the context and the warm start), so a remote plan equals the
+in-process one.  Demos come from the virtual teacher of ``tests/scenarios.py`` (oracle plans at a
+hidden θ* plus a small wobble).
 """
 
 from __future__ import annotations
@@ -59,7 +60,7 @@ ROOT = Path(__file__).resolve().parents[1]
 TYPES = ma.rclpy_types()
 SEED = 1
 POPULATION = 8
-PLANNER = {"horizon": HORIZON, "warm_start_cache": 0, "heartbeat_period": 0.2}
+PLANNER = {"horizon": HORIZON, "heartbeat_period": 0.2}
 # tuner/progress is volatile and a tuner with enough demos starts at once, so the tests gate the first
 # generation until their helper hears the tuner: with planner_wait (a remote generation waits this
 # long for a first planner; the planners start after the tuner matched) or with min_demos (the last
@@ -341,7 +342,7 @@ def test_bag_replay_trains_through_the_node(graph: Graph, teacher: Teacher, tmp_
 
 @pytest.mark.ros
 def test_best_plans_and_paths_are_published_with_a_planner_node(graph: Graph, teacher: Teacher, tmp_path: Path) -> None:
-    # Remote results carry no warm start: the best plans must come from the plans themselves.
+    # The best plans come from the planner node's results (which carry their warm start too).
     demo_bags(teacher, tmp_path / "bags", 4)
     demos, errors = load_bag_demos([str(tmp_path / "bags")], teacher.model)
     assert len(demos) == 4 and errors == []
@@ -362,8 +363,6 @@ def test_best_plans_and_paths_are_published_with_a_planner_node(graph: Graph, te
     best = [float(v) for v in graph.progress_values("best_so_far")]
     improved = 1 + sum(b < a for a, b in zip(best, best[1:]))  # generation 0 always sets the best
     wait_until(lambda: plans.qsize() == paths.qsize() == improved * len(demos), 10.0, f"{improved} × {len(demos)} plans and paths")
-    time.sleep(0.5)
-    assert plans.qsize() == paths.qsize() == improved * len(demos)  # and no more
 
     names = list(teacher.model.joint_names)
     for batch in range(improved):
@@ -378,6 +377,7 @@ def test_best_plans_and_paths_are_published_with_a_planner_node(graph: Graph, te
             np.testing.assert_allclose(ma.path_points(path, expected_frame="world"), teacher.model.end_effector_positions(q),
                                        rtol=0, atol=1e-12)
         assert len({(p.header.stamp.sec, p.header.stamp.nanosec) for p, _ in got}) == len(demos)  # unique stamps
+    assert plans.empty() and paths.empty()  # and no more (all were published before "tuning finished")
 
 
 # -- 3. two planners, one killed -----------------------------------------------------------------------
@@ -390,20 +390,24 @@ def test_two_planners_share_the_load_and_a_killed_one_does_not_stall(graph: Grap
     generations = 6
     killed: list[tuple[float, int]] = []  # (time, generations completed before planner_2 died)
     answered: dict[int, dict[str, int]] = {}  # generation in flight -> plan results per planner
+    names = teacher.model.joint_names
 
-    def count_and_kill(msg: JointTrajectory) -> None:
-        planner = ma.parse_result_tag(msg.header.frame_id)["planner"]
+    def count_and_kill(msg: Float64MultiArray) -> None:
+        records = [r for r in ma.decode_plan_results(msg, names) if not isinstance(r, ma.RecordError)]
+        if not records:
+            return
+        planner = records[0].planner_id  # a planner answers a chunk of requests with one message
         with graph.lock:
             done = len(graph.progress)
             per = answered.setdefault(done, {})
-            per[planner] = per.get(planner, 0) + 1
-        # planner_2 dies right after answering a job of a generation (≥ 1) that planner_1 serves too:
+            per[planner] = per.get(planner, 0) + len(records)
+        # planner_2 dies right after answering jobs of a generation (≥ 1) that planner_1 serves too:
         # mid-batch, with more jobs in flight to it
         if done >= 1 and planner == "planner_2" and per.get("planner_1", 0) > 0 and not killed:
             graph.kill("planner_2")
             killed.append((time.monotonic(), done))
 
-    graph.node.create_subscription(JointTrajectory, "plan_results", count_and_kill, RELIABLE_QOS)
+    graph.node.create_subscription(Float64MultiArray, "plan_results", count_and_kill, RELIABLE_QOS)
     # Everything is discovered before the first generation: planners up, then the tuner, which
     # waits (min_demos) for one more demo from the test until it has heard both planners.
     graph.planner("planner_1")
@@ -414,21 +418,27 @@ def test_two_planners_share_the_load_and_a_killed_one_does_not_stall(graph: Grap
                                             "min_demos": 7})
     demo_pub = graph.node.create_publisher(JointTrajectory, "demos/trajectory", RELIABLE_QOS)
     graph.wait_tuner()
-    graph.wait_log("tuner", "planner planner_1 is alive", 30.0)
-    graph.wait_log("tuner", "planner planner_2 is alive", 30.0)
+
+    def heard(planner: str) -> bool:  # the tuner opens plan_requests/<id> at the planner's first heartbeat
+        return any(i.node_name == "tuner" for i in graph.node.get_publishers_info_by_topic(f"/plan_requests/{planner}"))
+    wait_until(lambda: heard("planner_1") and heard("planner_2"), 30.0, "the tuner to hear both planners")
     wait_until(lambda: demo_pub.get_subscription_count() > 0, 30.0, "the tuner's demos/trajectory subscription")
     demo_pub.publish(extra_demo(teacher))
     wait_until(lambda: killed, 60.0, "both planners to serve one generation")
     killed_time, killed_after = killed[0]
     assert tuner.wait(timeout=60.0) == 0, graph.log("tuner")[-3000:]  # exit_when_done: it finished and exited
     finished = time.monotonic() - killed_time
-    assert "tuning finished" in graph.log("tuner")
+    log = graph.log("tuner")
+    assert "tuning finished" in log
     assert graph.procs["planner_2"].wait(timeout=5.0) == -signal.SIGKILL
+    # the whole history: every generation ran and was reported, in order
+    assert graph.generations("tuner") == list(range(generations))
+    wait_until(lambda: len(graph.progress) == generations, 10.0, "every progress message")
     assert [int(v) for v in graph.progress_values("generation")] == list(range(generations))
     with graph.lock:
         after = [p for p in graph.progress if int(p["generation"]) >= killed_after]
         served = {g: dict(per) for g, per in answered.items()}
-    redispatched = graph.log("tuner").count("planner planner_2 is gone; re-dispatching")
+    redispatched = log.count("planner planner_2 is gone; re-dispatching")
     print(f"planner_2 killed in generation {killed_after}: {finished:.1f} s for the remaining {len(after)} generations, "
           f"{redispatched} jobs re-dispatched; results per generation and planner {served}; "
           f"wall times {[round(float(p['wall_time']), 2) for p in graph.progress]}")
@@ -437,8 +447,11 @@ def test_two_planners_share_the_load_and_a_killed_one_does_not_stall(graph: Grap
     # the survivor took over: every later generation was answered by planner_1 alone
     assert all(set(served[g]) == {"planner_1"} for g in range(killed_after + 1, generations)), served
     assert redispatched >= 1  # planner_2's jobs in flight were sent again
-    assert max(float(p["wall_time"]) for p in after) < 15.0  # heartbeat_timeout 1 s, not job_timeout 10 s × retries
-    assert finished < 45.0
+    assert sum(int(p["remote_redispatched"]) for p in after) == redispatched, after
+    # ... because planner_2 fell silent (heartbeat_timeout 1 s), not because they waited out their
+    # job_timeout (10 s): no job timed out, none went to the in-process fallback
+    assert all(p["remote_timeouts"] == "0" and p["remote_fallback"] == "0" for p in graph.progress), graph.progress
+    assert sum(int(p["remote_remote"]) for p in graph.progress) == sum(int(p["remote_jobs"]) for p in graph.progress)
 
 
 # -- 4. kill -9 and resume --------------------------------------------------------------------------------
@@ -529,14 +542,19 @@ def test_a_temporary_demo_pulls_theta_towards_it_and_fades(graph: Graph, teacher
 
     # temporary_weight 30 against 5 permanent demos: the advice dominates at first, then fades.
     # Generation 0 waits for a first planner (planner_wait); the advice published meanwhile is
-    # taken at the start of generation 1 whatever the machine's load (and with remote planners and
-    # no warm-start cache the run is then deterministic).
+    # taken at the start of generation 1 whatever the machine's load (and as remote plans equal
+    # in-process ones the run is then deterministic).
+    status: list[dict[str, str]] = []
+    graph.node.create_subscription(DiagnosticArray, "tuner/status", lambda m: status.append(ma.diagnostic_status(m, "tuner").values),
+                                   LATCHED_QOS)
     graph.start("tuner", "tuner", {**TUNER, "bags": [str(tmp_path / "bags")], "max_generations": generations,
-                                   "test_fraction": 0.0, "temporary_half_life": 1.0, "temporary_weight": 30.0})
+                                   "test_fraction": 0.0, "temporary_half_life": 1.0, "temporary_weight": 30.0,
+                                   "status_period": 0.2})
     graph.wait_tuner()
     wait_until(lambda: advice.get_subscription_count() > 0, 30.0, "the tuner's advice subscription")
     advice.publish(msg_b)
-    time.sleep(1.0)  # delivered (reliable, same host) long before generation 0 can end
+    # the advice waits in the tuner's inbox while generation 0 waits for a planner
+    wait_until(lambda: any(v["queued_demos"] == "1" for v in list(status)), 30.0, "the advice to be queued")
     graph.planner("planner_1")
     graph.wait_ready(planners=("planner_1",))
     graph.wait_log("tuner", "added temporary demo advice/", 30.0)

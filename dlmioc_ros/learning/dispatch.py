@@ -114,6 +114,8 @@ class DispatchOptions:
             value = getattr(self, name)
             if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
                 raise LearningError(f"DispatchOptions.{name} must be an int >= 1, got {value!r}")
+        if self.max_batch > 64:  # msg_adapters.requests.MAX_RECORDS: a message holds at most 64 jobs
+            raise LearningError(f"DispatchOptions.max_batch must be <= 64, got {self.max_batch!r}")
         if self.fallback not in FALLBACK_POLICIES:
             raise LearningError(f"DispatchOptions.fallback must be one of {FALLBACK_POLICIES}, got {self.fallback!r}")
 
