@@ -2,7 +2,7 @@
 
     python benchmarks/planner_throughput.py [--contexts 8] [--candidates 6] [--repeats 5]
                                             [--horizon 20] [--executor single|multi] [--domain-id N]
-                                            [--json FILE]
+                                            [--max-in-flight 16] [--max-batch 8] [--json FILE]
 
 A batch is ``candidates × contexts`` cold plans (θ scattered ±20 % around the default; reaches
 around one sphere), solved by
@@ -12,9 +12,11 @@ around one sphere), solved by
 3. the same with two planner nodes,
 
 all measured in the same run; reported: median batch time over ``repeats`` (after one warm-up
-batch), plans per second and the ratio to the in-process rate.  Planners run with
-``warm_start_cache:=0`` so that every configuration solves the same cold problems (results are
-checked to be identical).  ROS traffic stays in its own domain (default 101 + pid % 100, above
+batch), plans per second and the ratio to the in-process rate.  The jobs carry no warm start and
+planners keep no state between requests, so every configuration solves the same cold problems
+(results are checked to be identical, bit for bit).  The dispatcher uses the tuner node's
+defaults (``DispatchOptions``: up to ``max_in_flight`` jobs per planner, sent in chunks of up to
+``max_batch``).  ROS traffic stays in its own domain (default 101 + pid % 100, above
 the test range 1..100) on localhost.  The tuner-side node spins in a thread of this process, so
 with N planners there are N + 1 busy processes: on a 2-core machine two planners cannot double
 the rate.
@@ -72,7 +74,7 @@ def start_planner(planner_id: str, horizon: int, env: dict[str, str], log_dir: P
     from dlmioc_ros.processes import node_command
 
     log = open(log_dir / f"{planner_id}.log", "w")  # noqa: SIM115 - lives as long as the process
-    cmd = node_command("planner", {"planner_id": planner_id, "horizon": horizon, "warm_start_cache": 0, "heartbeat_period": 0.2},
+    cmd = node_command("planner", {"planner_id": planner_id, "horizon": horizon, "live_requests": False, "heartbeat_period": 0.2},
                        node_name=f"planner_{planner_id}")
     return subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT, cwd=log_dir)
 
@@ -88,6 +90,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--executor", choices=("single", "multi"), default="single",
                         help="executor spinning the tuner-side node in its thread (default single: rclpy's "
                              "MultiThreadedExecutor costs CPU the planners need on a small machine)")
+    parser.add_argument("--max-in-flight", type=int, default=16, help="jobs sent to one planner and not yet answered, at most")
+    parser.add_argument("--max-batch", type=int, default=8, help="jobs per request message, at most")
     parser.add_argument("--json", type=Path, help="also write the figures to this file")
     args = parser.parse_args(argv)
 
@@ -104,11 +108,15 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
     from rclpy.node import Node
 
-    from dlmioc_ros.learning import PlannerSpec, SerialEvaluator
-    from dlmioc_ros.nodes.remote_evaluator import RemoteEvaluatorOptions, RemotePlannerEvaluator
+    from dlmioc_ros.learning import LearningError, PlannerSpec, SerialEvaluator
+    from dlmioc_ros.learning.dispatch import DispatchOptions
+    from dlmioc_ros.nodes.remote_evaluator import RemotePlannerEvaluator
     from dlmioc_ros.planning import ParameterSpace, PlannerOptions
 
-    optimizer = PlannerSpec.bundled_lwr(PlannerOptions(horizon=args.horizon)).build_optimizer()
+    # The planner nodes build the same spec from their parameters (bundled arm, horizon, defaults):
+    # the evaluator uses them only if their heartbeats announce its fingerprint.
+    spec = PlannerSpec.bundled_lwr(PlannerOptions(horizon=args.horizon))
+    optimizer = spec.build_optimizer()
     model = optimizer.model
     space = ParameterSpace(model.joint_names)
     jobs = make_jobs(model, space, args.contexts, args.candidates, args.seed)
@@ -127,8 +135,9 @@ def main(argv: list[str] | None = None) -> int:
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
     evaluator = RemotePlannerEvaluator(
-        node, theta_names=space.names, joint_names=model.joint_names, horizon=args.horizon, fallback=serial,
-        options=RemoteEvaluatorOptions(max_in_flight=4, heartbeat_timeout=2.0, fallback="never"),
+        node, spec=spec, joint_names=model.joint_names, fallback=serial,
+        options=DispatchOptions(max_in_flight=args.max_in_flight, max_batch=args.max_batch, heartbeat_timeout=2.0,
+                                planner_wait=10.0, fallback="never"),
     )
     log_dir = Path(os.environ.get("TMPDIR", "/tmp")) / f"planner_throughput_{os.getpid()}"
     log_dir.mkdir(parents=True, exist_ok=True)
@@ -139,11 +148,19 @@ def main(argv: list[str] | None = None) -> int:
             ids = [f"bench_{k}" for k in range(count)]
             for pid in ids[len(procs):]:
                 procs.append(start_planner(pid, args.horizon, env, log_dir))
+            # live_planners() reports the heartbeats the last batch took in: probe with one job
+            # until the last batch saw every planner usable (started, compatible, matched).
             deadline = time.monotonic() + 60.0
-            while evaluator.live_planners() != ids:
+            while True:
+                try:
+                    evaluator.evaluate(jobs[:1])
+                except LearningError:  # no usable planner within planner_wait (fallback="never")
+                    pass
+                if evaluator.live_planners() == ids:
+                    break
                 if time.monotonic() > deadline:
-                    raise RuntimeError(f"planners {ids} did not come up; logs in {log_dir}")
-                time.sleep(0.05)
+                    raise RuntimeError(f"planners {ids} did not come up (usable: {evaluator.live_planners()}); logs in {log_dir}")
+                time.sleep(0.2)
             before = evaluator.stats()["per_planner"]
             times, results = timed(evaluator.evaluate, jobs, args.repeats)
             for got, want in zip(results, reference):

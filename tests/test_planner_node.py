@@ -487,8 +487,6 @@ def test_remote_evaluator_survives_a_silent_planner(graph: Graph) -> None:
 
 
 @pytest.mark.ros
-@pytest.mark.xfail(strict=True, reason="Dispatcher.live_planners() (dlmioc_ros/learning/dispatch.py) does not take in the "
-                   "heartbeats queued in the transport since the last evaluate(): before the first batch it is always []")
 def test_live_planners_sees_planners_heard_before_the_first_batch(graph: Graph) -> None:
     tuner = Node("tuner", context=graph.context)
     graph.executor.add_node(tuner)

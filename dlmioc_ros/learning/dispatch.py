@@ -252,6 +252,7 @@ class Dispatcher:
         self._closed = False
         # the batch in flight (empty between batches): answers for other keys are stale
         self._open: dict[str, int] = {}
+        self._batch_lock = threading.Lock()  # held by evaluate(): one thread drains the transport
 
     # ------------------------------------------------------------------ planners
     def _timeout(self, planner: _Planner) -> float:
@@ -265,7 +266,13 @@ class Dispatcher:
         return [pid for pid, p in self._planners.items() if p.compatible and p.ready and self._alive(p, now)]
 
     def live_planners(self) -> list[str]:
-        """Ids of the usable planners as of the events seen so far, sorted."""
+        """Ids of the usable planners, sorted; between batches it first takes in the heartbeats
+        that arrived since (during a batch it reports the batch's view)."""
+        if self._batch_lock.acquire(blocking=False):
+            try:
+                self._drain(0.0)
+            finally:
+                self._batch_lock.release()
         return sorted(self._usable(self.transport.now()))
 
     def _on_heard(self, event: PlannerHeard) -> None:
@@ -320,6 +327,10 @@ class Dispatcher:
         jobs = list(jobs)
         if not jobs:
             return []
+        with self._batch_lock:
+            return self._evaluate(jobs, on_result)
+
+    def _evaluate(self, jobs: list[PlanJob], on_result: ResultCallback | None) -> list[PlanResultLike]:
         batch = _Batch(self, jobs, next(self._batches), on_result)
         try:
             return batch.run()

@@ -13,8 +13,7 @@ demos or loss terms, the whole state is checkpointed atomically, so a killed tun
 generation in flight and a resumed run continues bit-identically.
 
 ``Tuner.best_plans`` keeps, per demo, the plan (trajectory, dt) of ``Tuner.best`` from the generation
-it was found in; it comes from the plan results themselves, so it is there with any evaluator
-(remote planner results carry no warm start).
+it was found in; it comes from the plan results themselves, so it is there with any evaluator.
 
 Randomness: the tuner draws x0 and restart settings from the ``np.random.Generator`` it is given,
 and CMA samples from a child Generator seeded from it and installed as pycma's ``randn`` option.
