@@ -22,6 +22,7 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(VENV)/bin/python benchmarks/plan_speed.py
 	$(VENV)/bin/python benchmarks/planner_throughput.py
+	$(VENV)/bin/python benchmarks/tuning_throughput.py
 
 # All five paper experiments at their default sizes (~25-30 min on 2 cores); see docs/EXPERIMENTS.md.
 experiments: $(STAMP)
