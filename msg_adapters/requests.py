@@ -72,6 +72,7 @@ Readers take any message with the right field names (rclpy or rosbags); builders
 
 from __future__ import annotations
 
+import array
 import math
 import re
 from collections.abc import Sequence
@@ -254,7 +255,11 @@ def _pack(fields: list[tuple[str, np.ndarray]], types: MessageTypes) -> Any:
     if sum(int(np.size(v)) for _, v in fields) > _MAX_VALUES:
         raise AdapterError(f"message would carry more than {_MAX_VALUES} values, the readers' cap")
     dims = [types.MultiArrayDimension(label=label, size=int(v.shape[0]), stride=int(v.shape[0])) for label, v in fields]
-    data = np.concatenate([np.ravel(v) for _, v in fields]).astype(np.float64, copy=False)
+    data: Any = np.concatenate([np.ravel(v) for _, v in fields]).astype(np.float64, copy=False)
+    if types.flavor == "rclpy":  # rclpy's setter copies an array.array at C speed, a numpy array element-wise
+        packed = array.array("d")
+        packed.frombytes(data.tobytes())
+        data = packed
     return types.Float64MultiArray(layout=types.MultiArrayLayout(dim=dims, data_offset=0), data=data)
 
 
@@ -265,6 +270,7 @@ class _Field:
     values: np.ndarray
     where: str
     index: int  # position among the message's dimensions
+    finite: bool = False  # known to be finite (the whole message was)
 
 
 def _parse(msg: Any, what: str, known: dict[str, int | None]) -> list[_Field]:
@@ -288,6 +294,9 @@ def _parse(msg: Any, what: str, known: dict[str, int | None]) -> list[_Field]:
     if data.shape[0] > _MAX_VALUES:
         raise AdapterError(f"{what} data has {data.shape[0]} entries, more than the cap of {_MAX_VALUES}")
     data = data.copy()
+    # One check for the whole message; only a message with NaN/inf is checked field by field
+    # (per record, so that one bad record does not cost the others).
+    all_finite = bool(np.isfinite(data).all())
     fields: list[_Field] = []
     cursor = 0
     label_chars = 0
@@ -307,7 +316,7 @@ def _parse(msg: Any, what: str, known: dict[str, int | None]) -> list[_Field]:
             raise AdapterError(f"{where} ({name}) size {size} and stride {stride} must be equal and ≥ 0")
         if cursor + size > data.shape[0]:
             raise AdapterError(f"{what} dims need more than the {data.shape[0]} data values (at dim[{k}] {name})")
-        fields.append(_Field(name, meta, data[cursor:cursor + size], where, k))
+        fields.append(_Field(name, meta, data[cursor:cursor + size], where, k, all_finite))
         cursor += size
     if cursor != data.shape[0]:
         raise AdapterError(f"{what} dims cover {cursor} values but data has {data.shape[0]}")
@@ -336,7 +345,8 @@ def _schema(record: list[_Field], what: str, known: dict[str, int | None], once:
         fixed = known[entry.name]
         if fixed is not None and entry.values.shape[0] != fixed:
             raise AdapterError(f"{entry.where} ({entry.name}) must have size {fixed}, got {entry.values.shape[0]}")
-        _check_finite(entry.values, f"{entry.where} ({entry.name}) data")
+        if not entry.finite:
+            _check_finite(entry.values, f"{entry.where} ({entry.name}) data")
         fields[entry.name].append(entry)
     for name in once:
         if len(fields[name]) != 1:
@@ -372,7 +382,15 @@ def _record_key(record: list[_Field]) -> str | None:
 def _label_names(meta: str, where: str, maximum: int) -> list[str]:
     if not meta:
         raise AdapterError(f"{where} must list the names after ':'")
-    return _name_list([part.strip() for part in meta.split(_SEP)], where, maximum)
+    cached = _LABEL_CACHE.get((meta, maximum))
+    if cached is None:
+        cached = tuple(_name_list([part.strip() for part in meta.split(_SEP)], where, maximum))
+        if len(_LABEL_CACHE) < 256:  # every record of a run repeats the same joint label
+            _LABEL_CACHE[(meta, maximum)] = cached
+    return list(cached)
+
+
+_LABEL_CACHE: dict[tuple[str, int], tuple[str, ...]] = {}
 
 
 def _rows(meta: str, where: str, maximum: int) -> int:

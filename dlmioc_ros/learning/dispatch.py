@@ -402,7 +402,9 @@ class _Batch:
         self.suspect: set[str] = set()  # planners that let a job of this batch time out
         self.in_flight: dict[int, tuple[str, float, int]] = {}  # job -> (planner, deadline, incarnation)
         self.load: collections.Counter[str] = collections.Counter()
-        self.queue: collections.deque[int] = collections.deque(range(len(jobs)))
+        # Cold jobs first: they take longest (no warm start), and a long job at the end of the
+        # batch leaves the other planners idle (longest-processing-time-first scheduling).
+        self.queue: collections.deque[int] = collections.deque(sorted(range(len(jobs)), key=lambda i: jobs[i].warm_start is not None))
         self.stats: collections.Counter[str] = collections.Counter({"jobs": len(jobs)})
         self.per_planner: collections.Counter[str] = collections.Counter()
         self.open = len(jobs)
