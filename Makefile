@@ -26,11 +26,11 @@ bench: $(STAMP)
 
 # All five paper experiments at their default sizes (~25-30 min on 2 cores); see docs/EXPERIMENTS.md.
 experiments: $(STAMP)
-	$(VENV)/bin/python experiments/fig2_ml_vs_dlm.py
-	$(VENV)/bin/python experiments/va_motion_shaping.py
-	$(VENV)/bin/python experiments/vbc_sketches_elbow.py
-	$(VENV)/bin/python experiments/vd_optimizer_settings.py
-	$(VENV)/bin/python experiments/ve_reach_grasp.py
+	$(VENV)/bin/python -m experiments.fig2_ml_vs_dlm
+	$(VENV)/bin/python -m experiments.va_motion_shaping
+	$(VENV)/bin/python -m experiments.vbc_sketches_elbow
+	$(VENV)/bin/python -m experiments.vd_optimizer_settings
+	$(VENV)/bin/python -m experiments.ve_reach_grasp
 
 venv: $(STAMP)
 

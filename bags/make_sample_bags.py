@@ -36,8 +36,6 @@ from pathlib import Path
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
-
 from dlmioc_ros.learning import PlannerSpec  # noqa: E402
 from dlmioc_ros.learning.synthetic import SAMPLE_BAGS_THETA, smooth_wobble  # noqa: E402
 from dlmioc_ros.planning import ParameterSpace, PlannerOptions, PlanningContext, PositionGoal, Sphere  # noqa: E402

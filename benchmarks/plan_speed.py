@@ -43,8 +43,6 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
-
 from dlmioc_ros.planning import (  # noqa: E402
     CostWeights,
     MotionOptimizer,

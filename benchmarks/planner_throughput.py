@@ -39,8 +39,6 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
 
 def make_jobs(model, space, contexts: int, candidates: int, seed: int) -> list:
     from dlmioc_ros.learning import PlanJob

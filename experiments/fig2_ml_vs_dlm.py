@@ -1,9 +1,9 @@
 """Fig. 2 of the paper: Maximum Likelihood (Eq. 4) vs Direct Loss Minimization (Eq. 6) on a 2-D Gaussian.
 
-    python experiments/fig2_ml_vs_dlm.py                    # 50 trials x 200 iterations
-    python experiments/fig2_ml_vs_dlm.py --quick            # 8 trials x 60 iterations
-    python experiments/fig2_ml_vs_dlm.py --trials 20 --iterations 100 --seed 3 --out /tmp/fig2
-    python experiments/fig2_ml_vs_dlm.py --exact-gradients  # ablation: closed-form gradients, no sampling
+    python -m experiments.fig2_ml_vs_dlm                    # 50 trials x 200 iterations
+    python -m experiments.fig2_ml_vs_dlm --quick            # 8 trials x 60 iterations
+    python -m experiments.fig2_ml_vs_dlm --trials 20 --iterations 100 --seed 3 --out /tmp/fig2
+    python -m experiments.fig2_ml_vs_dlm --exact-gradients  # ablation: closed-form gradients, no sampling
 
 Setup (paper, Sec. II-A):
 

@@ -1,8 +1,8 @@
 """V-A of the paper: motion shaping learned from noisy full joint-state demonstrations.
 
-    python experiments/va_motion_shaping.py                  # 4 styles, 8 + 4 contexts, T = 16, 60 generations
-    python experiments/va_motion_shaping.py --quick          # 2 styles, 4 + 2 contexts, T = 10, 6 generations
-    python experiments/va_motion_shaping.py --seed 3 --styles shoulder forearm --out /tmp/va
+    python -m experiments.va_motion_shaping                  # 4 styles, 8 + 4 contexts, T = 16, 60 generations
+    python -m experiments.va_motion_shaping --quick          # 2 styles, 4 + 2 contexts, T = 10, 6 generations
+    python -m experiments.va_motion_shaping --seed 3 --styles shoulder forearm --out /tmp/va
 
 Setup (paper, Sec. V-A; the scripted teacher replaces kinesthetic teaching):
 
@@ -47,8 +47,6 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
 
 from dlmioc_ros.learning import (  # noqa: E402
     CompositeLoss,

@@ -1,8 +1,8 @@
 """V-B / V-C of the paper: sketched end-effector demos around a cylinder, plus an elbow-height objective.
 
-    python experiments/vbc_sketches_elbow.py              # 2 x 24 sketches, 4 policies, 25 generations each (~10 min, 2 cores)
-    python experiments/vbc_sketches_elbow.py --quick      # 2 x 9 sketches, few generations (~1 min)
-    python experiments/vbc_sketches_elbow.py --seed 3 --generations 30 --elbow-weight 0.5 --out /tmp/vbc
+    python -m experiments.vbc_sketches_elbow              # 2 x 24 sketches, 4 policies, 25 generations each (~10 min, 2 cores)
+    python -m experiments.vbc_sketches_elbow --quick      # 2 x 9 sketches, few generations (~1 min)
+    python -m experiments.vbc_sketches_elbow --seed 3 --generations 30 --elbow-weight 0.5 --out /tmp/vbc
 
 Setup (paper V-B, V-C; choices the paper leaves open are ours):
 
@@ -50,8 +50,6 @@ from pathlib import Path
 from typing import Mapping
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
 
 from dlmioc_ros.learning import (  # noqa: E402
     CompositeLoss,

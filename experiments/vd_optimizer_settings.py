@@ -1,9 +1,9 @@
 """V-D of the paper: effects of the optimizer settings (search-domain size, BIPOP restarts).
 
-    python experiments/vd_optimizer_settings.py               # V-A "level" task, domains 1/5/10, 4 seeds each + BIPOP
-    python experiments/vd_optimizer_settings.py --quick       # 2 domains × 2 seeds, tiny task
-    python experiments/vd_optimizer_settings.py --task level sketch-I   # two motion problems in one run
-    python experiments/vd_optimizer_settings.py --task forearm --seeds 6 --out /tmp/vd
+    python -m experiments.vd_optimizer_settings               # V-A "level" task, domains 1/5/10, 4 seeds each + BIPOP
+    python -m experiments.vd_optimizer_settings --quick       # 2 domains × 2 seeds, tiny task
+    python -m experiments.vd_optimizer_settings --task level sketch-I   # two motion problems in one run
+    python -m experiments.vd_optimizer_settings --task forearm --seeds 6 --out /tmp/vd
 
 Setup (paper, Sec. V-D):
 
@@ -53,8 +53,6 @@ from typing import Sequence
 
 import numpy as np
 from scipy import stats
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
 
 from dlmioc_ros.learning import PlannerSpec, Tuner, TunerOptions, atomic_write_text, evaluate_policies, imitation_loss  # noqa: E402
 from dlmioc_ros.planning import ParameterSpace  # noqa: E402

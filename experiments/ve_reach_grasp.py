@@ -1,10 +1,10 @@
 """V-E of the paper: learn a combined reach-and-grasp motion from grasp points only, then recalibrate.
 
-    python experiments/ve_reach_grasp.py              # 2 concepts x 4 objects x 5 placements, 2 x 2 x 70 generations
-    python experiments/ve_reach_grasp.py --quick      # 2 concepts x 4 objects x 2 placements, few generations
-    python experiments/ve_reach_grasp.py --concept bulge   # one grasp concept only
-    python experiments/ve_reach_grasp.py --concept bulge --surface-scale-factor 0.1 --out results/experiments/ve_bulge_s01
-    python experiments/ve_reach_grasp.py --upward 1 --out results/experiments/ve_upward1   # a milder change
+    python -m experiments.ve_reach_grasp              # 2 concepts x 4 objects x 5 placements, 2 x 2 x 70 generations
+    python -m experiments.ve_reach_grasp --quick      # 2 concepts x 4 objects x 2 placements, few generations
+    python -m experiments.ve_reach_grasp --concept bulge   # one grasp concept only
+    python -m experiments.ve_reach_grasp --concept bulge --surface-scale-factor 0.1 --out results/experiments/ve_bulge_s01
+    python -m experiments.ve_reach_grasp --upward 1 --out results/experiments/ve_upward1   # a milder change
 
 Setup (paper V-E; choices the paper leaves open are ours):
 
@@ -73,8 +73,6 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
 
 from dlmioc_ros.learning import (  # noqa: E402
     CompositeLoss,

@@ -3,15 +3,11 @@
 from __future__ import annotations
 
 import os
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from ros_isolation import isolated_ros_env, next_domain_id  # noqa: E402
+from ros_isolation import isolated_ros_env, next_domain_id  # tests/ is on pytest's pythonpath (pytest.ini)
 
 
 @pytest.fixture

@@ -17,8 +17,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 from experiments import fig2_ml_vs_dlm as fig2  # noqa: E402
 
 QUICK = fig2.Fig2Config(trials=8, iterations=60)

@@ -21,13 +21,10 @@ from __future__ import annotations
 
 import csv
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from dlmioc_ros.planning import ParameterSpace  # noqa: E402
 from dlmioc_ros.robot import default_lwr_model  # noqa: E402

@@ -13,8 +13,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 from experiments import sketch_helpers as helpers  # noqa: E402
 from experiments import vbc_sketches_elbow as vbc  # noqa: E402
 from experiments import ve_reach_grasp as ve  # noqa: E402

@@ -136,8 +136,6 @@ def test_checkpoint_resume_continues_to_the_same_result(problem, tmp_path):
 
 
 _KILL_SCRIPT = """
-import sys, time
-sys.path.insert(0, {tests!r})
 import test_learning_tuner as t
 tuner = t.make_tuner(t.build_problem(), 21, checkpoint={path!r})
 print("ready", flush=True)
@@ -147,8 +145,9 @@ tuner.run(max_generations=1000)
 
 def test_a_killed_tuner_loses_at_most_the_generation_in_flight(problem, tmp_path):
     path = tmp_path / "killed.ckpt"
-    script = _KILL_SCRIPT.format(tests=str(Path(__file__).parent), path=str(path))
-    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    script = _KILL_SCRIPT.format(path=str(path))
+    here = Path(__file__).resolve().parent  # the child imports this module and the tests' helpers
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(here), str(here.parent)]))
     proc = subprocess.Popen([sys.executable, "-c", script], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 60
