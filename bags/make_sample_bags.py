@@ -39,13 +39,8 @@ from scipy.interpolate import CubicSpline
 from dlmioc_ros.learning import PlannerSpec  # noqa: E402
 from dlmioc_ros.learning.synthetic import SAMPLE_BAGS_THETA, smooth_wobble  # noqa: E402
 from dlmioc_ros.planning import ParameterSpace, PlannerOptions, PlanningContext, PositionGoal, Sphere  # noqa: E402
-from dlmioc_ros.recording import (  # noqa: E402
-    PARTIAL_PREFIX,
-    DemoBagWriter,
-    DemoSegmenter,
-    SegmenterOptions,
-    read_demo_bags,
-)
+from dlmioc_ros.recording import DemoSegmenter, SegmenterOptions
+from msg_adapters.bags import DemoBagWriter, read_demo_bags
 from dlmioc_ros.robot import ArmModel  # noqa: E402
 from msg_adapters import joint_trajectory_demo, marker_array_obstacles  # noqa: E402
 

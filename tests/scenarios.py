@@ -31,7 +31,8 @@ from dlmioc_ros.learning import (
 )
 from dlmioc_ros.learning.synthetic import SAMPLE_BAGS_THETA, random_reach_contexts, smooth_wobble
 from dlmioc_ros.planning import ParameterSpace, PlannerOptions, PlanningContext, PositionGoal
-from dlmioc_ros.recording import DemoBagWriter, RecordedDemo
+from dlmioc_ros.recording import RecordedDemo
+from msg_adapters.bags import DemoBagWriter
 from dlmioc_ros.robot import ArmModel
 from dlmioc_ros.training import TrainingConfig, build_loss
 

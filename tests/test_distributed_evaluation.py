@@ -25,7 +25,8 @@ pytest.importorskip("rclpy")
 from dlmioc_ros.learning import PlannerSpec, SerialEvaluator, cross_validate, random_policy  # noqa: E402
 from dlmioc_ros.planning import ParameterSpace, PlannerOptions  # noqa: E402
 from dlmioc_ros.processes import node_command, stop_node_processes  # noqa: E402
-from dlmioc_ros.training import TrainingConfig, build_loss, default_bag_path, load_bag_demos, split_for_session  # noqa: E402
+from dlmioc_ros.training import TrainingConfig, build_loss, default_bag_path, split_for_session  # noqa: E402
+from msg_adapters.bag_demos import load_bag_demos  # noqa: E402
 
 GENERATIONS = 5
 SEED = 1

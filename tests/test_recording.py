@@ -19,20 +19,8 @@ import pytest
 
 from dlmioc_ros.learning import GraspPointDemo, JointTrajectoryDemo, LearningError, SketchDemo
 from dlmioc_ros.planning.scene import GraspObject, PositionGoal, Sphere
-from dlmioc_ros.recording import (
-    COUNTERS,
-    DEMO_TOPIC,
-    DemoBagWriter,
-    DemoSegmenter,
-    RecordedDemo,
-    RecordingError,
-    SegmenterOptions,
-    demo_to_joint_trajectory,
-    find_bags,
-    read_demo_bags,
-    resample_demo,
-    typestore,
-)
+from dlmioc_ros.recording import COUNTERS, DemoSegmenter, RecordedDemo, RecordingError, SegmenterOptions, resample_demo
+from msg_adapters.bags import DEMO_TOPIC, DemoBagWriter, demo_to_joint_trajectory, find_bags, read_demo_bags, typestore
 from dlmioc_ros.robot import default_lwr_model
 from msg_adapters import (
     AdapterError,
@@ -550,8 +538,9 @@ _CRASH = textwrap.dedent("""
     import os, signal, sys
     import numpy as np
     from rosbags.rosbag2 import Writer
-    from dlmioc_ros.recording import DemoBagWriter, RecordedDemo
-    import dlmioc_ros.recording.bags as bags
+    from dlmioc_ros.recording import RecordedDemo
+    from msg_adapters.bags import DemoBagWriter
+    import msg_adapters.bags as bags
 
     where = sys.argv[2]
     demo = RecordedDemo(start_ns=42 * 10**9, times=np.linspace(0, 1, 20), positions=np.ones((20, 3)),

@@ -21,7 +21,7 @@ import yaml
 
 from scenarios import Teacher
 from dlmioc_ros.cli import train as train_cli
-from dlmioc_ros.training import load_bag_demos
+from msg_adapters.bag_demos import load_bag_demos
 
 SEED = 1
 POPULATION = 8
@@ -210,7 +210,7 @@ def test_the_core_imports_without_rclpy(module: str) -> None:
 
 def test_bag_sketches_and_scenes_in_another_frame_are_reported_and_skipped(tmp_path: Path, teacher: Teacher) -> None:
     import msg_adapters as ma
-    from dlmioc_ros.recording import DemoBagWriter
+    from msg_adapters.bags import DemoBagWriter
     from dlmioc_ros.planning import Sphere
 
     writer = DemoBagWriter(tmp_path / "bags")

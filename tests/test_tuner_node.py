@@ -50,9 +50,9 @@ from dlmioc_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS  # noqa: E402
 from dlmioc_ros.nodes.tuner import TunerNode  # noqa: E402
 from dlmioc_ros.planning import GraspObject, ParameterSpace, PlanningContext, Sphere  # noqa: E402
 from dlmioc_ros.learning import PlanJob  # noqa: E402
-from dlmioc_ros.recording import DemoBagWriter, read_demo_bags  # noqa: E402
+from msg_adapters.bags import DemoBagWriter, read_demo_bags
 from dlmioc_ros.processes import node_command, stop_node_process  # noqa: E402
-from dlmioc_ros.training import load_bag_demos  # noqa: E402
+from msg_adapters.bag_demos import load_bag_demos  # noqa: E402
 from ros_isolation import wait_until  # noqa: E402
 from scenarios import HORIZON, HZ, THETA_B, Teacher  # noqa: E402
 

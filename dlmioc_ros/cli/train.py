@@ -19,11 +19,11 @@ from typing import Sequence
 from dlmioc_ros.learning import PlannerSpec, ProcessPoolEvaluator, SerialEvaluator
 from dlmioc_ros.planning import PlannerOptions
 from dlmioc_ros.planning import ParameterSpace
+from msg_adapters.bag_demos import load_bag_demos
 from dlmioc_ros.training import (
     TrainingConfig,
     default_bag_path,
     format_table,
-    load_bag_demos,
     open_tuner,
     split_for_session,
     write_report,

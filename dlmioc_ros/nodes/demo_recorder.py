@@ -71,16 +71,8 @@ from dlmioc_ros.nodes.common import (
     run_node,
 )
 from dlmioc_ros.planning.scene import Obstacle
-from dlmioc_ros.recording import (
-    OPTION_RANGES,
-    STORAGES,
-    DemoBagWriter,
-    DemoSegmenter,
-    RecordedDemo,
-    RecordingError,
-    SegmenterOptions,
-    demo_to_joint_trajectory,
-)
+from dlmioc_ros.recording import OPTION_RANGES, DemoSegmenter, RecordedDemo, RecordingError, SegmenterOptions
+from msg_adapters.bags import STORAGES, DemoBagWriter, demo_to_joint_trajectory
 from msg_adapters import (
     AdapterError,
     check_joint_limits,

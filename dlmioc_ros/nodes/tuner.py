@@ -58,7 +58,8 @@ from dlmioc_ros.nodes.common import (
 from dlmioc_ros.learning.dispatch import DispatchOptions, EvaluationCancelled
 from dlmioc_ros.nodes.remote_evaluator import RemotePlannerEvaluator
 from dlmioc_ros.planning import GraspObject
-from dlmioc_ros.training import TrainingConfig, format_table, load_bag_demos, open_tuner, split_for_session, write_report
+from dlmioc_ros.training import TrainingConfig, format_table, open_tuner, split_for_session, write_report
+from msg_adapters.bag_demos import load_bag_demos
 from msg_adapters import (
     GRASP_OBJECT_NS,
     diagnostics,

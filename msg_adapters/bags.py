@@ -1,5 +1,8 @@
 """Demonstration bags: one closed, fsynced rosbag2 directory per demo, and a tolerant reader.
 
+Messages on disk: this module belongs to the adapter layer (it builds and reads messages), not to
+the ROS-free recording core, which it imports (``RecordedDemo``, ``RecordingError``).
+
 Layout (docs/ROS_INTERFACES.md, "Bags")::
 
     <output_dir>/demo_0001/            one rosbag2 directory per finished demo
@@ -47,18 +50,11 @@ from rosbags.typesys import Stores, get_typestore
 from dlmioc_ros.planning.scene import Obstacle
 from dlmioc_ros.recording.errors import RecordingError
 from dlmioc_ros.recording.segmenter import RecordedDemo
-from msg_adapters import (
-    AdapterError,
-    MessageTypes,
-    joint_trajectory_arrays,
-    make_time,
-    marker_array_obstacles,
-    obstacles_to_marker_array,
-    path_points,
-    point_stamped_array,
-    rosbags_types,
-    trajectory_to_joint_trajectory,
-)
+from msg_adapters.errors import AdapterError
+from msg_adapters.geometry import marker_array_obstacles, obstacles_to_marker_array, path_points, point_stamped_array
+from msg_adapters.joints import joint_trajectory_arrays, trajectory_to_joint_trajectory
+from msg_adapters.stamps import make_time
+from msg_adapters.types import MessageTypes, rosbags_types
 
 __all__ = [
     "BAG_PREFIX",
