@@ -9,6 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Sequence
 
+from dlmioc_ros.errors import DlmiocError
 from dlmioc_ros.learning import Demonstration, LearningError
 from dlmioc_ros.robot import ArmModel
 from msg_adapters.bags import read_demo_bags
@@ -72,7 +73,7 @@ def load_bag_demos(
                     q0 = joint_state_positions(item.joint_state, model.joint_names)
                     demo = grasp_demo(item.message, q0, model, grasp_object=scene.grasp_object, obstacles=obstacles, label=key,
                                       expected_frame=_expected(item.message, world_frame))
-            except ValueError as err:  # AdapterError, LearningError, PlanningError
+            except DlmiocError as err:  # AdapterError, LearningError, PlanningError, RobotModelError
                 errors.append(f"{key}: {err}")
                 continue
             demos[key] = demo

@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from dlmioc_ros.errors import DlmiocError
+
 __all__ = ["AdapterError", "MAX_JOINTS", "MAX_MARKERS", "MAX_PARAMETERS", "MAX_POINTS", "MAX_VALUES"]
 
 MAX_POINTS = 100_000
@@ -31,7 +33,7 @@ MAX_VALUES = 1_024
 """Largest number of key/values in one DiagnosticStatus."""
 
 
-class AdapterError(ValueError):
+class AdapterError(DlmiocError, ValueError):
     """A ROS message (or the array to put into one) is malformed for the requested conversion."""
 
 

@@ -14,6 +14,7 @@ from typing import Sequence
 
 import numpy as np
 
+from dlmioc_ros.errors import DlmiocError
 from dlmioc_ros.planning import MotionOptimizer, ParameterSpace, PlannerOptions, PlanningContext, PositionGoal, Sphere
 from dlmioc_ros.robot import ArmModel, KeyPoint, RobotModelError, default_lwr_model
 
@@ -44,7 +45,7 @@ def main(args: Sequence[str] | None = None) -> int:
     opts = build_parser().parse_args(args)
     try:
         model = load_model(opts)
-    except ValueError as err:  # RobotModelError is one
+    except DlmiocError as err:  # RobotModelError, PlanningError, …
         print(f"plan_demo: {err}", file=sys.stderr)
         return 2
     try:
@@ -53,7 +54,7 @@ def main(args: Sequence[str] | None = None) -> int:
         theta = np.full(space.dim, opts.theta)
         space.decode(theta)  # rejects NaN / inf before any solve
         goal = PositionGoal(position=opts.goal)
-    except ValueError as err:
+    except DlmiocError as err:
         print(f"plan_demo: {err}", file=sys.stderr)
         return 2
     start = np.clip(model.default_posture, model.lower, model.upper)

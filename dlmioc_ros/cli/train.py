@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
+from dlmioc_ros.errors import DlmiocError
 from dlmioc_ros.learning import PlannerSpec, ProcessPoolEvaluator, SerialEvaluator
 from dlmioc_ros.planning import PlannerOptions
 from dlmioc_ros.planning import ParameterSpace
@@ -61,7 +62,7 @@ def main(args: Sequence[str] | None = None) -> int:
         spec = PlannerSpec.bundled_lwr(PlannerOptions(horizon=opts.horizon, duration=opts.duration))
         model = spec.build_model()
         space = ParameterSpace(model.joint_names, opts.exposed)
-    except ValueError as err:
+    except DlmiocError as err:
         print(f"train_from_bags: {err}", file=sys.stderr)
         return 2
     bags = opts.bags or [default_bag_path()]

@@ -48,6 +48,7 @@ import threading
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Protocol, Sequence, Union
 
+from dlmioc_ros.errors import DlmiocError
 from dlmioc_ros.learning.errors import LearningError
 from dlmioc_ros.learning.evaluators import Evaluator, PlanJob, PlanResultLike, ResultCallback
 
@@ -70,8 +71,9 @@ _log = logging.getLogger(__name__)
 _GAPS_KEPT = 32  # inter-arrival gaps remembered per planner for its liveness timeout
 
 
-class EvaluationCancelled(LearningError):
-    """``evaluate()`` was stopped by ``cancel()`` or ``close()`` (shutdown), not by bad input."""
+class EvaluationCancelled(DlmiocError):
+    """``evaluate()`` was stopped by ``cancel()`` or ``close()`` (shutdown), not by bad input:
+    deliberately not a ``LearningError`` (callers that drop bad input must not swallow it)."""
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from dlmioc_ros.errors import DlmiocError
+
 __all__ = ["LearningError"]
 
 
-class LearningError(ValueError):
+class LearningError(DlmiocError, ValueError):
     """Invalid learning input: a bad demonstration, loss term, tuner option or checkpoint."""

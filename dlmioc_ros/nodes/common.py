@@ -21,6 +21,8 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
 
+from dlmioc_ros.errors import DlmiocError
+from dlmioc_ros.nodes.errors import NodeConfigError
 from dlmioc_ros.learning import PlannerSpec
 from dlmioc_ros.planning import ParameterSpace, PlannerOptions
 from dlmioc_ros.robot import LWR_DEFAULT_POSTURE, LWR_KEY_POINTS, KeyPoint, bundled_urdf_path
@@ -123,13 +125,13 @@ def read_model_config(node: Node) -> ModelConfig:
         try:
             xml = (open(path).read() if path else bundled_urdf_path().read_text())
         except OSError as err:
-            raise ValueError(f"parameter urdf_path: cannot read {path!r}: {err}") from err
+            raise NodeConfigError(f"parameter urdf_path: cannot read {path!r}: {err}") from err
     frames = list(get("key_points") or [])
     radii = list(get("key_point_radii") or [])
     if not frames:
-        raise ValueError("parameter key_points must name at least one frame")
+        raise NodeConfigError("parameter key_points must name at least one frame")
     if len(radii) != len(frames):
-        raise ValueError(f"parameter key_point_radii has {len(radii)} entries for {len(frames)} key_points")
+        raise NodeConfigError(f"parameter key_point_radii has {len(radii)} entries for {len(frames)} key_points")
     posture = list(get("default_posture") or [])
     spec = PlannerSpec(
         urdf_xml=xml,
@@ -191,7 +193,7 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, *
         # publish; rclpy then raises RCLError instead of ExternalShutdownException (ros2/rclpy#398).
         if rclpy.ok(context=node.context if node is not None else None):
             raise
-    except (ValueError, ParameterException) as err:
+    except (DlmiocError, ParameterException) as err:
         # Bad parameters at start-up (out of range, wrong type, inconsistent): say which and
         # exit non-zero instead of a traceback.
         (node.get_logger() if node else rclpy.logging.get_logger("dlmioc_ros")).fatal(str(err))

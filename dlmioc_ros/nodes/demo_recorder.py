@@ -58,6 +58,8 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 from diagnostic_msgs.msg import DiagnosticArray
 
+from dlmioc_ros.errors import DlmiocError
+from dlmioc_ros.nodes.errors import NodeConfigError
 from dlmioc_ros.learning.demos import DEFAULT_LIMIT_TOLERANCE
 from dlmioc_ros.nodes.common import (
     LATCHED_QOS,
@@ -168,7 +170,7 @@ def _segmenter_options(values: dict[str, Any]) -> SegmenterOptions:
     try:
         return SegmenterOptions(**{name: values[name] for name in _OPTION_NAMES})
     except RecordingError as err:
-        raise ValueError(f"parameter {err}") from err
+        raise NodeConfigError(f"parameter {err}") from err
 
 
 def read_recorder_config(node: Node) -> RecorderConfig:
@@ -176,16 +178,16 @@ def read_recorder_config(node: Node) -> RecorderConfig:
     get = lambda name: node.get_parameter(name).value  # noqa: E731 - tiny local accessor
     storage = str(get("storage"))
     if storage not in STORAGES:
-        raise ValueError(f"parameter storage must be one of {list(STORAGES)}, got {storage!r}")
+        raise NodeConfigError(f"parameter storage must be one of {list(STORAGES)}, got {storage!r}")
     output = str(get("output_dir") or "").strip()
     if not output:
         output = f"{DEFAULT_ROOT}/{datetime.datetime.now().strftime('%Y%m%d-%H%M%S')}"
     period = float(get("status_period"))
     if not (math.isfinite(period) and period > 0):
-        raise ValueError(f"parameter status_period must be finite and > 0, got {period!r}")
+        raise NodeConfigError(f"parameter status_period must be finite and > 0, got {period!r}")
     world = str(get("world_frame"))
     if not world.strip():
-        raise ValueError("parameter world_frame must not be empty")
+        raise NodeConfigError("parameter world_frame must not be empty")
     return RecorderConfig(
         model=read_model_config(node),
         output_dir=Path(output).expanduser(),
@@ -227,7 +229,7 @@ class DemoRecorderNode(Node):
         try:
             self.writer = DemoBagWriter(self.config.output_dir, storage=self.config.storage)
         except RecordingError as err:
-            raise ValueError(str(err)) from err
+            raise NodeConfigError(str(err)) from err
         self.segmenter = DemoSegmenter(self.joint_names, self.config.segmenter)
         self._types = rclpy_types()
         self._obstacles: tuple[Obstacle, ...] | None = None  # None: no scene received yet
@@ -268,7 +270,7 @@ class DemoRecorderNode(Node):
         values.update({p.name: p.value for p in params if p.name in values})
         try:
             _segmenter_options(values)
-        except ValueError as err:
+        except DlmiocError as err:
             return SetParametersResult(successful=False, reason=str(err))
         return SetParametersResult(successful=True)
 

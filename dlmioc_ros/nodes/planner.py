@@ -77,6 +77,7 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
+from dlmioc_ros.nodes.errors import NodeConfigError
 from dlmioc_ros.learning.evaluators import FailedPlan, PlanJob, solve_job
 from dlmioc_ros.nodes.common import (
     LATCHED_QOS,
@@ -123,7 +124,7 @@ _ADD = 0
 
 def _check_planner_id(value: str) -> str:
     if not isinstance(value, str) or not _PLANNER_ID.match(value):
-        raise ValueError(
+        raise NodeConfigError(
             f"parameter planner_id must be a topic-name token (a letter, then ≤ 63 letters, digits or '_'), got {value!r}"
         )
     return value
@@ -132,7 +133,7 @@ def _check_planner_id(value: str) -> str:
 def _check_heartbeat_period(value: float) -> float:
     value = float(value)
     if not (math.isfinite(value) and 0.05 <= value <= 60.0):
-        raise ValueError(f"parameter heartbeat_period must be in [0.05, 60] s, got {value!r}")
+        raise NodeConfigError(f"parameter heartbeat_period must be in [0.05, 60] s, got {value!r}")
     return value
 
 
@@ -154,7 +155,7 @@ class PlannerNodeConfig:
         get = lambda name: node.get_parameter(name).value  # noqa: E731 - tiny local accessor
         world = str(get("world_frame"))
         if not world.strip():
-            raise ValueError("parameter world_frame must not be empty")
+            raise NodeConfigError("parameter world_frame must not be empty")
         return cls(
             model=read_model_config(node),
             planner_id=_check_planner_id(get("planner_id") or f"{node.get_name()}_{os.getpid()}"),
@@ -200,7 +201,7 @@ class PlannerNode(Node):
         try:
             self._declare_parameters()
         except ParameterException as err:  # an override of the wrong type or out of range
-            raise ValueError(f"bad parameter override: {err}") from err
+            raise NodeConfigError(f"bad parameter override: {err}") from err
         self.config = PlannerNodeConfig.from_node(self)
 
         self.optimizer = self.config.model.spec.build_optimizer()

@@ -43,6 +43,8 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
+from dlmioc_ros.errors import DlmiocError
+from dlmioc_ros.nodes.errors import NodeConfigError
 from dlmioc_ros.learning import Demonstration, LearningError, ProcessPoolEvaluator, SerialEvaluator
 from dlmioc_ros.nodes.common import (
     LATCHED_QOS,
@@ -117,13 +119,13 @@ class TunerNodeConfig:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.status_period) and self.status_period > 0):
-            raise ValueError(f"parameter status_period must be > 0 s, got {self.status_period!r}")
+            raise NodeConfigError(f"parameter status_period must be > 0 s, got {self.status_period!r}")
         if not self.world_frame.strip():
-            raise ValueError("parameter world_frame must not be empty")
+            raise NodeConfigError("parameter world_frame must not be empty")
         if self.evaluator not in _EVALUATORS:
-            raise ValueError(f"parameter evaluator must be one of {_EVALUATORS}, got {self.evaluator!r}")
+            raise NodeConfigError(f"parameter evaluator must be one of {_EVALUATORS}, got {self.evaluator!r}")
         if self.max_generations < 0 or self.min_demos < 1 or self.workers < 1:
-            raise ValueError("parameters max_generations >= 0, min_demos >= 1 and workers >= 1 are required")
+            raise NodeConfigError("parameters max_generations >= 0, min_demos >= 1 and workers >= 1 are required")
 
 
 def _declare_parameters(node: Node) -> None:
@@ -159,7 +161,7 @@ def read_config(node: Node) -> TunerNodeConfig:
     get = lambda name: node.get_parameter(name).value  # noqa: E731
     domain = list(get("domain"))
     if len(domain) != 2:
-        raise ValueError(f"parameter domain must be [low, high], got {domain}")
+        raise NodeConfigError(f"parameter domain must be [low, high], got {domain}")
     training = TrainingConfig(
         domain=(float(domain[0]), float(domain[1])),
         population=int(get("population")),
@@ -293,20 +295,20 @@ class TunerNode(Node):
             first = next((m.header.frame_id for m in msg.markers if m.action == 0), "")  # 0 = ADD
             scene = marker_array_scene(msg, expected_frame=self._expected_frame(first))
             self._scene, self._grasp_object = scene.obstacles, scene.grasp_object
-        except ValueError as err:
+        except DlmiocError as err:
             self._drop("scene", str(err))
 
     def _on_joint_state(self, msg: JointState) -> None:
         try:
             self._q_current = joint_state_positions(msg, self.model.joint_names)
-        except ValueError as err:
+        except DlmiocError as err:
             self._drop("joint_state", str(err))
 
     def _on_trajectory(self, msg: JointTrajectory, temporary: bool) -> None:
         try:
             key = ("advice/" if temporary else "topic/") + demo_key(msg)
             demo = joint_trajectory_demo(msg, self.model, obstacles=self._scene, label=key)
-        except ValueError as err:
+        except DlmiocError as err:
             self._drop("temporary_trajectory" if temporary else "trajectory", str(err))
             return
         self._inbox.put(("temporary" if temporary else "permanent", key, demo))
@@ -319,7 +321,7 @@ class TunerNode(Node):
             key = ("advice/" if temporary else "topic/") + demo_key(msg)
             demo = sketch_demo(msg, self._q_current, self.model, obstacles=self._scene, label=key,
                                expected_frame=self._expected_frame(msg.header.frame_id))
-        except ValueError as err:
+        except DlmiocError as err:
             self._drop("temporary_sketch" if temporary else "sketch", str(err))
             return
         self._inbox.put(("temporary" if temporary else "permanent", key, demo))
@@ -336,7 +338,7 @@ class TunerNode(Node):
             key = ("advice/" if temporary else "topic/") + demo_key(msg)
             demo = grasp_demo(msg, self._q_current, self.model, grasp_object=self._grasp_object, obstacles=self._scene, label=key,
                               expected_frame=self._expected_frame(msg.header.frame_id))
-        except ValueError as err:
+        except DlmiocError as err:
             self._drop(reason, str(err))
             return
         self._inbox.put(("temporary" if temporary else "permanent", key, demo))
@@ -357,7 +359,7 @@ class TunerNode(Node):
                 else:
                     self.tuner.add_demo(demo, key=key)
                 self.get_logger().info(f"added {kind} demo {key}; {len(self.tuner.demos)} demos in use")
-            except ValueError as err:
+            except DlmiocError as err:
                 self._drop(kind, f"{key}: {err}")
 
     def _loop(self) -> None:

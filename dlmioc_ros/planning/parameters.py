@@ -38,9 +38,9 @@ class ParameterSpec:
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.factor) and self.factor > 0):
-            raise ValueError(f"ParameterSpec.factor of {self.name!r} must be > 0, got {self.factor!r}")
+            raise PlanningError(f"ParameterSpec.factor of {self.name!r} must be > 0, got {self.factor!r}")
         if not (np.isfinite(self.default_raw) and self.default_raw >= 0):
-            raise ValueError(f"ParameterSpec.default_raw of {self.name!r} must be >= 0, got {self.default_raw!r}")
+            raise PlanningError(f"ParameterSpec.default_raw of {self.name!r} must be >= 0, got {self.default_raw!r}")
 
 
 @dataclass(frozen=True)

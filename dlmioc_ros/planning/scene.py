@@ -11,6 +11,8 @@ from typing import Union
 
 import numpy as np
 
+from dlmioc_ros.errors import DlmiocError
+
 __all__ = [
     "Cylinder",
     "GraspObject",
@@ -24,7 +26,7 @@ __all__ = [
 ]
 
 
-class PlanningError(ValueError):
+class PlanningError(DlmiocError, ValueError):
     """Invalid planning input: malformed context, options or weights."""
 
 

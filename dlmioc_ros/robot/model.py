@@ -13,6 +13,8 @@ from typing import Mapping, Sequence
 import numpy as np
 import pinocchio as pin
 
+from dlmioc_ros.errors import DlmiocError
+
 __all__ = [
     "ArmModel",
     "KeyPoint",
@@ -27,7 +29,7 @@ __all__ = [
 ]
 
 
-class RobotModelError(ValueError):
+class RobotModelError(DlmiocError, ValueError):
     """The robot description cannot be loaded or a frame / joint does not exist.
 
     A ValueError, so callers that reject bad input catch it with the planner's errors.
@@ -49,9 +51,9 @@ class KeyPoint:
 
     def __post_init__(self) -> None:
         if not self.frame:
-            raise ValueError("KeyPoint.frame must be a non-empty frame name")
+            raise RobotModelError("KeyPoint.frame must be a non-empty frame name")
         if not (np.isfinite(self.radius) and self.radius >= 0.0):
-            raise ValueError(f"KeyPoint.radius must be finite and >= 0, got {self.radius!r}")
+            raise RobotModelError(f"KeyPoint.radius must be finite and >= 0, got {self.radius!r}")
 
 
 # Key points of the bundled LWR: spheres that cover the links for obstacle avoidance.
@@ -129,7 +131,7 @@ class ArmModel:
         else:
             posture = np.asarray(default_posture, dtype=float)
             if posture.shape != (self.n_joints,):
-                raise ValueError(
+                raise RobotModelError(
                     f"default_posture must have shape ({self.n_joints},), got {posture.shape}"
                 )
         self.default_posture = posture
@@ -201,7 +203,7 @@ class ArmModel:
         if q.ndim == 1:
             q = q[None, :]
         if q.ndim != 2 or q.shape[1] != self.n_joints:
-            raise ValueError(f"configurations must have shape (T, {self.n_joints}), got {q.shape}")
+            raise RobotModelError(f"configurations must have shape (T, {self.n_joints}), got {q.shape}")
         return q
 
     # ----------------------------------------------------------------- kinematics
