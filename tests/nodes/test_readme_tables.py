@@ -9,7 +9,7 @@ import pytest
 
 pytestmark = pytest.mark.ros
 
-README = Path(__file__).resolve().parent.parent / "README.md"
+README = Path(__file__).resolve().parents[2] / "README.md"
 BEGIN, END = "<!-- node tables begin -->", "<!-- node tables end -->"
 
 

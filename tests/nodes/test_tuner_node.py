@@ -56,7 +56,7 @@ from msg_adapters.bag_demos import load_bag_demos  # noqa: E402
 from ros_isolation import wait_until  # noqa: E402
 from scenarios import HORIZON, HZ, THETA_B, Teacher  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TYPES = ma.rclpy_types()
 SEED = 1
 POPULATION = 8

@@ -24,7 +24,7 @@ from dlmioc_ros.planning.scene import Cylinder, GraspObject, PositionGoal, Spher
 from msg_adapters import AdapterError
 from msg_adapters.geometry import ADD, DELETE, DELETEALL, LINE_STRIP, SPHERE
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 FLAVORS = ("rclpy", "rosbags")
 ARM = ("a1", "a2", "a3", "a4", "a5")

@@ -136,7 +136,7 @@ def test_checkpoint_resume_continues_to_the_same_result(problem, tmp_path):
 
 
 _KILL_SCRIPT = """
-import test_learning_tuner as t
+import {module} as t
 tuner = t.make_tuner(t.build_problem(), 21, checkpoint={path!r})
 print("ready", flush=True)
 tuner.run(max_generations=1000)
@@ -145,9 +145,10 @@ tuner.run(max_generations=1000)
 
 def test_a_killed_tuner_loses_at_most_the_generation_in_flight(problem, tmp_path):
     path = tmp_path / "killed.ckpt"
-    script = _KILL_SCRIPT.format(path=str(path))
-    here = Path(__file__).resolve().parent  # the child imports this module and the tests' helpers
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(here), str(here.parent)]))
+    script = _KILL_SCRIPT.format(module=Path(__file__).stem, path=str(path))
+    here = Path(__file__).resolve().parent  # tests/learning: the child imports this module ...
+    tests, root = here.parent, here.parents[1]  # ... the tests' helpers and the repository's packages
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(here), str(tests), str(root)]))
     proc = subprocess.Popen([sys.executable, "-c", script], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 60

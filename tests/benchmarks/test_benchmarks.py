@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
+BENCHMARKS = Path(__file__).resolve().parents[2] / "benchmarks"
 LWR_KEY_POINTS = "lwr_upper_arm_mid,lwr_elbow,lwr_forearm_mid,lwr_wrist,lwr_palm,lwr_fingertip"
 
 

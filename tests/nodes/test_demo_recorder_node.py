@@ -49,7 +49,7 @@ from msg_adapters.bags import read_demo_bags
 from dlmioc_ros.robot import LWR_DEFAULT_POSTURE, default_lwr_model  # noqa: E402
 from ros_isolation import wait_until  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TYPES = ma.rclpy_types()
 NAMES = tuple(f"lwr_a{i}_joint" for i in range(1, 8))
 Q0 = np.array(LWR_DEFAULT_POSTURE)

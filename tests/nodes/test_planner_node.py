@@ -57,7 +57,7 @@ from dlmioc_ros.planning import (  # noqa: E402
 from dlmioc_ros.robot import ArmModel, bundled_urdf_path  # noqa: E402
 from ros_isolation import wait_until  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PLANNER_ID = "p_test"
 TYPES = ma.rclpy_types()
 SPEC = PlannerSpec.bundled_lwr(PlannerOptions())  # what the planner nodes of these tests run (all defaults)
