@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
@@ -34,10 +34,12 @@ from dlmioc_ros.learning import (
     split_demos,
     write_results,
 )
+from dlmioc_ros.options import OptionError, OptionSpec, check_all
 from dlmioc_ros.planning import ParameterSpace
 from dlmioc_ros.robot import ArmModel
 
 __all__ = [
+    "TRAINING_OPTIONS",
     "TrainingConfig",
     "build_loss",
     "default_bag_path",
@@ -48,6 +50,25 @@ __all__ = [
 ]
 
 _log = logging.getLogger(__name__)
+
+TRAINING_OPTIONS: tuple[OptionSpec, ...] = (
+    OptionSpec("seed", 1, "seed of x0, CMA sampling and the train/test split", 0, 2**31 - 1),
+    OptionSpec("domain", [0.0, 10.0], "search box [low, high] of every θ entry", constraints="2 values, low < high", length=2),
+    OptionSpec("population", 0, "CMA population λ; 0 = Hansen's default", 0, 10_000),
+    OptionSpec("restarts", "none", "CMA-ES restart strategy", choices=("none", "ipop", "bipop"), constraints="none, ipop or bipop"),
+    OptionSpec("test_fraction", 0.25, "share of bag demos held out for the report", 0.0, 0.9),
+    OptionSpec("elbow_weight", 0.0, "weight of the average elbow height objective", 0.0, 1e6),
+    OptionSpec("failure_penalty", 100.0, "loss of a failed plan", 1e-6, 1e9),
+    OptionSpec("temporary_weight", 1.0, "weight of a temporary (advice) demo when it arrives", 0.0, 1e6, read_only=False),
+    OptionSpec("temporary_half_life", 3.0, "generations for a temporary demo's weight to halve", 0.01, 1e6, read_only=False),
+)
+"""The session settings a user sets (tuner node parameters, ``train_from_bags`` flags): declared
+here once; ``TrainingConfig`` takes its defaults from them and validates with them."""
+
+
+def _default(name: str) -> Any:
+    value = next(spec.default for spec in TRAINING_OPTIONS if spec.name == name)
+    return tuple(value) if isinstance(value, list) else value
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -68,37 +89,35 @@ class TrainingConfig:
         temporary_half_life: generations for that weight to halve.
     """
 
-    domain: tuple[float, float] = (0.0, 10.0)
-    population: int = 0
-    restarts: str = "none"
-    seed: int = 1
-    test_fraction: float = 0.25
+    domain: tuple[float, float] = _default("domain")
+    population: int = _default("population")
+    restarts: str = _default("restarts")
+    seed: int = _default("seed")
+    test_fraction: float = _default("test_fraction")
     key_point_weight: float = 1.0
     sketch_weight: float = 1.0
     final_weight: float = 1.0
     grasp_weight: float = 1.0
-    elbow_weight: float = 0.0
+    elbow_weight: float = _default("elbow_weight")
     path_length_weight: float = 0.0
-    failure_penalty: float = 100.0
-    temporary_weight: float = 1.0
-    temporary_half_life: float = 3.0
+    failure_penalty: float = _default("failure_penalty")
+    temporary_weight: float = _default("temporary_weight")
+    temporary_half_life: float = _default("temporary_half_life")
 
     def __post_init__(self) -> None:
+        try:
+            check_all(TRAINING_OPTIONS, {f.name: getattr(self, f.name) for f in fields(self)})
+        except OptionError as err:
+            raise LearningError(f"TrainingConfig.{err}") from err
         low, high = (float(v) for v in self.domain)
-        if not (math.isfinite(low) and math.isfinite(high) and low < high):
-            raise LearningError(f"TrainingConfig.domain must be finite with low < high, got {self.domain!r}")
+        if not low < high:
+            raise LearningError(f"TrainingConfig.domain must have low < high, got {self.domain!r}")
         if self.population != 0 and self.population < 2:
             raise LearningError(f"TrainingConfig.population must be 0 (default) or >= 2, got {self.population!r}")
-        if not 0.0 <= self.test_fraction < 1.0:
-            raise LearningError(f"TrainingConfig.test_fraction must be in [0, 1), got {self.test_fraction!r}")
-        for name in ("key_point_weight", "sketch_weight", "final_weight", "grasp_weight", "elbow_weight", "path_length_weight", "temporary_weight"):
+        for name in ("key_point_weight", "sketch_weight", "final_weight", "grasp_weight", "path_length_weight"):
             value = float(getattr(self, name))
             if not (math.isfinite(value) and value >= 0):
                 raise LearningError(f"TrainingConfig.{name} must be finite and >= 0, got {value!r}")
-        for name in ("failure_penalty", "temporary_half_life"):
-            value = float(getattr(self, name))
-            if not (math.isfinite(value) and value > 0):
-                raise LearningError(f"TrainingConfig.{name} must be finite and > 0, got {value!r}")
 
     def tuner_options(self) -> TunerOptions:
         return TunerOptions(domain=self.domain, population_size=self.population or None, restarts=self.restarts)

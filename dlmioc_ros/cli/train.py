@@ -21,7 +21,9 @@ from dlmioc_ros.learning import PlannerSpec, ProcessPoolEvaluator, SerialEvaluat
 from dlmioc_ros.planning import PlannerOptions
 from dlmioc_ros.planning import ParameterSpace
 from msg_adapters.bag_demos import load_bag_demos
+from dlmioc_ros.options import add_arguments, values_from_arguments
 from dlmioc_ros.training import (
+    TRAINING_OPTIONS,
     TrainingConfig,
     default_bag_path,
     format_table,
@@ -37,28 +39,19 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--output", type=Path, default=Path("results/train_from_bags"), help="results and checkpoint folder")
     parser.add_argument("--generations", type=int, default=30, help="generations to run in total (resume counts)")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="planner processes (1 = in this process)")
-    parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--horizon", type=int, default=20)
     parser.add_argument("--duration", type=float, default=2.0)
-    parser.add_argument("--population", type=int, default=0, help="CMA λ (0 = Hansen's default)")
-    parser.add_argument("--domain", type=float, nargs=2, default=(0.0, 10.0), metavar=("LOW", "HIGH"))
-    parser.add_argument("--test-fraction", type=float, default=0.25)
-    parser.add_argument("--elbow-weight", type=float, default=0.0, help="weight of the average elbow height objective")
     parser.add_argument("--world-frame", default="world", help="frame of sketches, grasp points and scenes in the bags ('' also passes)")
     parser.add_argument("--exposed", nargs="+", help="θ entries to search (default: joint velocity weights + task/cylinder/posture)")
+    add_arguments(parser, TRAINING_OPTIONS)  # the tuner node's session parameters, as flags
     return parser
 
 
 def main(args: Sequence[str] | None = None) -> int:
     opts = build_parser().parse_args(args)
     try:
-        config = TrainingConfig(
-            domain=tuple(opts.domain),
-            population=opts.population,
-            seed=opts.seed,
-            test_fraction=opts.test_fraction,
-            elbow_weight=opts.elbow_weight,
-        )
+        values = values_from_arguments(opts, TRAINING_OPTIONS)
+        config = TrainingConfig(**{**values, "domain": tuple(values["domain"])})
         spec = PlannerSpec.bundled_lwr(PlannerOptions(horizon=opts.horizon, duration=opts.duration))
         model = spec.build_model()
         space = ParameterSpace(model.joint_names, opts.exposed)

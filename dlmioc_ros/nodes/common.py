@@ -24,6 +24,7 @@ from rclpy.signals import SignalHandlerOptions
 from dlmioc_ros.errors import DlmiocError
 from dlmioc_ros.nodes.errors import NodeConfigError
 from dlmioc_ros.learning import PlannerSpec
+from dlmioc_ros.options import OptionSpec
 from dlmioc_ros.planning import ParameterSpace, PlannerOptions
 from dlmioc_ros.robot import LWR_DEFAULT_POSTURE, LWR_KEY_POINTS, KeyPoint, bundled_urdf_path
 
@@ -33,6 +34,7 @@ __all__ = [
     "SENSOR_QOS",
     "ModelConfig",
     "declare",
+    "declare_option",
     "declare_model_parameters",
     "read_model_config",
     "reject_non_finite",
@@ -74,6 +76,20 @@ def declare(
         # rclpy types an empty list as BYTE_ARRAY and would reject a string-array override.
         descriptor.dynamic_typing = True
     node.declare_parameter(name, default, descriptor)
+
+
+def declare_option(node: Node, spec: OptionSpec) -> None:
+    """Declare the ROS parameter of an ``OptionSpec`` (its default, range, description, constraints)."""
+    float_range = int_range = None
+    if spec.low is not None or spec.high is not None:
+        bounds = (spec.low if spec.low is not None else -1e300, spec.high if spec.high is not None else 1e300)
+        if spec.kind is int:
+            int_range = (int(bounds[0]), int(bounds[1]))
+        elif spec.kind is float:
+            float_range = bounds
+    default = list(spec.default) if isinstance(spec.default, (list, tuple)) else spec.default
+    declare(node, spec.name, default, spec.description, read_only=spec.read_only, float_range=float_range,
+            int_range=int_range, constraints=spec.constraint_text)
 
 
 def declare_model_parameters(node: Node) -> None:

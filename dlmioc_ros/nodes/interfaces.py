@@ -2,7 +2,7 @@
 
     python -m dlmioc_ros.nodes.interfaces > /tmp/tables.md   # what the README's tables must say
 
-``tests/test_readme_tables.py`` builds the nodes in a private context and checks that the README
+``tests/nodes/test_readme_tables.py`` builds the nodes in a private context and checks that the README
 holds exactly these tables, so they cannot drift from the code.
 """
 

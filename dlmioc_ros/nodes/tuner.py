@@ -51,16 +51,17 @@ from dlmioc_ros.nodes.common import (
     RELIABLE_QOS,
     SENSOR_QOS,
     ModelConfig,
-    declare,
     declare_model_parameters,
+    declare_option,
     read_model_config,
     reject_non_finite,
     run_node,
 )
 from dlmioc_ros.learning.dispatch import DispatchOptions, EvaluationCancelled
 from dlmioc_ros.nodes.remote_evaluator import RemotePlannerEvaluator
+from dlmioc_ros.options import OptionError, OptionSpec, check_all
 from dlmioc_ros.planning import GraspObject
-from dlmioc_ros.training import TrainingConfig, format_table, open_tuner, split_for_session, write_report
+from dlmioc_ros.training import TRAINING_OPTIONS, TrainingConfig, format_table, open_tuner, split_for_session, write_report
 from msg_adapters.bag_demos import load_bag_demos
 from msg_adapters import (
     GRASP_OBJECT_NS,
@@ -77,6 +78,25 @@ from msg_adapters.demos import demo_key, grasp_demo, joint_trajectory_demo, sket
 __all__ = ["TunerNode", "TunerNodeConfig", "main"]
 
 _EVALUATORS = ("remote", "inprocess")
+
+TUNER_NODE_OPTIONS: tuple[OptionSpec, ...] = (
+    OptionSpec("bags", [], "bag directories or folders of bags replayed as demos at start", items=str),
+    OptionSpec("output_dir", "", "results folder (result.yaml, history.csv, PNGs); empty = no report"),
+    OptionSpec("checkpoint", "", "checkpoint file, resumed from if present; empty = <output_dir>/checkpoint.pkl or none"),
+    OptionSpec("max_generations", 0, "stop after this many generations in total; 0 = run for ever", 0, 1_000_000),
+    OptionSpec("min_demos", 1, "start the generations once this many demos are in", 1, 100_000),
+    OptionSpec("evaluator", "remote", "remote (planner nodes, in-process fallback) or inprocess", choices=_EVALUATORS,
+               constraints="remote or inprocess"),
+    OptionSpec("workers", 1, "processes of the in-process evaluator", 1, 256),
+    OptionSpec("job_timeout", DispatchOptions.job_timeout, "s before a remote plan is re-dispatched", 0.1, 3600.0),
+    OptionSpec("heartbeat_timeout", DispatchOptions.heartbeat_timeout, "s without heartbeat or result after which a planner is "
+               "gone (the floor: a planner whose messages arrive late gets 4x its longest recent gap)", 0.1, 600.0),
+    OptionSpec("planner_wait", 2.0, "s a generation waits for a first planner", 0.0, 600.0),
+    OptionSpec("exit_when_done", False, "shut down after max_generations and the report"),
+    OptionSpec("world_frame", "world", "frame of sketches, grasp points, scene markers and best paths ('' is read as this frame)"),
+    OptionSpec("status_period", 1.0, "seconds between tuner/status messages", 0.05, 60.0),
+)
+"""The tuner node's own parameters (the session ones are ``training.TRAINING_OPTIONS``)."""
 
 
 @dataclass(frozen=True)
@@ -118,61 +138,28 @@ class TunerNodeConfig:
     status_period: float = 1.0
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.status_period) and self.status_period > 0):
-            raise NodeConfigError(f"parameter status_period must be > 0 s, got {self.status_period!r}")
+        try:
+            check_all(TUNER_NODE_OPTIONS, {spec.name: getattr(self, spec.name) for spec in TUNER_NODE_OPTIONS
+                                           if spec.name not in ("output_dir", "checkpoint")})
+        except OptionError as err:
+            raise NodeConfigError(f"parameter {err}") from err
         if not self.world_frame.strip():
             raise NodeConfigError("parameter world_frame must not be empty")
-        if self.evaluator not in _EVALUATORS:
-            raise NodeConfigError(f"parameter evaluator must be one of {_EVALUATORS}, got {self.evaluator!r}")
-        if self.max_generations < 0 or self.min_demos < 1 or self.workers < 1:
-            raise NodeConfigError("parameters max_generations >= 0, min_demos >= 1 and workers >= 1 are required")
 
 
 def _declare_parameters(node: Node) -> None:
     declare_model_parameters(node)
-    declare(node, "bags", [], "bag directories or folders of bags replayed as demos at start", read_only=True)
-    declare(node, "output_dir", "", "results folder (result.yaml, history.csv, PNGs); empty = no report", read_only=True)
-    declare(node, "checkpoint", "", "checkpoint file, resumed from if present; empty = <output_dir>/checkpoint.pkl or none", read_only=True)
-    declare(node, "max_generations", 0, "stop after this many generations in total; 0 = run for ever", read_only=True, int_range=(0, 1_000_000))
-    declare(node, "min_demos", 1, "start the generations once this many demos are in", read_only=True, int_range=(1, 100_000))
-    declare(node, "evaluator", "remote", "remote (planner nodes, in-process fallback) or inprocess", read_only=True,
-            constraints="remote or inprocess")
-    declare(node, "workers", 1, "processes of the in-process evaluator", read_only=True, int_range=(1, 256))
-    declare(node, "job_timeout", 30.0, "s before a remote plan is re-dispatched", read_only=True, float_range=(0.1, 3600.0))
-    declare(node, "heartbeat_timeout", 5.0, "s without heartbeat or result after which a planner is gone (the floor: a planner "
-            "whose messages arrive late gets 4x its longest recent gap)", read_only=True, float_range=(0.1, 600.0))
-    declare(node, "planner_wait", 2.0, "s a generation waits for a first planner", read_only=True, float_range=(0.0, 600.0))
-    declare(node, "exit_when_done", False, "shut down after max_generations and the report", read_only=True)
-    declare(node, "world_frame", "world", "frame of sketches, grasp points, scene markers and best paths ('' is read as this frame)", read_only=True)
-    declare(node, "status_period", 1.0, "seconds between tuner/status messages", read_only=True, float_range=(0.05, 60.0))
-    declare(node, "seed", 1, "seed of x0, CMA sampling and the train/test split", read_only=True, int_range=(0, 2**31 - 1))
-    declare(node, "domain", [0.0, 10.0], "search box [low, high] of every θ entry", read_only=True,
-            constraints="2 values, low < high")
-    declare(node, "population", 0, "CMA population λ; 0 = Hansen's default", read_only=True, int_range=(0, 10_000))
-    declare(node, "restarts", "none", "CMA-ES restart strategy", read_only=True, constraints="none, ipop or bipop")
-    declare(node, "test_fraction", 0.25, "share of bag demos held out for the report", read_only=True, float_range=(0.0, 0.9))
-    declare(node, "elbow_weight", 0.0, "weight of the average elbow height objective", read_only=True, float_range=(0.0, 1e6))
-    declare(node, "failure_penalty", 100.0, "loss of a failed plan", read_only=True, float_range=(1e-6, 1e9))
-    declare(node, "temporary_weight", 1.0, "weight of a temporary (advice) demo when it arrives", float_range=(0.0, 1e6))
-    declare(node, "temporary_half_life", 3.0, "generations for a temporary demo's weight to halve", float_range=(0.01, 1e6))
+    for spec in TUNER_NODE_OPTIONS:
+        declare_option(node, spec)
+    for spec in TRAINING_OPTIONS:
+        declare_option(node, spec)
 
 
 def read_config(node: Node) -> TunerNodeConfig:
     get = lambda name: node.get_parameter(name).value  # noqa: E731
-    domain = list(get("domain"))
-    if len(domain) != 2:
-        raise NodeConfigError(f"parameter domain must be [low, high], got {domain}")
-    training = TrainingConfig(
-        domain=(float(domain[0]), float(domain[1])),
-        population=int(get("population")),
-        restarts=str(get("restarts")),
-        seed=int(get("seed")),
-        test_fraction=float(get("test_fraction")),
-        elbow_weight=float(get("elbow_weight")),
-        failure_penalty=float(get("failure_penalty")),
-        temporary_weight=float(get("temporary_weight")),
-        temporary_half_life=float(get("temporary_half_life")),
-    )
+    values = {spec.name: get(spec.name) for spec in TRAINING_OPTIONS}
+    values["domain"] = tuple(float(v) for v in values["domain"])
+    training = TrainingConfig(**values)
     output = Path(get("output_dir")).expanduser() if get("output_dir") else None
     checkpoint = Path(get("checkpoint")).expanduser() if get("checkpoint") else (output / "checkpoint.pkl" if output else None)
     return TunerNodeConfig(
