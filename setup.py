@@ -9,18 +9,18 @@ Two ways it is used:
 
 from setuptools import find_packages, setup
 
-PACKAGE_NAME = 'dlmioc_ros'
+PACKAGE_NAME = "dlmioc_ros"
 
 # One entry per executable: ``name -> 'module:function'``. To add a node, add a line here
 # (e.g. ``'planner': 'dlmioc_ros.nodes.planner:main'``); tests/test_package_build.py reads
 # this dict (by parsing this file, without running it) and checks that colcon installs each one.
 CONSOLE_SCRIPTS = {
-    'plan_demo': 'dlmioc_ros.cli.plan_demo:main',
-    'demo_recorder': 'dlmioc_ros.nodes.demo_recorder:main',
-    'planner': 'dlmioc_ros.nodes.planner:main',
-    'tuner': 'dlmioc_ros.nodes.tuner:main',
-    'train_from_bags': 'dlmioc_ros.cli.train:main',
-    'dlmioc_session': 'dlmioc_ros.cli.session:main',
+    "plan_demo": "dlmioc_ros.cli.plan_demo:main",
+    "demo_recorder": "dlmioc_ros.nodes.demo_recorder:main",
+    "planner": "dlmioc_ros.nodes.planner:main",
+    "tuner": "dlmioc_ros.nodes.tuner:main",
+    "train_from_bags": "dlmioc_ros.cli.train:main",
+    "dlmioc_session": "dlmioc_ros.cli.session:main",
 }
 
 # Dependencies are pinned in requirements.txt only, which is installed before this package.
@@ -36,29 +36,29 @@ INSTALL_REQUIRES: list[str] = []
 
 setup(
     name=PACKAGE_NAME,
-    version='0.1.0',
+    version="0.1.0",
     packages=find_packages(
-        include=[PACKAGE_NAME, f'{PACKAGE_NAME}.*', 'msg_adapters', 'msg_adapters.*'],
-        exclude=['tests', 'tests.*', 'benchmarks', 'benchmarks.*', 'experiments', 'experiments.*'],
+        include=[PACKAGE_NAME, f"{PACKAGE_NAME}.*", "msg_adapters", "msg_adapters.*"],
+        exclude=["tests", "tests.*", "benchmarks", "benchmarks.*", "experiments", "experiments.*"],
     ),
     # Bundled robot models, read with importlib.resources.files('dlmioc_ros') / 'robots'.
     # Given relative to the top package so it works whether or not robots/ has __init__.py.
-    package_data={PACKAGE_NAME: ['robots/*.urdf']},
+    package_data={PACKAGE_NAME: ["robots/*.urdf"]},
     data_files=[
-        ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE_NAME}']),
-        (f'share/{PACKAGE_NAME}', ['package.xml']),
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE_NAME}"]),
+        (f"share/{PACKAGE_NAME}", ["package.xml"]),
     ],
     install_requires=INSTALL_REQUIRES,
-    python_requires='>=3.10',
+    python_requires=">=3.10",
     zip_safe=False,
-    maintainer='dlmioc_ros maintainers',
-    maintainer_email='dlmioc-ros@example.com',
+    maintainer="dlmioc_ros maintainers",
+    maintainer_email="dlmioc-ros@example.com",
     description=(
-        'Tunes the cost weights of a trajectory optimizer from demonstrations '
-        '(Direct Loss Minimization IOC with CMA-ES), with ROS 2 Jazzy nodes.'
+        "Tunes the cost weights of a trajectory optimizer from demonstrations "
+        "(Direct Loss Minimization IOC with CMA-ES), with ROS 2 Jazzy nodes."
     ),
-    license='Apache-2.0',
+    license="Apache-2.0",
     entry_points={
-        'console_scripts': [f'{name} = {target}' for name, target in CONSOLE_SCRIPTS.items()],
+        "console_scripts": [f"{name} = {target}" for name, target in CONSOLE_SCRIPTS.items()],
     },
 )

@@ -40,7 +40,7 @@ from dlmioc_ros.learning import PlannerSpec  # noqa: E402
 from dlmioc_ros.learning.synthetic import SAMPLE_BAGS_THETA, smooth_wobble  # noqa: E402
 from dlmioc_ros.planning import ParameterSpace, PlannerOptions, PlanningContext, PositionGoal, Sphere  # noqa: E402
 from dlmioc_ros.recording import DemoSegmenter, SegmenterOptions
-from msg_adapters.bags import DemoBagWriter, read_demo_bags
+from msg_adapters.bags import PARTIAL_PREFIX, DemoBagWriter, read_demo_bags
 from dlmioc_ros.robot import ArmModel  # noqa: E402
 from msg_adapters import joint_trajectory_demo, marker_array_obstacles  # noqa: E402
 
@@ -70,7 +70,11 @@ def draw_context(model: ArmModel, rng: np.random.Generator, *, obstacle: bool) -
             side = np.cross(eeg - ee0, rng.normal(size=3))
             side /= np.linalg.norm(side)
             centre = 0.5 * (ee0 + eeg) + side * (radius + rng.uniform(0.03, 0.10))
-            gaps = np.linalg.norm(np.concatenate([kp0, kpg]) - centre, axis=1) - radius - np.concatenate([radii, radii])
+            gaps = (
+                np.linalg.norm(np.concatenate([kp0, kpg]) - centre, axis=1)
+                - radius
+                - np.concatenate([radii, radii])
+            )
             if gaps.min() < 0.06:
                 continue
             obstacles = (Sphere(centre, radius),)
@@ -84,8 +88,12 @@ def quintic(q0: np.ndarray, q1: np.ndarray, seconds: float) -> np.ndarray:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "sample", help="output directory")
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--out", type=Path, default=Path(__file__).resolve().parent / "sample", help="output directory"
+    )
     parser.add_argument("--seed", type=int, default=7)
     parser.add_argument("--contexts", type=int, default=10)
     parser.add_argument("--noise", type=float, default=0.01, help="teacher wobble, RMS key-point metres")
@@ -148,12 +156,16 @@ def main(argv: list[str] | None = None) -> int:
         times = plan.time_from_start
         fine = np.arange(0.0, times[-1] + 1e-9, 1.0 / HZ)
         motion = CubicSpline(times, plan.trajectory, bc_type="clamped")(fine)
-        motion = np.clip(motion + smooth_wobble(model, motion, rng, args.noise, sample_rate=HZ), model.lower, model.upper)
+        motion = np.clip(
+            motion + smooth_wobble(model, motion, rng, args.noise, sample_rate=HZ), model.lower, model.upper
+        )
         stream(motion[1:], context)
         q_now = motion[-1]
         stream(np.repeat(q_now[None], int(REST * HZ), axis=0), context)
     if len(saved) != len(contexts) or any(segmenter.counts.values()):
-        raise RuntimeError(f"expected {len(contexts)} demos, got {len(saved)}; segmenter counts {dict(segmenter.counts)}")
+        raise RuntimeError(
+            f"expected {len(contexts)} demos, got {len(saved)}; segmenter counts {dict(segmenter.counts)}"
+        )
 
     # 6: read back, re-plan each bagged context at θ*, report
     demos, errors = read_demo_bags(out)
@@ -172,17 +184,26 @@ def main(argv: list[str] | None = None) -> int:
 
         replan = optimizer.solve(demo.context, weights)
         baseline = optimizer.solve(demo.context, default_weights)
-        rows.append((bag_demo, demo, replan.success, distance(replan.trajectory), distance(baseline.trajectory)))
+        rows.append(
+            (bag_demo, demo, replan.success, distance(replan.trajectory), distance(baseline.trajectory))
+        )
     write_teacher(out, args, space, theta_star, rows, argv)
     total = sum(f.stat().st_size for f in out.rglob("*") if f.is_file())
-    print(f"{len(demos)} demos in {out} ({total / 1e6:.2f} MB); θ* noise floor "
-          f"{np.mean([r[3] for r in rows]) * 100:.2f} cm, default θ {np.mean([r[4] for r in rows]) * 100:.2f} cm "
-          "RMS key-point distance")
+    print(
+        f"{len(demos)} demos in {out} ({total / 1e6:.2f} MB); θ* noise floor "
+        f"{np.mean([r[3] for r in rows]) * 100:.2f} cm, default θ {np.mean([r[4] for r in rows]) * 100:.2f} cm "
+        "RMS key-point distance"
+    )
     return 0
 
 
 def write_teacher(
-    out: Path, args: argparse.Namespace, space: ParameterSpace, theta_star: np.ndarray, rows: list, argv: list[str] | None
+    out: Path,
+    args: argparse.Namespace,
+    space: ParameterSpace,
+    theta_star: np.ndarray,
+    rows: list,
+    argv: list[str] | None,
 ) -> None:
     command = "PYTHONPATH=. python bags/make_sample_bags.py" + (" " + shlex.join(argv) if argv else "")
     if argv is None and len(sys.argv) > 1:
@@ -205,7 +226,9 @@ def write_teacher(
         "| # | θ name | θ* | raw weight |",
         "|---|---|---|---|",
     ]
-    lines += [f"| {i} | `{name}` | {theta_star[i]:g} | {raw[name]:.4g} |" for i, name in enumerate(space.names)]
+    lines += [
+        f"| {i} | `{name}` | {theta_star[i]:g} | {raw[name]:.4g} |" for i, name in enumerate(space.names)
+    ]
     lines += [
         "",
         "θ vector: `[" + ", ".join(f"{v:g}" for v in theta_star) + "]`",
@@ -242,8 +265,10 @@ def write_teacher(
             obstacle = "(" + ", ".join(f"{v:.3f}" for v in sphere.center) + f"), {sphere.radius:.3f}"
         else:
             obstacle = "—"
-        lines.append(f"| `{bag_demo.key}` | {demo.positions.shape[0]} | ({goal}) | {obstacle} | "
-                     f"{'ok' if success else 'FAILED'} | {floor:.4f} | {baseline:.4f} |")
+        lines.append(
+            f"| `{bag_demo.key}` | {demo.positions.shape[0]} | ({goal}) | {obstacle} | "
+            f"{'ok' if success else 'FAILED'} | {floor:.4f} | {baseline:.4f} |"
+        )
     floors, baselines = [r[3] for r in rows], [r[4] for r in rows]
     lines += [
         "",

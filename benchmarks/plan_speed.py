@@ -90,7 +90,9 @@ def make_contexts(
     lower, upper = model.lower + margin, model.upper - margin
     q_default = np.clip(np.asarray(model.default_posture, dtype=float), lower, upper)
     radii = model.key_point_radii
-    probe = MotionOptimizer(model, replace(options, horizon=3, max_outer_iterations=1, max_inner_iterations=1))
+    probe = MotionOptimizer(
+        model, replace(options, horizon=3, max_outer_iterations=1, max_inner_iterations=1)
+    )
     _, _, probe_weights = benchmark_weights(model)  # the prechecks do not depend on the weights
     rejected: Counter = Counter()
     contexts: list[PlanningContext] = []
@@ -128,7 +130,12 @@ def make_contexts(
             rejected[status] += 1
             continue
         contexts.append(context)
-    return contexts, {"requested": count, "kept": len(contexts), "attempts": attempts, "rejected": dict(rejected)}
+    return contexts, {
+        "requested": count,
+        "kept": len(contexts),
+        "attempts": attempts,
+        "rejected": dict(rejected),
+    }
 
 
 # ------------------------------------------------------------------------------------- benchmark
@@ -157,7 +164,9 @@ def benchmark_weights(model: ArmModel) -> tuple[ParameterSpace, np.ndarray, Cost
     return space, theta, space.decode(theta)
 
 
-def run(model: ArmModel, horizon: int, contexts: list[PlanningContext], repeats: int, rng: np.random.Generator) -> dict:
+def run(
+    model: ArmModel, horizon: int, contexts: list[PlanningContext], repeats: int, rng: np.random.Generator
+) -> dict:
     optimizer = MotionOptimizer(model, PlannerOptions(horizon=horizon))
     space, theta, weights = benchmark_weights(model)
     rows = {"cold": [], "warm": []}
@@ -214,7 +223,11 @@ class _Instrument:
         setattr(cls, name, wrapper)
 
     def __enter__(self) -> "_Instrument":
-        self._wrap(Problem, "evaluate", lambda a, k: "evaluate with derivatives" if k.get("derivatives") else "evaluate, values only")
+        self._wrap(
+            Problem,
+            "evaluate",
+            lambda a, k: "evaluate with derivatives" if k.get("derivatives") else "evaluate, values only",
+        )
         self._wrap(ArmModel, "kinematics", lambda a, k: "kinematics")
         self._wrap(BlockSystem, "solve", lambda a, k: "banded GN solve")
         self._wrap(MotionOptimizer, "_inverse_kinematics", lambda a, k: "IK initial guess")
@@ -248,7 +261,10 @@ def _pinocchio_call_cost(model: ArmModel, calls: int = 1000, batches: int = 7) -
     return {
         name: max(per_call(call) - empty, 0.0)
         for name, call in (
-            ("computeJointJacobians", lambda: (pin.computeJointJacobians(pm, data, q), data.J)),  # kinematics reads data.J
+            (
+                "computeJointJacobians",
+                lambda: (pin.computeJointJacobians(pm, data, q), data.J),
+            ),  # kinematics reads data.J
             ("forwardKinematics", lambda: pin.forwardKinematics(pm, data, q)),
             ("updateFramePlacement", lambda: pin.updateFramePlacement(pm, data, fid).translation),
         )
@@ -263,7 +279,7 @@ def _label(key: tuple) -> str:
     for root in ("dlmioc_ros", "site-packages"):
         if root in parts:
             last = len(parts) - 1 - parts[::-1].index(root)
-            rel = "/".join(parts[last + (1 if root == "site-packages" else 0):])
+            rel = "/".join(parts[last + (1 if root == "site-packages" else 0) :])
             break
     else:
         rel = Path(file).name
@@ -313,27 +329,48 @@ def profile_cold(model: ArmModel, contexts: list[PlanningContext], repeats: int)
         + inst.kinematics_frame_updates * costs["updateFramePlacement"]
     )
     solve_ms = 1e3 * instrumented_s / count
-    evaluate_ms = per_solve_ms.get("evaluate with derivatives", 0.0) + per_solve_ms.get("evaluate, values only", 0.0)
-    known = evaluate_ms + sum(per_solve_ms.get(k, 0.0) for k in ("banded GN solve", "IK initial guess", "prechecks"))
+    evaluate_ms = per_solve_ms.get("evaluate with derivatives", 0.0) + per_solve_ms.get(
+        "evaluate, values only", 0.0
+    )
+    known = evaluate_ms + sum(
+        per_solve_ms.get(k, 0.0) for k in ("banded GN solve", "IK initial guess", "prechecks")
+    )
     blocks = []
     for name, ms, calls in (
         ("solve (total)", solve_ms, count),
         ("evaluate with derivatives", per_solve_ms.get("evaluate with derivatives", 0.0), ev_d),
         ("evaluate, values only", per_solve_ms.get("evaluate, values only", 0.0), ev_v),
-        ("  kinematics inside evaluate", per_solve_ms.get("kinematics (in evaluate)", 0.0), inst.calls["kinematics (in evaluate)"]),
+        (
+            "  kinematics inside evaluate",
+            per_solve_ms.get("kinematics (in evaluate)", 0.0),
+            inst.calls["kinematics (in evaluate)"],
+        ),
         ("banded GN solve", per_solve_ms.get("banded GN solve", 0.0), inst.calls["banded GN solve"]),
         ("IK initial guess", per_solve_ms.get("IK initial guess", 0.0), inst.calls["IK initial guess"]),
         ("prechecks", per_solve_ms.get("prechecks", 0.0), inst.calls["prechecks"]),
         ("rest: AL loop, merit, line search, result", max(solve_ms - known, 0.0), count),
-        ("kinematics, all callers", kin_all, inst.calls["kinematics"] + inst.calls["kinematics (in evaluate)"]),
+        (
+            "kinematics, all callers",
+            kin_all,
+            inst.calls["kinematics"] + inst.calls["kinematics (in evaluate)"],
+        ),
         ("  Pinocchio binding calls (estimate)", 1e3 * pin_s / count, None),
     ):
-        blocks.append({"block": name, "calls_per_solve": None if calls is None else calls / count,
-                       "ms_per_solve": ms, "share": ms / solve_ms if solve_ms else 0.0})
+        blocks.append(
+            {
+                "block": name,
+                "calls_per_solve": None if calls is None else calls / count,
+                "ms_per_solve": ms,
+                "share": ms / solve_ms if solve_ms else 0.0,
+            }
+        )
 
     def top(sort_key: int) -> list[dict]:
-        entries = [(key, value) for key, value in stats.stats.items()
-                   if "_lsprof.Profiler" not in key[2] and key[0] != __file__]  # not the harness
+        entries = [
+            (key, value)
+            for key, value in stats.stats.items()
+            if "_lsprof.Profiler" not in key[2] and key[0] != __file__
+        ]  # not the harness
         entries.sort(key=lambda item: item[1][sort_key], reverse=True)
         return [
             {
@@ -357,12 +394,24 @@ def profile_cold(model: ArmModel, contexts: list[PlanningContext], repeats: int)
         "instrumented_ms_per_solve": solve_ms,
         "profiled_ms_per_solve": 1e3 * profiled_s / count,
         "profiler_inflation": sum(r.solve_time for r in profiled) / plain_s,
-        "gn_steps_per_solve": {"median": statistics.median(steps), "mean": statistics.fmean(steps), "min": min(steps), "max": max(steps)},
+        "gn_steps_per_solve": {
+            "median": statistics.median(steps),
+            "mean": statistics.fmean(steps),
+            "min": min(steps),
+            "max": max(steps),
+        },
         "outer_iterations_per_solve_median": statistics.median(r.outer_iterations for r in instrumented),
         "evaluations_per_solve": (ev_d + ev_v) / count,
-        "evaluations_per_gn_step": {"total": (ev_d + ev_v) / total_steps, "with_derivatives": ev_d / total_steps, "values_only": ev_v / total_steps},
+        "evaluations_per_gn_step": {
+            "total": (ev_d + ev_v) / total_steps,
+            "with_derivatives": ev_d / total_steps,
+            "values_only": ev_v / total_steps,
+        },
         "ms_per_gn_step": 1e3 * instrumented_s / total_steps,
-        "kinematics_configurations_per_solve": {"with_jacobians": inst.kinematics_rows[True] / count, "positions_only": inst.kinematics_rows[False] / count},
+        "kinematics_configurations_per_solve": {
+            "with_jacobians": inst.kinematics_rows[True] / count,
+            "positions_only": inst.kinematics_rows[False] / count,
+        },
         "pinocchio_call_seconds": costs,
         "blocks": blocks,
         "top_cumulative": top(3),
@@ -371,31 +420,50 @@ def profile_cold(model: ArmModel, contexts: list[PlanningContext], repeats: int)
 
 
 def print_profile(p: dict) -> None:
-    print(f"\nprofile: {p['solves']} cold T = {p['horizon']} solves ({p['successful_solves']} successful), same contexts, same process")
-    print(f"  ms per solve, interleaved: plain mean {p['plain_ms_per_solve']:.2f} (median {p['plain_median_ms']:.2f}), "
-          f"instrumented mean {p['instrumented_ms_per_solve']:.2f}, under cProfile mean {p['profiled_ms_per_solve']:.2f} "
-          f"(median {p['profiled_median_ms']:.2f}; {p['profiler_inflation']:.2f}x plain)")
+    print(
+        f"\nprofile: {p['solves']} cold T = {p['horizon']} solves ({p['successful_solves']} successful), same contexts, same process"
+    )
+    print(
+        f"  ms per solve, interleaved: plain mean {p['plain_ms_per_solve']:.2f} (median {p['plain_median_ms']:.2f}), "
+        f"instrumented mean {p['instrumented_ms_per_solve']:.2f}, under cProfile mean {p['profiled_ms_per_solve']:.2f} "
+        f"(median {p['profiled_median_ms']:.2f}; {p['profiler_inflation']:.2f}x plain)"
+    )
     g, e = p["gn_steps_per_solve"], p["evaluations_per_gn_step"]
-    print(f"  GN steps per solve: median {g['median']:g}, mean {g['mean']:.1f} (min {g['min']}, max {g['max']}); "
-          f"outer iterations median {p['outer_iterations_per_solve_median']:g}")
-    print(f"  evaluations per GN step: {e['total']:.2f} ({e['with_derivatives']:.2f} with derivatives, {e['values_only']:.2f} values only); "
-          f"{p['evaluations_per_solve']:.1f} per solve; {p['ms_per_gn_step']:.2f} ms per GN step")
+    print(
+        f"  GN steps per solve: median {g['median']:g}, mean {g['mean']:.1f} (min {g['min']}, max {g['max']}); "
+        f"outer iterations median {p['outer_iterations_per_solve_median']:g}"
+    )
+    print(
+        f"  evaluations per GN step: {e['total']:.2f} ({e['with_derivatives']:.2f} with derivatives, {e['values_only']:.2f} values only); "
+        f"{p['evaluations_per_solve']:.1f} per solve; {p['ms_per_gn_step']:.2f} ms per GN step"
+    )
     k = p["kinematics_configurations_per_solve"]
     c = p["pinocchio_call_seconds"]
-    print(f"  kinematics per solve: {k['with_jacobians']:.0f} configurations with Jacobians, {k['positions_only']:.0f} positions only; "
-          f"binding call µs: computeJointJacobians {1e6 * c['computeJointJacobians']:.2f}, "
-          f"forwardKinematics {1e6 * c['forwardKinematics']:.2f}, updateFramePlacement {1e6 * c['updateFramePlacement']:.2f}")
-    print(f"\n  {'block (instrumented pass, inclusive wall time)':<48} {'calls/solve':>11} {'ms/solve':>9} {'share':>7}")
+    print(
+        f"  kinematics per solve: {k['with_jacobians']:.0f} configurations with Jacobians, {k['positions_only']:.0f} positions only; "
+        f"binding call µs: computeJointJacobians {1e6 * c['computeJointJacobians']:.2f}, "
+        f"forwardKinematics {1e6 * c['forwardKinematics']:.2f}, updateFramePlacement {1e6 * c['updateFramePlacement']:.2f}"
+    )
+    print(
+        f"\n  {'block (instrumented pass, inclusive wall time)':<48} {'calls/solve':>11} {'ms/solve':>9} {'share':>7}"
+    )
     for b in p["blocks"]:
         calls = "-" if b["calls_per_solve"] is None else f"{b['calls_per_solve']:.1f}"
         print(f"  {b['block']:<48} {calls:>11} {b['ms_per_solve']:>9.2f} {b['share']:>7.1%}")
     print("  (Pinocchio estimate = binding calls counted in the solves × their cost measured alone)")
-    for title, key, share in (("cumulative", "top_cumulative", "cumulative_share"), ("own", "top_own", "own_share")):
-        print(f"\n  top {len(p[key])} by {title} time under cProfile (shares of the profiled total; ms per solve)")
+    for title, key, share in (
+        ("cumulative", "top_cumulative", "cumulative_share"),
+        ("own", "top_own", "own_share"),
+    ):
+        print(
+            f"\n  top {len(p[key])} by {title} time under cProfile (shares of the profiled total; ms per solve)"
+        )
         print(f"  {'function':<66} {'calls':>7} {'own ms':>7} {'cum ms':>7} {'share':>7}")
         for row in p[key]:
-            print(f"  {row['function'][:66]:<66} {row['calls_per_solve']:>7.1f} {row['own_ms_per_solve']:>7.2f} "
-                  f"{row['cumulative_ms_per_solve']:>7.2f} {row[share]:>7.1%}")
+            print(
+                f"  {row['function'][:66]:<66} {row['calls_per_solve']:>7.1f} {row['own_ms_per_solve']:>7.2f} "
+                f"{row['cumulative_ms_per_solve']:>7.2f} {row[share]:>7.1%}"
+            )
     print("  cProfile does not see Pinocchio's Boost.Python calls, numpy ufuncs or array operators:")
     print("  their time is the own time of the Python function that calls them (e.g. kinematics).")
 
@@ -414,10 +482,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--urdf", help="any URDF (default: bundled KUKA LWR 4+)")
     parser.add_argument("--end-effector", help="end-effector frame of --urdf")
     parser.add_argument("--key-points", help="comma-separated key-point frames of --urdf (radius 0.05 m)")
-    parser.add_argument("--default-posture", type=float, nargs="+", metavar="RAD",
-                        help="default posture of --urdf, one value per joint in model order (default: mid-range)")
-    parser.add_argument("--profile", action="store_true",
-                        help=f"also profile the cold T = {PROFILE_HORIZON} solves (cProfile and instrumented counts)")
+    parser.add_argument(
+        "--default-posture",
+        type=float,
+        nargs="+",
+        metavar="RAD",
+        help="default posture of --urdf, one value per joint in model order (default: mid-range)",
+    )
+    parser.add_argument(
+        "--profile",
+        action="store_true",
+        help=f"also profile the cold T = {PROFILE_HORIZON} solves (cProfile and instrumented counts)",
+    )
     parser.add_argument("--json", type=Path, help="write the figures to this file")
     args = parser.parse_args(argv)
     if args.contexts < 1 or args.repeats < 1:
@@ -427,8 +503,12 @@ def main(argv: list[str] | None = None) -> int:
             parser.error("--end-effector is required with --urdf")
         frames = args.key_points.split(",") if args.key_points else [args.end_effector]
         try:
-            model = ArmModel.from_urdf_file(args.urdf, key_points=[KeyPoint(f, 0.05) for f in frames],
-                                            end_effector=args.end_effector, default_posture=args.default_posture)
+            model = ArmModel.from_urdf_file(
+                args.urdf,
+                key_points=[KeyPoint(f, 0.05) for f in frames],
+                end_effector=args.end_effector,
+                default_posture=args.default_posture,
+            )
         except (RobotModelError, ValueError) as err:
             parser.error(str(err))
         posture_source = "--default-posture" if args.default_posture else "mid-range of the limits"
@@ -439,14 +519,20 @@ def main(argv: list[str] | None = None) -> int:
         posture_source = "bundled"
     rng = np.random.default_rng(args.seed)
     contexts, drawn = make_contexts(model, args.contexts, rng)
-    print(f"robot {model.model.name}: {model.n_joints} joints, {len(model.key_points)} key points, default posture "
-          f"{posture_source} {np.round(model.default_posture, 2).tolist()}")
+    print(
+        f"robot {model.model.name}: {model.n_joints} joints, {len(model.key_points)} key points, default posture "
+        f"{posture_source} {np.round(model.default_posture, 2).tolist()}"
+    )
     rejected = ", ".join(f"{k} {v}" for k, v in sorted(drawn["rejected"].items())) or "none"
     load_before = os.getloadavg()[0]
-    print(f"{drawn['kept']} contexts from {drawn['attempts']} candidates (dropped: {rejected}) x {args.repeats} repeats")
+    print(
+        f"{drawn['kept']} contexts from {drawn['attempts']} candidates (dropped: {rejected}) x {args.repeats} repeats"
+    )
     print("time, GN steps, violation, goal error and clearance: successful solves only; success: all solves")
-    header = (f"{'T':>4} {'start':<5} {'median ms':>10} {'p90 ms':>8} {'GN steps':>9} {'success':>8} {'max viol':>9} "
-              f"{'goal err mm':>11} {'min clear m':>11}")
+    header = (
+        f"{'T':>4} {'start':<5} {'median ms':>10} {'p90 ms':>8} {'GN steps':>9} {'success':>8} {'max viol':>9} "
+        f"{'goal err mm':>11} {'min clear m':>11}"
+    )
     print(header)
     results = {}
     for horizon in args.horizons:
@@ -472,16 +558,24 @@ def main(argv: list[str] | None = None) -> int:
         profile = profile_cold(model, contexts, args.repeats)
         print_profile(profile)
     load = {"before": load_before, "after": os.getloadavg()[0], "cores": len(os.sched_getaffinity(0))}
-    print(f"1-minute load average {load['before']:.2f} before, {load['after']:.2f} after, on {load['cores']} cores")
+    print(
+        f"1-minute load average {load['before']:.2f} before, {load['after']:.2f} after, on {load['cores']} cores"
+    )
     if args.json:
         payload = {
             "benchmark": "plan_speed",
             "robot": model.model.name,
             "python": platform.python_version(),
             "load_average_1min": load,
-            "settings": {"horizons": args.horizons, "contexts": args.contexts, "repeats": args.repeats, "seed": args.seed,
-                         "urdf": args.urdf, "default_posture": model.default_posture.tolist(),
-                         "medians_over": "successful solves"},
+            "settings": {
+                "horizons": args.horizons,
+                "contexts": args.contexts,
+                "repeats": args.repeats,
+                "seed": args.seed,
+                "urdf": args.urdf,
+                "default_posture": model.default_posture.tolist(),
+                "medians_over": "successful solves",
+            },
             "contexts": drawn,
             "results": results,
         }

@@ -40,6 +40,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 
+
 def make_jobs(model, space, contexts: int, candidates: int, seed: int) -> list:
     from dlmioc_ros.learning import PlanJob
     from dlmioc_ros.planning import PlanningContext, PositionGoal, Sphere
@@ -53,9 +54,17 @@ def make_jobs(model, space, contexts: int, candidates: int, seed: int) -> list:
         center = 0.5 * (start + goal) + np.array([0.0, 0.0, 0.12])
         if min(np.linalg.norm(goal - center), np.linalg.norm(start - center)) < 0.17:
             continue
-        found.append(PlanningContext(q_start=q0, goal=PositionGoal(position=goal), obstacles=(Sphere(center=center, radius=0.05),)))
+        found.append(
+            PlanningContext(
+                q_start=q0, goal=PositionGoal(position=goal), obstacles=(Sphere(center=center, radius=0.05),)
+            )
+        )
     thetas = [space.default_theta() * (1.0 + 0.2 * rng.standard_normal(space.dim)) for _ in range(candidates)]
-    return [PlanJob(f"demo_{c}", k, ctx, th, space.decode(th)) for k, th in enumerate(thetas) for c, ctx in enumerate(found)]
+    return [
+        PlanJob(f"demo_{c}", k, ctx, th, space.decode(th))
+        for k, th in enumerate(thetas)
+        for c, ctx in enumerate(found)
+    ]
 
 
 def timed(evaluate, jobs, repeats: int) -> tuple[list[float], list]:
@@ -72,8 +81,11 @@ def start_planner(planner_id: str, horizon: int, env: dict[str, str], log_dir: P
     from dlmioc_ros.processes import node_command
 
     log = open(log_dir / f"{planner_id}.log", "w")  # noqa: SIM115 - lives as long as the process
-    cmd = node_command("planner", {"planner_id": planner_id, "horizon": horizon, "live_requests": False, "heartbeat_period": 0.2},
-                       node_name=f"planner_{planner_id}")
+    cmd = node_command(
+        "planner",
+        {"planner_id": planner_id, "horizon": horizon, "live_requests": False, "heartbeat_period": 0.2},
+        node_name=f"planner_{planner_id}",
+    )
     return subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT, cwd=log_dir)
 
 
@@ -85,10 +97,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--horizon", type=int, default=20)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--domain-id", type=int, default=101 + os.getpid() % 100)
-    parser.add_argument("--executor", choices=("single", "multi"), default="single",
-                        help="executor spinning the tuner-side node in its thread (default single: rclpy's "
-                             "MultiThreadedExecutor costs CPU the planners need on a small machine)")
-    parser.add_argument("--max-in-flight", type=int, default=16, help="jobs sent to one planner and not yet answered, at most")
+    parser.add_argument(
+        "--executor",
+        choices=("single", "multi"),
+        default="single",
+        help="executor spinning the tuner-side node in its thread (default single: rclpy's "
+        "MultiThreadedExecutor costs CPU the planners need on a small machine)",
+    )
+    parser.add_argument(
+        "--max-in-flight", type=int, default=16, help="jobs sent to one planner and not yet answered, at most"
+    )
     parser.add_argument("--max-batch", type=int, default=8, help="jobs per request message, at most")
     parser.add_argument("--json", type=Path, help="also write the figures to this file")
     args = parser.parse_args(argv)
@@ -99,7 +117,10 @@ def main(argv: list[str] | None = None) -> int:
     for name in DISCOVERY_WIDENING_VARIABLES:
         os.environ.pop(name, None)
     os.environ.update(isolated_environment(args.domain_id))
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
+    env = {
+        **os.environ,
+        "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])),
+    }
 
     import rclpy
     from rclpy.context import Context
@@ -127,15 +148,26 @@ def main(argv: list[str] | None = None) -> int:
     context = Context()
     rclpy.init(context=context)
     node = Node("throughput_tuner", context=context)
-    executor = (MultiThreadedExecutor(num_threads=2, context=context) if args.executor == "multi"
-                else SingleThreadedExecutor(context=context))
+    executor = (
+        MultiThreadedExecutor(num_threads=2, context=context)
+        if args.executor == "multi"
+        else SingleThreadedExecutor(context=context)
+    )
     executor.add_node(node)
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
     evaluator = RemotePlannerEvaluator(
-        node, spec=spec, joint_names=model.joint_names, fallback=serial,
-        options=DispatchOptions(max_in_flight=args.max_in_flight, max_batch=args.max_batch, heartbeat_timeout=2.0,
-                                planner_wait=10.0, fallback="never"),
+        node,
+        spec=spec,
+        joint_names=model.joint_names,
+        fallback=serial,
+        options=DispatchOptions(
+            max_in_flight=args.max_in_flight,
+            max_batch=args.max_batch,
+            heartbeat_timeout=2.0,
+            planner_wait=10.0,
+            fallback="never",
+        ),
     )
     log_dir = Path(os.environ.get("TMPDIR", "/tmp")) / f"planner_throughput_{os.getpid()}"
     log_dir.mkdir(parents=True, exist_ok=True)
@@ -144,7 +176,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for count in (1, 2):
             ids = [f"bench_{k}" for k in range(count)]
-            for pid in ids[len(procs):]:
+            for pid in ids[len(procs) :]:
                 procs.append(start_planner(pid, args.horizon, env, log_dir))
             # live_planners() reports the heartbeats the last batch took in: probe with one job
             # until the last batch saw every planner usable (started, compatible, matched).
@@ -157,7 +189,9 @@ def main(argv: list[str] | None = None) -> int:
                 if evaluator.live_planners() == ids:
                     break
                 if time.monotonic() > deadline:
-                    raise RuntimeError(f"planners {ids} did not come up (usable: {evaluator.live_planners()}); logs in {log_dir}")
+                    raise RuntimeError(
+                        f"planners {ids} did not come up (usable: {evaluator.live_planners()}); logs in {log_dir}"
+                    )
                 time.sleep(0.2)
             before = evaluator.stats()["per_planner"]
             times, results = timed(evaluator.evaluate, jobs, args.repeats)
@@ -166,7 +200,14 @@ def main(argv: list[str] | None = None) -> int:
                     raise RuntimeError("a remote plan differs from the in-process one")
             after = evaluator.stats()["per_planner"]
             split = "/".join(str(after.get(i, 0) - before.get(i, 0)) for i in ids)
-            rows.append({"config": f"{count} planner node{'s' if count > 1 else ''}", "planners": count, "times": times, "split": split})
+            rows.append(
+                {
+                    "config": f"{count} planner node{'s' if count > 1 else ''}",
+                    "planners": count,
+                    "times": times,
+                    "split": split,
+                }
+            )
     finally:
         executor.shutdown(timeout_sec=5.0)
         spinner.join(timeout=5.0)
@@ -176,23 +217,36 @@ def main(argv: list[str] | None = None) -> int:
         codes = stop_node_processes(procs)
 
     base = len(jobs) / statistics.median(rows[0]["times"])
-    print(f"{len(jobs)} plans per batch ({args.candidates} candidates × {args.contexts} contexts), T = {args.horizon}, "
-          f"median of {args.repeats} batches; {os.cpu_count()} CPUs; tuner executor {args.executor}; planner exit codes {codes}")
-    print(f"{'configuration':<28} {'batch s':>8} {'plans/s':>8} {'× in-proc':>9}  jobs per planner (all repeats + warm-up)")
+    print(
+        f"{len(jobs)} plans per batch ({args.candidates} candidates × {args.contexts} contexts), T = {args.horizon}, "
+        f"median of {args.repeats} batches; {os.cpu_count()} CPUs; tuner executor {args.executor}; planner exit codes {codes}"
+    )
+    print(
+        f"{'configuration':<28} {'batch s':>8} {'plans/s':>8} {'× in-proc':>9}  jobs per planner (all repeats + warm-up)"
+    )
     for row in rows:
         median = statistics.median(row["times"])
         row["median_s"] = median
         row["plans_per_s"] = len(jobs) / median
         row["ratio"] = row["plans_per_s"] / base
-        print(f"{row['config']:<28} {median:8.3f} {row['plans_per_s']:8.1f} {row['ratio']:9.2f}  {row['split']}")
+        print(
+            f"{row['config']:<28} {median:8.3f} {row['plans_per_s']:8.1f} {row['ratio']:9.2f}  {row['split']}"
+        )
     if all(code == 0 for code in codes):
         shutil.rmtree(log_dir, ignore_errors=True)  # planner logs are kept only when something failed
     else:
         print(f"planner logs: {log_dir}")
     if args.json:
         payload = {
-            "jobs": len(jobs), "contexts": args.contexts, "candidates": args.candidates, "horizon": args.horizon,
-            "repeats": args.repeats, "executor": args.executor, "cpus": os.cpu_count(), "python": platform.python_version(), "rows": rows,
+            "jobs": len(jobs),
+            "contexts": args.contexts,
+            "candidates": args.candidates,
+            "horizon": args.horizon,
+            "repeats": args.repeats,
+            "executor": args.executor,
+            "cpus": os.cpu_count(),
+            "python": platform.python_version(),
+            "rows": rows,
             "planner_exit_codes": codes,
         }
         args.json.write_text(json.dumps(payload, indent=2))

@@ -83,7 +83,9 @@ class Setup:
 
 def _make_demo(variant, model, context, trajectory, rng, noise, correlation):
     if variant == "full":
-        return noisy_joint_demo(model, context, trajectory, rng, key_point_noise=noise, correlation=correlation)
+        return noisy_joint_demo(
+            model, context, trajectory, rng, key_point_noise=noise, correlation=correlation
+        )
     if variant == "sketch":
         return sketch_demo(model, context, trajectory, rng, points=12, noise=noise / 2)
     return noisy_final_configuration_demo(model, context, trajectory, rng, key_point_noise=noise)
@@ -107,7 +109,10 @@ def run_variant(variant: str, setup: Setup, evaluator, model) -> dict:
     space = ParameterSpace(model.joint_names)
     theta_star = rng.uniform(1.0, 9.0, space.dim)
     contexts, plans = _oracle(model, space, evaluator, theta_star, rng, setup.train + setup.test)
-    demos = {f"d{i:02d}": _make_demo(variant, model, c, p, rng, setup.noise, setup.correlation) for i, (c, p) in enumerate(zip(contexts, plans))}
+    demos = {
+        f"d{i:02d}": _make_demo(variant, model, c, p, rng, setup.noise, setup.correlation)
+        for i, (c, p) in enumerate(zip(contexts, plans))
+    }
     keys = list(demos)
     train = {k: demos[k] for k in keys[: setup.train]}
     test = {k: demos[k] for k in keys[setup.train :]}
@@ -115,21 +120,32 @@ def run_variant(variant: str, setup: Setup, evaluator, model) -> dict:
     loss = imitation_loss()
 
     def losses(thetas, demo_set):
-        reports, results = evaluate_policies(thetas, demo_set, space=space, loss=loss, model=model, evaluator=evaluator)
+        reports, results = evaluate_policies(
+            thetas, demo_set, space=space, loss=loss, model=model, evaluator=evaluator
+        )
         return reports, results
 
     (oracle_train,), _ = losses([theta_star], train)
     (oracle_test,), _ = losses([theta_star], test)
 
-    tuner = Tuner(space, loss, evaluator, model=model, rng=np.random.default_rng([setup.seed, 100 + VARIANTS.index(variant)]),
-                  options=TunerOptions(warm_start=setup.warm_start, restarts=setup.restarts), demos=train)
+    tuner = Tuner(
+        space,
+        loss,
+        evaluator,
+        model=model,
+        rng=np.random.default_rng([setup.seed, 100 + VARIANTS.index(variant)]),
+        options=TunerOptions(warm_start=setup.warm_start, restarts=setup.restarts),
+        demos=train,
+    )
     x0 = np.abs(np.asarray(tuner.es.mean, dtype=float))  # the random initial policy
     threshold = 1.1 * oracle_train.total
     reached: dict = {}
 
     def watch(record):
         if not reached and record.best_so_far <= threshold:
-            reached.update(generation=record.generation, evaluations=record.evaluations, elapsed=record.elapsed)
+            reached.update(
+                generation=record.generation, evaluations=record.evaluations, elapsed=record.elapsed
+            )
         return None
 
     started = time.perf_counter()
@@ -178,7 +194,9 @@ def run_variant(variant: str, setup: Setup, evaluator, model) -> dict:
         "theta_learned_normalized": dict(zip(space.names, (scale * theta_hat).tolist())),
         "parameter_abs_error": dict(zip(space.names, np.abs(error).tolist())),
         "parameter_rms_error": float(np.sqrt(np.mean(error**2))),
-        "random_start_rms_error": float(np.sqrt(np.mean((float(x0 @ theta_star / (x0 @ x0)) * x0 - theta_star) ** 2))),
+        "random_start_rms_error": float(
+            np.sqrt(np.mean((float(x0 @ theta_star / (x0 @ x0)) * x0 - theta_star) ** 2))
+        ),
     }
 
 
@@ -187,50 +205,72 @@ def _fmt(value, spec):
 
 
 def print_table(rows: list[dict]) -> None:
-    header = (f"{'variant':<8}{'seed':>5}{'train':>6}{'test':>5}{'d':>4}{'oracle':>9}{'learned':>9}{'ratio':>7}{'r(mean)':>8}{'random':>8}"
-              f"{'evals@1.1x':>11}{'s@1.1x':>8}{'gens':>6}{'evals':>7}{'fail':>6}{'kp cm':>7}{'θ rms':>7}{'θ0 rms':>7}")
+    header = (
+        f"{'variant':<8}{'seed':>5}{'train':>6}{'test':>5}{'d':>4}{'oracle':>9}{'learned':>9}{'ratio':>7}{'r(mean)':>8}{'random':>8}"
+        f"{'evals@1.1x':>11}{'s@1.1x':>8}{'gens':>6}{'evals':>7}{'fail':>6}{'kp cm':>7}{'θ rms':>7}{'θ0 rms':>7}"
+    )
     print(header)
     print("-" * len(header))
     for r in rows:
-        print(f"{r['variant']:<8}{r['seed']:>5}{r['train_demos']:>6}{r['test_demos']:>5}{r['dim']:>4}{r['oracle_test_loss']:>9.4f}"
-              f"{r['learned_test_loss']:>9.4f}{r['heldout_ratio']:>7.3f}{r['heldout_ratio_cma_mean']:>8.3f}"
-              f"{r['random_heldout_ratio']:>8.2f}"
-              f"{_fmt(r['evaluations_to_1.1x'], 'd'):>11}{_fmt(r['seconds_to_1.1x'], '.1f'):>8}{r['generations']:>6}"
-              f"{r['evaluations']:>7}{r['failed_plans']:>6}{100 * r['heldout_keypoint_rms_to_oracle_m']:>7.2f}"
-              f"{r['parameter_rms_error']:>7.2f}{r['random_start_rms_error']:>7.2f}")
+        print(
+            f"{r['variant']:<8}{r['seed']:>5}{r['train_demos']:>6}{r['test_demos']:>5}{r['dim']:>4}{r['oracle_test_loss']:>9.4f}"
+            f"{r['learned_test_loss']:>9.4f}{r['heldout_ratio']:>7.3f}{r['heldout_ratio_cma_mean']:>8.3f}"
+            f"{r['random_heldout_ratio']:>8.2f}"
+            f"{_fmt(r['evaluations_to_1.1x'], 'd'):>11}{_fmt(r['seconds_to_1.1x'], '.1f'):>8}{r['generations']:>6}"
+            f"{r['evaluations']:>7}{r['failed_plans']:>6}{100 * r['heldout_keypoint_rms_to_oracle_m']:>7.2f}"
+            f"{r['parameter_rms_error']:>7.2f}{r['random_start_rms_error']:>7.2f}"
+        )
     for variant in dict.fromkeys(r["variant"] for r in rows):
         ratios = [r["heldout_ratio"] for r in rows if r["variant"] == variant]
         if len(ratios) > 1:
-            print(f"{variant}: held-out ratio over {len(ratios)} seeds: median {np.median(ratios):.3f}, "
-                  f"min {min(ratios):.3f}, max {max(ratios):.3f}")
-    print("\nloss columns: held-out mean loss per demo (oracle = θ*, learned = best θ); ratio = learned / oracle;")
+            print(
+                f"{variant}: held-out ratio over {len(ratios)} seeds: median {np.median(ratios):.3f}, "
+                f"min {min(ratios):.3f}, max {max(ratios):.3f}"
+            )
+    print(
+        "\nloss columns: held-out mean loss per demo (oracle = θ*, learned = best θ); ratio = learned / oracle;"
+    )
     print("r(mean) = the same for the final CMA mean; random = initial random policy / oracle;")
-    print("evals@1.1x, s@1.1x = plans and tuner seconds until the training loss was within 1.1x the oracle's;")
+    print(
+        "evals@1.1x, s@1.1x = plans and tuner seconds until the training loss was within 1.1x the oracle's;"
+    )
     print("kp cm = RMS key-point distance of learned plans to the noise-free")
-    print("oracle plans on held-out contexts; θ rms = RMS error of the scale-normalized θ (θ0: the random start).")
+    print(
+        "oracle plans on held-out contexts; θ rms = RMS error of the scale-normalized θ (θ0: the random start)."
+    )
     for r in rows:
         print(f"\n{r['variant']} (seed {r['seed']}): per-parameter |s·θ̂ − θ*| (s = {r['scale']:.3f})")
         for name in r["theta_star"]:
-            print(f"  {name:<28} θ* {r['theta_star'][name]:6.2f}   s·θ̂ {r['theta_learned_normalized'][name]:6.2f}"
-                  f"   err {r['parameter_abs_error'][name]:5.2f}")
+            print(
+                f"  {name:<28} θ* {r['theta_star'][name]:6.2f}   s·θ̂ {r['theta_learned_normalized'][name]:6.2f}"
+                f"   err {r['parameter_abs_error'][name]:5.2f}"
+            )
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--variant", choices=(*VARIANTS, "all"), default="all")
-    parser.add_argument("--quick", action="store_true", help="small run: 6 + 4 demos, T = 12, 20 s, full demos only")
+    parser.add_argument(
+        "--quick", action="store_true", help="small run: 6 + 4 demos, T = 12, 20 s, full demos only"
+    )
     parser.add_argument("--train", type=int, default=8)
     parser.add_argument("--test", type=int, default=8)
     parser.add_argument("--horizon", type=int, default=20)
     parser.add_argument("--noise", type=float, default=0.02, help="key-point noise of the demos in metres")
     parser.add_argument("--max-time", type=float, default=60.0, help="tuner seconds per variant")
     parser.add_argument("--max-generations", type=int, default=None)
-    parser.add_argument("--workers", type=int, default=None, help="process-pool size (default: all cores; 0 = serial)")
+    parser.add_argument(
+        "--workers", type=int, default=None, help="process-pool size (default: all cores; 0 = serial)"
+    )
     parser.add_argument("--seed", type=int, nargs="+", default=[1], help="one run per seed and variant")
     parser.add_argument("--warm-start", choices=("anchored", "chained", "none"), default="anchored")
     parser.add_argument("--restarts", choices=("none", "ipop", "bipop"), default="none")
-    parser.add_argument("--correlation", type=float, default=0.0,
-                        help="noise correlation length of full demos as a fraction of the motion (0: white)")
+    parser.add_argument(
+        "--correlation",
+        type=float,
+        default=0.0,
+        help="noise correlation length of full demos as a fraction of the motion (0: white)",
+    )
     parser.add_argument("--json", type=Path, default=None, help="write the results to this file")
     args = parser.parse_args(argv)
     for name, low in (("train", 1), ("test", 1), ("horizon", 3), ("max_generations", 1), ("workers", 0)):
@@ -244,13 +284,30 @@ def main(argv: list[str] | None = None) -> int:
         if args.variant == "all":
             args.variant = "full"
     workers = args.workers if args.workers is not None else len(os.sched_getaffinity(0))
-    setups = [Setup(args.train, args.test, args.horizon, args.noise, args.max_time, args.max_generations, workers,
-                    seed, warm_start=args.warm_start, correlation=args.correlation, restarts=args.restarts)
-              for seed in args.seed]
+    setups = [
+        Setup(
+            args.train,
+            args.test,
+            args.horizon,
+            args.noise,
+            args.max_time,
+            args.max_generations,
+            workers,
+            seed,
+            warm_start=args.warm_start,
+            correlation=args.correlation,
+            restarts=args.restarts,
+        )
+        for seed in args.seed
+    ]
     options = PlannerOptions(horizon=args.horizon, duration=2.0)
     spec = PlannerSpec.bundled_lwr(options)
     model = spec.build_model()
-    evaluator = ProcessPoolEvaluator(spec, workers=workers) if workers > 0 else SerialEvaluator(spec.build_optimizer())
+    evaluator = (
+        ProcessPoolEvaluator(spec, workers=workers)
+        if workers > 0
+        else SerialEvaluator(spec.build_optimizer())
+    )
     variants = VARIANTS if args.variant == "all" else (args.variant,)
     rows = []
     try:
@@ -263,7 +320,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         setup = {k: v for k, v in vars(setups[0]).items() if k != "seed"} | {"seeds": args.seed}
-        args.json.write_text(json.dumps({"benchmark": "recover", "setup": setup, "results": rows}, indent=2) + "\n")
+        args.json.write_text(
+            json.dumps({"benchmark": "recover", "setup": setup, "results": rows}, indent=2) + "\n"
+        )
     return 0
 
 

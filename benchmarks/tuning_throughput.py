@@ -44,12 +44,17 @@ CONFIGS = {
     "planners_1": {"planners": 1, "workers": 1},
     "planners_2": {"planners": 2, "workers": 1},
 }
-TARGETS = (("planners_1", "inprocess_1", 0.9), ("planners_2", "inprocess_1", 1.6), ("planners_2", "inprocess_2", 0.9))
+TARGETS = (
+    ("planners_1", "inprocess_1", 0.9),
+    ("planners_2", "inprocess_1", 1.6),
+    ("planners_2", "inprocess_2", 0.9),
+)
 _HISTORY_KEYS = ("generation", "best_loss", "median_loss", "mean_loss", "best_so_far")
 
 
-def run_config(name: str, *, bags: Path, generations: int, seed: int, env: dict[str, str], workdir: Path,
-               timeout: float) -> dict:
+def run_config(
+    name: str, *, bags: Path, generations: int, seed: int, env: dict[str, str], workdir: Path, timeout: float
+) -> dict:
     """One tuner run (plus its planners); returns the history rows and exit codes."""
     cfg = CONFIGS[name]
     out = workdir / name
@@ -62,14 +67,24 @@ def run_config(name: str, *, bags: Path, generations: int, seed: int, env: dict[
         for k in range(cfg["planners"]):
             log = open(out / f"planner_{k}.log", "w")  # noqa: SIM115 - closed below
             logs.append(log)
-            cmd = node_command("planner", {"planner_id": f"bench_{k}", "live_requests": False}, node_name=f"bench_planner_{k}")
+            cmd = node_command(
+                "planner",
+                {"planner_id": f"bench_{k}", "live_requests": False},
+                node_name=f"bench_planner_{k}",
+            )
             procs.append(subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT))
         log = open(out / "tuner.log", "w")  # noqa: SIM115 - closed below
         logs.append(log)
         params = {
-            "bags": [str(bags)], "output_dir": str(out), "checkpoint": str(out / "checkpoint.pkl"), "max_generations": generations,
-            "seed": seed, "exit_when_done": True, "evaluator": "remote" if cfg["planners"] else "inprocess",
-            "workers": cfg["workers"], "planner_wait": 30.0,
+            "bags": [str(bags)],
+            "output_dir": str(out),
+            "checkpoint": str(out / "checkpoint.pkl"),
+            "max_generations": generations,
+            "seed": seed,
+            "exit_when_done": True,
+            "evaluator": "remote" if cfg["planners"] else "inprocess",
+            "workers": cfg["workers"],
+            "planner_wait": 30.0,
         }
         tuner = subprocess.Popen(node_command("tuner", params), env=env, stdout=log, stderr=subprocess.STDOUT)
         procs.append(tuner)
@@ -83,7 +98,9 @@ def run_config(name: str, *, bags: Path, generations: int, seed: int, env: dict[
     with open(out / "history.csv", newline="") as handle:
         rows = list(csv.DictReader(handle))
     if len(rows) != generations:
-        raise RuntimeError(f"{name}: {len(rows)} generations in {out / 'history.csv'}, expected {generations}")
+        raise RuntimeError(
+            f"{name}: {len(rows)} generations in {out / 'history.csv'}, expected {generations}"
+        )
     return {"rows": rows, "exit_codes": codes, "process_s": total}
 
 
@@ -109,22 +126,33 @@ def main(argv: list[str] | None = None) -> int:
         for round_ in range(args.rounds):
             order = args.configs if round_ % 2 == 0 else list(reversed(args.configs))
             for name in order:
-                run = run_config(name, bags=bags, generations=args.generations, seed=args.seed, env=env, workdir=Path(tmp),
-                                 timeout=args.timeout)
+                run = run_config(
+                    name,
+                    bags=bags,
+                    generations=args.generations,
+                    seed=args.seed,
+                    env=env,
+                    workdir=Path(tmp),
+                    timeout=args.timeout,
+                )
                 walls[name].extend(float(row["wall_time"]) for row in run["rows"])
                 history = [tuple(row[k] for k in _HISTORY_KEYS) for row in run["rows"]]
                 histories.setdefault(name, history)
                 if histories[name] != history:
                     histories[name] = []  # not reproducible within one configuration: flagged below
                 codes[name].extend(run["exit_codes"])
-                print(f"round {round_ + 1}: {name:<12} median {statistics.median(walls[name][-args.generations:]):.3f} s/generation",
-                      flush=True)
+                print(
+                    f"round {round_ + 1}: {name:<12} median {statistics.median(walls[name][-args.generations :]):.3f} s/generation",
+                    flush=True,
+                )
     reference = histories[args.configs[0]]
     identical = all(h == reference and h for h in histories.values())
     medians = {name: statistics.median(values) for name, values in walls.items()}
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"\n{bags}: {args.generations} generations × {args.rounds} round(s), seed {args.seed}; {os.cpu_count()} CPUs, "
-          f"load {load:.2f}")
+    print(
+        f"\n{bags}: {args.generations} generations × {args.rounds} round(s), seed {args.seed}; {os.cpu_count()} CPUs, "
+        f"load {load:.2f}"
+    )
     base = [b for b in ("inprocess_1", "inprocess_2") if b in medians]
     print(f"{'configuration':<14} {'s / generation':>15} " + " ".join(f"{'× ' + b:>15}" for b in base))
     for name in args.configs:
@@ -135,13 +163,24 @@ def main(argv: list[str] | None = None) -> int:
     for config, baseline, want in TARGETS:
         if config in medians and baseline in medians:
             got = medians[baseline] / medians[config]
-            targets.append({"config": config, "baseline": baseline, "ratio": got, "target": want, "met": got >= want})
+            targets.append(
+                {"config": config, "baseline": baseline, "ratio": got, "target": want, "met": got >= want}
+            )
             print(f"target {config} ≥ {want} × {baseline}: {got:.2f} {'met' if got >= want else 'NOT met'}")
     if args.json:
         payload = {
-            "benchmark": "tuning_throughput", "bags": str(bags), "generations": args.generations, "rounds": args.rounds,
-            "seed": args.seed, "cpus": os.cpu_count(), "load_average_1min": load, "python": platform.python_version(),
-            "median_s_per_generation": medians, "wall_times": walls, "identical_histories": identical, "targets": targets,
+            "benchmark": "tuning_throughput",
+            "bags": str(bags),
+            "generations": args.generations,
+            "rounds": args.rounds,
+            "seed": args.seed,
+            "cpus": os.cpu_count(),
+            "load_average_1min": load,
+            "python": platform.python_version(),
+            "median_s_per_generation": medians,
+            "wall_times": walls,
+            "identical_histories": identical,
+            "targets": targets,
             "exit_codes": codes,
         }
         args.json.write_text(json.dumps(payload, indent=2))

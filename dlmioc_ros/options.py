@@ -89,12 +89,27 @@ def add_arguments(parser: argparse.ArgumentParser, specs: Sequence[OptionSpec]) 
         bounds = "" if spec.low is None and spec.high is None else f" [{spec.low}, {spec.high}]"
         text = f"{spec.description}{bounds} (default {spec.default!r})"
         if spec.kind is bool:
-            parser.add_argument(flag, dest=spec.name, action=argparse.BooleanOptionalAction, default=spec.default, help=text)
+            parser.add_argument(
+                flag, dest=spec.name, action=argparse.BooleanOptionalAction, default=spec.default, help=text
+            )
         elif spec.kind is list:
-            parser.add_argument(flag, dest=spec.name, type=spec.items, nargs=spec.length or "*", default=list(spec.default), help=text)
+            parser.add_argument(
+                flag,
+                dest=spec.name,
+                type=spec.items,
+                nargs=spec.length or "*",
+                default=list(spec.default),
+                help=text,
+            )
         else:
-            parser.add_argument(flag, dest=spec.name, type=spec.kind, default=spec.default, help=text,
-                                choices=list(spec.choices) or None)
+            parser.add_argument(
+                flag,
+                dest=spec.name,
+                type=spec.kind,
+                default=spec.default,
+                help=text,
+                choices=list(spec.choices) or None,
+            )
 
 
 def values_from_arguments(namespace: argparse.Namespace, specs: Sequence[OptionSpec]) -> dict[str, Any]:

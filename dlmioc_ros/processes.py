@@ -14,7 +14,15 @@ import sys
 import time
 from collections.abc import Mapping, Sequence
 
-__all__ = ["DISCOVERY_RANGES", "DISCOVERY_WIDENING_VARIABLES", "isolated_environment", "node_command", "ros_arg_value", "stop_node_process", "stop_node_processes"]
+__all__ = [
+    "DISCOVERY_RANGES",
+    "DISCOVERY_WIDENING_VARIABLES",
+    "isolated_environment",
+    "node_command",
+    "ros_arg_value",
+    "stop_node_process",
+    "stop_node_processes",
+]
 
 # Variables that would widen discovery beyond this host or override the range set below.
 DISCOVERY_WIDENING_VARIABLES = ("ROS_LOCALHOST_ONLY", "ROS_STATIC_PEERS", "ROS_DISCOVERY_SERVER")
@@ -35,8 +43,13 @@ def ros_arg_value(value: object) -> str:
     return str(value)
 
 
-def node_command(module: str, params: Mapping[str, object] | None = None, *, node_name: str | None = None,
-                 python: str = sys.executable) -> list[str]:
+def node_command(
+    module: str,
+    params: Mapping[str, object] | None = None,
+    *,
+    node_name: str | None = None,
+    python: str = sys.executable,
+) -> list[str]:
     """The command line of node ``module`` (``planner``, ``tuner``, ``demo_recorder``) with parameters."""
     cmd = [python, "-m", f"dlmioc_ros.nodes.{module}", "--ros-args"]
     if node_name:
@@ -49,8 +62,13 @@ def node_command(module: str, params: Mapping[str, object] | None = None, *, nod
 DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF")
 
 
-def isolated_environment(domain_id: int, base: Mapping[str, str] | None = None, *, discovery_range: str = "LOCALHOST",
-                         static_peers: Sequence[str] = ()) -> dict[str, str]:
+def isolated_environment(
+    domain_id: int,
+    base: Mapping[str, str] | None = None,
+    *,
+    discovery_range: str = "LOCALHOST",
+    static_peers: Sequence[str] = (),
+) -> dict[str, str]:
     """A copy of ``base`` (default ``os.environ``) that confines ROS to ``domain_id`` on this host.
 
     Sets ``ROS_DOMAIN_ID`` and ``ROS_AUTOMATIC_DISCOVERY_RANGE`` (``LOCALHOST`` by default;
@@ -73,7 +91,9 @@ def isolated_environment(domain_id: int, base: Mapping[str, str] | None = None, 
     return env
 
 
-def stop_node_processes(procs: Sequence[subprocess.Popen], *, sig: int = signal.SIGTERM, timeout: float = 10.0) -> list[int]:
+def stop_node_processes(
+    procs: Sequence[subprocess.Popen], *, sig: int = signal.SIGTERM, timeout: float = 10.0
+) -> list[int]:
     """Stop node processes and return their exit codes (0 = clean stop; -9 = had to be killed).
 
     Sends ``sig`` to all first, so the stops overlap, and waits up to ``timeout`` s in all.  A

@@ -11,7 +11,7 @@ import logging
 import math
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -53,14 +53,40 @@ _log = logging.getLogger(__name__)
 
 TRAINING_OPTIONS: tuple[OptionSpec, ...] = (
     OptionSpec("seed", 1, "seed of x0, CMA sampling and the train/test split", 0, 2**31 - 1),
-    OptionSpec("domain", [0.0, 10.0], "search box [low, high] of every θ entry", constraints="2 values, low < high", length=2),
+    OptionSpec(
+        "domain",
+        [0.0, 10.0],
+        "search box [low, high] of every θ entry",
+        constraints="2 values, low < high",
+        length=2,
+    ),
     OptionSpec("population", 0, "CMA population λ; 0 = Hansen's default", 0, 10_000),
-    OptionSpec("restarts", "none", "CMA-ES restart strategy", choices=("none", "ipop", "bipop"), constraints="none, ipop or bipop"),
+    OptionSpec(
+        "restarts",
+        "none",
+        "CMA-ES restart strategy",
+        choices=("none", "ipop", "bipop"),
+        constraints="none, ipop or bipop",
+    ),
     OptionSpec("test_fraction", 0.25, "share of bag demos held out for the report", 0.0, 0.9),
     OptionSpec("elbow_weight", 0.0, "weight of the average elbow height objective", 0.0, 1e6),
     OptionSpec("failure_penalty", 100.0, "loss of a failed plan", 1e-6, 1e9),
-    OptionSpec("temporary_weight", 1.0, "weight of a temporary (advice) demo when it arrives", 0.0, 1e6, read_only=False),
-    OptionSpec("temporary_half_life", 3.0, "generations for a temporary demo's weight to halve", 0.01, 1e6, read_only=False),
+    OptionSpec(
+        "temporary_weight",
+        1.0,
+        "weight of a temporary (advice) demo when it arrives",
+        0.0,
+        1e6,
+        read_only=False,
+    ),
+    OptionSpec(
+        "temporary_half_life",
+        3.0,
+        "generations for a temporary demo's weight to halve",
+        0.01,
+        1e6,
+        read_only=False,
+    ),
 )
 """The session settings a user sets (tuner node parameters, ``train_from_bags`` flags): declared
 here once; ``TrainingConfig`` takes its defaults from them and validates with them."""
@@ -113,14 +139,24 @@ class TrainingConfig:
         if not low < high:
             raise LearningError(f"TrainingConfig.domain must have low < high, got {self.domain!r}")
         if self.population != 0 and self.population < 2:
-            raise LearningError(f"TrainingConfig.population must be 0 (default) or >= 2, got {self.population!r}")
-        for name in ("key_point_weight", "sketch_weight", "final_weight", "grasp_weight", "path_length_weight"):
+            raise LearningError(
+                f"TrainingConfig.population must be 0 (default) or >= 2, got {self.population!r}"
+            )
+        for name in (
+            "key_point_weight",
+            "sketch_weight",
+            "final_weight",
+            "grasp_weight",
+            "path_length_weight",
+        ):
             value = float(getattr(self, name))
             if not (math.isfinite(value) and value >= 0):
                 raise LearningError(f"TrainingConfig.{name} must be finite and >= 0, got {value!r}")
 
     def tuner_options(self) -> TunerOptions:
-        return TunerOptions(domain=self.domain, population_size=self.population or None, restarts=self.restarts)
+        return TunerOptions(
+            domain=self.domain, population_size=self.population or None, restarts=self.restarts
+        )
 
 
 def default_bag_path() -> Path:
@@ -163,11 +199,15 @@ def open_tuner(
     if checkpoint is not None and checkpoint.is_file():
         tuner = Tuner.resume(checkpoint, model=model, evaluator=evaluator)
         if tuple(tuner.space.names) != tuple(space.names):
-            raise LearningError(f"checkpoint {checkpoint} searches {list(tuner.space.names)}, not {list(space.names)}")
+            raise LearningError(
+                f"checkpoint {checkpoint} searches {list(tuner.space.names)}, not {list(space.names)}"
+            )
         added = [key for key in demos if key not in tuner.demos]
         for key in added:
             tuner.add_demo(demos[key], key=key)
-        log(f"resumed {checkpoint} at generation {tuner.generation} with {len(tuner.demos)} demos ({len(added)} new)")
+        log(
+            f"resumed {checkpoint} at generation {tuner.generation} with {len(tuner.demos)} demos ({len(added)} new)"
+        )
         return tuner
     rng = np.random.default_rng(config.seed)
     tuner = Tuner(
@@ -202,7 +242,10 @@ def write_report(
         table = cross_validate(
             {"learned": result.theta, "initial random": initial},
             # the permanent demos: advice still fading at the end is not what θ was judged on
-            {"train": {k: d for k, d in tuner.demos.items() if k not in tuner.temporary_demos}, "test": test_demos},
+            {
+                "train": {k: d for k, d in tuner.demos.items() if k not in tuner.temporary_demos},
+                "test": test_demos,
+            },
             space=tuner.space,
             loss=eval_loss,
             model=tuner.model,
@@ -211,14 +254,18 @@ def write_report(
         text = format_table(table)
         atomic_write_text(output_dir / "cross_validation.md", text + "\n")
         table.to_csv(output_dir / "cross_validation.csv")  # full precision, for scripts
-        plot_cross_validation(output_dir / "cross_validation.png", table, title="loss per policy and demo set")
+        plot_cross_validation(
+            output_dir / "cross_validation.png", table, title="loss per policy and demo set"
+        )
         paths["cross_validation"] = output_dir / "cross_validation.md"
         paths["cross_validation_csv"] = output_dir / "cross_validation.csv"
         paths["cross_validation_plot"] = output_dir / "cross_validation.png"
     return paths, table
 
 
-def split_for_session(config: TrainingConfig, demos: Mapping[str, Demonstration]) -> tuple[dict[str, Demonstration], dict[str, Demonstration]]:
+def split_for_session(
+    config: TrainingConfig, demos: Mapping[str, Demonstration]
+) -> tuple[dict[str, Demonstration], dict[str, Demonstration]]:
     """Train / held-out demos (no held-out set when the fraction is 0 or there are < 3 demos)."""
     if config.test_fraction == 0 or len(demos) < 3:
         return dict(demos), {}
@@ -234,5 +281,7 @@ def format_table(table: CrossValidationTable) -> str:
     ]
     for row in table.rows:
         cells = " | ".join(f"{row.terms.get(t, 0.0):.4g}" for t in terms)
-        lines.append(f"| {row.policy} | {row.demo_set} | {row.demos} | {row.total:.4g} | {cells} | {row.failures} |")
+        lines.append(
+            f"| {row.policy} | {row.demo_set} | {row.demos} | {row.total:.4g} | {cells} | {row.failures} |"
+        )
     return "\n".join(lines)

@@ -158,8 +158,12 @@ def reach_contexts(
         qg = np.clip(base + rng.uniform(-goal_spread, goal_spread, model.n_joints), lower, upper)
         ee0, eeg = model.end_effector_positions(np.stack([q0, qg]))
         kp0, kpg = model.key_point_positions(np.stack([q0, qg]))
-        if (eeg[0] < min_goal_x or eeg[2] < min_goal_z or min(kp0[:, 2].min(), kpg[:, 2].min()) < 0.05
-                or np.linalg.norm(eeg - ee0) < min_distance):
+        if (
+            eeg[0] < min_goal_x
+            or eeg[2] < min_goal_z
+            or min(kp0[:, 2].min(), kpg[:, 2].min()) < 0.05
+            or np.linalg.norm(eeg - ee0) < min_distance
+        ):
             continue
         contexts.append(PlanningContext(q_start=q0, goal=PositionGoal(eeg)))
     if len(contexts) < count:
@@ -240,10 +244,19 @@ class ScriptedTeacher:
         demos = {}
         for j, (context, trajectory) in enumerate(zip(contexts, trajectories)):
             rows = self.samples_factor * np.asarray(trajectory).shape[0]
-            demo = noisy_joint_demo(model, context, trajectory, rng, key_point_noise=self.key_point_noise,
-                                    samples=rows, correlation=self.correlation)
+            demo = noisy_joint_demo(
+                model,
+                context,
+                trajectory,
+                rng,
+                key_point_noise=self.key_point_noise,
+                samples=rows,
+                correlation=self.correlation,
+            )
             demos[f"{prefix}{j:02d}"] = JointTrajectoryDemo(
-                context=demo.context, positions=demo.positions, joint_names=demo.joint_names,
+                context=demo.context,
+                positions=demo.positions,
+                joint_names=demo.joint_names,
                 label=f"{self.name} teacher, context {j}",
             )
         return demos
@@ -288,8 +301,9 @@ def mean_std(values: Sequence[float], digits: int = 3) -> str:
     return f"{fmt(float(arr.mean()), digits)} ± {fmt(float(arr.std()), digits)}"
 
 
-def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]], *, align: str | None = None,
-                   digits: int = 3) -> str:
+def markdown_table(
+    header: Sequence[str], rows: Sequence[Sequence[Any]], *, align: str | None = None, digits: int = 3
+) -> str:
     """A GitHub Markdown table; ``align`` is one char per column ('l', 'r', 'c'), default: first
     column left, the rest right."""
     align = align or ("l" + "r" * (len(header) - 1))

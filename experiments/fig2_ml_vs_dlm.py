@@ -92,8 +92,10 @@ class Fig2Config:
                 f"{self.trials}, {self.iterations}, {self.expert_samples}, {self.policy_samples}"
             )
         if not (self.eta > 0 and self.c > 0 and 0 < self.minor_var < self.major_var):
-            raise ValueError(f"need eta, c > 0 and 0 < minor_var < major_var; got {self.eta}, {self.c}, "
-                             f"{self.minor_var}, {self.major_var}")
+            raise ValueError(
+                f"need eta, c > 0 and 0 < minor_var < major_var; got {self.eta}, {self.c}, "
+                f"{self.minor_var}, {self.major_var}"
+            )
         if self.ml_policy_term not in ("sampled", "analytic"):
             raise ValueError(f"ml_policy_term must be 'sampled' or 'analytic', got {self.ml_policy_term!r}")
 
@@ -136,7 +138,7 @@ class Fig2Result:
         ahead = np.flatnonzero(mean > 0)
         if ahead.size == 0:
             return None
-        after = np.flatnonzero(mean[ahead[0]:] <= 0)
+        after = np.flatnonzero(mean[ahead[0] :] <= 0)
         return int(ahead[0] + after[0]) if after.size else None
 
 
@@ -152,7 +154,9 @@ def _axes(phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def covariance(phi: np.ndarray, cfg: Fig2Config) -> np.ndarray:
     """Sigma(phi) = major u u^T + minor v v^T, (...,) -> (..., 2, 2)."""
     u, v = _axes(phi)
-    return cfg.major_var * u[..., :, None] * u[..., None, :] + cfg.minor_var * v[..., :, None] * v[..., None, :]
+    return (
+        cfg.major_var * u[..., :, None] * u[..., None, :] + cfg.minor_var * v[..., :, None] * v[..., None, :]
+    )
 
 
 def grad_cost(x: np.ndarray, w: np.ndarray, cfg: Fig2Config) -> np.ndarray:
@@ -173,8 +177,11 @@ def grad_cost(x: np.ndarray, w: np.ndarray, cfg: Fig2Config) -> np.ndarray:
 def sample_policy(w: np.ndarray, z: np.ndarray, cfg: Fig2Config) -> np.ndarray:
     """x = mu + sqrt(major) z_1 u + sqrt(minor) z_2 v for standard normal z (T, K, 2)."""
     u, v = _axes(w[:, 2])
-    return (w[:, None, :2] + np.sqrt(cfg.major_var) * z[..., :1] * u[:, None, :]
-            + np.sqrt(cfg.minor_var) * z[..., 1:] * v[:, None, :])
+    return (
+        w[:, None, :2]
+        + np.sqrt(cfg.major_var) * z[..., :1] * u[:, None, :]
+        + np.sqrt(cfg.minor_var) * z[..., 1:] * v[:, None, :]
+    )
 
 
 @dataclass(frozen=True)
@@ -201,7 +208,9 @@ class ExpertLoss:
         """E_{p_w}[L] = 1/2 ((mu - mean)^T P (mu - mean) + tr(P Sigma)), closed form, (T,)."""
         d = w[:, :2] - self.mean
         sigma = covariance(w[:, 2], cfg)
-        return 0.5 * (np.einsum("ti,tij,tj->t", d, self.precision, d) + np.einsum("tij,tji->t", self.precision, sigma))
+        return 0.5 * (
+            np.einsum("ti,tij,tj->t", d, self.precision, d) + np.einsum("tij,tji->t", self.precision, sigma)
+        )
 
     def floor(self, cfg: Fig2Config) -> np.ndarray:
         """min_w E_pw[L]: mu at the mean, major axis on P's smallest eigenvalue (rearrangement)."""
@@ -263,7 +272,9 @@ def run(cfg: Fig2Config, rng: np.random.Generator) -> Fig2Result:
     r0, r1 = cfg.start_radius
     radius = np.sqrt(rng.uniform(r0**2, r1**2, size=T))
     bearing = rng.uniform(0.0, 2.0 * np.pi, size=T)
-    w0 = np.column_stack([radius * np.cos(bearing), radius * np.sin(bearing), rng.uniform(0.0, np.pi, size=T)])
+    w0 = np.column_stack(
+        [radius * np.cos(bearing), radius * np.sin(bearing), rng.uniform(0.0, np.pi, size=T)]
+    )
     w0[:, :2] += loss.mean
 
     w_ml = np.empty((T, I, 3))
@@ -284,8 +295,16 @@ def run(cfg: Fig2Config, rng: np.random.Generator) -> Fig2Result:
         return np.stack([kl_from_expert(w[:, i], cfg) for i in range(I)], axis=1)
 
     return Fig2Result(
-        config=cfg, expert_data=data, w_ml=w_ml, w_dlm=w_dlm, loss_ml=excess(w_ml), loss_dlm=excess(w_dlm),
-        kl_ml=kl(w_ml), kl_dlm=kl(w_dlm), loss_floor=floor, elapsed=time.perf_counter() - start,
+        config=cfg,
+        expert_data=data,
+        w_ml=w_ml,
+        w_dlm=w_dlm,
+        loss_ml=excess(w_ml),
+        loss_dlm=excess(w_dlm),
+        kl_ml=kl(w_ml),
+        kl_dlm=kl(w_dlm),
+        loss_floor=floor,
+        elapsed=time.perf_counter() - start,
     )
 
 
@@ -297,22 +316,31 @@ def table_rows(result: Fig2Result) -> list[dict[str, float | int]]:
     rows: list[dict[str, float | int]] = []
     for t in result.config.table_iterations:
         ml, dlm, diff = result.loss_ml[:, t], result.loss_dlm[:, t], result.diff[:, t]
-        rows.append({
-            "iteration": t,
-            "ml_mean": float(ml.mean()), "ml_std": float(ml.std()),
-            "dlm_mean": float(dlm.mean()), "dlm_std": float(dlm.std()),
-            "diff_mean": float(diff.mean()), "diff_std": float(diff.std()),
-            "dlm_ahead_fraction": float((diff > 0).mean()),
-            "kl_ml_mean": float(result.kl_ml[:, t].mean()), "kl_dlm_mean": float(result.kl_dlm[:, t].mean()),
-        })
+        rows.append(
+            {
+                "iteration": t,
+                "ml_mean": float(ml.mean()),
+                "ml_std": float(ml.std()),
+                "dlm_mean": float(dlm.mean()),
+                "dlm_std": float(dlm.std()),
+                "diff_mean": float(diff.mean()),
+                "diff_std": float(diff.std()),
+                "dlm_ahead_fraction": float((diff > 0).mean()),
+                "kl_ml_mean": float(result.kl_ml[:, t].mean()),
+                "kl_dlm_mean": float(result.kl_dlm[:, t].mean()),
+            }
+        )
     return rows
 
 
 def format_table(result: Fig2Result) -> str:
     cfg = result.config
     crossing = result.crossing_iteration()
-    sampling = ("exact gradients (no sampling)" if cfg.exact_gradients
-                else f"K={cfg.policy_samples} policy samples/iteration, ML E_pw term: {cfg.ml_policy_term}")
+    sampling = (
+        "exact gradients (no sampling)"
+        if cfg.exact_gradients
+        else f"K={cfg.policy_samples} policy samples/iteration, ML E_pw term: {cfg.ml_policy_term}"
+    )
     lines = [
         f"Fig. 2 — ML vs DLM, {cfg.trials} trials × {cfg.iterations} iterations, N={cfg.expert_samples} expert "
         f"samples, η/(t+c) = {cfg.eta:g}/(t+{cfg.c:g}), {sampling}",
@@ -354,9 +382,22 @@ def write_curves_csv(path: Path, result: Fig2Result) -> None:
         writer = csv.writer(fh)
         writer.writerow(["iteration", "ml_mean", "ml_std", "dlm_mean", "dlm_std", "diff_mean", "diff_std"])
         for t in range(result.loss_ml.shape[1]):
-            writer.writerow([t, *(f"{v:.6g}" for v in (
-                result.loss_ml[:, t].mean(), result.loss_ml[:, t].std(), result.loss_dlm[:, t].mean(),
-                result.loss_dlm[:, t].std(), result.diff[:, t].mean(), result.diff[:, t].std()))])
+            writer.writerow(
+                [
+                    t,
+                    *(
+                        f"{v:.6g}"
+                        for v in (
+                            result.loss_ml[:, t].mean(),
+                            result.loss_ml[:, t].std(),
+                            result.loss_dlm[:, t].mean(),
+                            result.loss_dlm[:, t].std(),
+                            result.diff[:, t].mean(),
+                            result.diff[:, t].std(),
+                        )
+                    ),
+                ]
+            )
 
 
 def plot(path: Path, result: Fig2Result, trial: int = 0) -> None:
@@ -376,15 +417,38 @@ def plot(path: Path, result: Fig2Result, trial: int = 0) -> None:
     for w, color, label in ((result.w_ml[trial], "red", "ML"), (result.w_dlm[trial], "blue", "DLM")):
         ax_path.plot(w[:, 0], w[:, 1], color=color, lw=1.2, label=label)
         for i in shown[1:]:
-            ax_path.add_patch(Ellipse(tuple(w[i, :2]), width, height, angle=float(np.degrees(w[i, 2])),
-                                      fill=False, color=color, lw=0.8, alpha=0.25 + 0.75 * i / cfg.iterations))
+            ax_path.add_patch(
+                Ellipse(
+                    tuple(w[i, :2]),
+                    width,
+                    height,
+                    angle=float(np.degrees(w[i, 2])),
+                    fill=False,
+                    color=color,
+                    lw=0.8,
+                    alpha=0.25 + 0.75 * i / cfg.iterations,
+                )
+            )
     w0 = result.w_ml[trial, 0]
-    ax_path.add_patch(Ellipse(tuple(w0[:2]), width, height, angle=float(np.degrees(w0[2])), fill=False,
-                              color="black", lw=2.0, label="initial hypothesis"))
+    ax_path.add_patch(
+        Ellipse(
+            tuple(w0[:2]),
+            width,
+            height,
+            angle=float(np.degrees(w0[2])),
+            fill=False,
+            color="black",
+            lw=2.0,
+            label="initial hypothesis",
+        )
+    )
     ax_path.scatter(*result.expert_data[trial].T, s=10, color="black", label="expert samples")
     # Square view around paths and data (patches do not autoscale), padded by the major semi-axis.
     pts = np.concatenate([result.w_ml[trial, :, :2], result.w_dlm[trial, :, :2], result.expert_data[trial]])
-    centre, half = (pts.max(0) + pts.min(0)) / 2, (pts.max(0) - pts.min(0)).max() / 2 + 1.2 * np.sqrt(cfg.major_var)
+    centre, half = (
+        (pts.max(0) + pts.min(0)) / 2,
+        (pts.max(0) - pts.min(0)).max() / 2 + 1.2 * np.sqrt(cfg.major_var),
+    )
     ax_path.set_xlim(centre[0] - half, centre[0] + half)
     ax_path.set_ylim(centre[1] - half, centre[1] + half)
     ax_path.set_aspect("equal")
@@ -423,8 +487,12 @@ def plot(path: Path, result: Fig2Result, trial: int = 0) -> None:
 
 def write_outputs(result: Fig2Result, out: Path) -> dict[str, Path]:
     out.mkdir(parents=True, exist_ok=True)
-    paths = {"table_md": out / TABLE_MD, "table_csv": out / TABLE_CSV, "curves_csv": out / CURVES_CSV,
-             "png": out / PNG_NAME}
+    paths = {
+        "table_md": out / TABLE_MD,
+        "table_csv": out / TABLE_CSV,
+        "curves_csv": out / CURVES_CSV,
+        "png": out / PNG_NAME,
+    }
     paths["table_md"].write_text(format_table(result))
     write_table_csv(paths["table_csv"], result)
     write_curves_csv(paths["curves_csv"], result)
@@ -434,8 +502,11 @@ def write_outputs(result: Fig2Result, out: Path) -> dict[str, Path]:
 
 def config_from_args(args: argparse.Namespace) -> Fig2Config:
     cfg = Fig2Config(trials=8, iterations=60) if args.quick else Fig2Config()
-    overrides = {name: getattr(args, name) for name in ("trials", "iterations", "policy_samples", "ml_policy_term")
-                 if getattr(args, name) is not None}
+    overrides = {
+        name: getattr(args, name)
+        for name in ("trials", "iterations", "policy_samples", "ml_policy_term")
+        if getattr(args, name) is not None
+    }
     if args.exact_gradients:
         overrides["exact_gradients"] = True
     return replace(cfg, **overrides)
@@ -444,15 +515,26 @@ def config_from_args(args: argparse.Namespace) -> Fig2Config:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trials", type=int, default=None, help="learning trials (default 50, --quick 8)")
-    parser.add_argument("--iterations", type=int, default=None, help="iterations per trial (default 200, --quick 60)")
+    parser.add_argument(
+        "--iterations", type=int, default=None, help="iterations per trial (default 200, --quick 60)"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
     parser.add_argument("--quick", action="store_true", help="a small run (8 trials x 60 iterations)")
-    parser.add_argument("--policy-samples", type=int, default=None, help="K samples of p_w per iteration (default 100)")
-    parser.add_argument("--ml-policy-term", choices=("sampled", "analytic"), default=None,
-                        help="ML's E_pw[grad C]: Monte-Carlo like DLM (default) or its exact value 0")
-    parser.add_argument("--exact-gradients", action="store_true",
-                        help="ablation: closed-form gradients for both methods instead of Monte-Carlo")
+    parser.add_argument(
+        "--policy-samples", type=int, default=None, help="K samples of p_w per iteration (default 100)"
+    )
+    parser.add_argument(
+        "--ml-policy-term",
+        choices=("sampled", "analytic"),
+        default=None,
+        help="ML's E_pw[grad C]: Monte-Carlo like DLM (default) or its exact value 0",
+    )
+    parser.add_argument(
+        "--exact-gradients",
+        action="store_true",
+        help="ablation: closed-form gradients for both methods instead of Monte-Carlo",
+    )
     args = parser.parse_args(argv)
     cfg = config_from_args(args)
     result = run(cfg, np.random.default_rng(args.seed))

@@ -75,9 +75,16 @@ class ScaledParameterSpace(ParameterSpace):
 
     SIGNABLE_PREFIX = "grasp_surface/"
 
-    def __init__(self, joint_names: Sequence[str], exposed: Sequence[str] | None = None, *,
-                 defaults: Mapping[str, float] | None = None, factors: Mapping[str, float] | None = None,
-                 signed: Sequence[str] = (), offset: float = 5.0) -> None:
+    def __init__(
+        self,
+        joint_names: Sequence[str],
+        exposed: Sequence[str] | None = None,
+        *,
+        defaults: Mapping[str, float] | None = None,
+        factors: Mapping[str, float] | None = None,
+        signed: Sequence[str] = (),
+        offset: float = 5.0,
+    ) -> None:
         super().__init__(joint_names, exposed, defaults=defaults)
         self.factors = self.factors.copy()
         for name, factor in (factors or {}).items():
@@ -156,7 +163,9 @@ class UpwardPotentialOptimizer(MotionOptimizer):
     """``MotionOptimizer`` whose grasp potential has a fixed extra linear term pushing the hand up
     (``make_problem`` returns ``_UpwardProblem`` in place of ``Problem``)."""
 
-    def __init__(self, model: ArmModel, options: PlannerOptions | None = None, *, upward: float = 0.0) -> None:
+    def __init__(
+        self, model: ArmModel, options: PlannerOptions | None = None, *, upward: float = 0.0
+    ) -> None:
         super().__init__(model, options)
         if not (np.isfinite(upward) and upward >= 0):
             raise ValueError(f"upward must be finite and >= 0, got {upward!r}")
@@ -180,15 +189,26 @@ class UpwardPlannerSpec(PlannerSpec):
 
     @classmethod
     def from_spec(cls, spec: PlannerSpec, upward: float) -> "UpwardPlannerSpec":
-        return cls(urdf_xml=spec.urdf_xml, key_points=spec.key_points, end_effector=spec.end_effector,
-                   default_posture=spec.default_posture, options=spec.options, upward=upward)
+        return cls(
+            urdf_xml=spec.urdf_xml,
+            key_points=spec.key_points,
+            end_effector=spec.end_effector,
+            default_posture=spec.default_posture,
+            options=spec.options,
+            upward=upward,
+        )
 
     def build_optimizer(self) -> MotionOptimizer:
         return UpwardPotentialOptimizer(self.build_model(), self.options, upward=self.upward)
 
 
-def grasp_height_cost(model: ArmModel, options: PlannerOptions, context: PlanningContext, weights: CostWeights,
-                      heights: np.ndarray) -> np.ndarray:
+def grasp_height_cost(
+    model: ArmModel,
+    options: PlannerOptions,
+    context: PlanningContext,
+    weights: CostWeights,
+    heights: np.ndarray,
+) -> np.ndarray:
     """The planner's grasp potential at points on the object's axis at ``heights`` (metres).
 
     On the axis the axis pull is zero, so this is the height cost g(z) (centre pull, end barriers,
@@ -211,15 +231,23 @@ def reach_start(optimizer: MotionOptimizer, weights: CostWeights, position: np.n
     """The last configuration of a free-space plan from the default posture to ``position``
     (a natural posture there), or ``None`` if the plan fails."""
     model = optimizer.model
-    context = PlanningContext(q_start=np.asarray(model.default_posture, dtype=float), goal=PositionGoal(position))
+    context = PlanningContext(
+        q_start=np.asarray(model.default_posture, dtype=float), goal=PositionGoal(position)
+    )
     result = optimizer.solve(context, weights)
     if not result.success:
         return None
     return np.clip(result.trajectory[-1], model.lower + 1e-6, model.upper - 1e-6)
 
 
-def pre_grasp_configuration(model: ArmModel, position: np.ndarray, approach: np.ndarray, *, iterations: int = 300,
-                            limit_margin: float = 0.1) -> np.ndarray | None:
+def pre_grasp_configuration(
+    model: ArmModel,
+    position: np.ndarray,
+    approach: np.ndarray,
+    *,
+    iterations: int = 300,
+    limit_margin: float = 0.1,
+) -> np.ndarray | None:
     """A configuration with the palm at ``position`` and its approach axis (body z) along ``approach``.
 
     Damped least squares on position and approach direction from the default posture, the null
@@ -263,9 +291,18 @@ def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]], align: 
     return "\n".join(lines) + "\n"
 
 
-def fig6_bars(path, table: CrossValidationTable, *, sets: Sequence[str], policies: Sequence[str],
-              trained_on_elbow: Sequence[str], imitation: str = "sketch", elbow: str = "elbow_height",
-              set_labels: Mapping[str, str] | None = None, title: str = "") -> None:
+def fig6_bars(
+    path,
+    table: CrossValidationTable,
+    *,
+    sets: Sequence[str],
+    policies: Sequence[str],
+    trained_on_elbow: Sequence[str],
+    imitation: str = "sketch",
+    elbow: str = "elbow_height",
+    set_labels: Mapping[str, str] | None = None,
+    title: str = "",
+) -> None:
     """Fig. 6 layout: per demo set a group of bars, one per policy, imitation (yellow) stacked
     under the elbow term (red; light red for policies not trained on it), failures in black."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -284,8 +321,15 @@ def fig6_bars(path, table: CrossValidationTable, *, sets: Sequence[str], policie
             elb = row.terms.get(elbow, 0.0)
             fail = row.terms.get("failure", 0.0)
             ax.bar(x, imi, width * 0.9, color="gold", edgecolor="0.3", lw=0.4)
-            ax.bar(x, elb, width * 0.9, bottom=imi, color="tab:red" if policy in trained_on_elbow else "lightcoral",
-                   edgecolor="0.3", lw=0.4)
+            ax.bar(
+                x,
+                elb,
+                width * 0.9,
+                bottom=imi,
+                color="tab:red" if policy in trained_on_elbow else "lightcoral",
+                edgecolor="0.3",
+                lw=0.4,
+            )
             if fail:
                 ax.bar(x, fail, width * 0.9, bottom=imi + elb, color="k")
             ticks.append(x)

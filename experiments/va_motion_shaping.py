@@ -92,8 +92,13 @@ SHOULDER = JOINT_VELOCITY[:2]
 # and the key-point loss cannot see its weight (it acts only through the orientation potential).
 FOREARM = JOINT_VELOCITY[3:6]
 EXPOSED = JOINT_VELOCITY + ("task_velocity", "posture", "terminal_posture", "orientation")
-SHORT_NAMES = {**{f"joint_velocity/{j}": f"a{i}" for i, j in enumerate(JOINTS, 1)},
-               "task_velocity": "task", "posture": "post", "terminal_posture": "term", "orientation": "orient"}
+SHORT_NAMES = {
+    **{f"joint_velocity/{j}": f"a{i}" for i, j in enumerate(JOINTS, 1)},
+    "task_velocity": "task",
+    "posture": "post",
+    "terminal_posture": "term",
+    "orientation": "orient",
+}
 PALM_FRAME = "lwr_palm"
 PALM_NORMAL = (0.0, 1.0, 0.0)  # body y of lwr_palm: normal of the hand plate (box 0.10 × 0.03 × 0.10)
 LEVEL_DIRECTION = (0.0, 0.0, -1.0)  # palm facing down
@@ -105,14 +110,24 @@ def _jv(values: Sequence[float]) -> dict[str, float]:
 
 # name -> (description, θ* in search units); every exposed entry is set.
 STYLES: dict[str, tuple[str, dict[str, float]]] = {
-    "shoulder": ("favour the shoulder: low velocity weights on a1, a2",
-                 _jv([0.5, 0.5, 8, 8, 8, 8, 8]) | {"task_velocity": 2.0, "posture": 3.0, "terminal_posture": 3.0, "orientation": 0.0}),
-    "forearm": ("favour the forearm: low velocity weights on a4-a7",
-                _jv([8, 8, 8, 0.5, 0.5, 0.5, 0.5]) | {"task_velocity": 2.0, "posture": 3.0, "terminal_posture": 3.0, "orientation": 0.0}),
-    "straight": ("straight key-point paths: task velocity high against joint velocities",
-                 _jv([1.5] * 7) | {"task_velocity": 10.0, "posture": 1.0, "terminal_posture": 1.0, "orientation": 0.0}),
-    "level": ("palm kept level: orientation weight high",
-              _jv([1.0] * 7) | {"task_velocity": 1.0, "posture": 1.0, "terminal_posture": 1.0, "orientation": 10.0}),
+    "shoulder": (
+        "favour the shoulder: low velocity weights on a1, a2",
+        _jv([0.5, 0.5, 8, 8, 8, 8, 8])
+        | {"task_velocity": 2.0, "posture": 3.0, "terminal_posture": 3.0, "orientation": 0.0},
+    ),
+    "forearm": (
+        "favour the forearm: low velocity weights on a4-a7",
+        _jv([8, 8, 8, 0.5, 0.5, 0.5, 0.5])
+        | {"task_velocity": 2.0, "posture": 3.0, "terminal_posture": 3.0, "orientation": 0.0},
+    ),
+    "straight": (
+        "straight key-point paths: task velocity high against joint velocities",
+        _jv([1.5] * 7) | {"task_velocity": 10.0, "posture": 1.0, "terminal_posture": 1.0, "orientation": 0.0},
+    ),
+    "level": (
+        "palm kept level: orientation weight high",
+        _jv([1.0] * 7) | {"task_velocity": 1.0, "posture": 1.0, "terminal_posture": 1.0, "orientation": 10.0},
+    ),
 }
 STYLE_NAMES = tuple(STYLES)
 
@@ -148,8 +163,12 @@ QUICK = VAConfig(styles=("shoulder", "forearm"), train=4, test=2, horizon=10, ge
 
 def planner_options(horizon: int, duration: float = 2.0) -> PlannerOptions:
     """The V-A planner: the palm-level orientation potential is available to every style."""
-    return PlannerOptions(horizon=horizon, duration=duration, orientation_axis=PALM_NORMAL,
-                          orientation_direction=LEVEL_DIRECTION)
+    return PlannerOptions(
+        horizon=horizon,
+        duration=duration,
+        orientation_axis=PALM_NORMAL,
+        orientation_direction=LEVEL_DIRECTION,
+    )
 
 
 def make_space(model: ArmModel) -> ParameterSpace:
@@ -157,14 +176,28 @@ def make_space(model: ArmModel) -> ParameterSpace:
 
 
 def teachers(config: VAConfig) -> dict[str, ScriptedTeacher]:
-    return {name: ScriptedTeacher(name, STYLES[name][1], STYLES[name][0], key_point_noise=config.noise,
-                                  correlation=config.correlation) for name in config.styles}
+    return {
+        name: ScriptedTeacher(
+            name,
+            STYLES[name][1],
+            STYLES[name][0],
+            key_point_noise=config.noise,
+            correlation=config.correlation,
+        )
+        for name in config.styles
+    }
 
 
 def level_posture(model: ArmModel) -> np.ndarray:
     """q_default moved until the palm is level (the start posture of every context)."""
-    q, _ = align_frame_axis(model, np.asarray(model.default_posture, dtype=float), frame=PALM_FRAME,
-                            axis=PALM_NORMAL, direction=LEVEL_DIRECTION, iterations=60)
+    q, _ = align_frame_axis(
+        model,
+        np.asarray(model.default_posture, dtype=float),
+        frame=PALM_FRAME,
+        axis=PALM_NORMAL,
+        direction=LEVEL_DIRECTION,
+        iterations=60,
+    )
     return q
 
 
@@ -175,8 +208,16 @@ def draw_contexts(model: ArmModel, rng: np.random.Generator, count: int) -> list
     def project(q: np.ndarray) -> np.ndarray:
         return align_frame_axis(model, q, frame=PALM_FRAME, axis=PALM_NORMAL, direction=LEVEL_DIRECTION)[0]
 
-    return reach_contexts(model, rng, count, start_posture=base, start_spread=0.15, goal_spread=0.7,
-                          min_distance=0.25, project_start=project)
+    return reach_contexts(
+        model,
+        rng,
+        count,
+        start_posture=base,
+        start_spread=0.15,
+        goal_spread=0.7,
+        min_distance=0.25,
+        project_start=project,
+    )
 
 
 # ----------------------------------------------------------------------------- task data
@@ -199,8 +240,9 @@ def make_task_data(
     tutors = teachers(config)
     thetas = [t.theta_vector(space) for t in tutors.values()]
     count = config.train + config.test
-    contexts, plans = feasible_contexts(lambda k: draw_contexts(model, rng, k), count, evaluator=evaluator,
-                                        space=space, thetas=thetas)
+    contexts, plans = feasible_contexts(
+        lambda k: draw_contexts(model, rng, k), count, evaluator=evaluator, space=space, thetas=thetas
+    )
     data = {}
     for i, (name, teacher) in enumerate(tutors.items()):
         noise_rng = np.random.default_rng([seed, 1, STYLE_NAMES.index(name)])
@@ -208,10 +250,11 @@ def make_task_data(
         demos = teacher.demonstrate(model, contexts, trajectories, noise_rng)
         keys = list(demos)
         data[name] = StyleData(
-            teacher=teacher, theta_star=thetas[i],
+            teacher=teacher,
+            theta_star=thetas[i],
             train={k: demos[k] for k in keys[: config.train]},
-            test={k: demos[k] for k in keys[config.train:]},
-            oracle_test_plans=tuple(trajectories[config.train:]),
+            test={k: demos[k] for k in keys[config.train :]},
+            oracle_test_plans=tuple(trajectories[config.train :]),
         )
     return contexts, data
 
@@ -266,17 +309,32 @@ def behaviour(model: ArmModel, trajectories: Sequence[np.ndarray | None]) -> dic
         chord = ee[-1] - ee[0]
         s = np.clip((ee - ee[0]) @ chord / max(float(chord @ chord), 1e-12), 0.0, 1.0)
         straight.append(float(np.max(np.linalg.norm(ee - ee[0] - s[:, None] * chord, axis=1))))
-        tilt.append(float(frame_axis_tilt(model, q, frame=PALM_FRAME, axis=PALM_NORMAL,
-                                          direction=LEVEL_DIRECTION).mean()))
+        tilt.append(
+            float(
+                frame_axis_tilt(
+                    model, q, frame=PALM_FRAME, axis=PALM_NORMAL, direction=LEVEL_DIRECTION
+                ).mean()
+            )
+        )
     nan = math.nan
-    return {"shoulder_share": float(np.mean(share)) if share else nan,
-            "path_deviation_cm": 100 * float(np.mean(straight)) if straight else nan,
-            "palm_tilt_deg": float(np.mean(tilt)) if tilt else nan}
+    return {
+        "shoulder_share": float(np.mean(share)) if share else nan,
+        "path_deviation_cm": 100 * float(np.mean(straight)) if straight else nan,
+        "palm_tilt_deg": float(np.mean(tilt)) if tilt else nan,
+    }
 
 
 def learn_style(
-    name: str, data: StyleData, *, config: VAConfig, model: ArmModel, space: ParameterSpace,
-    evaluator: Evaluator, loss: CompositeLoss, seed: int, options: TunerOptions | None = None,
+    name: str,
+    data: StyleData,
+    *,
+    config: VAConfig,
+    model: ArmModel,
+    space: ParameterSpace,
+    evaluator: Evaluator,
+    loss: CompositeLoss,
+    seed: int,
+    options: TunerOptions | None = None,
 ) -> StyleResult:
     """Learn one style's θ from its training demos and evaluate it (cold plans) on both sets."""
     rng = np.random.default_rng([seed, 2, STYLE_NAMES.index(name)])
@@ -290,17 +348,28 @@ def learn_style(
     failures: dict[str, dict[str, int]] = {}
     plans = {}
     for set_name, demos in (("train", data.train), ("test", data.test)):
-        reports, results = evaluate_policies(list(policies.values()), demos, space=space, loss=loss, model=model,
-                                             evaluator=evaluator)
+        reports, results = evaluate_policies(
+            list(policies.values()), demos, space=space, loss=loss, model=model, evaluator=evaluator
+        )
         losses[set_name] = {p: r.total for p, r in zip(policies, reports)}
         failures[set_name] = {p: r.failures for p, r in zip(policies, reports)}
         if set_name == "test":
-            plans = {p: [res.trajectory if res.success else None for res in row] for p, row in zip(policies, results)}
+            plans = {
+                p: [res.trajectory if res.success else None for res in row]
+                for p, row in zip(policies, results)
+            }
     plans["oracle"] = list(data.oracle_test_plans)
     return StyleResult(
-        name=name, theta_star=data.theta_star, theta_learned=np.asarray(result.theta), theta_random=theta_random,
-        losses=losses, failures=failures, behaviour={p: behaviour(model, plans[p]) for p in policies},
-        history=result.history, evaluations=result.evaluations, tuner_seconds=result.elapsed,
+        name=name,
+        theta_star=data.theta_star,
+        theta_learned=np.asarray(result.theta),
+        theta_random=theta_random,
+        losses=losses,
+        failures=failures,
+        behaviour={p: behaviour(model, plans[p]) for p in policies},
+        history=result.history,
+        evaluations=result.evaluations,
+        tuner_seconds=result.elapsed,
         wall_seconds=time.perf_counter() - started,
     )
 
@@ -316,20 +385,43 @@ def run(config: VAConfig, seed: int, *, evaluator: Evaluator | None = None) -> V
     evaluator = make_evaluator(spec, config.workers) if evaluator is None else evaluator
     try:
         _, data = make_task_data(config, model, space, evaluator, seed)
-        styles = {name: learn_style(name, data[name], config=config, model=model, space=space, evaluator=evaluator,
-                                    loss=loss, seed=seed) for name in config.styles}
+        styles = {
+            name: learn_style(
+                name,
+                data[name],
+                config=config,
+                model=model,
+                space=space,
+                evaluator=evaluator,
+                loss=loss,
+                seed=seed,
+            )
+            for name in config.styles
+        }
         names = list(styles)
         cross: dict[str, dict[str, float]] = {}
         for demo_style in names:
-            reports, _ = evaluate_policies([styles[p].theta_learned for p in names], data[demo_style].test,
-                                           space=space, loss=loss, model=model, evaluator=evaluator)
+            reports, _ = evaluate_policies(
+                [styles[p].theta_learned for p in names],
+                data[demo_style].test,
+                space=space,
+                loss=loss,
+                model=model,
+                evaluator=evaluator,
+            )
             for p, report in zip(names, reports):
                 cross.setdefault(p, {})[demo_style] = report.total
     finally:
         if own:
             evaluator.close()
-    return VAResult(config=config, seed=seed, names=space.names, styles=styles, cross=cross,
-                    elapsed=time.perf_counter() - started)
+    return VAResult(
+        config=config,
+        seed=seed,
+        names=space.names,
+        styles=styles,
+        cross=cross,
+        elapsed=time.perf_counter() - started,
+    )
 
 
 # ----------------------------------------------------------------------------- claim metrics
@@ -351,20 +443,36 @@ def claim_checks(result: VAResult) -> list[tuple[str, bool | None, str]]:
     checks: list[tuple[str, bool | None, str]] = []
     if "shoulder" in s and "forearm" in s:
         a, b = r["shoulder"]["shoulder_over_forearm"], r["forearm"]["shoulder_over_forearm"]
-        checks.append(("favoured joints get lower velocity weights (shoulder/forearm weight ratio: "
-                       "shoulder style < 1 < forearm style)", a < 1.0 < b, f"{fmt(a)} vs {fmt(b)}"))
+        checks.append(
+            (
+                "favoured joints get lower velocity weights (shoulder/forearm weight ratio: "
+                "shoulder style < 1 < forearm style)",
+                a < 1.0 < b,
+                f"{fmt(a)} vs {fmt(b)}",
+            )
+        )
     if "straight" in s:
         others = {n: v["task_over_joint"] for n, v in r.items() if n != "straight"}
         value = r["straight"]["task_over_joint"]
         holds = all(value > o for o in others.values()) if others else None
-        checks.append(("straight style has the highest task/joint velocity ratio", holds,
-                       f"{fmt(value)} vs " + ", ".join(f"{n} {fmt(v)}" for n, v in others.items())))
+        checks.append(
+            (
+                "straight style has the highest task/joint velocity ratio",
+                holds,
+                f"{fmt(value)} vs " + ", ".join(f"{n} {fmt(v)}" for n, v in others.items()),
+            )
+        )
     if "level" in s:
         others = {n: v["orientation_over_joint"] for n, v in r.items() if n != "level"}
         value = r["level"]["orientation_over_joint"]
         holds = all(value > o for o in others.values()) if others else None
-        checks.append(("level-palm style has the highest orientation/joint ratio", holds,
-                       f"{fmt(value)} vs " + ", ".join(f"{n} {fmt(v)}" for n, v in others.items())))
+        checks.append(
+            (
+                "level-palm style has the highest orientation/joint ratio",
+                holds,
+                f"{fmt(value)} vs " + ", ".join(f"{n} {fmt(v)}" for n, v in others.items()),
+            )
+        )
     return checks
 
 
@@ -385,16 +493,24 @@ def loss_rows(result: VAResult) -> list[dict[str, object]]:
     rows = []
     for name, st in result.styles.items():
         te, tr = st.losses["test"], st.losses["train"]
-        rows.append({
-            "style": name,
-            "test_learned": te["learned"], "test_random": te["random"], "test_oracle": te["oracle"],
-            "test_learned_over_oracle": te["learned"] / te["oracle"],
-            "test_random_over_oracle": te["random"] / te["oracle"],
-            "train_learned": tr["learned"], "train_oracle": tr["oracle"],
-            "test_failed_learned": st.failures["test"]["learned"], "test_failed_random": st.failures["test"]["random"],
-            "generations": len(st.history), "evaluations": st.evaluations,
-            "tuner_seconds": st.tuner_seconds, "wall_seconds": st.wall_seconds,
-        })
+        rows.append(
+            {
+                "style": name,
+                "test_learned": te["learned"],
+                "test_random": te["random"],
+                "test_oracle": te["oracle"],
+                "test_learned_over_oracle": te["learned"] / te["oracle"],
+                "test_random_over_oracle": te["random"] / te["oracle"],
+                "train_learned": tr["learned"],
+                "train_oracle": tr["oracle"],
+                "test_failed_learned": st.failures["test"]["learned"],
+                "test_failed_random": st.failures["test"]["random"],
+                "generations": len(st.history),
+                "evaluations": st.evaluations,
+                "tuner_seconds": st.tuner_seconds,
+                "wall_seconds": st.wall_seconds,
+            }
+        )
     return rows
 
 
@@ -421,27 +537,71 @@ def format_tables(result: VAResult) -> str:
         "",
     ]
     header = ["style", "policy", *short, "sh/fa", "task/jv", "orient/jv"]
-    rows = [[r["style"], r["policy"], *(r[s] for s in short), r["shoulder_over_forearm"], r["task_over_joint"],
-             r["orientation_over_joint"]] for r in weights_rows(result)]
+    rows = [
+        [
+            r["style"],
+            r["policy"],
+            *(r[s] for s in short),
+            r["shoulder_over_forearm"],
+            r["task_over_joint"],
+            r["orientation_over_joint"],
+        ]
+        for r in weights_rows(result)
+    ]
     lines += [markdown_table(header, rows, align="ll" + "r" * (len(header) - 2), digits=2), ""]
-    lines += ["Mean loss per demo (Eq. 8, m²) with cold-started plans; oracle = the teacher's θ* (noise floor).", ""]
-    header = ["style", "held-out learned", "held-out random x0", "held-out oracle", "learned / oracle",
-              "random / oracle", "train learned", "train oracle", "failed (l/r)", "plans", "tuner s"]
-    rows = [[r["style"], r["test_learned"], r["test_random"], r["test_oracle"], r["test_learned_over_oracle"],
-             r["test_random_over_oracle"], r["train_learned"], r["train_oracle"],
-             f"{r['test_failed_learned']}/{r['test_failed_random']}", r["evaluations"], r["tuner_seconds"]]
-            for r in loss_rows(result)]
+    lines += [
+        "Mean loss per demo (Eq. 8, m²) with cold-started plans; oracle = the teacher's θ* (noise floor).",
+        "",
+    ]
+    header = [
+        "style",
+        "held-out learned",
+        "held-out random x0",
+        "held-out oracle",
+        "learned / oracle",
+        "random / oracle",
+        "train learned",
+        "train oracle",
+        "failed (l/r)",
+        "plans",
+        "tuner s",
+    ]
+    rows = [
+        [
+            r["style"],
+            r["test_learned"],
+            r["test_random"],
+            r["test_oracle"],
+            r["test_learned_over_oracle"],
+            r["test_random_over_oracle"],
+            r["train_learned"],
+            r["train_oracle"],
+            f"{r['test_failed_learned']}/{r['test_failed_random']}",
+            r["evaluations"],
+            r["tuner_seconds"],
+        ]
+        for r in loss_rows(result)
+    ]
     lines += [markdown_table(header, rows), ""]
     names = list(result.styles)
     lines += ["Held-out loss of each style's learned θ (rows) on each style's held-out demos (columns):", ""]
     rows = [[p, *(result.cross[p][d] for d in names)] for p in names]
     lines += [markdown_table(["policy \\ demos", *names], rows), ""]
-    lines += ["Behaviour of the held-out plans (oracle = teacher's noise-free plans): share of joint travel in "
-              "a1 + a2, largest distance (cm) of the end effector from the start-goal line, mean palm tilt from level.", ""]
-    rows = [[r["style"], r["policy"], r["shoulder_share"], r["path_deviation_cm"], r["palm_tilt_deg"]]
-            for r in behaviour_rows(result)]
-    lines += [markdown_table(["style", "policy", "a1+a2 travel share", "EE off line (cm)", "palm tilt °"], rows,
-                             align="llrrr"), ""]
+    lines += [
+        "Behaviour of the held-out plans (oracle = teacher's noise-free plans): share of joint travel in "
+        "a1 + a2, largest distance (cm) of the end effector from the start-goal line, mean palm tilt from level.",
+        "",
+    ]
+    rows = [
+        [r["style"], r["policy"], r["shoulder_share"], r["path_deviation_cm"], r["palm_tilt_deg"]]
+        for r in behaviour_rows(result)
+    ]
+    lines += [
+        markdown_table(
+            ["style", "policy", "a1+a2 travel share", "EE off line (cm)", "palm tilt °"], rows, align="llrrr"
+        ),
+        "",
+    ]
     lines += ["Claims:", ""]
     for claim, holds, evidence in claim_checks(result):
         verdict = "n/a" if holds is None else ("yes" if holds else "NO")
@@ -451,9 +611,21 @@ def format_tables(result: VAResult) -> str:
 
 
 def history_rows(result: VAResult) -> list[dict[str, object]]:
-    return [{"style": name, "generation": r.generation, "evaluations": r.evaluations, "best_loss": r.best_loss,
-             "median_loss": r.median_loss, "mean_loss": r.mean_loss, "best_so_far": r.best_so_far, "sigma": r.sigma,
-             "failed_plans": r.failed_plans} for name, st in result.styles.items() for r in st.history]
+    return [
+        {
+            "style": name,
+            "generation": r.generation,
+            "evaluations": r.evaluations,
+            "best_loss": r.best_loss,
+            "median_loss": r.median_loss,
+            "mean_loss": r.mean_loss,
+            "best_so_far": r.best_so_far,
+            "sigma": r.sigma,
+            "failed_plans": r.failed_plans,
+        }
+        for name, st in result.styles.items()
+        for r in st.history
+    ]
 
 
 def plot(path: Path, result: VAResult) -> None:
@@ -484,17 +656,26 @@ def plot(path: Path, result: VAResult) -> None:
     for k, name in enumerate(names):
         hist = result.styles[name].history
         oracle = result.styles[name].losses["train"]["oracle"]
-        ax.semilogy([r.evaluations for r in hist], [r.best_so_far / oracle for r in hist], color=f"C{k}", label=name)
+        ax.semilogy(
+            [r.evaluations for r in hist], [r.best_so_far / oracle for r in hist], color=f"C{k}", label=name
+        )
     ax.axhline(1.0, color="k", lw=0.6)
     ax.set_xlabel("plans evaluated")
     ax.set_ylabel("best training loss / oracle")
     ax.set_title("learning curves")
     ax.legend(fontsize=8)
-    ax = fig.add_subplot(grid[1, max(1, len(names) // 2):])
+    ax = fig.add_subplot(grid[1, max(1, len(names) // 2) :])
     xs = np.arange(len(names))
-    for j, (policy, color) in enumerate((("random", "tab:orange"), ("learned", "tab:blue"), ("oracle", "0.5"))):
-        ax.bar(xs + (j - 1) * 0.27, [result.styles[n].losses["test"][policy] for n in names], 0.27, color=color,
-               label={"random": "random x0", "learned": "learned", "oracle": "teacher θ*"}[policy])
+    for j, (policy, color) in enumerate(
+        (("random", "tab:orange"), ("learned", "tab:blue"), ("oracle", "0.5"))
+    ):
+        ax.bar(
+            xs + (j - 1) * 0.27,
+            [result.styles[n].losses["test"][policy] for n in names],
+            0.27,
+            color=color,
+            label={"random": "random x0", "learned": "learned", "oracle": "teacher θ*"}[policy],
+        )
     ax.set_xticks(xs)
     ax.set_xticklabels(names)
     ax.set_yscale("log")
@@ -509,9 +690,15 @@ def plot(path: Path, result: VAResult) -> None:
 
 def write_outputs(result: VAResult, out: Path) -> dict[str, Path]:
     out.mkdir(parents=True, exist_ok=True)
-    paths = {"table_md": out / TABLE_MD, "weights_csv": out / WEIGHTS_CSV, "losses_csv": out / LOSSES_CSV,
-             "cross_csv": out / CROSS_CSV, "behaviour_csv": out / BEHAVIOUR_CSV, "history_csv": out / HISTORY_CSV,
-             "png": out / PNG_NAME}
+    paths = {
+        "table_md": out / TABLE_MD,
+        "weights_csv": out / WEIGHTS_CSV,
+        "losses_csv": out / LOSSES_CSV,
+        "cross_csv": out / CROSS_CSV,
+        "behaviour_csv": out / BEHAVIOUR_CSV,
+        "history_csv": out / HISTORY_CSV,
+        "png": out / PNG_NAME,
+    }
     atomic_write_text(paths["table_md"], format_tables(result))
     write_csv(paths["weights_csv"], weights_rows(result))
     write_csv(paths["losses_csv"], loss_rows(result))
@@ -524,9 +711,20 @@ def write_outputs(result: VAResult, out: Path) -> dict[str, Path]:
 
 def config_from_args(args: argparse.Namespace) -> VAConfig:
     cfg = QUICK if args.quick else VAConfig()
-    overrides = {name: getattr(args, name) for name in ("train", "test", "horizon", "noise", "correlation",
-                                                         "generations", "population", "workers")
-                 if getattr(args, name) is not None}
+    overrides = {
+        name: getattr(args, name)
+        for name in (
+            "train",
+            "test",
+            "horizon",
+            "noise",
+            "correlation",
+            "generations",
+            "population",
+            "workers",
+        )
+        if getattr(args, name) is not None
+    }
     if args.styles:
         overrides["styles"] = tuple(args.styles)
     return replace(cfg, **overrides)
@@ -538,14 +736,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--train", type=int, default=None, help="training contexts (default 8)")
     parser.add_argument("--test", type=int, default=None, help="held-out contexts (default 4)")
     parser.add_argument("--horizon", type=int, default=None, help="planner T (default 16)")
-    parser.add_argument("--noise", type=float, default=None, help="demo noise, RMS key-point metres (default 0.015)")
-    parser.add_argument("--correlation", type=float, default=None, help="noise correlation length / demo (default 0)")
-    parser.add_argument("--generations", type=int, default=None, help="CMA generations per style (default 60)")
+    parser.add_argument(
+        "--noise", type=float, default=None, help="demo noise, RMS key-point metres (default 0.015)"
+    )
+    parser.add_argument(
+        "--correlation", type=float, default=None, help="noise correlation length / demo (default 0)"
+    )
+    parser.add_argument(
+        "--generations", type=int, default=None, help="CMA generations per style (default 60)"
+    )
     parser.add_argument("--population", type=int, default=None, help="CMA λ (default: Hansen's)")
     parser.add_argument("--workers", type=int, default=None, help="planner processes (default 2; 0 = serial)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
-    parser.add_argument("--quick", action="store_true", help="a small run (2 styles, 4 + 2 contexts, T = 10, 6 generations)")
+    parser.add_argument(
+        "--quick", action="store_true", help="a small run (2 styles, 4 + 2 contexts, T = 10, 6 generations)"
+    )
     args = parser.parse_args(argv)
     result = run(config_from_args(args), args.seed)
     paths = write_outputs(result, args.out)

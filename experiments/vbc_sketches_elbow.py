@@ -130,7 +130,9 @@ class VBCResult:
     """(policy, set) -> demo key -> ``PlanLoss`` of every evaluated plan."""
 
     def median_sketch(self, policy: str, demo_set: str) -> float:
-        return float(np.median([loss.raw.get("sketch", np.nan) for loss in self.per_demo[(policy, demo_set)].values()]))
+        return float(
+            np.median([loss.raw.get("sketch", np.nan) for loss in self.per_demo[(policy, demo_set)].values()])
+        )
 
     def sketch(self, policy: str, demo_set: str) -> float:
         return self.table.row(policy, demo_set).terms.get("sketch", 0.0)
@@ -152,12 +154,15 @@ class VBCResult:
                 s = f"{kind}-{part}"
                 out[f"{policy} beats random on {s}"] = self.sketch(policy, s) < self.sketch("random", s)
                 out[f"{policy} beats {'/'.join(others)} on {s}"] = all(
-                    self.sketch(policy, s) < self.sketch(o, s) for o in others)
+                    self.sketch(policy, s) < self.sketch(o, s) for o in others
+                )
         for with_elbow, without in (("B", "A"), ("D", "C")):
             kind = LEARNED[with_elbow][0]
             for part in ("train", "test"):
                 s = f"{kind}-{part}"
-                out[f"{with_elbow} lower elbow than {without} on {s}"] = self.elbow(with_elbow, s) < self.elbow(without, s)
+                out[f"{with_elbow} lower elbow than {without} on {s}"] = self.elbow(
+                    with_elbow, s
+                ) < self.elbow(without, s)
         return out
 
 
@@ -171,7 +176,9 @@ def planner_spec(horizon: int, duration: float = 2.0) -> PlannerSpec:
 
 def make_space(model) -> ParameterSpace:
     """θ of the sketch task: the 7 joint velocity weights, task_velocity, the cylinder metric, posture."""
-    return ParameterSpace(model.joint_names, tuple(f"joint_velocity/{j}" for j in model.joint_names) + EXPOSED_EXTRA)
+    return ParameterSpace(
+        model.joint_names, tuple(f"joint_velocity/{j}" for j in model.joint_names) + EXPOSED_EXTRA
+    )
 
 
 def draw_context(rng: np.random.Generator, start_optimizer, start_weights) -> PlanningContext | None:
@@ -197,8 +204,17 @@ def teacher_theta(space: ParameterSpace, kind: str) -> np.ndarray:
     return theta_from(space, {**joints, **TEACHERS[kind]})
 
 
-def make_demos(kind: str, count: int, rng: np.random.Generator, *, space: ParameterSpace, model, optimizer,
-               evaluator, config: VBCConfig) -> tuple[dict[str, SketchDemo], list]:
+def make_demos(
+    kind: str,
+    count: int,
+    rng: np.random.Generator,
+    *,
+    space: ParameterSpace,
+    model,
+    optimizer,
+    evaluator,
+    config: VBCConfig,
+) -> tuple[dict[str, SketchDemo], list]:
     """``count`` sketches of teacher ``kind`` on fresh contexts whose teacher plan succeeds."""
     theta = teacher_theta(space, kind)
     free = space.decode(space.default_theta())
@@ -221,7 +237,10 @@ def make_demos(kind: str, count: int, rng: np.random.Generator, *, space: Parame
 
 def evaluation_loss(config: VBCConfig) -> CompositeLoss:
     return CompositeLoss(
-        (WeightedTerm(SketchImitation()), WeightedTerm(ElbowHeight(reference_height=config.elbow_reference), config.elbow_weight)),
+        (
+            WeightedTerm(SketchImitation()),
+            WeightedTerm(ElbowHeight(reference_height=config.elbow_reference), config.elbow_weight),
+        ),
         failure_penalty=FAILURE_PENALTY,
     )
 
@@ -246,45 +265,89 @@ def run(config: VBCConfig, seed: int, *, log=print) -> VBCResult:
         demo_sets: dict[str, dict[str, SketchDemo]] = {}
         teacher_distance = 0.0
         for kind in TEACHERS:
-            demos, plans = make_demos(kind, config.demos_per_type, np.random.default_rng(root.integers(2**63)),
-                                      space=space, model=model, optimizer=optimizer, evaluator=evaluator, config=config)
+            demos, plans = make_demos(
+                kind,
+                config.demos_per_type,
+                np.random.default_rng(root.integers(2**63)),
+                space=space,
+                model=model,
+                optimizer=optimizer,
+                evaluator=evaluator,
+                config=config,
+            )
             if kind == "I":
                 # How different the styles are: the type II teacher's traces on the type I contexts
                 # vs the type I teacher's (what a perfect type II policy scores there, noise-free).
-                other = plan(evaluator, space, teacher_theta(space, "II"), [d.context for d in demos.values()])
-                teacher_distance = float(np.mean([
-                    symmetric_path_distance(model.end_effector_positions(a.trajectory), model.end_effector_positions(b.trajectory))
-                    for a, b in zip(plans, other)
-                ]))
-            train, test = split_demos(demos, test_fraction=config.test_per_type / config.demos_per_type,
-                                      rng=np.random.default_rng(root.integers(2**63)))
+                other = plan(
+                    evaluator, space, teacher_theta(space, "II"), [d.context for d in demos.values()]
+                )
+                teacher_distance = float(
+                    np.mean(
+                        [
+                            symmetric_path_distance(
+                                model.end_effector_positions(a.trajectory),
+                                model.end_effector_positions(b.trajectory),
+                            )
+                            for a, b in zip(plans, other)
+                        ]
+                    )
+                )
+            train, test = split_demos(
+                demos,
+                test_fraction=config.test_per_type / config.demos_per_type,
+                rng=np.random.default_rng(root.integers(2**63)),
+            )
             demo_sets[f"{kind}-train"], demo_sets[f"{kind}-test"] = train, test
-        log(f"demos ready ({time.perf_counter() - start:.1f} s); teacher I vs II traces differ by "
-            f"{100 * teacher_distance:.1f} cm on average")
+        log(
+            f"demos ready ({time.perf_counter() - start:.1f} s); teacher I vs II traces differ by "
+            f"{100 * teacher_distance:.1f} cm on average"
+        )
 
-        thetas: dict[str, np.ndarray] = {"random": random_policy(space, np.random.default_rng(root.integers(2**63)))}
+        thetas: dict[str, np.ndarray] = {
+            "random": random_policy(space, np.random.default_rng(root.integers(2**63)))
+        }
         histories: dict[str, tuple] = {}
         learn_seconds: dict[str, float] = {}
         for policy, (kind, with_elbow) in LEARNED.items():
             t0 = time.perf_counter()
-            tuner = Tuner(space, training_loss(config, with_elbow), evaluator, model=model,
-                          rng=np.random.default_rng(root.integers(2**63)),
-                          options=TunerOptions(population_size=config.population), demos=demo_sets[f"{kind}-train"])
+            tuner = Tuner(
+                space,
+                training_loss(config, with_elbow),
+                evaluator,
+                model=model,
+                rng=np.random.default_rng(root.integers(2**63)),
+                options=TunerOptions(population_size=config.population),
+                demos=demo_sets[f"{kind}-train"],
+            )
             result = tuner.run(max_generations=config.generations)
             thetas[policy] = result.theta
             histories[policy] = result.history
             learn_seconds[policy] = time.perf_counter() - t0
-            log(f"policy {policy} (type {kind}{', + elbow' if with_elbow else ''}): train loss {result.loss:.4f} "
-                f"after {result.generations} generations, {result.evaluations} plans, {learn_seconds[policy]:.0f} s")
+            log(
+                f"policy {policy} (type {kind}{', + elbow' if with_elbow else ''}): train loss {result.loss:.4f} "
+                f"after {result.generations} generations, {result.evaluations} plans, {learn_seconds[policy]:.0f} s"
+            )
         for kind in TEACHERS:
             thetas[f"teacher {kind}"] = teacher_theta(space, kind)
-        table, per_demo = cross_validation(thetas, demo_sets, space=space, loss=evaluation_loss(config), model=model,
-                                           evaluator=evaluator)
+        table, per_demo = cross_validation(
+            thetas, demo_sets, space=space, loss=evaluation_loss(config), model=model, evaluator=evaluator
+        )
         sketch_plans = _example_plans(demo_sets, thetas, space, evaluator)
     finally:
         evaluator.close()
-    return VBCResult(config, space, thetas, table, histories, demo_sets, teacher_distance, learn_seconds,
-                     time.perf_counter() - start, sketch_plans, per_demo)
+    return VBCResult(
+        config,
+        space,
+        thetas,
+        table,
+        histories,
+        demo_sets,
+        teacher_distance,
+        learn_seconds,
+        time.perf_counter() - start,
+        sketch_plans,
+        per_demo,
+    )
 
 
 def cross_validation(thetas, demo_sets, *, space, loss, model, evaluator):
@@ -294,10 +357,15 @@ def cross_validation(thetas, demo_sets, *, space, loss, model, evaluator):
     names = [p for p in (*POLICIES, *REFERENCES) if p in thetas]
     for set_name in SETS:
         demos = demo_sets[set_name]
-        reports, _ = evaluate_policies([thetas[p] for p in names], demos, space=space, loss=loss, model=model,
-                                       evaluator=evaluator)
+        reports, _ = evaluate_policies(
+            [thetas[p] for p in names], demos, space=space, loss=loss, model=model, evaluator=evaluator
+        )
         for name, report in zip(names, reports):
-            rows.append(CrossValidationRow(name, set_name, report.total, dict(report.terms), report.failures, len(demos)))
+            rows.append(
+                CrossValidationRow(
+                    name, set_name, report.total, dict(report.terms), report.failures, len(demos)
+                )
+            )
             per_demo[(name, set_name)] = dict(report.per_demo)
     return CrossValidationTable(tuple(rows)), per_demo
 
@@ -308,8 +376,12 @@ def _example_plans(demo_sets, thetas, space, evaluator) -> dict[str, list]:
     for kind in ("I", "II"):
         chosen = list(demo_sets[f"{kind}-train"].values())[:2] + list(demo_sets[f"{kind}-test"].values())[:1]
         contexts = [d.context for d in chosen]
-        out[kind] = [chosen, [True, True, False], plan(evaluator, space, thetas["A"], contexts),
-                     plan(evaluator, space, thetas["C"], contexts)]
+        out[kind] = [
+            chosen,
+            [True, True, False],
+            plan(evaluator, space, thetas["A"], contexts),
+            plan(evaluator, space, thetas["C"], contexts),
+        ]
     return out
 
 
@@ -332,32 +404,57 @@ def format_table(result: VBCResult) -> str:
         for s in SETS:
             row = result.table.row(p, s)
             fail = f", {row.failures} failed" if row.failures else ""
-            cells.append(f"{1000 * result.sketch(p, s):.1f} / {1000 * result.elbow_height(p, s):.1f} / {row.total:.4f}{fail}")
+            cells.append(
+                f"{1000 * result.sketch(p, s):.1f} / {1000 * result.elbow_height(p, s):.1f} / {row.total:.4f}{fail}"
+            )
         rows.append(cells)
     lines.append(markdown_table(header, rows))
-    lines += ["Median sketch distance over the set's demos, mm (robust to a plan that passes the cylinder on the "
-              "other side):", ""]
-    lines.append(markdown_table(["policy", *SETS], [[p, *(f"{1000 * result.median_sketch(p, s):.1f}" for s in SETS)]
-                                                    for p in (*POLICIES, *REFERENCES)]))
+    lines += [
+        "Median sketch distance over the set's demos, mm (robust to a plan that passes the cylinder on the "
+        "other side):",
+        "",
+    ]
+    lines.append(
+        markdown_table(
+            ["policy", *SETS],
+            [
+                [p, *(f"{1000 * result.median_sketch(p, s):.1f}" for s in SETS)]
+                for p in (*POLICIES, *REFERENCES)
+            ],
+        )
+    )
     names = result.space.names
     ratio_rows = []
     for p in (*REFERENCES, *POLICIES):
         th = np.abs(result.thetas[p])
         rad, ang = th[names.index("cylinder_radial")], th[names.index("cylinder_angular")]
-        ratio_rows.append([p, f"{rad:.2f}", f"{ang:.2f}", f"{rad / max(ang, 1e-9):.2f}",
-                           f"{th[names.index('task_velocity')]:.2f}", f"{th[names.index('posture')]:.2f}"])
+        ratio_rows.append(
+            [
+                p,
+                f"{rad:.2f}",
+                f"{ang:.2f}",
+                f"{rad / max(ang, 1e-9):.2f}",
+                f"{th[names.index('task_velocity')]:.2f}",
+                f"{th[names.index('posture')]:.2f}",
+            ]
+        )
     lines += [
         "Learned obstacle metric (θ; teachers: type I radial 10 / angular 0.5, type II 0.5 / 10):",
         "",
-        markdown_table(["policy", "cylinder_radial", "cylinder_angular", "radial / angular", "task_velocity", "posture"],
-                       ratio_rows),
+        markdown_table(
+            ["policy", "cylinder_radial", "cylinder_angular", "radial / angular", "task_velocity", "posture"],
+            ratio_rows,
+        ),
         "Claims:",
         "",
     ]
     lines += [f"- {name}: {'yes' if ok else 'NO'}" for name, ok in result.claims().items()]
-    lines += ["", f"Teacher I vs teacher II traces on the type I contexts: {100 * result.teacher_distance:.1f} cm apart "
-              "(mean symmetric distance).",
-              "Learning time per policy: " + ", ".join(f"{p} {s:.0f} s" for p, s in result.learn_seconds.items())]
+    lines += [
+        "",
+        f"Teacher I vs teacher II traces on the type I contexts: {100 * result.teacher_distance:.1f} cm apart "
+        "(mean symmetric distance).",
+        "Learning time per policy: " + ", ".join(f"{p} {s:.0f} s" for p, s in result.learn_seconds.items()),
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -376,20 +473,50 @@ def write_per_demo_csv(path: Path, result: VBCResult) -> None:
     writer.writerow(["policy", "set", "demo", "sketch_m", "elbow_above_reference_m", "failed"])
     for (policy, set_name), losses in result.per_demo.items():
         for key, loss in losses.items():
-            writer.writerow([policy, set_name, key, loss.raw.get("sketch", ""), loss.raw.get("elbow_height", ""),
-                             int(loss.failed)])
+            writer.writerow(
+                [
+                    policy,
+                    set_name,
+                    key,
+                    loss.raw.get("sketch", ""),
+                    loss.raw.get("elbow_height", ""),
+                    int(loss.failed),
+                ]
+            )
     atomic_write_text(path, buffer.getvalue())
 
 
 def write_history_csv(path: Path, result: VBCResult) -> None:
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(["policy", "generation", "evaluations", "best_loss", "median_loss", "mean_loss", "best_so_far",
-                     "failed_plans", "wall_time"])
+    writer.writerow(
+        [
+            "policy",
+            "generation",
+            "evaluations",
+            "best_loss",
+            "median_loss",
+            "mean_loss",
+            "best_so_far",
+            "failed_plans",
+            "wall_time",
+        ]
+    )
     for p, history in result.histories.items():
         for r in history:
-            writer.writerow([p, r.generation, r.evaluations, r.best_loss, r.median_loss, r.mean_loss, r.best_so_far,
-                             r.failed_plans, r.wall_time])
+            writer.writerow(
+                [
+                    p,
+                    r.generation,
+                    r.evaluations,
+                    r.best_loss,
+                    r.median_loss,
+                    r.mean_loss,
+                    r.best_so_far,
+                    r.failed_plans,
+                    r.wall_time,
+                ]
+            )
     atomic_write_text(path, buffer.getvalue())
 
 
@@ -411,13 +538,26 @@ def plot_sketches(path: Path, result: VBCResult) -> None:
             pole = demo.context.obstacles[0]
             ax.add_patch(Circle(tuple(pole.center[:2]), pole.radius, color="0.4", alpha=0.6))
             for ell in (0.05, 0.1, 0.15, 0.2):
-                ax.add_patch(Circle(tuple(pole.center[:2]), pole.radius + ell, fill=False, color="0.8", lw=0.6))
-            ax.plot(*demo.points[:, :2].T, "o-", ms=3, lw=0.8, color="red" if is_train else "blue",
-                    label="sketch (train)" if is_train else "sketch (test)")
+                ax.add_patch(
+                    Circle(tuple(pole.center[:2]), pole.radius + ell, fill=False, color="0.8", lw=0.6)
+                )
+            ax.plot(
+                *demo.points[:, :2].T,
+                "o-",
+                ms=3,
+                lw=0.8,
+                color="red" if is_train else "blue",
+                label="sketch (train)" if is_train else "sketch (test)",
+            )
             for res, color, label in ((pa, "green", "policy A (type I)"), (pc, "0.35", "policy C (type II)")):
                 ee = model.end_effector_positions(res.trajectory)
-                ax.plot(*ee[:, :2].T, color=color, lw=1.6 if color == "green" else 1.0,
-                        ls="-" if color == "green" else "--", label=label)
+                ax.plot(
+                    *ee[:, :2].T,
+                    color=color,
+                    lw=1.6 if color == "green" else 1.0,
+                    ls="-" if color == "green" else "--",
+                    label=label,
+                )
             goal = demo.context.goal.position
             ax.plot(goal[0], goal[1], "k*", ms=8)
             ax.set_aspect("equal")
@@ -425,8 +565,11 @@ def plot_sketches(path: Path, result: VBCResult) -> None:
             ax.tick_params(labelsize=7)
             if row == 0 and col == 0:
                 ax.legend(fontsize=7, loc="best")
-    fig.suptitle("Top view (x, y in m): the cylinder (grey), rings every 5 cm from its surface (the metric's weight is "
-                 "exp(−s²/2ℓ²), ℓ = 15 cm), the goal (star)", fontsize=10)
+    fig.suptitle(
+        "Top view (x, y in m): the cylinder (grey), rings every 5 cm from its surface (the metric's weight is "
+        "exp(−s²/2ℓ²), ℓ = 15 cm), the goal (star)",
+        fontsize=10,
+    )
     fig.tight_layout()
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png")
@@ -435,18 +578,34 @@ def plot_sketches(path: Path, result: VBCResult) -> None:
 
 def write_outputs(result: VBCResult, out: Path) -> dict[str, Path]:
     out.mkdir(parents=True, exist_ok=True)
-    paths = {"table_md": out / "vbc_table.md", "table_csv": out / "vbc_table.csv", "per_demo_csv": out / "vbc_per_demo.csv",
-             "theta_csv": out / "vbc_theta.csv",
-             "history_csv": out / "vbc_history.csv", "fig6_png": out / "vbc_fig6.png", "sketches_png": out / "vbc_sketches.png"}
+    paths = {
+        "table_md": out / "vbc_table.md",
+        "table_csv": out / "vbc_table.csv",
+        "per_demo_csv": out / "vbc_per_demo.csv",
+        "theta_csv": out / "vbc_theta.csv",
+        "history_csv": out / "vbc_history.csv",
+        "fig6_png": out / "vbc_fig6.png",
+        "sketches_png": out / "vbc_sketches.png",
+    }
     atomic_write_text(paths["table_md"], format_table(result))
     result.table.to_csv(paths["table_csv"])
     write_per_demo_csv(paths["per_demo_csv"], result)
     write_theta_csv(paths["theta_csv"], result)
     write_history_csv(paths["history_csv"], result)
-    fig6_bars(paths["fig6_png"], result.table, sets=SETS, policies=POLICIES, trained_on_elbow=("B", "D"),
-              set_labels={"I-train": "type I train", "I-test": "type I test", "II-train": "type II train",
-                          "II-test": "type II test"},
-              title=f"V-B/V-C (Fig. 6): loss of each policy on each set (elbow weight {result.config.elbow_weight:g})")
+    fig6_bars(
+        paths["fig6_png"],
+        result.table,
+        sets=SETS,
+        policies=POLICIES,
+        trained_on_elbow=("B", "D"),
+        set_labels={
+            "I-train": "type I train",
+            "I-test": "type I test",
+            "II-train": "type II train",
+            "II-test": "type II test",
+        },
+        title=f"V-B/V-C (Fig. 6): loss of each policy on each set (elbow weight {result.config.elbow_weight:g})",
+    )
     if result.sketch_plans:
         plot_sketches(paths["sketches_png"], result)
     return paths
@@ -454,9 +613,11 @@ def write_outputs(result: VBCResult, out: Path) -> dict[str, Path]:
 
 def config_from_args(args: argparse.Namespace) -> VBCConfig:
     cfg = QUICK if args.quick else VBCConfig()
-    overrides: Mapping[str, object] = {name: getattr(args, name) for name in
-                                       ("generations", "elbow_weight", "workers", "horizon", "demos_per_type", "test_per_type")
-                                       if getattr(args, name) is not None}
+    overrides: Mapping[str, object] = {
+        name: getattr(args, name)
+        for name in ("generations", "elbow_weight", "workers", "horizon", "demos_per_type", "test_per_type")
+        if getattr(args, name) is not None
+    }
     return replace(cfg, **overrides)
 
 
@@ -465,12 +626,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
     parser.add_argument("--quick", action="store_true", help="a small run (2 x 9 sketches, 6 generations)")
-    parser.add_argument("--generations", type=int, default=None, help="CMA generations per policy (default 25)")
-    parser.add_argument("--elbow-weight", type=float, default=None, help="weight of the elbow term (default 0.5)")
-    parser.add_argument("--workers", type=int, default=None, help="planner processes (default 2; 1 = in-process)")
+    parser.add_argument(
+        "--generations", type=int, default=None, help="CMA generations per policy (default 25)"
+    )
+    parser.add_argument(
+        "--elbow-weight", type=float, default=None, help="weight of the elbow term (default 0.5)"
+    )
+    parser.add_argument(
+        "--workers", type=int, default=None, help="planner processes (default 2; 1 = in-process)"
+    )
     parser.add_argument("--horizon", type=int, default=None, help="planner horizon T (default 15)")
-    parser.add_argument("--demos-per-type", type=int, default=None, help="sketches per motion type (default 24)")
-    parser.add_argument("--test-per-type", type=int, default=None, help="held-out sketches per type (default 8)")
+    parser.add_argument(
+        "--demos-per-type", type=int, default=None, help="sketches per motion type (default 24)"
+    )
+    parser.add_argument(
+        "--test-per-type", type=int, default=None, help="held-out sketches per type (default 8)"
+    )
     args = parser.parse_args(argv)
     result = run(config_from_args(args), args.seed)
     paths = write_outputs(result, args.out)

@@ -54,7 +54,14 @@ from typing import Sequence
 import numpy as np
 from scipy import stats
 
-from dlmioc_ros.learning import PlannerSpec, Tuner, TunerOptions, atomic_write_text, evaluate_policies, imitation_loss  # noqa: E402
+from dlmioc_ros.learning import (
+    PlannerSpec,
+    Tuner,
+    TunerOptions,
+    atomic_write_text,
+    evaluate_policies,
+    imitation_loss,
+)  # noqa: E402
 from dlmioc_ros.planning import ParameterSpace  # noqa: E402
 from experiments import va_motion_shaping as va  # noqa: E402
 from experiments import vbc_sketches_elbow as vbc  # noqa: E402
@@ -186,7 +193,12 @@ def task_planner(name: str, config: VDConfig) -> tuple[PlannerSpec, ParameterSpa
         description = f"V-B type {SKETCH_TASKS[name]} sketches around a cylinder (sketch distance, m)"
         return spec, space, loss, description
     spec = PlannerSpec.bundled_lwr(va.planner_options(config.horizon))
-    return spec, va.make_space(spec.build_model()), imitation_loss(), f"V-A '{name}' noisy joint demos (key-point loss, m²)"
+    return (
+        spec,
+        va.make_space(spec.build_model()),
+        imitation_loss(),
+        f"V-A '{name}' noisy joint demos (key-point loss, m²)",
+    )
 
 
 def make_task(name: str, config: VDConfig, seed: int, evaluator) -> Task:
@@ -196,14 +208,35 @@ def make_task(name: str, config: VDConfig, seed: int, evaluator) -> Task:
     if name in SKETCH_TASKS:
         kind = SKETCH_TASKS[name]
         vbc_config = vbc.VBCConfig(horizon=config.horizon, workers=config.workers)
-        demos, _ = vbc.make_demos(kind, config.train + config.test, np.random.default_rng([seed, 20, list(SKETCH_TASKS).index(name)]),
-                                  space=space, model=model, optimizer=spec.build_optimizer(), evaluator=evaluator,
-                                  config=vbc_config)
+        demos, _ = vbc.make_demos(
+            kind,
+            config.train + config.test,
+            np.random.default_rng([seed, 20, list(SKETCH_TASKS).index(name)]),
+            space=space,
+            model=model,
+            optimizer=spec.build_optimizer(),
+            evaluator=evaluator,
+            config=vbc_config,
+        )
         keys = list(demos)  # contexts are drawn at random, so the first ones are as good a split as any
-        return Task(name, description, spec, space, loss, vbc.teacher_theta(space, kind),
-                    {k: demos[k] for k in keys[: config.train]}, {k: demos[k] for k in keys[config.train:]})
-    va_config = va.VAConfig(styles=(name,), train=config.train, test=config.test, horizon=config.horizon,
-                            noise=config.noise, workers=config.workers)
+        return Task(
+            name,
+            description,
+            spec,
+            space,
+            loss,
+            vbc.teacher_theta(space, kind),
+            {k: demos[k] for k in keys[: config.train]},
+            {k: demos[k] for k in keys[config.train :]},
+        )
+    va_config = va.VAConfig(
+        styles=(name,),
+        train=config.train,
+        test=config.test,
+        horizon=config.horizon,
+        noise=config.noise,
+        workers=config.workers,
+    )
     _, data = va.make_task_data(va_config, model, space, evaluator, seed)
     style = data[name]
     return Task(name, description, spec, space, loss, style.theta_star, style.train, style.test)
@@ -219,50 +252,74 @@ def run_task(name: str, config: VDConfig, seed: int) -> VDResult:
     spec, _, _, _ = task_planner(name, config)
     model = spec.build_model()
     evaluator = make_evaluator(spec, config.workers)
-    settings = [(b, "none") for b in config.domains] + ([(config.bipop_domain, "bipop")] if config.bipop else [])
+    settings = [(b, "none") for b in config.domains] + (
+        [(config.bipop_domain, "bipop")] if config.bipop else []
+    )
     runs = []
     try:
         task = make_task(name, config, seed, evaluator)
         space, loss = task.space, task.loss
-        (oracle_train,), _ = evaluate_policies([task.theta_star], task.train, space=space, loss=loss, model=model,
-                                               evaluator=evaluator)
-        (oracle_test,), _ = evaluate_policies([task.theta_star], task.test, space=space, loss=loss, model=model,
-                                              evaluator=evaluator)
+        (oracle_train,), _ = evaluate_policies(
+            [task.theta_star], task.train, space=space, loss=loss, model=model, evaluator=evaluator
+        )
+        (oracle_test,), _ = evaluate_policies(
+            [task.theta_star], task.test, space=space, loss=loss, model=model, evaluator=evaluator
+        )
         star, _ = normalize_theta(task.theta_star, space.names, va.JOINT_VELOCITY)
         popsize = 4 + int(3 * math.log(space.dim))
         budget = config.generations * (popsize + 1) * config.train
         for (domain, restarts), k in itertools.product(settings, range(config.seeds)):
             t0 = time.perf_counter()
-            options = TunerOptions(domain=(0.0, domain), restarts=restarts,
-                                   cma_options={"tolfunrel": config.tolfunrel})
+            options = TunerOptions(
+                domain=(0.0, domain), restarts=restarts, cma_options={"tolfunrel": config.tolfunrel}
+            )
             # Independent runs per setting; with common_seeds every setting gets the same draws
             # (x0 and CMA samples identical up to the domain's scale).  The same seeds for every task.
-            rng = np.random.default_rng([seed, 10, k] if config.common_seeds else [seed, 10, settings.index((domain, restarts)), k])
+            rng = np.random.default_rng(
+                [seed, 10, k] if config.common_seeds else [seed, 10, settings.index((domain, restarts)), k]
+            )
             tuner = Tuner(space, loss, evaluator, model=model, rng=rng, options=options, demos=task.train)
             result = tuner.run(max_evaluations=budget)
-            (test,), _ = evaluate_policies([result.theta], task.test, space=space, loss=loss, model=model,
-                                           evaluator=evaluator)
+            (test,), _ = evaluate_policies(
+                [result.theta], task.test, space=space, loss=loss, model=model, evaluator=evaluator
+            )
             learned, _ = normalize_theta(result.theta, space.names, va.JOINT_VELOCITY)
             # plans when the first CMA run stopped: its last generation (before a restart, or at the end)
             first_run = [r.evaluations for r in result.history if r.restart == 0]
             restarted = any(r.restart > 0 for r in result.history)
             stopped = restarted or any(key.startswith("cma_") for key in result.stop)
             first_stop = first_run[-1] if stopped and first_run else None
-            runs.append(Run(
-                setting=setting_name(domain, restarts), domain=domain, restarts=restarts, seed=k,
-                final_loss=result.loss, test_loss=test.total,
-                theta_error=float(np.sqrt(np.mean((learned - star) ** 2))),
-                evaluations=result.evaluations, first_stop=first_stop,
-                restarts_done=result.history[-1].restart if result.history else 0,
-                stop=",".join(sorted(result.stop)),
-                curve=tuple((r.evaluations, r.best_so_far) for r in result.history),
-                seconds=time.perf_counter() - t0,
-            ))
+            runs.append(
+                Run(
+                    setting=setting_name(domain, restarts),
+                    domain=domain,
+                    restarts=restarts,
+                    seed=k,
+                    final_loss=result.loss,
+                    test_loss=test.total,
+                    theta_error=float(np.sqrt(np.mean((learned - star) ** 2))),
+                    evaluations=result.evaluations,
+                    first_stop=first_stop,
+                    restarts_done=result.history[-1].restart if result.history else 0,
+                    stop=",".join(sorted(result.stop)),
+                    curve=tuple((r.evaluations, r.best_so_far) for r in result.history),
+                    seconds=time.perf_counter() - t0,
+                )
+            )
     finally:
         evaluator.close()
-    return VDResult(config=config, seed=seed, runs=tuple(runs), oracle_train=oracle_train.total,
-                    oracle_test=oracle_test.total, budget=budget, elapsed=time.perf_counter() - started,
-                    task=name, description=task.description, dim=space.dim)
+    return VDResult(
+        config=config,
+        seed=seed,
+        runs=tuple(runs),
+        oracle_train=oracle_train.total,
+        oracle_test=oracle_test.total,
+        budget=budget,
+        elapsed=time.perf_counter() - started,
+        task=name,
+        description=task.description,
+        dim=space.dim,
+    )
 
 
 # ----------------------------------------------------------------------------- statistics
@@ -290,8 +347,12 @@ def _welch(a: list[float], b: list[float]) -> tuple[float, float]:
     return float(t), float(p)
 
 
-METRICS = {"plans to convergence": "convergence", "final training loss": "final", "held-out loss": "test",
-           "θ̃ error": "theta"}
+METRICS = {
+    "plans to convergence": "convergence",
+    "final training loss": "final",
+    "held-out loss": "test",
+    "θ̃ error": "theta",
+}
 
 
 def metric_values(result: VDResult, setting: str, metric: str) -> list[float]:
@@ -311,7 +372,16 @@ def tests(result: VDResult) -> list[dict[str, object]]:
     rows = []
 
     def add(metric: str, test: str, groups: str, statistic: float, p: float) -> None:
-        rows.append({"task": result.task, "metric": metric, "test": test, "groups": groups, "statistic": statistic, "p": p})
+        rows.append(
+            {
+                "task": result.task,
+                "metric": metric,
+                "test": test,
+                "groups": groups,
+                "statistic": statistic,
+                "p": p,
+            }
+        )
 
     for label, metric in METRICS.items():
         if len(plain) >= 2:
@@ -321,7 +391,10 @@ def tests(result: VDResult) -> list[dict[str, object]]:
             t, p = _welch(metric_values(result, a, metric), metric_values(result, b, metric))
             add(label, "Welch t", f"{a} vs {b}", t, p)
         if result.config.bipop:
-            a, b = setting_name(result.config.bipop_domain, "none"), setting_name(result.config.bipop_domain, "bipop")
+            a, b = (
+                setting_name(result.config.bipop_domain, "none"),
+                setting_name(result.config.bipop_domain, "bipop"),
+            )
             if a in result.settings():
                 t, p = _welch(metric_values(result, a, metric), metric_values(result, b, metric))
                 add(label, "Welch t", f"{a} vs {b}", t, p)
@@ -336,19 +409,29 @@ def summary_rows(result: VDResult) -> list[dict[str, object]]:
         runs = result.group(setting)
         conv = metric_values(result, setting, "convergence")
         stops = [r.first_stop for r in runs if r.first_stop is not None]
-        rows.append({
-            "task": result.task, "setting": setting, "runs": len(runs),
-            "reached": sum(r.evaluations_to(result.target) is not None for r in runs),
-            "convergence_mean": float(np.mean(conv)), "convergence_std": float(np.std(conv)),
-            "first_stop_mean": float(np.mean(stops)) if stops else math.nan,
-            "first_stop_std": float(np.std(stops)) if stops else math.nan, "stopped": len(stops),
-            "final_mean": float(np.mean([r.final_loss for r in runs])), "final_std": float(np.std([r.final_loss for r in runs])),
-            "test_mean": float(np.mean([r.test_loss for r in runs])), "test_std": float(np.std([r.test_loss for r in runs])),
-            "theta_error_mean": float(np.mean([r.theta_error for r in runs])),
-            "restarts_mean": float(np.mean([r.restarts_done for r in runs])),
-            "seconds_mean": float(np.mean([r.seconds for r in runs])),
-            "oracle_train": result.oracle_train, "oracle_test": result.oracle_test, "target": result.target,
-        })
+        rows.append(
+            {
+                "task": result.task,
+                "setting": setting,
+                "runs": len(runs),
+                "reached": sum(r.evaluations_to(result.target) is not None for r in runs),
+                "convergence_mean": float(np.mean(conv)),
+                "convergence_std": float(np.std(conv)),
+                "first_stop_mean": float(np.mean(stops)) if stops else math.nan,
+                "first_stop_std": float(np.std(stops)) if stops else math.nan,
+                "stopped": len(stops),
+                "final_mean": float(np.mean([r.final_loss for r in runs])),
+                "final_std": float(np.std([r.final_loss for r in runs])),
+                "test_mean": float(np.mean([r.test_loss for r in runs])),
+                "test_std": float(np.std([r.test_loss for r in runs])),
+                "theta_error_mean": float(np.mean([r.theta_error for r in runs])),
+                "restarts_mean": float(np.mean([r.restarts_done for r in runs])),
+                "seconds_mean": float(np.mean([r.seconds for r in runs])),
+                "oracle_train": result.oracle_train,
+                "oracle_test": result.oracle_test,
+                "target": result.target,
+            }
+        )
     return rows
 
 
@@ -366,9 +449,11 @@ def format_tables(results: VDResult | Sequence[VDResult]) -> str:
         "",
     ]
     for r in results:
-        lines.append(f"- {r.task}: {r.description}, d = {r.dim}, budget {r.budget} plans per run; the teacher's θ* has "
-                     f"{fmt(r.oracle_train, 4)} on the training demos, {fmt(r.oracle_test, 4)} held out; convergence "
-                     f"target {fmt(r.target, 4)}; {r.elapsed:.0f} s wall")
+        lines.append(
+            f"- {r.task}: {r.description}, d = {r.dim}, budget {r.budget} plans per run; the teacher's θ* has "
+            f"{fmt(r.oracle_train, 4)} on the training demos, {fmt(r.oracle_test, 4)} held out; convergence "
+            f"target {fmt(r.target, 4)}; {r.elapsed:.0f} s wall"
+        )
     lines += [
         "",
         f"Convergence = plans until the best training loss ≤ {cfg.threshold:g} × the best final loss of all runs of the "
@@ -376,28 +461,78 @@ def format_tables(results: VDResult | Sequence[VDResult]) -> str:
         "θ̃ error = RMS distance of the learned θ from θ*, both normalized to a joint-velocity mean of 5.",
         "",
     ]
-    header = ["task", "setting", "plans to convergence", "reached", "plans at CMA stop", "final training loss",
-              "held-out loss", "θ̃ error", "restarts", "s / run"]
-    rows = [[r["task"], r["setting"], f"{fmt(r['convergence_mean'])} ± {fmt(r['convergence_std'])}", f"{r['reached']}/{r['runs']}",
-             (f"{fmt(r['first_stop_mean'])} ± {fmt(r['first_stop_std'])} ({r['stopped']}/{r['runs']})" if r["stopped"]
-              else f"never (0/{r['runs']})"),
-             f"{fmt(r['final_mean'], 4)} ± {fmt(r['final_std'], 2)}", f"{fmt(r['test_mean'], 4)} ± {fmt(r['test_std'], 2)}",
-             r["theta_error_mean"], r["restarts_mean"], r["seconds_mean"]]
-            for result in results for r in summary_rows(result)]
-    lines += [markdown_table(header, rows, align="ll" + "r" * (len(header) - 2)), "",
-              "Significance tests per task (p < 0.05 would indicate an effect):", ""]
-    rows = [[t["task"], t["metric"], t["test"], t["groups"], t["statistic"], t["p"]] for result in results for t in tests(result)]
-    lines += [markdown_table(["task", "metric", "test", "groups", "statistic", "p"], rows, align="llllrr"), ""]
+    header = [
+        "task",
+        "setting",
+        "plans to convergence",
+        "reached",
+        "plans at CMA stop",
+        "final training loss",
+        "held-out loss",
+        "θ̃ error",
+        "restarts",
+        "s / run",
+    ]
+    rows = [
+        [
+            r["task"],
+            r["setting"],
+            f"{fmt(r['convergence_mean'])} ± {fmt(r['convergence_std'])}",
+            f"{r['reached']}/{r['runs']}",
+            (
+                f"{fmt(r['first_stop_mean'])} ± {fmt(r['first_stop_std'])} ({r['stopped']}/{r['runs']})"
+                if r["stopped"]
+                else f"never (0/{r['runs']})"
+            ),
+            f"{fmt(r['final_mean'], 4)} ± {fmt(r['final_std'], 2)}",
+            f"{fmt(r['test_mean'], 4)} ± {fmt(r['test_std'], 2)}",
+            r["theta_error_mean"],
+            r["restarts_mean"],
+            r["seconds_mean"],
+        ]
+        for result in results
+        for r in summary_rows(result)
+    ]
+    lines += [
+        markdown_table(header, rows, align="ll" + "r" * (len(header) - 2)),
+        "",
+        "Significance tests per task (p < 0.05 would indicate an effect):",
+        "",
+    ]
+    rows = [
+        [t["task"], t["metric"], t["test"], t["groups"], t["statistic"], t["p"]]
+        for result in results
+        for t in tests(result)
+    ]
+    lines += [
+        markdown_table(["task", "metric", "test", "groups", "statistic", "p"], rows, align="llllrr"),
+        "",
+    ]
     lines += [f"run {sum(r.elapsed for r in results):.0f} s wall"]
     return "\n".join(lines) + "\n"
 
 
 def run_rows(result: VDResult) -> list[dict[str, object]]:
-    return [{"task": result.task, "setting": r.setting, "domain": r.domain, "restarts": r.restarts, "seed": r.seed,
-             "final_loss": r.final_loss, "test_loss": r.test_loss, "theta_error": r.theta_error,
-             "plans_to_convergence": result.to_convergence(r), "reached": r.evaluations_to(result.target) is not None,
-             "plans_at_first_stop": "" if r.first_stop is None else r.first_stop, "plans": r.evaluations,
-             "restarts_done": r.restarts_done, "stop": r.stop, "seconds": r.seconds} for r in result.runs]
+    return [
+        {
+            "task": result.task,
+            "setting": r.setting,
+            "domain": r.domain,
+            "restarts": r.restarts,
+            "seed": r.seed,
+            "final_loss": r.final_loss,
+            "test_loss": r.test_loss,
+            "theta_error": r.theta_error,
+            "plans_to_convergence": result.to_convergence(r),
+            "reached": r.evaluations_to(result.target) is not None,
+            "plans_at_first_stop": "" if r.first_stop is None else r.first_stop,
+            "plans": r.evaluations,
+            "restarts_done": r.restarts_done,
+            "stop": r.stop,
+            "seconds": r.seconds,
+        }
+        for r in result.runs
+    ]
 
 
 def plot(path: Path, results: VDResult | Sequence[VDResult]) -> None:
@@ -413,15 +548,31 @@ def plot(path: Path, results: VDResult | Sequence[VDResult]) -> None:
     for (ax_bar, ax_curve), result in zip(axes, results):
         rows = summary_rows(result)
         x = np.arange(len(rows))
-        ax_bar.bar(x - 0.2, [r["convergence_mean"] for r in rows], 0.4, yerr=[r["convergence_std"] for r in rows],
-                   color="tab:green", capsize=3, label="plans to convergence")
+        ax_bar.bar(
+            x - 0.2,
+            [r["convergence_mean"] for r in rows],
+            0.4,
+            yerr=[r["convergence_std"] for r in rows],
+            color="tab:green",
+            capsize=3,
+            label="plans to convergence",
+        )
         ax_bar.set_ylabel("plans (function evaluations)", color="tab:green")
         ax_bar.set_xticks(x)
         ax_bar.set_xticklabels([r["setting"] for r in rows])
         ax_loss = ax_bar.twinx()
-        ax_loss.bar(x + 0.2, [r["final_mean"] for r in rows], 0.4, yerr=[r["final_std"] for r in rows],
-                    color="tab:blue", capsize=3, label="final training loss")
-        ax_loss.axhline(result.oracle_train, color="tab:blue", ls="--", lw=0.8, label="teacher θ* (noise floor)")
+        ax_loss.bar(
+            x + 0.2,
+            [r["final_mean"] for r in rows],
+            0.4,
+            yerr=[r["final_std"] for r in rows],
+            color="tab:blue",
+            capsize=3,
+            label="final training loss",
+        )
+        ax_loss.axhline(
+            result.oracle_train, color="tab:blue", ls="--", lw=0.8, label="teacher θ* (noise floor)"
+        )
         ax_loss.set_ylabel("final training loss", color="tab:blue")
         ax_loss.set_ylim(0, 1.6 * max(r["final_mean"] + r["final_std"] for r in rows))
         handles = ax_bar.get_legend_handles_labels()[0] + ax_loss.get_legend_handles_labels()[0]
@@ -429,8 +580,12 @@ def plot(path: Path, results: VDResult | Sequence[VDResult]) -> None:
         ax_bar.set_title(f"{result.task}: mean ± std over {result.config.seeds} seeds")
         for k, setting in enumerate(result.settings()):
             for i, r in enumerate(result.group(setting)):
-                ax_curve.plot(*zip(*r.curve), color=f"C{k}", lw=1, alpha=0.8, label=setting if i == 0 else None)
-        ax_curve.axhline(result.target, color="k", lw=0.6, ls=":", label=f"{result.config.threshold:g} × best final")
+                ax_curve.plot(
+                    *zip(*r.curve), color=f"C{k}", lw=1, alpha=0.8, label=setting if i == 0 else None
+                )
+        ax_curve.axhline(
+            result.target, color="k", lw=0.6, ls=":", label=f"{result.config.threshold:g} × best final"
+        )
         ax_curve.axhline(result.oracle_train, color="k", lw=0.6, ls="--", label="teacher θ*")
         ax_curve.set_yscale("log")
         ax_curve.set_xlabel("plans evaluated")
@@ -445,23 +600,38 @@ def plot(path: Path, results: VDResult | Sequence[VDResult]) -> None:
 def write_outputs(results: VDResult | Sequence[VDResult], out: Path) -> dict[str, Path]:
     results = _as_results(results)
     out.mkdir(parents=True, exist_ok=True)
-    paths = {"table_md": out / TABLE_MD, "table_csv": out / TABLE_CSV, "runs_csv": out / RUNS_CSV,
-             "tests_csv": out / TESTS_CSV, "curves_csv": out / CURVES_CSV, "png": out / PNG_NAME}
+    paths = {
+        "table_md": out / TABLE_MD,
+        "table_csv": out / TABLE_CSV,
+        "runs_csv": out / RUNS_CSV,
+        "tests_csv": out / TESTS_CSV,
+        "curves_csv": out / CURVES_CSV,
+        "png": out / PNG_NAME,
+    }
     atomic_write_text(paths["table_md"], format_tables(results))
     write_csv(paths["table_csv"], [row for result in results for row in summary_rows(result)])
     write_csv(paths["runs_csv"], [row for result in results for row in run_rows(result)])
     write_csv(paths["tests_csv"], [row for result in results for row in tests(result)])
-    write_csv(paths["curves_csv"], [{"task": result.task, "setting": r.setting, "seed": r.seed, "plans": e, "best_so_far": v}
-                                    for result in results for r in result.runs for e, v in r.curve])
+    write_csv(
+        paths["curves_csv"],
+        [
+            {"task": result.task, "setting": r.setting, "seed": r.seed, "plans": e, "best_so_far": v}
+            for result in results
+            for r in result.runs
+            for e, v in r.curve
+        ],
+    )
     plot(paths["png"], results)
     return paths
 
 
 def config_from_args(args: argparse.Namespace) -> VDConfig:
     cfg = QUICK if args.quick else VDConfig()
-    overrides = {name: getattr(args, name) for name in ("seeds", "train", "test", "horizon", "generations",
-                                                         "tolfunrel", "threshold", "workers")
-                 if getattr(args, name) is not None}
+    overrides = {
+        name: getattr(args, name)
+        for name in ("seeds", "train", "test", "horizon", "generations", "tolfunrel", "threshold", "workers")
+        if getattr(args, name) is not None
+    }
     if args.task:
         overrides["tasks"] = tuple(dict.fromkeys(args.task))
     if args.domains:
@@ -475,19 +645,35 @@ def config_from_args(args: argparse.Namespace) -> VDConfig:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--task", "--tasks", choices=TASK_NAMES, nargs="+", default=None, metavar="TASK",
-                        help=f"one or more of {', '.join(TASK_NAMES)} (V-A styles, V-B sketch types; default level)")
-    parser.add_argument("--domains", type=float, nargs="+", default=None, help="upper bounds b of [0, b] (default 1 5 10)")
+    parser.add_argument(
+        "--task",
+        "--tasks",
+        choices=TASK_NAMES,
+        nargs="+",
+        default=None,
+        metavar="TASK",
+        help=f"one or more of {', '.join(TASK_NAMES)} (V-A styles, V-B sketch types; default level)",
+    )
+    parser.add_argument(
+        "--domains", type=float, nargs="+", default=None, help="upper bounds b of [0, b] (default 1 5 10)"
+    )
     parser.add_argument("--seeds", type=int, default=None, help="optimizer seeds per setting (default 4)")
     parser.add_argument("--no-bipop", action="store_true", help="leave out the BIPOP runs")
-    parser.add_argument("--common-seeds", action="store_true",
-                        help="ablation: the same optimizer seeds in every setting (x0 and samples equal up to scale)")
+    parser.add_argument(
+        "--common-seeds",
+        action="store_true",
+        help="ablation: the same optimizer seeds in every setting (x0 and samples equal up to scale)",
+    )
     parser.add_argument("--train", type=int, default=None, help="training demos per task (default 4)")
     parser.add_argument("--test", type=int, default=None, help="held-out demos per task (default 4)")
     parser.add_argument("--horizon", type=int, default=None, help="planner T (default 16)")
-    parser.add_argument("--generations", type=int, default=None, help="budget in generations of Hansen's λ (default 60)")
+    parser.add_argument(
+        "--generations", type=int, default=None, help="budget in generations of Hansen's λ (default 60)"
+    )
     parser.add_argument("--tolfunrel", type=float, default=None, help="CMA stop criterion (default 0.05)")
-    parser.add_argument("--threshold", type=float, default=None, help="convergence = within this × best final (1.1)")
+    parser.add_argument(
+        "--threshold", type=float, default=None, help="convergence = within this × best final (1.1)"
+    )
     parser.add_argument("--workers", type=int, default=None, help="planner processes (default 2; 0 = serial)")
     parser.add_argument("--seed", type=int, default=0, help="task seed (contexts and demo noise)")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT)

@@ -102,8 +102,14 @@ from experiments.sketch_helpers import (  # noqa: E402
 DEFAULT_OUT = Path("results/experiments/ve")
 HEIGHT = 0.6
 ARM_KEY_POINTS = ("lwr_upper_arm_mid", "lwr_elbow", "lwr_forearm_mid", "lwr_wrist")
-EXPOSED = ("grasp_center", "grasp_ends", "grasp_surface_scale", "grasp_surface/width", "grasp_surface/width_slope",
-           "grasp_surface/width_curvature")
+EXPOSED = (
+    "grasp_center",
+    "grasp_ends",
+    "grasp_surface_scale",
+    "grasp_surface/width",
+    "grasp_surface/width_slope",
+    "grasp_surface/width_curvature",
+)
 SURFACE = ("grasp_surface/width", "grasp_surface/width_slope", "grasp_surface/width_curvature")
 # α = ALPHA_FACTOR (|θ| − 5): θ ∈ [0, 10] covers α ∈ [−2.5, 2.5] (ScaledParameterSpace, signed).
 ALPHA_FACTOR = 0.5
@@ -120,13 +126,25 @@ class Concept:
 
 
 TEACHERS: dict[str, Concept] = {
-    "narrow": Concept("the narrow section closest to the centre of mass",
-                      {"grasp_center": 20.0, "grasp_ends": 10.0, "grasp_surface_scale": 0.05,
-                       "grasp_surface": (2.0, 0.0, 0.0)}),
+    "narrow": Concept(
+        "the narrow section closest to the centre of mass",
+        {
+            "grasp_center": 20.0,
+            "grasp_ends": 10.0,
+            "grasp_surface_scale": 0.05,
+            "grasp_surface": (2.0, 0.0, 0.0),
+        },
+    ),
     # α_w < 0: the surface term is a well around the centre of mass, deeper where the object is wider.
-    "bulge": Concept("the wide section (bulge) near the centre of mass",
-                     {"grasp_center": 2.0, "grasp_ends": 10.0, "grasp_surface_scale": 0.1,
-                      "grasp_surface": (-1.0, 0.0, 0.0)}),
+    "bulge": Concept(
+        "the wide section (bulge) near the centre of mass",
+        {
+            "grasp_center": 2.0,
+            "grasp_ends": 10.0,
+            "grasp_surface_scale": 0.1,
+            "grasp_surface": (-1.0, 0.0, 0.0),
+        },
+    ),
 }
 TEACHER_RAW = TEACHERS["narrow"].raw  # the original V-E teacher
 FAILURE_PENALTY = 1.0
@@ -198,19 +216,26 @@ class VEResult:
     def noise_floor(self, demo_set: str) -> float:
         """Mean distance of the demo points from the teacher's noise-free points (metres): the
         error to the demo point of a plan that hits the noise-free point exactly."""
-        return float(np.mean([np.linalg.norm(d.point - self.truth[k]) for k, d in self.demos[demo_set].items()]))
+        return float(
+            np.mean([np.linalg.norm(d.point - self.truth[k]) for k, d in self.demos[demo_set].items()])
+        )
 
     def claims(self) -> dict[str, bool]:
         out = {}
         for s in SETS:
             out[f"learned beats random on {s}"] = self.mean_error("learned", s) < self.mean_error("random", s)
-            out[f"system change raises the error on {s}"] = (
-                self.mean_error("learned, system changed", s) > self.mean_error("learned", s))
-            out[f"recalibration lowers it again on {s}"] = (
-                self.mean_error("recalibrated", s) < self.mean_error("learned, system changed", s))
-            out[f"learned within 5 mm of the teacher's point on {s}"] = self.mean_error("learned", s, "truth") < 0.005
+            out[f"system change raises the error on {s}"] = self.mean_error(
+                "learned, system changed", s
+            ) > self.mean_error("learned", s)
+            out[f"recalibration lowers it again on {s}"] = self.mean_error(
+                "recalibrated", s
+            ) < self.mean_error("learned, system changed", s)
+            out[f"learned within 5 mm of the teacher's point on {s}"] = (
+                self.mean_error("learned", s, "truth") < 0.005
+            )
             out[f"recalibrated within 5 mm of the teacher's point on {s}"] = (
-                self.mean_error("recalibrated", s, "truth") < 0.005)
+                self.mean_error("recalibrated", s, "truth") < 0.005
+            )
         return out
 
 
@@ -250,12 +275,19 @@ def teacher_theta(space: ScaledParameterSpace, concept: str = "narrow") -> np.nd
 
 def grasp_object(name: str, base: np.ndarray) -> GraspObject:
     radii, com = OBJECTS[name]
-    return GraspObject(base=base, axis=[0.0, 0.0, 1.0], height=HEIGHT, profile_heights=_Z, profile_radii=radii,
-                       center_of_mass_height=com)
+    return GraspObject(
+        base=base,
+        axis=[0.0, 0.0, 1.0],
+        height=HEIGHT,
+        profile_heights=_Z,
+        profile_radii=radii,
+        center_of_mass_height=com,
+    )
 
 
-def teacher_height(model, options: PlannerOptions, space: ScaledParameterSpace, name: str,
-                   concept: str = "narrow") -> float:
+def teacher_height(
+    model, options: PlannerOptions, space: ScaledParameterSpace, name: str, concept: str = "narrow"
+) -> float:
     """Where the teacher's potential g*(z) is lowest along the object (5 mm margin at the ends)."""
     obj = grasp_object(name, np.zeros(3))
     context = PlanningContext(q_start=np.asarray(model.default_posture), goal=None, grasp_object=obj)
@@ -273,8 +305,12 @@ def draw_context(name: str, rng: np.random.Generator, model, optimizer, space) -
     q_start = pre_grasp_configuration(model, start, direction)
     if q_start is None:
         return None
-    obstacle = Cylinder(center=base + [0.0, 0.0, HEIGHT / 2], axis=[0.0, 0.0, 1.0], radius=float(radii.max()),
-                        half_length=HEIGHT / 2)
+    obstacle = Cylinder(
+        center=base + [0.0, 0.0, HEIGHT / 2],
+        axis=[0.0, 0.0, 1.0],
+        radius=float(radii.max()),
+        half_length=HEIGHT / 2,
+    )
     context = PlanningContext(q_start=q_start, goal=None, obstacles=(obstacle,), grasp_object=obj)
     # Drop placements the planner cannot handle at all (start in collision, solver failure at θ = 5).
     if not optimizer.solve(context, space.decode(np.full(space.dim, 5.0))).success:
@@ -282,8 +318,9 @@ def draw_context(name: str, rng: np.random.Generator, model, optimizer, space) -
     return context
 
 
-def make_demos(config: VEConfig, rng: np.random.Generator, model, optimizer, space, heights: dict[str, float]
-               ) -> tuple[dict[str, dict[str, GraspPointDemo]], dict[str, np.ndarray]]:
+def make_demos(
+    config: VEConfig, rng: np.random.Generator, model, optimizer, space, heights: dict[str, float]
+) -> tuple[dict[str, dict[str, GraspPointDemo]], dict[str, np.ndarray]]:
     """Train / test grasp-point demos per object and the noise-free teacher points by demo key."""
     demos: dict[str, dict[str, GraspPointDemo]] = {"train": {}, "test": {}}
     truth: dict[str, np.ndarray] = {}
@@ -296,8 +333,11 @@ def make_demos(config: VEConfig, rng: np.random.Generator, model, optimizer, spa
                     continue
                 point = context.grasp_object.base + heights[name] * context.grasp_object.axis
                 key = f"{name.split()[0]}-{demo_set}{made}"
-                demos[demo_set][key] = GraspPointDemo(context=context, point=point + rng.normal(scale=config.noise, size=3),
-                                                      label=f"{name} placement {made} ({demo_set})")
+                demos[demo_set][key] = GraspPointDemo(
+                    context=context,
+                    point=point + rng.normal(scale=config.noise, size=3),
+                    label=f"{name} placement {made} ({demo_set})",
+                )
                 truth[key] = point
                 made += 1
     return demos, truth
@@ -308,7 +348,9 @@ def loss() -> CompositeLoss:
 
 
 # ---------------------------------------------------------------------- the experiment
-def grasp_errors(results, demos: dict[str, GraspPointDemo], truth: dict[str, np.ndarray], model) -> dict[str, np.ndarray]:
+def grasp_errors(
+    results, demos: dict[str, GraspPointDemo], truth: dict[str, np.ndarray], model
+) -> dict[str, np.ndarray]:
     """Per demo: distance to the demo point, |height error| and horizontal error to the teacher's
     noise-free point (metres), and success."""
     out = {"error": [], "truth": [], "height": [], "horizontal": [], "success": [], "z": []}
@@ -351,18 +393,27 @@ def run(config: VEConfig, seed: int, *, log=print) -> VERun:
 
 def run_concept(config: VEConfig, seed: int, concept: str = "narrow", *, log=print) -> VEResult:
     start = time.perf_counter()
-    options = PlannerOptions(horizon=config.horizon, duration=config.duration, collision_key_points=ARM_KEY_POINTS)
+    options = PlannerOptions(
+        horizon=config.horizon, duration=config.duration, collision_key_points=ARM_KEY_POINTS
+    )
     spec = PlannerSpec.bundled_lwr(options)
     model = spec.build_model()
     optimizer = spec.build_optimizer()
     space = make_space(model.joint_names, config.surface_scale_factor)
     root = np.random.default_rng(seed)
     heights = {name: teacher_height(model, options, space, name, concept) for name in OBJECTS}
-    demos, truth = make_demos(config, np.random.default_rng(root.integers(2**63)), model, optimizer, space, heights)
-    log("teacher grasp heights: " + ", ".join(f"{n} {100 * z:.1f} cm" for n, z in heights.items())
-        + f"; {sum(len(d) for d in demos.values())} demos ready ({time.perf_counter() - start:.1f} s)")
-    thetas: dict[str, np.ndarray] = {"random": random_policy(space, np.random.default_rng(root.integers(2**63))),
-                                     "teacher θ*": teacher_theta(space, concept)}
+    demos, truth = make_demos(
+        config, np.random.default_rng(root.integers(2**63)), model, optimizer, space, heights
+    )
+    log(
+        "teacher grasp heights: "
+        + ", ".join(f"{n} {100 * z:.1f} cm" for n, z in heights.items())
+        + f"; {sum(len(d) for d in demos.values())} demos ready ({time.perf_counter() - start:.1f} s)"
+    )
+    thetas: dict[str, np.ndarray] = {
+        "random": random_policy(space, np.random.default_rng(root.integers(2**63))),
+        "teacher θ*": teacher_theta(space, concept),
+    }
     errors: dict[tuple[str, str], dict[str, np.ndarray]] = {}
     histories: dict[str, tuple] = {}
     learn_seconds: dict[str, float] = {}
@@ -373,32 +424,54 @@ def run_concept(config: VEConfig, seed: int, concept: str = "narrow", *, log=pri
             errors[(phase, s)] = grasp_errors(results, demos[s], truth, model)
 
     def make_evaluator(planner_spec):
-        return ProcessPoolEvaluator(planner_spec, workers=config.workers) if config.workers > 1 \
+        return (
+            ProcessPoolEvaluator(planner_spec, workers=config.workers)
+            if config.workers > 1
             else SerialEvaluator(planner_spec.build_optimizer())
+        )
 
     learn_rng, recal_rng = (np.random.default_rng(root.integers(2**63)) for _ in range(2))
     evaluator = make_evaluator(spec)
     try:
-        result, learn_seconds["learned"] = _learn(space, evaluator, model, demos["train"], learn_rng, config.generations)
+        result, learn_seconds["learned"] = _learn(
+            space, evaluator, model, demos["train"], learn_rng, config.generations
+        )
         thetas["learned"], histories["learned"] = result.theta, result.history
         for phase in ("random", "teacher θ*", "learned"):
             evaluate(phase, thetas[phase], evaluator)
     finally:
         evaluator.close()
-    log(f"learned: train error {1000 * np.mean(errors[('learned', 'train')]['error']):.1f} mm, test "
-        f"{1000 * np.mean(errors[('learned', 'test')]['error']):.1f} mm ({learn_seconds['learned']:.0f} s)")
+    log(
+        f"learned: train error {1000 * np.mean(errors[('learned', 'train')]['error']):.1f} mm, test "
+        f"{1000 * np.mean(errors[('learned', 'test')]['error']):.1f} mm ({learn_seconds['learned']:.0f} s)"
+    )
     changed = make_evaluator(UpwardPlannerSpec.from_spec(spec, config.upward))
     try:
         evaluate("learned, system changed", thetas["learned"], changed)
-        result, learn_seconds["recalibrated"] = _learn(space, changed, model, demos["train"], recal_rng, config.generations)
+        result, learn_seconds["recalibrated"] = _learn(
+            space, changed, model, demos["train"], recal_rng, config.generations
+        )
         thetas["recalibrated"], histories["recalibrated"] = result.theta, result.history
         evaluate("recalibrated", thetas["recalibrated"], changed)
     finally:
         changed.close()
-    log(f"recalibrated: train error {1000 * np.mean(errors[('recalibrated', 'train')]['error']):.1f} mm, test "
-        f"{1000 * np.mean(errors[('recalibrated', 'test')]['error']):.1f} mm ({learn_seconds['recalibrated']:.0f} s)")
-    return VEResult(config, concept, space, thetas, heights, errors, histories, demos, truth,
-                    time.perf_counter() - start, learn_seconds)
+    log(
+        f"recalibrated: train error {1000 * np.mean(errors[('recalibrated', 'train')]['error']):.1f} mm, test "
+        f"{1000 * np.mean(errors[('recalibrated', 'test')]['error']):.1f} mm ({learn_seconds['recalibrated']:.0f} s)"
+    )
+    return VEResult(
+        config,
+        concept,
+        space,
+        thetas,
+        heights,
+        errors,
+        histories,
+        demos,
+        truth,
+        time.perf_counter() - start,
+        learn_seconds,
+    )
 
 
 # ---------------------------------------------------------------------- reporting
@@ -407,14 +480,20 @@ def table_rows(result: VEResult) -> list[dict[str, object]]:
     for phase in PHASES:
         for s in SETS:
             e = result.errors[(phase, s)]
-            rows.append({
-                "concept": result.concept, "phase": phase, "set": s, "demos": len(e["error"]),
-                "failed": int(np.sum(~e["success"])),
-                "error_mm": 1000 * float(np.mean(e["error"])), "max_error_mm": 1000 * float(np.max(e["error"])),
-                "teacher_point_error_mm": 1000 * float(np.mean(e["truth"])),
-                "height_error_mm": 1000 * float(np.mean(e["height"])),
-                "horizontal_error_mm": 1000 * float(np.mean(e["horizontal"])),
-            })
+            rows.append(
+                {
+                    "concept": result.concept,
+                    "phase": phase,
+                    "set": s,
+                    "demos": len(e["error"]),
+                    "failed": int(np.sum(~e["success"])),
+                    "error_mm": 1000 * float(np.mean(e["error"])),
+                    "max_error_mm": 1000 * float(np.max(e["error"])),
+                    "teacher_point_error_mm": 1000 * float(np.mean(e["truth"])),
+                    "height_error_mm": 1000 * float(np.mean(e["height"])),
+                    "horizontal_error_mm": 1000 * float(np.mean(e["horizontal"])),
+                }
+            )
     return rows
 
 
@@ -429,16 +508,45 @@ def format_concept(result: VEResult) -> str:
         "point, split into height and horizontal parts. Means over demos, mm.",
         "",
     ]
-    body = [[r["phase"], r["set"], f"{r['error_mm']:.1f}", f"{r['max_error_mm']:.1f}", f"{r['teacher_point_error_mm']:.1f}",
-             f"{r['height_error_mm']:.1f}", f"{r['horizontal_error_mm']:.1f}", str(r["failed"])] for r in table_rows(result)]
-    lines.append(markdown_table(["policy / system", "set", "error", "max error", "to teacher", "height", "horizontal",
-                                 "failed"], body, align="llrrrrrr"))
-    lines += ["Teacher grasp heights: " + ", ".join(f"{n} {100 * z:.1f} cm (centre of mass {100 * OBJECTS[n][1]:.0f} cm)"
-                                                   for n, z in result.teacher_heights.items()), ""]
-    theta_rows = [[p, *(f"{v:.4g}" for v in result.space.exposed_raw(result.thetas[p]))]
-                  for p in ("random", "teacher θ*", "learned", "recalibrated")]
-    lines += [f"Raw grasp weights (|θ| × factor; α = {ALPHA_FACTOR:g} (|θ| − 5)):", "",
-              markdown_table(["policy", *result.space.names], theta_rows), "Claims:", ""]
+    body = [
+        [
+            r["phase"],
+            r["set"],
+            f"{r['error_mm']:.1f}",
+            f"{r['max_error_mm']:.1f}",
+            f"{r['teacher_point_error_mm']:.1f}",
+            f"{r['height_error_mm']:.1f}",
+            f"{r['horizontal_error_mm']:.1f}",
+            str(r["failed"]),
+        ]
+        for r in table_rows(result)
+    ]
+    lines.append(
+        markdown_table(
+            ["policy / system", "set", "error", "max error", "to teacher", "height", "horizontal", "failed"],
+            body,
+            align="llrrrrrr",
+        )
+    )
+    lines += [
+        "Teacher grasp heights: "
+        + ", ".join(
+            f"{n} {100 * z:.1f} cm (centre of mass {100 * OBJECTS[n][1]:.0f} cm)"
+            for n, z in result.teacher_heights.items()
+        ),
+        "",
+    ]
+    theta_rows = [
+        [p, *(f"{v:.4g}" for v in result.space.exposed_raw(result.thetas[p]))]
+        for p in ("random", "teacher θ*", "learned", "recalibrated")
+    ]
+    lines += [
+        f"Raw grasp weights (|θ| × factor; α = {ALPHA_FACTOR:g} (|θ| − 5)):",
+        "",
+        markdown_table(["policy", *result.space.names], theta_rows),
+        "Claims:",
+        "",
+    ]
     lines += [f"- {name}: {'yes' if ok else 'NO'}" for name, ok in result.claims().items()]
     lines += ["", "Learning time: " + ", ".join(f"{p} {s:.0f} s" for p, s in result.learn_seconds.items())]
     return "\n".join(lines) + "\n"
@@ -446,11 +554,13 @@ def format_concept(result: VEResult) -> str:
 
 def format_table(run_: VERun) -> str:
     cfg = run_.config
-    header = (f"V-E — {len(OBJECTS)} objects × {cfg.train_per_object + cfg.test_per_object} placements "
-              f"({cfg.train_per_object} train / {cfg.test_per_object} test per object), T = {cfg.horizon}, "
-              f"{cfg.generations} generations per learning run, demo noise {1000 * cfg.noise:g} mm, upward potential "
-              f"k = {cfg.upward:g}, concepts {', '.join(run_.results)}, grasp_surface_scale factor "
-        f"{cfg.surface_scale_factor:g}, run {run_.elapsed:.0f} s\n")
+    header = (
+        f"V-E — {len(OBJECTS)} objects × {cfg.train_per_object + cfg.test_per_object} placements "
+        f"({cfg.train_per_object} train / {cfg.test_per_object} test per object), T = {cfg.horizon}, "
+        f"{cfg.generations} generations per learning run, demo noise {1000 * cfg.noise:g} mm, upward potential "
+        f"k = {cfg.upward:g}, concepts {', '.join(run_.results)}, grasp_surface_scale factor "
+        f"{cfg.surface_scale_factor:g}, run {run_.elapsed:.0f} s\n"
+    )
     return "\n".join([header, *(format_concept(r) for r in run_.results.values())])
 
 
@@ -473,11 +583,36 @@ def write_per_demo_csv(path: Path, run_: VERun) -> None:
         for (phase, demo_set), e in result.errors.items():
             for i, (key, demo) in enumerate(result.demos[demo_set].items()):
                 obj = demo.context.grasp_object
-                rows.append([result.concept, phase, demo_set, key, e["z"][i],
-                             float((result.truth[key] - obj.base) @ obj.axis), e["error"][i], e["truth"][i],
-                             int(e["success"][i])])
-    atomic_write_text(path, _csv_text(["concept", "phase", "set", "demo", "palm_height_m", "teacher_height_m", "error_m",
-                                       "teacher_point_error_m", "success"], rows))
+                rows.append(
+                    [
+                        result.concept,
+                        phase,
+                        demo_set,
+                        key,
+                        e["z"][i],
+                        float((result.truth[key] - obj.base) @ obj.axis),
+                        e["error"][i],
+                        e["truth"][i],
+                        int(e["success"][i]),
+                    ]
+                )
+    atomic_write_text(
+        path,
+        _csv_text(
+            [
+                "concept",
+                "phase",
+                "set",
+                "demo",
+                "palm_height_m",
+                "teacher_height_m",
+                "error_m",
+                "teacher_point_error_m",
+                "success",
+            ],
+            rows,
+        ),
+    )
 
 
 def write_theta_csv(path: Path, run_: VERun) -> None:
@@ -485,17 +620,51 @@ def write_theta_csv(path: Path, run_: VERun) -> None:
     names = next(iter(run_.results.values())).space.names
     for result in run_.results.values():
         for p, theta in result.thetas.items():
-            rows.append([result.concept, p, *np.abs(theta).tolist(), *result.space.exposed_raw(theta).tolist()])
-    atomic_write_text(path, _csv_text(["concept", "policy", *(f"theta:{n}" for n in names),
-                                       *(f"raw:{n}" for n in names)], rows))
+            rows.append(
+                [result.concept, p, *np.abs(theta).tolist(), *result.space.exposed_raw(theta).tolist()]
+            )
+    atomic_write_text(
+        path,
+        _csv_text(["concept", "policy", *(f"theta:{n}" for n in names), *(f"raw:{n}" for n in names)], rows),
+    )
 
 
 def write_history_csv(path: Path, run_: VERun) -> None:
-    rows = [[result.concept, run_name, r.generation, r.evaluations, r.best_loss, r.median_loss, r.mean_loss,
-             r.best_so_far, r.failed_plans, r.wall_time]
-            for result in run_.results.values() for run_name, history in result.histories.items() for r in history]
-    atomic_write_text(path, _csv_text(["concept", "run", "generation", "evaluations", "best_loss", "median_loss",
-                                       "mean_loss", "best_so_far", "failed_plans", "wall_time"], rows))
+    rows = [
+        [
+            result.concept,
+            run_name,
+            r.generation,
+            r.evaluations,
+            r.best_loss,
+            r.median_loss,
+            r.mean_loss,
+            r.best_so_far,
+            r.failed_plans,
+            r.wall_time,
+        ]
+        for result in run_.results.values()
+        for run_name, history in result.histories.items()
+        for r in history
+    ]
+    atomic_write_text(
+        path,
+        _csv_text(
+            [
+                "concept",
+                "run",
+                "generation",
+                "evaluations",
+                "best_loss",
+                "median_loss",
+                "mean_loss",
+                "best_so_far",
+                "failed_plans",
+                "wall_time",
+            ],
+            rows,
+        ),
+    )
 
 
 def plot(path: Path, run_: VERun) -> None:
@@ -518,14 +687,20 @@ def plot(path: Path, run_: VERun) -> None:
         for i, name in enumerate(OBJECTS):
             ax = fig.add_subplot(rows, cols, row * cols + i + 1)
             radii, com = OBJECTS[name]
-            ax.fill_betweenx(_Z, 0, radii / max(r.max() for r, _ in OBJECTS.values()), color="0.85",
-                             label="profile r(z) / max r")
+            ax.fill_betweenx(
+                _Z,
+                0,
+                radii / max(r.max() for r, _ in OBJECTS.values()),
+                color="0.85",
+                label="profile r(z) / max r",
+            )
             obj = grasp_object(name, np.zeros(3))
             context = PlanningContext(q_start=np.asarray(model.default_posture), goal=None, grasp_object=obj)
             for label, weights, color in (
-                    ("teacher g*", teacher_weights(space, result.concept), "k"),
-                    ("learned g", space.decode(result.thetas["learned"]), "tab:red"),
-                    ("recalibrated g (+ k(H−z))", space.decode(result.thetas["recalibrated"]), "tab:green")):
+                ("teacher g*", teacher_weights(space, result.concept), "k"),
+                ("learned g", space.decode(result.thetas["learned"]), "tab:red"),
+                ("recalibrated g (+ k(H−z))", space.decode(result.thetas["recalibrated"]), "tab:green"),
+            ):
                 g = grasp_height_cost(model, options, context, weights, heights)
                 if color == "tab:green":
                     g = g + result.config.upward * (HEIGHT - heights)
@@ -535,12 +710,25 @@ def plot(path: Path, run_: VERun) -> None:
             ax.axhline(com, color="tab:blue", ls=":", label="centre of mass")
             ax.axhline(result.teacher_heights[name], color="k", ls="--", lw=0.8, label="teacher height")
             prefix = name.split()[0]
-            for phase, color, marker in (("learned", "tab:red", "o"), ("learned, system changed", "tab:orange", "x"),
-                                         ("recalibrated", "tab:green", "s")):
-                zs = [z for s in SETS for key, z in zip(result.demos[s], result.errors[(phase, s)]["z"])
-                      if key.startswith(prefix + "-")]
-                ax.scatter(np.full(len(zs), 1.05), zs, color=color, marker=marker, s=18,
-                           label=f"planned palm height: {phase}")
+            for phase, color, marker in (
+                ("learned", "tab:red", "o"),
+                ("learned, system changed", "tab:orange", "x"),
+                ("recalibrated", "tab:green", "s"),
+            ):
+                zs = [
+                    z
+                    for s in SETS
+                    for key, z in zip(result.demos[s], result.errors[(phase, s)]["z"])
+                    if key.startswith(prefix + "-")
+                ]
+                ax.scatter(
+                    np.full(len(zs), 1.05),
+                    zs,
+                    color=color,
+                    marker=marker,
+                    s=18,
+                    label=f"planned palm height: {phase}",
+                )
             ax.set_xlim(0, 1.12)
             ax.set_ylim(0.12, 0.48)
             ax.set_xlabel("normalized")
@@ -555,11 +743,22 @@ def plot(path: Path, run_: VERun) -> None:
             values = [1000 * result.mean_error(p, s) for p in PHASES]
             ax.bar(np.arange(len(PHASES)) + (k - 0.5) * width, values, width, label=f"{s}: to the demo point")
             truth = [1000 * result.mean_error(p, s, "truth") for p in PHASES]
-            ax.scatter(np.arange(len(PHASES)) + (k - 0.5) * width, truth, color="k", marker="_", s=120, zorder=3,
-                       label="to the teacher's point" if k == 0 else None)
-        ax.axhline(1000 * result.noise_floor("train"), color="0.4", ls=":", lw=1, label="demo noise (mean distance)")
+            ax.scatter(
+                np.arange(len(PHASES)) + (k - 0.5) * width,
+                truth,
+                color="k",
+                marker="_",
+                s=120,
+                zorder=3,
+                label="to the teacher's point" if k == 0 else None,
+            )
+        ax.axhline(
+            1000 * result.noise_floor("train"), color="0.4", ls=":", lw=1, label="demo noise (mean distance)"
+        )
         ax.set_xticks(np.arange(len(PHASES)))
-        ax.set_xticklabels(["random", "teacher θ*", "learned", "learned,\nchanged", "recali-\nbrated"], fontsize=8)
+        ax.set_xticklabels(
+            ["random", "teacher θ*", "learned", "learned,\nchanged", "recali-\nbrated"], fontsize=8
+        )
         ax.set_yscale("log")
         ax.set_ylabel("grasp-point error (mm, log)")
         ax.set_title(f"mean grasp-point error — {result.concept}", fontsize=10)
@@ -573,9 +772,14 @@ def plot(path: Path, run_: VERun) -> None:
 
 def write_outputs(run_: VERun, out: Path) -> dict[str, Path]:
     out.mkdir(parents=True, exist_ok=True)
-    paths = {"table_md": out / "ve_table.md", "table_csv": out / "ve_table.csv", "per_demo_csv": out / "ve_per_demo.csv",
-             "theta_csv": out / "ve_theta.csv",
-             "history_csv": out / "ve_history.csv", "png": out / "ve_grasp.png"}
+    paths = {
+        "table_md": out / "ve_table.md",
+        "table_csv": out / "ve_table.csv",
+        "per_demo_csv": out / "ve_per_demo.csv",
+        "theta_csv": out / "ve_theta.csv",
+        "history_csv": out / "ve_history.csv",
+        "png": out / "ve_grasp.png",
+    }
     atomic_write_text(paths["table_md"], format_table(run_))
     write_table_csv(paths["table_csv"], run_)
     write_per_demo_csv(paths["per_demo_csv"], run_)
@@ -587,8 +791,11 @@ def write_outputs(run_: VERun, out: Path) -> dict[str, Path]:
 
 def config_from_args(args: argparse.Namespace) -> VEConfig:
     cfg = QUICK if args.quick else VEConfig()
-    overrides = {name: getattr(args, name) for name in ("generations", "upward", "noise", "workers", "horizon",
-                                                        "surface_scale_factor") if getattr(args, name) is not None}
+    overrides = {
+        name: getattr(args, name)
+        for name in ("generations", "upward", "noise", "workers", "horizon", "surface_scale_factor")
+        if getattr(args, name) is not None
+    }
     if args.concept:
         overrides["concepts"] = tuple(args.concept)
     return replace(cfg, **overrides)
@@ -598,16 +805,35 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
-    parser.add_argument("--quick", action="store_true", help="a small run (1 + 1 placements per object, 8 generations)")
-    parser.add_argument("--generations", type=int, default=None, help="CMA generations per learning run (default 70)")
-    parser.add_argument("--upward", type=float, default=None, help="slope k of the added upward potential (default 3.0)")
-    parser.add_argument("--noise", type=float, default=None, help="grasp-point demo noise in m (default 0.003)")
-    parser.add_argument("--workers", type=int, default=None, help="planner processes (default 2; 1 = in-process)")
+    parser.add_argument(
+        "--quick", action="store_true", help="a small run (1 + 1 placements per object, 8 generations)"
+    )
+    parser.add_argument(
+        "--generations", type=int, default=None, help="CMA generations per learning run (default 70)"
+    )
+    parser.add_argument(
+        "--upward", type=float, default=None, help="slope k of the added upward potential (default 3.0)"
+    )
+    parser.add_argument(
+        "--noise", type=float, default=None, help="grasp-point demo noise in m (default 0.003)"
+    )
+    parser.add_argument(
+        "--workers", type=int, default=None, help="planner processes (default 2; 1 = in-process)"
+    )
     parser.add_argument("--horizon", type=int, default=None, help="planner horizon T (default 15)")
-    parser.add_argument("--concept", action="append", choices=list(TEACHERS), default=None,
-                        help="grasp concept to learn (repeatable; default: all of " + ", ".join(TEACHERS) + ")")
-    parser.add_argument("--surface-scale-factor", type=float, default=None,
-                        help="θ factor of grasp_surface_scale (default 0.01; the registry's is 2)")
+    parser.add_argument(
+        "--concept",
+        action="append",
+        choices=list(TEACHERS),
+        default=None,
+        help="grasp concept to learn (repeatable; default: all of " + ", ".join(TEACHERS) + ")",
+    )
+    parser.add_argument(
+        "--surface-scale-factor",
+        type=float,
+        default=None,
+        help="θ factor of grasp_surface_scale (default 0.01; the registry's is 2)",
+    )
     args = parser.parse_args(argv)
     result = run(config_from_args(args), args.seed)
     paths = write_outputs(result, args.out)

@@ -134,8 +134,12 @@ __all__ = [
 ]
 
 # Lazily imported (PEP 562): msg_adapters.demos pulls in dlmioc_ros.learning.
-_LAZY = {"demo_key": "msg_adapters.demos", "grasp_demo": "msg_adapters.demos",
-         "joint_trajectory_demo": "msg_adapters.demos", "sketch_demo": "msg_adapters.demos"}
+_LAZY = {
+    "demo_key": "msg_adapters.demos",
+    "grasp_demo": "msg_adapters.demos",
+    "joint_trajectory_demo": "msg_adapters.demos",
+    "sketch_demo": "msg_adapters.demos",
+}
 
 
 def __getattr__(name: str) -> _Any:

@@ -53,7 +53,9 @@ def load_bag_demos(
                     scene = SceneContents(obstacles=())
                 else:
                     markers = list(item.scene.markers)
-                    scene = marker_array_scene(item.scene, expected_frame=_expected(markers[0], world_frame) if markers else None)
+                    scene = marker_array_scene(
+                        item.scene, expected_frame=_expected(markers[0], world_frame) if markers else None
+                    )
                 obstacles = scene.obstacles
                 if key in demos:
                     raise LearningError(f"duplicate demo key {key} (the same bag given twice?)")
@@ -63,16 +65,31 @@ def load_bag_demos(
                     if item.joint_state is None:
                         raise LearningError("a sketch needs a /joint_states message before it for its start")
                     q0 = joint_state_positions(item.joint_state, model.joint_names)
-                    demo = sketch_demo(item.message, q0, model, obstacles=obstacles, label=key,
-                                       expected_frame=_expected(item.message, world_frame))
+                    demo = sketch_demo(
+                        item.message,
+                        q0,
+                        model,
+                        obstacles=obstacles,
+                        label=key,
+                        expected_frame=_expected(item.message, world_frame),
+                    )
                 else:  # grasp point
                     if item.joint_state is None:
-                        raise LearningError("a grasp point needs a /joint_states message before it for its start")
+                        raise LearningError(
+                            "a grasp point needs a /joint_states message before it for its start"
+                        )
                     if scene.grasp_object is None:
                         raise LearningError("a grasp point needs a /scene with a grasp object before it")
                     q0 = joint_state_positions(item.joint_state, model.joint_names)
-                    demo = grasp_demo(item.message, q0, model, grasp_object=scene.grasp_object, obstacles=obstacles, label=key,
-                                      expected_frame=_expected(item.message, world_frame))
+                    demo = grasp_demo(
+                        item.message,
+                        q0,
+                        model,
+                        grasp_object=scene.grasp_object,
+                        obstacles=obstacles,
+                        label=key,
+                        expected_frame=_expected(item.message, world_frame),
+                    )
             except DlmiocError as err:  # AdapterError, LearningError, PlanningError, RobotModelError
                 errors.append(f"{key}: {err}")
                 continue

@@ -51,7 +51,12 @@ from dlmioc_ros.planning.scene import Obstacle
 from dlmioc_ros.recording.errors import RecordingError
 from dlmioc_ros.recording.segmenter import RecordedDemo
 from msg_adapters.errors import AdapterError
-from msg_adapters.geometry import marker_array_obstacles, obstacles_to_marker_array, path_points, point_stamped_array
+from msg_adapters.geometry import (
+    marker_array_obstacles,
+    obstacles_to_marker_array,
+    path_points,
+    point_stamped_array,
+)
 from msg_adapters.joints import joint_trajectory_arrays, trajectory_to_joint_trajectory
 from msg_adapters.stamps import make_time
 from msg_adapters.types import MessageTypes, rosbags_types
@@ -96,10 +101,28 @@ _NUMBERED = re.compile(rf"^(?:{re.escape(PARTIAL_PREFIX)})?{BAG_PREFIX}(\d+)(?:-
 _NS = 1_000_000_000
 
 _ZERO = QosTime(sec=0, nsec=0)  # rmw "default" (infinite) for deadline, lifespan and lease
-_LATCHED = Qos(QosHistory.KEEP_LAST, 1, QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL,
-               _ZERO, _ZERO, QosLiveliness.AUTOMATIC, _ZERO, False)
-_RELIABLE = Qos(QosHistory.KEEP_LAST, 200, QosReliability.RELIABLE, QosDurability.VOLATILE,
-                _ZERO, _ZERO, QosLiveliness.AUTOMATIC, _ZERO, False)
+_LATCHED = Qos(
+    QosHistory.KEEP_LAST,
+    1,
+    QosReliability.RELIABLE,
+    QosDurability.TRANSIENT_LOCAL,
+    _ZERO,
+    _ZERO,
+    QosLiveliness.AUTOMATIC,
+    _ZERO,
+    False,
+)
+_RELIABLE = Qos(
+    QosHistory.KEEP_LAST,
+    200,
+    QosReliability.RELIABLE,
+    QosDurability.VOLATILE,
+    _ZERO,
+    _ZERO,
+    QosLiveliness.AUTOMATIC,
+    _ZERO,
+    False,
+)
 # Offered QoS stored with each topic, as the recorder's publishers offer it (ros2 bag play uses it:
 # a volatile /scene would not reach the tuner's transient-local subscription).
 _OFFERED = {SCENE_TOPIC: _LATCHED}
@@ -204,7 +227,9 @@ class DemoBagWriter:
         trajectory = demo_to_joint_trajectory(demo, self._types)
         entries: list[tuple[str, Any, int]] = []
         if obstacles is not None:
-            scene = obstacles_to_marker_array(tuple(obstacles), frame_id, self._types, stamp=trajectory.header.stamp)
+            scene = obstacles_to_marker_array(
+                tuple(obstacles), frame_id, self._types, stamp=trajectory.header.stamp
+            )
             entries.append((SCENE_TOPIC, scene, demo.start_ns))
         end_ns = demo.start_ns + int(round(demo.duration * _NS))
         entries.append((DEMO_TOPIC, trajectory, max(end_ns, demo.start_ns + 1)))
@@ -229,7 +254,9 @@ class DemoBagWriter:
             if isinstance(stamp, bool) or not isinstance(stamp, int) or stamp < 0:
                 raise RecordingError(f"log time of {topic} must be an integer >= 0 ns, got {stamp!r}")
         store = typestore()
-        payloads = [(topic, bytes(store.serialize_cdr(msg, _TYPES[topic])), stamp) for topic, msg, stamp in entries]
+        payloads = [
+            (topic, bytes(store.serialize_cdr(msg, _TYPES[topic])), stamp) for topic, msg, stamp in entries
+        ]
         index = self.next_index()
         name = f"{BAG_PREFIX}{index:04d}"
         staging = self.output_dir / f"{PARTIAL_PREFIX}{name}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
@@ -332,7 +359,9 @@ def find_bags(path: str | os.PathLike[str]) -> tuple[list[tuple[Path, str]], lis
     errors: list[str] = []
     if (root / "metadata.yaml").exists():
         return [(root, root.name)], []
-    for current, dirs, _files in os.walk(root, onerror=lambda err: errors.append(f"{err.filename}: {err.strerror}")):
+    for current, dirs, _files in os.walk(
+        root, onerror=lambda err: errors.append(f"{err.filename}: {err.strerror}")
+    ):
         here = Path(current)
         dirs.sort()
         keep = []
@@ -340,7 +369,9 @@ def find_bags(path: str | os.PathLike[str]) -> tuple[list[tuple[Path, str]], lis
             child = here / name
             label = child.relative_to(root).as_posix()
             if name.startswith(PARTIAL_PREFIX):
-                errors.append(f"{label}: incomplete bag left by an interrupted writer (crash mid-write); skipped")
+                errors.append(
+                    f"{label}: incomplete bag left by an interrupted writer (crash mid-write); skipped"
+                )
             elif (child / "metadata.yaml").exists():
                 bags.append((child, label))
             else:
@@ -404,7 +435,9 @@ def _read_bag(bag: Path, name: str) -> tuple[list[BagDemo], list[str]]:
             if expected_hashes is not None:
                 digest = (connection.topic, hashlib.sha256(bytes(raw)).hexdigest())
                 if expected_hashes[digest] <= 0:
-                    raise RecordingError(f"checksum mismatch on {connection.topic} at {log_time} ns: the data is corrupt")
+                    raise RecordingError(
+                        f"checksum mismatch on {connection.topic} at {log_time} ns: the data is corrupt"
+                    )
                 expected_hashes[digest] -= 1
             if role is None:
                 continue
@@ -441,9 +474,13 @@ def _read_bag(bag: Path, name: str) -> tuple[list[BagDemo], list[str]]:
             keys[key] += 1
             if keys[key] > 1:
                 key = f"{key}#{keys[key]}"
-            demos.append(BagDemo(key, bag, connection.topic, _KINDS[role], msg, scene, joint_state, int(log_time)))
+            demos.append(
+                BagDemo(key, bag, connection.topic, _KINDS[role], msg, scene, joint_state, int(log_time))
+            )
         if count != expected_count:
-            raise RecordingError(f"truncated: metadata.yaml lists {expected_count} messages, the storage holds {count}")
+            raise RecordingError(
+                f"truncated: metadata.yaml lists {expected_count} messages, the storage holds {count}"
+            )
         if expected_hashes is not None and sum(expected_hashes.values()) > 0:
             raise RecordingError("truncated: messages recorded in the checksums are missing")
     if not demos and not errors:

@@ -45,7 +45,9 @@ def _obstacles(obstacles: Sequence[Obstacle]) -> tuple[Obstacle, ...]:
     try:
         return tuple(obstacles)
     except TypeError as err:
-        raise AdapterError(f"obstacles must be a sequence of Sphere/Cylinder, got {type(obstacles).__name__}") from err
+        raise AdapterError(
+            f"obstacles must be a sequence of Sphere/Cylinder, got {type(obstacles).__name__}"
+        ) from err
 
 
 def _q_start(q_start: Any, model: ArmModel, tolerance: float) -> np.ndarray:
@@ -150,5 +152,7 @@ def grasp_demo(
         raise AdapterError(f"grasp_object must be a GraspObject, got {type(grasp_object).__name__}")
     point = point_stamped_array(point_msg, expected_frame=expected_frame)
     q0 = _q_start(q_start, model, limit_tolerance)
-    context = PlanningContext(q_start=q0, goal=None, obstacles=_obstacles(obstacles), grasp_object=grasp_object)
+    context = PlanningContext(
+        q_start=q0, goal=None, obstacles=_obstacles(obstacles), grasp_object=grasp_object
+    )
     return GraspPointDemo(context=context, point=point, label=label or demo_key(point_msg))

@@ -86,7 +86,9 @@ def _level(value: Any, where: str) -> int:
 def diagnostic_status(msg: Any, name: str) -> DiagnosticReading:
     """The status called ``name`` in a ``DiagnosticArray``; AdapterError if absent or ambiguous."""
     statuses = list(_get(msg, "status", "DiagnosticArray"))
-    found = [(k, s) for k, s in enumerate(statuses) if _get(s, "name", f"DiagnosticArray.status[{k}]") == name]
+    found = [
+        (k, s) for k, s in enumerate(statuses) if _get(s, "name", f"DiagnosticArray.status[{k}]") == name
+    ]
     if not found:
         names = [_get(s, "name", "DiagnosticArray.status") for s in statuses]
         raise AdapterError(f"DiagnosticArray has no status named {name!r}; it has {names}")

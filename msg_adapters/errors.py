@@ -105,7 +105,9 @@ def _check_finite(arr: np.ndarray, where: str, labels: Sequence[str] | None = No
 def _check_count(count: int, where: str, maximum: int, *, minimum: int = 1) -> None:
     """AdapterError if ``count`` is outside ``[minimum, maximum]``."""
     if count < minimum:
-        raise AdapterError(f"{where} is empty" if minimum == 1 else f"{where} needs ≥ {minimum} entries, got {count}")
+        raise AdapterError(
+            f"{where} is empty" if minimum == 1 else f"{where} needs ≥ {minimum} entries, got {count}"
+        )
     if count > maximum:
         raise AdapterError(f"{where} has {count} entries, more than the cap of {maximum}")
 

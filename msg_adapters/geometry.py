@@ -57,8 +57,18 @@ __all__ = [
 ARROW, SPHERE, CYLINDER, LINE_STRIP = 0, 2, 3, 4
 ADD, DELETE, DELETEALL = 0, 2, 3  # MODIFY == ADD == 0
 _TYPE_NAMES = {
-    0: "ARROW", 1: "CUBE", 2: "SPHERE", 3: "CYLINDER", 4: "LINE_STRIP", 5: "LINE_LIST", 6: "CUBE_LIST",
-    7: "SPHERE_LIST", 8: "POINTS", 9: "TEXT_VIEW_FACING", 10: "MESH_RESOURCE", 11: "TRIANGLE_LIST",
+    0: "ARROW",
+    1: "CUBE",
+    2: "SPHERE",
+    3: "CYLINDER",
+    4: "LINE_STRIP",
+    5: "LINE_LIST",
+    6: "CUBE_LIST",
+    7: "SPHERE_LIST",
+    8: "POINTS",
+    9: "TEXT_VIEW_FACING",
+    10: "MESH_RESOURCE",
+    11: "TRIANGLE_LIST",
     12: "ARROW_STRIP",
 }
 
@@ -88,7 +98,9 @@ def _quaternion(msg: Any, where: str) -> np.ndarray:
     _check_finite(q, where)
     norm = float(np.linalg.norm(q))
     if norm < _QUAT_EPS:
-        raise AdapterError(f"{where} has zero norm (x, y, z, w) = {tuple(q.tolist())}; it cannot give an orientation")
+        raise AdapterError(
+            f"{where} has zero norm (x, y, z, w) = {tuple(q.tolist())}; it cannot give an orientation"
+        )
     return q / norm
 
 
@@ -181,7 +193,9 @@ def path_points(msg: Any, *, expected_frame: str | None = None) -> np.ndarray:
         if own not in ("", frame):
             raise AdapterError(f"{where}.header.frame_id is {own!r} but Path.header.frame_id is {frame!r}")
         pose = _get(stamped, "pose", where)
-        out[k] = [_get(_get(pose, "position", f"{where}.pose"), axis, f"{where}.pose.position") for axis in "xyz"]
+        out[k] = [
+            _get(_get(pose, "position", f"{where}.pose"), axis, f"{where}.pose.position") for axis in "xyz"
+        ]
     _check_finite(out, "Path.poses positions")
     return out
 
@@ -194,7 +208,8 @@ def points_to_path(points: np.ndarray, frame_id: str, types: MessageTypes, stamp
     arr = _points_array(points, "points")
     header = make_header(frame_id, types, stamp)
     poses = [
-        types.PoseStamped(header=make_header(frame_id, types, header.stamp), pose=_pose(types, row)) for row in arr
+        types.PoseStamped(header=make_header(frame_id, types, header.stamp), pose=_pose(types, row))
+        for row in arr
     ]
     return types.Path(header=header, poses=poses)
 
@@ -247,7 +262,9 @@ def position_goal_to_pose_stamped(
     if not isinstance(goal, PositionGoal):
         raise AdapterError(f"goal must be a PositionGoal, got {type(goal).__name__}")
     quat = None if goal.orientation is None else matrix_to_quaternion(goal.orientation)
-    return types.PoseStamped(header=make_header(frame_id, types, stamp), pose=_pose(types, goal.position, quat))
+    return types.PoseStamped(
+        header=make_header(frame_id, types, stamp), pose=_pose(types, goal.position, quat)
+    )
 
 
 # -- visualization_msgs/MarkerArray ------------------------------------------------------------
@@ -273,7 +290,9 @@ def _marker_obstacle(marker: Any, where: str, label: str) -> Obstacle:
     center = _xyz(_get(pose, "position", f"{where}.pose"), f"{where}.pose.position")
     scale = _xyz(_get(marker, "scale", where), f"{where}.scale")
     if np.any(scale <= 0):
-        raise AdapterError(f"{where} ({label}) scale must be > 0 on every axis, got (x, y, z) = {tuple(scale.tolist())}")
+        raise AdapterError(
+            f"{where} ({label}) scale must be > 0 on every axis, got (x, y, z) = {tuple(scale.tolist())}"
+        )
     if kind == SPHERE:
         if np.ptp(scale) > SPHERE_SCALE_TOLERANCE:
             raise AdapterError(
@@ -283,7 +302,12 @@ def _marker_obstacle(marker: Any, where: str, label: str) -> Obstacle:
         return Sphere(center=center, radius=float(scale.max()) / 2.0)
     quat = _quaternion(_get(pose, "orientation", f"{where}.pose"), f"{where}.pose.orientation")
     axis = quaternion_to_matrix(quat)[:, 2]
-    return Cylinder(center=center, axis=axis, radius=float(max(scale[0], scale[1])) / 2.0, half_length=float(scale[2]) / 2.0)
+    return Cylinder(
+        center=center,
+        axis=axis,
+        radius=float(max(scale[0], scale[1])) / 2.0,
+        half_length=float(scale[2]) / 2.0,
+    )
 
 
 @dataclass(frozen=True)
@@ -307,18 +331,24 @@ def _grasp_text(text: Any, where: str) -> dict[str, float]:
         key, sep, value = item.partition("=")
         key = key.strip()
         if not sep or key not in _GRASP_TEXT_KEYS:
-            raise AdapterError(f"{where}.text item {item!r} is not one of {', '.join(k + '=<m>' for k in _GRASP_TEXT_KEYS)}")
+            raise AdapterError(
+                f"{where}.text item {item!r} is not one of {', '.join(k + '=<m>' for k in _GRASP_TEXT_KEYS)}"
+            )
         if key in values:
             raise AdapterError(f"{where}.text gives {key} twice")
         try:
             values[key] = float(value)
         except ValueError as err:
-            raise AdapterError(f"{where}.text {key} must be a number in metres, got {value.strip()!r}") from err
+            raise AdapterError(
+                f"{where}.text {key} must be a number in metres, got {value.strip()!r}"
+            ) from err
         if not np.isfinite(values[key]):
             raise AdapterError(f"{where}.text {key} must be finite, got {value.strip()!r}")
     missing = [k for k in _GRASP_TEXT_KEYS if k not in values]
     if missing:
-        raise AdapterError(f"{where}.text lacks {', '.join(missing)} (e.g. 'height=0.25;center_of_mass_height=0.1')")
+        raise AdapterError(
+            f"{where}.text lacks {', '.join(missing)} (e.g. 'height=0.25;center_of_mass_height=0.1')"
+        )
     return values
 
 
@@ -390,12 +420,16 @@ def marker_array_scene(msg: Any, *, expected_frame: str | None = None) -> SceneC
             alive.pop(key, None)
             continue
         if action != ADD:
-            raise AdapterError(f"{where} ({label}) has unknown action {action}; expected ADD 0, DELETE 2, DELETEALL 3")
+            raise AdapterError(
+                f"{where} ({label}) has unknown action {action}; expected ADD 0, DELETE 2, DELETEALL 3"
+            )
         own = _frame(marker, where)
         if frame is None:
             frame, frame_source = own, f"markers[{k}]"
         elif own != frame:
-            raise AdapterError(f"{where} ({label}) header.frame_id is {own!r}, but {frame_source} is {frame!r}")
+            raise AdapterError(
+                f"{where} ({label}) header.frame_id is {own!r}, but {frame_source} is {frame!r}"
+            )
         if key[0] == GRASP_OBJECT_NS:
             item: Obstacle | GraspObject = _marker_grasp_object(marker, where, label)
         else:
@@ -407,7 +441,9 @@ def marker_array_scene(msg: Any, *, expected_frame: str | None = None) -> SceneC
         alive[key] = item
     grasp = [(key, item) for key, item in alive.items() if isinstance(item, GraspObject)]
     if len(grasp) > 1:
-        raise AdapterError(f"the scene has {len(grasp)} grasp objects (ids {[key[1] for key, _ in grasp]}); one at most")
+        raise AdapterError(
+            f"the scene has {len(grasp)} grasp objects (ids {[key[1] for key, _ in grasp]}); one at most"
+        )
     obstacles = tuple(item for item in alive.values() if not isinstance(item, GraspObject))
     return SceneContents(obstacles=obstacles, grasp_object=grasp[0][1] if grasp else None)
 
@@ -455,7 +491,9 @@ def _marker(
         colors=[],
         texture_resource="",
         texture=types.CompressedImage(
-            header=types.Header(stamp=types.Time(sec=0, nanosec=0), frame_id=""), format="", data=empty_bytes.copy()
+            header=types.Header(stamp=types.Time(sec=0, nanosec=0), frame_id=""),
+            format="",
+            data=empty_bytes.copy(),
         ),
         uv_coordinates=[],
         text=text,
@@ -489,8 +527,17 @@ def obstacles_to_marker_array(
     markers = []
     if clear_previous:
         markers.append(
-            _marker(types, make_header(frame_id, types, header.stamp), namespace, 0, ARROW, DELETEALL,
-                    _pose(types, np.zeros(3)), np.ones(3), _color(types, color))
+            _marker(
+                types,
+                make_header(frame_id, types, header.stamp),
+                namespace,
+                0,
+                ARROW,
+                DELETEALL,
+                _pose(types, np.zeros(3)),
+                np.ones(3),
+                _color(types, color),
+            )
         )
     for i, obstacle in enumerate(obstacles):
         if isinstance(obstacle, Sphere):
@@ -502,12 +549,19 @@ def obstacles_to_marker_array(
         else:
             raise AdapterError(f"obstacles[{i}] must be a Sphere or Cylinder, got {type(obstacle).__name__}")
         markers.append(
-            _marker(types, make_header(frame_id, types, header.stamp), namespace, i, kind, ADD,
-                    _pose(types, obstacle.center, quat), scale,
-                    types.ColorRGBA(r=rgba.r, g=rgba.g, b=rgba.b, a=rgba.a))
+            _marker(
+                types,
+                make_header(frame_id, types, header.stamp),
+                namespace,
+                i,
+                kind,
+                ADD,
+                _pose(types, obstacle.center, quat),
+                scale,
+                types.ColorRGBA(r=rgba.r, g=rgba.g, b=rgba.b, a=rgba.a),
+            )
         )
     return types.MarkerArray(markers=markers)
-
 
 
 def grasp_object_marker(
@@ -523,11 +577,24 @@ def grasp_object_marker(
     """The LINE_STRIP Marker (namespace :data:`GRASP_OBJECT_NS`) that :func:`marker_array_scene` reads back."""
     if not isinstance(grasp_object, GraspObject):
         raise AdapterError(f"grasp_object must be a GraspObject, got {type(grasp_object).__name__}")
-    profile = [_point(types, np.array([r, 0.0, h])) for h, r in zip(grasp_object.profile_heights, grasp_object.profile_radii)]
+    profile = [
+        _point(types, np.array([r, 0.0, h]))
+        for h, r in zip(grasp_object.profile_heights, grasp_object.profile_radii)
+    ]
     text = f"height={grasp_object.height!r};center_of_mass_height={grasp_object.center_of_mass_height!r}"
-    return _marker(types, make_header(frame_id, types, stamp), GRASP_OBJECT_NS, ident, LINE_STRIP, ADD,
-                   _pose(types, grasp_object.base, _axis_quaternion(grasp_object.axis)),
-                   np.array([line_width, 0.0, 0.0]), _color(types, color), points=profile, text=text)
+    return _marker(
+        types,
+        make_header(frame_id, types, stamp),
+        GRASP_OBJECT_NS,
+        ident,
+        LINE_STRIP,
+        ADD,
+        _pose(types, grasp_object.base, _axis_quaternion(grasp_object.axis)),
+        np.array([line_width, 0.0, 0.0]),
+        _color(types, color),
+        points=profile,
+        text=text,
+    )
 
 
 def scene_to_marker_array(
@@ -546,8 +613,19 @@ def scene_to_marker_array(
     array = obstacles_to_marker_array(obstacles, frame_id, types, stamp=stamp)
     header = make_header(frame_id, types, stamp)
     markers = list(array.markers)
-    markers.append(_marker(types, make_header(frame_id, types, header.stamp), GRASP_OBJECT_NS, 0, ARROW, DELETEALL,
-                           _pose(types, np.zeros(3)), np.ones(3), _color(types, (1.0, 1.0, 1.0, 1.0))))
+    markers.append(
+        _marker(
+            types,
+            make_header(frame_id, types, header.stamp),
+            GRASP_OBJECT_NS,
+            0,
+            ARROW,
+            DELETEALL,
+            _pose(types, np.zeros(3)),
+            np.ones(3),
+            _color(types, (1.0, 1.0, 1.0, 1.0)),
+        )
+    )
     if grasp_object is not None:
         markers.append(grasp_object_marker(grasp_object, frame_id, types, stamp=header.stamp))
     return types.MarkerArray(markers=markers)

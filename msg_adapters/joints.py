@@ -113,7 +113,9 @@ def joint_trajectory_arrays(
     Raises:
         AdapterError: name problems, ragged or empty points, NaN/inf, non-increasing times.
     """
-    names = _names(_get(msg, "joint_names", "JointTrajectory"), "JointTrajectory.joint_names", maximum=MAX_JOINTS)
+    names = _names(
+        _get(msg, "joint_names", "JointTrajectory"), "JointTrajectory.joint_names", maximum=MAX_JOINTS
+    )
     index = _column_index(names, joint_names, "JointTrajectory.joint_names", allow_extra=allow_extra)
     points = list(_get(msg, "points", "JointTrajectory"))
     _check_count(len(points), "JointTrajectory.points", MAX_POINTS)
@@ -132,11 +134,15 @@ def joint_trajectory_arrays(
             if size not in (0, n_msg):
                 raise AdapterError(f"{where}.{field} has {size} entries; it must be empty or {n_msg}")
         rows[k] = row
-        times[k] = duration_to_seconds(_get(point, "time_from_start", where), where=f"{where}.time_from_start")
+        times[k] = duration_to_seconds(
+            _get(point, "time_from_start", where), where=f"{where}.time_from_start"
+        )
     positions = rows[:, index]
     _check_finite(positions, "JointTrajectory positions", labels=list(joint_names))
     if times[0] < 0:
-        raise AdapterError(f"JointTrajectory.points[0].time_from_start must be ≥ 0, got {float(times[0])!r} s")
+        raise AdapterError(
+            f"JointTrajectory.points[0].time_from_start must be ≥ 0, got {float(times[0])!r} s"
+        )
     steps = np.diff(times)
     if np.any(steps <= 0):
         k = int(np.argmax(steps <= 0)) + 1
@@ -255,7 +261,9 @@ def trajectory_to_joint_trajectory(
     names = _names(joint_names, "joint_names", maximum=MAX_JOINTS)
     _check_count(q.shape[0], "positions (rows)", MAX_POINTS)
     if q.shape[1] != len(names):
-        raise AdapterError(f"positions has shape {q.shape} but there are {len(names)} joint_names {_preview(names)}")
+        raise AdapterError(
+            f"positions has shape {q.shape} but there are {len(names)} joint_names {_preview(names)}"
+        )
     _check_finite(q, "positions", labels=names)
     times = _timing(timing, q.shape[0])
     vel, acc = _derivatives(q, times, rest_ends=rest_ends)
@@ -276,7 +284,9 @@ def trajectory_to_joint_trajectory(
         )
         for k in range(q.shape[0])
     ]
-    return types.JointTrajectory(header=make_header(frame_id, types, stamp), joint_names=list(names), points=points)
+    return types.JointTrajectory(
+        header=make_header(frame_id, types, stamp), joint_names=list(names), points=points
+    )
 
 
 def positions_to_joint_state(
@@ -292,13 +302,19 @@ def positions_to_joint_state(
     """A ``sensor_msgs/JointState`` of (n,) positions (rad), optional (n,) velocities/efforts."""
     names = _names(joint_names, "joint_names", maximum=MAX_JOINTS)
     arrays = {}
-    for field, value, required in (("position", positions, True), ("velocity", velocities, False), ("effort", efforts, False)):
+    for field, value, required in (
+        ("position", positions, True),
+        ("velocity", velocities, False),
+        ("effort", efforts, False),
+    ):
         if value is None and not required:
             arrays[field] = np.zeros(0, dtype=np.float64)
             continue
         arr = _float_vector(value, field, max_len=MAX_JOINTS)
         if arr.shape != (len(names),):
-            raise AdapterError(f"{field} has shape {arr.shape} but there are {len(names)} joint_names {_preview(names)}")
+            raise AdapterError(
+                f"{field} has shape {arr.shape} but there are {len(names)} joint_names {_preview(names)}"
+            )
         _check_finite(arr, field, labels=names)
         arrays[field] = arr
     return types.JointState(header=make_header(frame_id, types, stamp), name=list(names), **arrays)

@@ -42,7 +42,9 @@ def theta_to_multiarray(theta: np.ndarray, names: Sequence[str], types: MessageT
     labels = _parameter_names(names, "names")
     values = _float_vector(theta, "theta", max_len=MAX_PARAMETERS)
     if values.shape != (len(labels),):
-        raise AdapterError(f"theta has shape {values.shape} but there are {len(labels)} names {_preview(labels)}")
+        raise AdapterError(
+            f"theta has shape {values.shape} but there are {len(labels)} names {_preview(labels)}"
+        )
     _check_finite(values, "theta", labels=labels)
     size = len(labels)
     dim = types.MultiArrayDimension(label=_SEP.join(labels), size=size, stride=size)
@@ -68,10 +70,14 @@ def multiarray_theta(msg: Any, names: Sequence[str]) -> np.ndarray:
     dim = dims[0]
     label = _get(dim, "label", "Float64MultiArray.layout.dim[0]")
     if not isinstance(label, str) or not label.strip():
-        raise AdapterError("Float64MultiArray.layout.dim[0].label must list the parameter names, got an empty label")
+        raise AdapterError(
+            "Float64MultiArray.layout.dim[0].label must list the parameter names, got an empty label"
+        )
     got = [part.strip() for part in label.split(_SEP)]
     got = _names(got, "Float64MultiArray.layout.dim[0].label", maximum=MAX_PARAMETERS)
-    data = _float_vector(_get(msg, "data", "Float64MultiArray"), "Float64MultiArray.data", max_len=MAX_PARAMETERS)
+    data = _float_vector(
+        _get(msg, "data", "Float64MultiArray"), "Float64MultiArray.data", max_len=MAX_PARAMETERS
+    )
     size = int(_get(dim, "size", "Float64MultiArray.layout.dim[0]"))
     stride = int(_get(dim, "stride", "Float64MultiArray.layout.dim[0]"))
     if not (size == stride == len(got) == data.shape[0]):

@@ -188,8 +188,16 @@ RESULT_FIELDS: dict[str, int | None] = {
 _SEP = ","
 _PLANNER_TOKEN = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,63}$")
 _REQUEST_ONCE = ("request", "demo", "weights", "q_start")
-_REQUEST_AT_MOST_ONCE = ("goal_position", "goal_rotation", "goal_joints", "grasp_object", "warm_trajectory", "warm_eq",
-                         "warm_ineq", "warm_penalty")
+_REQUEST_AT_MOST_ONCE = (
+    "goal_position",
+    "goal_rotation",
+    "goal_joints",
+    "grasp_object",
+    "warm_trajectory",
+    "warm_eq",
+    "warm_ineq",
+    "warm_penalty",
+)
 _RESULT_ONCE = ("result", "planner", "status", "message", "summary")
 _RESULT_AT_MOST_ONCE = ("trajectory", "warm_eq", "warm_ineq", "warm_penalty")
 _NO_META = ("goal_rotation", "sphere", "cylinder", "grasp_object", "warm_eq", "warm_penalty", "summary")
@@ -209,7 +217,9 @@ def _token(value: Any, where: str, *, allow_empty: bool = False) -> str:
         raise AdapterError(f"{where} has {len(value)} characters, more than the cap of {MAX_KEY_LENGTH}")
     bad = sorted({c for c in value if c in ";=" or not c.isprintable()})
     if bad:
-        raise AdapterError(f"{where} {value!r} must not contain {bad} (';', '=' and control characters are reserved)")
+        raise AdapterError(
+            f"{where} {value!r} must not contain {bad} (';', '=' and control characters are reserved)"
+        )
     return value
 
 
@@ -232,7 +242,9 @@ def _reorder(values: np.ndarray, got: list[str], wanted: list[str], where: str) 
     if set(got) != set(wanted):
         missing = [n for n in wanted if n not in set(got)]
         unknown = [n for n in got if n not in set(wanted)]
-        raise AdapterError(f"{where} names another set: missing {_preview(missing)}, unknown {_preview(unknown)}")
+        raise AdapterError(
+            f"{where} names another set: missing {_preview(missing)}, unknown {_preview(unknown)}"
+        )
     position = {name: i for i, name in enumerate(got)}
     return values[[position[name] for name in wanted]]
 
@@ -251,10 +263,15 @@ def _vec(values: Any, size: int, where: str) -> np.ndarray:
 def _pack(fields: list[tuple[str, np.ndarray]], types: MessageTypes) -> Any:
     # What the builder makes, the reader must accept: check the whole-message caps here too.
     if len(fields) > _MAX_DIMS or sum(len(label) for label, _ in fields) > _MAX_LABEL:
-        raise AdapterError(f"message would have {len(fields)} fields / too long labels, beyond the readers' caps")
+        raise AdapterError(
+            f"message would have {len(fields)} fields / too long labels, beyond the readers' caps"
+        )
     if sum(int(np.size(v)) for _, v in fields) > _MAX_VALUES:
         raise AdapterError(f"message would carry more than {_MAX_VALUES} values, the readers' cap")
-    dims = [types.MultiArrayDimension(label=label, size=int(v.shape[0]), stride=int(v.shape[0])) for label, v in fields]
+    dims = [
+        types.MultiArrayDimension(label=label, size=int(v.shape[0]), stride=int(v.shape[0]))
+        for label, v in fields
+    ]
     data: Any = np.concatenate([np.ravel(v) for _, v in fields]).astype(np.float64, copy=False)
     if types.flavor == "rclpy":  # rclpy's setter copies an array.array at C speed, a numpy array element-wise
         packed = array.array("d")
@@ -286,7 +303,11 @@ def _parse(msg: Any, what: str, known: dict[str, int | None]) -> list[_Field]:
         raise AdapterError(f"{what} layout.data_offset must be 0, got {offset}")
     raw = _get(msg, "data", what)
     try:  # rclpy hands float64[] as array.array: a zero-copy view, then one copy below
-        data = np.frombuffer(raw, dtype=np.float64) if not isinstance(raw, np.ndarray) else np.asarray(raw, dtype=np.float64)
+        data = (
+            np.frombuffer(raw, dtype=np.float64)
+            if not isinstance(raw, np.ndarray)
+            else np.asarray(raw, dtype=np.float64)
+        )
     except (TypeError, ValueError, BufferError):
         data = _float_vector(raw, f"{what} data")
     if data.ndim != 1:
@@ -310,13 +331,17 @@ def _parse(msg: Any, what: str, known: dict[str, int | None]) -> list[_Field]:
             raise AdapterError(f"{what} labels exceed {_MAX_LABEL} characters")
         name, _, meta = label.partition(":")
         if name not in known:
-            raise AdapterError(f"{where}.label {label[:80]!r} names an unknown field {name!r}; known {list(known)}")
+            raise AdapterError(
+                f"{where}.label {label[:80]!r} names an unknown field {name!r}; known {list(known)}"
+            )
         size, stride = int(_get(dim, "size", where)), int(_get(dim, "stride", where))
         if size != stride or size < 0:
             raise AdapterError(f"{where} ({name}) size {size} and stride {stride} must be equal and ≥ 0")
         if cursor + size > data.shape[0]:
-            raise AdapterError(f"{what} dims need more than the {data.shape[0]} data values (at dim[{k}] {name})")
-        fields.append(_Field(name, meta, data[cursor:cursor + size], where, k, all_finite))
+            raise AdapterError(
+                f"{what} dims need more than the {data.shape[0]} data values (at dim[{k}] {name})"
+            )
+        fields.append(_Field(name, meta, data[cursor : cursor + size], where, k, all_finite))
         cursor += size
     if cursor != data.shape[0]:
         raise AdapterError(f"{what} dims cover {cursor} values but data has {data.shape[0]}")
@@ -335,8 +360,13 @@ def _records(fields: list[_Field], start: str, what: str) -> list[list[_Field]]:
     return records
 
 
-def _schema(record: list[_Field], what: str, known: dict[str, int | None], once: Sequence[str],
-            at_most_once: Sequence[str]) -> dict[str, list[_Field]]:
+def _schema(
+    record: list[_Field],
+    what: str,
+    known: dict[str, int | None],
+    once: Sequence[str],
+    at_most_once: Sequence[str],
+) -> dict[str, list[_Field]]:
     """One record's fields by name, checked against the schema (sizes, meta, counts, finite)."""
     fields: dict[str, list[_Field]] = {name: [] for name in known}
     for entry in record:
@@ -344,7 +374,9 @@ def _schema(record: list[_Field], what: str, known: dict[str, int | None], once:
             raise AdapterError(f"{entry.where}: field {entry.name!r} takes no meta, got {entry.meta[:80]!r}")
         fixed = known[entry.name]
         if fixed is not None and entry.values.shape[0] != fixed:
-            raise AdapterError(f"{entry.where} ({entry.name}) must have size {fixed}, got {entry.values.shape[0]}")
+            raise AdapterError(
+                f"{entry.where} ({entry.name}) must have size {fixed}, got {entry.values.shape[0]}"
+            )
         if not entry.finite:
             _check_finite(entry.values, f"{entry.where} ({entry.name}) data")
         fields[entry.name].append(entry)
@@ -407,14 +439,22 @@ def _warm_fields(warm: WarmStart, n: int, columns: list[int] | None = None) -> l
     trajectory = np.asarray(warm.trajectory, dtype=np.float64)
     ineq = np.asarray(warm.ineq_multipliers, dtype=np.float64)
     if trajectory.ndim != 2 or trajectory.shape[1] != n or not 1 <= trajectory.shape[0] <= MAX_WARM_ROWS:
-        raise AdapterError(f"WarmStart.trajectory must have shape (R, {n}) with R ≤ {MAX_WARM_ROWS}, got {trajectory.shape}")
+        raise AdapterError(
+            f"WarmStart.trajectory must have shape (R, {n}) with R ≤ {MAX_WARM_ROWS}, got {trajectory.shape}"
+        )
     if ineq.ndim != 2 or ineq.shape[0] < 1:
         raise AdapterError(f"WarmStart.ineq_multipliers must have shape (T, m_i), got {ineq.shape}")
     eq = np.asarray(warm.eq_multipliers, dtype=np.float64).ravel()
     if ineq.shape[0] != trajectory.shape[0] - 1:
-        raise AdapterError(f"WarmStart.ineq_multipliers has {ineq.shape[0]} rows for a trajectory of {trajectory.shape[0]} (needs T and T + 1)")
-    for where, arr in (("WarmStart.trajectory", trajectory), ("WarmStart.eq_multipliers", eq),
-                       ("WarmStart.ineq_multipliers", ineq), ("WarmStart.penalty", np.array([warm.penalty], dtype=float))):
+        raise AdapterError(
+            f"WarmStart.ineq_multipliers has {ineq.shape[0]} rows for a trajectory of {trajectory.shape[0]} (needs T and T + 1)"
+        )
+    for where, arr in (
+        ("WarmStart.trajectory", trajectory),
+        ("WarmStart.eq_multipliers", eq),
+        ("WarmStart.ineq_multipliers", ineq),
+        ("WarmStart.penalty", np.array([warm.penalty], dtype=float)),
+    ):
         _check_finite(arr, where)
     if not float(warm.penalty) > 0:
         raise AdapterError(f"WarmStart.penalty must be > 0, got {warm.penalty!r}")
@@ -436,9 +476,13 @@ def _read_warm(fields: dict[str, list[_Field]], trajectory: np.ndarray, what: st
     ineq_field = fields["warm_ineq"][0]
     rows = _rows(ineq_field.meta, f"{ineq_field.where} (warm_ineq)", MAX_WARM_ROWS)
     if ineq_field.values.shape[0] % rows or ineq_field.values.shape[0] // rows > MAX_INEQUALITIES:
-        raise AdapterError(f"{ineq_field.where} (warm_ineq) has {ineq_field.values.shape[0]} values, not {rows} rows of ≤ {MAX_INEQUALITIES}")
+        raise AdapterError(
+            f"{ineq_field.where} (warm_ineq) has {ineq_field.values.shape[0]} values, not {rows} rows of ≤ {MAX_INEQUALITIES}"
+        )
     if rows != trajectory.shape[0] - 1:
-        raise AdapterError(f"{ineq_field.where} (warm_ineq) has {rows} rows for a trajectory of {trajectory.shape[0]} (needs T and T + 1)")
+        raise AdapterError(
+            f"{ineq_field.where} (warm_ineq) has {rows} rows for a trajectory of {trajectory.shape[0]} (needs T and T + 1)"
+        )
     penalty = float(fields["warm_penalty"][0].values[0])
     if not penalty > 0:
         raise AdapterError(f"{what} warm_penalty must be > 0, got {penalty!r}")
@@ -453,7 +497,9 @@ def _read_warm(fields: dict[str, list[_Field]], trajectory: np.ndarray, what: st
 def _joint_values(entry: _Field, wanted: list[str]) -> np.ndarray:
     got = _label_names(entry.meta, f"{entry.where} ({entry.name}) label", MAX_JOINTS)
     if entry.values.shape[0] != len(got):
-        raise AdapterError(f"{entry.where} ({entry.name}) has {entry.values.shape[0]} values for {len(got)} joint names")
+        raise AdapterError(
+            f"{entry.where} ({entry.name}) has {entry.values.shape[0]} values for {len(got)} joint names"
+        )
     return _reorder(entry.values, got, wanted, f"{entry.where} ({entry.name}) label")
 
 
@@ -461,7 +507,9 @@ def _joint_matrix(entry: _Field, got: list[str], wanted: list[str]) -> np.ndarra
     """A row-major (R, n) field whose columns follow ``got``, reordered to ``wanted``."""
     rows = entry.values.shape[0] // len(got) if got else 0
     if rows < 1 or rows * len(got) != entry.values.shape[0] or rows > MAX_WARM_ROWS:
-        raise AdapterError(f"{entry.where} ({entry.name}) has {entry.values.shape[0]} values, not rows of {len(got)} joints")
+        raise AdapterError(
+            f"{entry.where} ({entry.name}) has {entry.values.shape[0]} values, not rows of {len(got)} joints"
+        )
     matrix = entry.values.reshape(rows, len(got))
     if got == wanted:
         return matrix.copy()
@@ -491,13 +539,17 @@ class PlanRequest:
     warm_start: WarmStart | None
 
 
-def encode_plan_request(job: "PlanJob", request_key: str, joint_names: Sequence[str], types: MessageTypes) -> Any:
+def encode_plan_request(
+    job: "PlanJob", request_key: str, joint_names: Sequence[str], types: MessageTypes
+) -> Any:
     """The ``Float64MultiArray`` request of one plan job (schema in the module docstring); see
     :func:`encode_plan_requests` for several jobs in one message."""
     return encode_plan_requests([(request_key, job)], joint_names, types)
 
 
-def encode_plan_requests(requests: Sequence[tuple[str, "PlanJob"]], joint_names: Sequence[str], types: MessageTypes) -> Any:
+def encode_plan_requests(
+    requests: Sequence[tuple[str, "PlanJob"]], joint_names: Sequence[str], types: MessageTypes
+) -> Any:
     """One ``Float64MultiArray`` carrying ``(request key, job)`` records back to back.
 
     A planner answers such a message with one result message holding a record per request.
@@ -546,19 +598,32 @@ def _request_fields(job: "PlanJob", request_key: str, j_names: list[str]) -> lis
     elif isinstance(goal, JointGoal):
         fields.append((f"goal_joints:{label}", _vec(goal.positions, n, "JointGoal.positions")))
     if len(context.obstacles) > MAX_MARKERS:
-        raise AdapterError(f"PlanJob.context has {len(context.obstacles)} obstacles, more than the cap of {MAX_MARKERS}")
+        raise AdapterError(
+            f"PlanJob.context has {len(context.obstacles)} obstacles, more than the cap of {MAX_MARKERS}"
+        )
     for obstacle in context.obstacles:
         if isinstance(obstacle, Sphere):
             fields.append(("sphere", np.r_[obstacle.center, obstacle.radius]))
         else:
-            fields.append(("cylinder", np.r_[obstacle.center, obstacle.axis, obstacle.radius, obstacle.half_length]))
+            fields.append(
+                ("cylinder", np.r_[obstacle.center, obstacle.axis, obstacle.radius, obstacle.half_length])
+            )
     grasp = context.grasp_object
     if grasp is not None:
         m = grasp.profile_heights.shape[0]
         if m > MAX_PROFILE_SAMPLES:
-            raise AdapterError(f"GraspObject has {m} profile samples, more than the cap of {MAX_PROFILE_SAMPLES}")
-        values = np.r_[grasp.base, grasp.axis, grasp.height, grasp.center_of_mass_height, m,
-                       grasp.profile_heights, grasp.profile_radii]
+            raise AdapterError(
+                f"GraspObject has {m} profile samples, more than the cap of {MAX_PROFILE_SAMPLES}"
+            )
+        values = np.r_[
+            grasp.base,
+            grasp.axis,
+            grasp.height,
+            grasp.center_of_mass_height,
+            m,
+            grasp.profile_heights,
+            grasp.profile_radii,
+        ]
         fields.append(("grasp_object", values))
     if job.warm_start is not None:
         fields.extend(_warm_fields(job.warm_start, n))
@@ -614,29 +679,41 @@ def _decode_request_record(record: list[_Field], j_wanted: list[str]) -> PlanReq
     entry = fields["weights"][0]
     got = _label_names(entry.meta, f"{entry.where} (weights) label", MAX_JOINTS)
     if entry.values.shape[0] != 2 * len(got) + _N_WEIGHT_EXTRA:
-        raise AdapterError(f"{entry.where} (weights) has {entry.values.shape[0]} values; {len(got)} joints need {2 * len(got) + _N_WEIGHT_EXTRA}")
+        raise AdapterError(
+            f"{entry.where} (weights) has {entry.values.shape[0]} values; {len(got)} joints need {2 * len(got) + _N_WEIGHT_EXTRA}"
+        )
     m = len(got)
     velocity = _reorder(entry.values[:m], got, j_wanted, f"{entry.where} (weights) label")
-    acceleration = _reorder(entry.values[m:2 * m], got, j_wanted, f"{entry.where} (weights) label")
+    acceleration = _reorder(entry.values[m : 2 * m], got, j_wanted, f"{entry.where} (weights) label")
     try:
-        weights = CostWeights.from_vector(np.r_[velocity, acceleration, entry.values[2 * m:]])
+        weights = CostWeights.from_vector(np.r_[velocity, acceleration, entry.values[2 * m :]])
         q_entry = fields["q_start"][0]
         q_start = _joint_values(q_entry, j_wanted)
         goal: PositionGoal | JointGoal | None = None
         if fields["goal_position"]:
             position = fields["goal_position"][0]
             frame = _token(position.meta, "goal_position frame", allow_empty=True)
-            rotation = fields["goal_rotation"][0].values.reshape(3, 3).copy() if fields["goal_rotation"] else None
+            rotation = (
+                fields["goal_rotation"][0].values.reshape(3, 3).copy() if fields["goal_rotation"] else None
+            )
             goal = PositionGoal(position=position.values.copy(), frame=frame or None, orientation=rotation)
         elif fields["goal_joints"]:
             goal = JointGoal(positions=_joint_values(fields["goal_joints"][0], j_wanted))
         placed: list[tuple[int, Sphere | Cylinder]] = []  # the message's order, spheres and cylinders mixed
         for entry in fields["sphere"]:
-            placed.append((entry.index, Sphere(center=entry.values[:3].copy(), radius=float(entry.values[3]))))
+            placed.append(
+                (entry.index, Sphere(center=entry.values[:3].copy(), radius=float(entry.values[3])))
+            )
         for entry in fields["cylinder"]:
             v = entry.values
-            placed.append((entry.index, Cylinder(center=v[:3].copy(), axis=v[3:6].copy(), radius=float(v[6]),
-                                                 half_length=float(v[7]))))
+            placed.append(
+                (
+                    entry.index,
+                    Cylinder(
+                        center=v[:3].copy(), axis=v[3:6].copy(), radius=float(v[6]), half_length=float(v[7])
+                    ),
+                )
+            )
         obstacles = [obstacle for _, obstacle in sorted(placed, key=lambda item: item[0])]
         grasp = _grasp_object(fields["grasp_object"][0]) if fields["grasp_object"] else None
         context = PlanningContext(q_start=q_start, goal=goal, obstacles=tuple(obstacles), grasp_object=grasp)
@@ -646,7 +723,9 @@ def _decode_request_record(record: list[_Field], j_wanted: list[str]) -> PlanReq
             rows = _rows(t_entry.meta, f"{t_entry.where} (warm_trajectory)", MAX_WARM_ROWS)
             q_names = _label_names(q_entry.meta, f"{q_entry.where} (q_start) label", MAX_JOINTS)
             if t_entry.values.shape[0] != rows * n:
-                raise AdapterError(f"{t_entry.where} (warm_trajectory) has {t_entry.values.shape[0]} values for {rows} rows of {n} joints")
+                raise AdapterError(
+                    f"{t_entry.where} (warm_trajectory) has {t_entry.values.shape[0]} values for {rows} rows of {n} joints"
+                )
             warm = _read_warm(fields, _joint_matrix(t_entry, q_names, j_wanted), "plan request")
         elif fields["warm_eq"] or fields["warm_ineq"] or fields["warm_penalty"]:
             raise AdapterError("plan request has warm-start multipliers without warm_trajectory")
@@ -670,7 +749,7 @@ def peek_request_key(msg: Any, *, field: str = "request") -> str | None:
         label = getattr(dim, "label", None)
         if isinstance(label, str) and label.startswith(prefix):
             try:
-                return check_request_key(label[len(prefix):])
+                return check_request_key(label[len(prefix) :])
             except AdapterError:
                 return None
     return None
@@ -683,16 +762,20 @@ def _grasp_object(entry: _Field) -> GraspObject:
     m_value = float(values[8])
     m = int(m_value)
     if m != m_value or not 0 <= m <= MAX_PROFILE_SAMPLES:
-        raise AdapterError(f"{where} (grasp_object) profile size M must be an integer in [0, {MAX_PROFILE_SAMPLES}], got {m_value!r}")
+        raise AdapterError(
+            f"{where} (grasp_object) profile size M must be an integer in [0, {MAX_PROFILE_SAMPLES}], got {m_value!r}"
+        )
     if values.shape[0] != 9 + 2 * m:
-        raise AdapterError(f"{where} (grasp_object) has {values.shape[0]} values; with M = {m} it needs {9 + 2 * m}")
+        raise AdapterError(
+            f"{where} (grasp_object) has {values.shape[0]} values; with M = {m} it needs {9 + 2 * m}"
+        )
     return GraspObject(
         base=values[0:3].copy(),
         axis=values[3:6].copy(),
         height=float(values[6]),
         center_of_mass_height=float(values[7]),
-        profile_heights=values[9:9 + m].copy(),
-        profile_radii=values[9 + m:].copy(),
+        profile_heights=values[9 : 9 + m].copy(),
+        profile_radii=values[9 + m :].copy(),
     )
 
 
@@ -745,8 +828,12 @@ def encode_plan_result(
     return encode_plan_results([(request_key, result)], planner_id, joint_names, types)
 
 
-def encode_plan_results(results: Sequence[tuple[str, "PlanResultLike"]], planner_id: str, joint_names: Sequence[str],
-                        types: MessageTypes) -> Any:
+def encode_plan_results(
+    results: Sequence[tuple[str, "PlanResultLike"]],
+    planner_id: str,
+    joint_names: Sequence[str],
+    types: MessageTypes,
+) -> Any:
     """One ``Float64MultiArray`` with a ``(request key, result)`` record per solve
     (``planning.PlanResult`` or ``learning.FailedPlan``), back to back."""
     names = _name_list(joint_names, "joint_names", MAX_JOINTS)
@@ -758,7 +845,9 @@ def encode_plan_results(results: Sequence[tuple[str, "PlanResultLike"]], planner
     return _pack(fields, types)
 
 
-def _result_fields(result: "PlanResultLike", request_key: str, planner_id: str, names: list[str]) -> list[tuple[str, np.ndarray]]:
+def _result_fields(
+    result: "PlanResultLike", request_key: str, planner_id: str, names: list[str]
+) -> list[tuple[str, np.ndarray]]:
     """The fields of one result record.
 
     Raises:
@@ -773,15 +862,26 @@ def _result_fields(result: "PlanResultLike", request_key: str, planner_id: str, 
     violation = float(result.max_violation)
     solve_time = float(result.solve_time)
     if math.isnan(violation) or violation < 0 or not (math.isfinite(solve_time) and solve_time >= 0):
-        raise AdapterError(f"result max_violation must be ≥ 0 and solve_time finite ≥ 0, got {violation!r}, {solve_time!r}")
+        raise AdapterError(
+            f"result max_violation must be ≥ 0 and solve_time finite ≥ 0, got {violation!r}, {solve_time!r}"
+        )
     fields: list[tuple[str, np.ndarray]] = [
         (f"result:{key}", np.zeros(0)),
         (f"planner:{planner}", np.zeros(0)),
         (f"status:{status}", np.zeros(0)),
         (f"message:{_message_text(result.message)}", np.zeros(0)),
         # inf violation travels as the largest float (data must be finite)
-        ("summary", np.array([1.0 if result.success else 0.0, min(violation, np.finfo(float).max), solve_time,
-                              dt if math.isfinite(dt) else 0.0])),
+        (
+            "summary",
+            np.array(
+                [
+                    1.0 if result.success else 0.0,
+                    min(violation, np.finfo(float).max),
+                    solve_time,
+                    dt if math.isfinite(dt) else 0.0,
+                ]
+            ),
+        ),
     ]
     if trajectory is not None:
         q = np.asarray(trajectory, dtype=np.float64)
@@ -823,7 +923,9 @@ def decode_plan_results(msg: Any, joint_names: Sequence[str]) -> list[RemotePlan
             out.append(_decode_result_record(record, wanted))
         except AdapterError as err:
             planner = next((e.meta for e in record if e.name == "planner"), "")
-            out.append(RecordError(_record_key(record), planner if _PLANNER_TOKEN.match(planner) else "", err))
+            out.append(
+                RecordError(_record_key(record), planner if _PLANNER_TOKEN.match(planner) else "", err)
+            )
     return out
 
 
@@ -843,7 +945,9 @@ def _decode_result_record(record: list[_Field], wanted: list[str]) -> RemotePlan
     if success_value not in (0.0, 1.0):
         raise AdapterError(f"plan result {key!r} success must be 0 or 1, got {success_value!r}")
     if violation < 0 or solve_time < 0:
-        raise AdapterError(f"plan result {key!r} violation and solve time must be ≥ 0, got {violation!r}, {solve_time!r}")
+        raise AdapterError(
+            f"plan result {key!r} violation and solve time must be ≥ 0, got {violation!r}, {solve_time!r}"
+        )
     if violation == np.finfo(float).max:
         violation = math.inf
     trajectory = None

@@ -47,7 +47,7 @@ def isolated_ros_env(domain_id: int, base: Mapping[str, str] | None = None) -> d
     before ``rclpy.init`` in-process.
     """
     if not MIN_DOMAIN_ID <= domain_id <= MAX_DOMAIN_ID:
-        msg = f'domain_id must be in {MIN_DOMAIN_ID}..{MAX_DOMAIN_ID}, got {domain_id}'
+        msg = f"domain_id must be in {MIN_DOMAIN_ID}..{MAX_DOMAIN_ID}, got {domain_id}"
         raise ValueError(msg)
     return isolated_environment(domain_id, base)
 
@@ -60,4 +60,4 @@ def wait_until(predicate: Callable[[], Any], timeout: float, what: str, *, perio
         if value:
             return value
         time.sleep(period)
-    raise AssertionError(f'timed out after {timeout} s waiting for {what}')
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")

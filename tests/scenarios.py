@@ -80,7 +80,9 @@ class Teacher:
         jobs = [PlanJob(f"c{k}", 0, c, theta, self.space.decode(theta)) for k, c in enumerate(contexts)]
         return self.evaluator.evaluate(jobs)
 
-    def contexts(self, rng: np.random.Generator, count: int, theta: np.ndarray, *, obstacle: bool = True) -> tuple[list, list]:
+    def contexts(
+        self, rng: np.random.Generator, count: int, theta: np.ndarray, *, obstacle: bool = True
+    ) -> tuple[list, list]:
         """``count`` reach contexts whose plan at ``theta`` succeeds, and those plans."""
         found, plans = [], []
         while len(found) < count:
@@ -121,18 +123,32 @@ class Teacher:
         fine = np.arange(0.0, times[-1] + 1e-9, 1.0 / HZ)
         q = CubicSpline(times, np.asarray(plan.trajectory), bc_type="clamped")(fine)
         if noise > 0:
-            q = np.clip(q + smooth_wobble(self.model, q, rng, noise, sample_rate=HZ), self.model.lower, self.model.upper)
+            q = np.clip(
+                q + smooth_wobble(self.model, q, rng, noise, sample_rate=HZ),
+                self.model.lower,
+                self.model.upper,
+            )
         return q
 
     def recorded(self, plan, rng: np.random.Generator, start_ns: int, *, noise: float) -> RecordedDemo:
         q = self.motion(plan, rng, noise=noise)
         times = np.arange(len(q)) / HZ
-        return RecordedDemo(start_ns=start_ns, times=times, positions=q, joint_names=self.model.joint_names, raw_samples=len(q))
+        return RecordedDemo(
+            start_ns=start_ns,
+            times=times,
+            positions=q,
+            joint_names=self.model.joint_names,
+            raw_samples=len(q),
+        )
 
-    def demo(self, context: PlanningContext, plan, rng: np.random.Generator, *, noise: float, label: str = "") -> JointTrajectoryDemo:
+    def demo(
+        self, context: PlanningContext, plan, rng: np.random.Generator, *, noise: float, label: str = ""
+    ) -> JointTrajectoryDemo:
         """The in-memory demo a consumer would read from a bag of this plan."""
         q = self.motion(plan, rng, noise=noise)
-        return JointTrajectoryDemo(context=context, positions=q, joint_names=self.model.joint_names, label=label).conform(self.model)
+        return JointTrajectoryDemo(
+            context=context, positions=q, joint_names=self.model.joint_names, label=label
+        ).conform(self.model)
 
     def write_bags(
         self,
@@ -154,12 +170,21 @@ class Teacher:
         return bags
 
     # ---------------------------------------------------------------- evaluation
-    def losses(self, thetas: Sequence[np.ndarray], demos: Mapping[str, Demonstration], config: TrainingConfig | None = None) -> list[float]:
+    def losses(
+        self,
+        thetas: Sequence[np.ndarray],
+        demos: Mapping[str, Demonstration],
+        config: TrainingConfig | None = None,
+    ) -> list[float]:
         """Mean loss of each θ on ``demos`` (cold-started plans), with the tuner's loss."""
         config = config or TrainingConfig()
         reports, _ = evaluate_policies(
-            [np.asarray(t, dtype=float) for t in thetas], demos, space=self.space, loss=build_loss(config, self.model),
-            model=self.model, evaluator=self.evaluator,
+            [np.asarray(t, dtype=float) for t in thetas],
+            demos,
+            space=self.space,
+            loss=build_loss(config, self.model),
+            model=self.model,
+            evaluator=self.evaluator,
         )
         return [r.total for r in reports]
 

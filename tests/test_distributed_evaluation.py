@@ -33,16 +33,31 @@ SEED = 1
 HISTORY = ("generation", "best_loss", "median_loss", "mean_loss", "best_so_far", "evaluations")
 
 
-def run_tuner(env: dict[str, str], out: Path, *, planners: int, kill_after_generation: int | None = None) -> dict:
+def run_tuner(
+    env: dict[str, str], out: Path, *, planners: int, kill_after_generation: int | None = None
+) -> dict:
     """Run the tuner node (and its planners) to the end; returns history, result and tuner log."""
     out.mkdir(parents=True)
     procs: list[subprocess.Popen] = []
     for k in range(planners):
-        cmd = node_command("planner", {"planner_id": f"p{k}", "live_requests": False, "heartbeat_period": 0.2}, node_name=f"p{k}")
+        cmd = node_command(
+            "planner",
+            {"planner_id": f"p{k}", "live_requests": False, "heartbeat_period": 0.2},
+            node_name=f"p{k}",
+        )
         procs.append(subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT))
-    params = {"bags": [str(default_bag_path())], "output_dir": str(out), "max_generations": GENERATIONS, "seed": SEED,
-              "exit_when_done": True, "evaluator": "remote" if planners else "inprocess", "planner_wait": 60.0}
-    tuner = subprocess.Popen(node_command("tuner", params), env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    params = {
+        "bags": [str(default_bag_path())],
+        "output_dir": str(out),
+        "max_generations": GENERATIONS,
+        "seed": SEED,
+        "exit_when_done": True,
+        "evaluator": "remote" if planners else "inprocess",
+        "planner_wait": 60.0,
+    }
+    tuner = subprocess.Popen(
+        node_command("tuner", params), env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
     lines: list[str] = []
     killed = threading.Event()
 
@@ -50,7 +65,11 @@ def run_tuner(env: dict[str, str], out: Path, *, planners: int, kill_after_gener
         assert tuner.stdout is not None
         for line in tuner.stdout:
             lines.append(line)
-            if kill_after_generation is not None and f"generation {kill_after_generation}:" in line and not killed.is_set():
+            if (
+                kill_after_generation is not None
+                and f"generation {kill_after_generation}:" in line
+                and not killed.is_set()
+            ):
                 procs[-1].send_signal(signal.SIGKILL)  # the next generation is already being dispatched
                 killed.set()
 
@@ -67,8 +86,13 @@ def run_tuner(env: dict[str, str], out: Path, *, planners: int, kill_after_gener
         history = [tuple(row[k] for k in HISTORY) for row in csv.DictReader(handle)]
     with open(out / "cross_validation.csv", newline="") as handle:
         table = {(row["policy"], row["set"]): float(row["total"]) for row in csv.DictReader(handle)}
-    return {"history": history, "result": yaml.safe_load((out / "result.yaml").read_text()), "table": table, "log": log,
-            "killed": killed.is_set()}
+    return {
+        "history": history,
+        "result": yaml.safe_load((out / "result.yaml").read_text()),
+        "table": table,
+        "log": log,
+        "killed": killed.is_set(),
+    }
 
 
 @pytest.fixture(scope="module")
@@ -76,7 +100,11 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict]:
     from ros_isolation import isolated_ros_env, next_domain_id
 
     # unbuffered: the kill variant reacts to the tuner's log line as it is written
-    env = {**isolated_ros_env(next_domain_id()), "PYTHONUNBUFFERED": "1", "RCUTILS_LOGGING_BUFFERED_STREAM": "0"}
+    env = {
+        **isolated_ros_env(next_domain_id()),
+        "PYTHONUNBUFFERED": "1",
+        "RCUTILS_LOGGING_BUFFERED_STREAM": "0",
+    }
     base = tmp_path_factory.mktemp("distributed")
     return {
         "inprocess": run_tuner(env, base / "inprocess", planners=0),
@@ -96,7 +124,10 @@ def test_planner_nodes_give_the_in_process_history_bit_for_bit(runs: dict[str, d
     assert got["result"]["theta"] == reference["result"]["theta"]
     assert got["result"]["loss"] == reference["result"]["loss"]
     assert got["table"] == reference["table"]
-    assert "jobs solved in-process by the fallback evaluator" not in got["log"] or config == "planners_2_one_killed"
+    assert (
+        "jobs solved in-process by the fallback evaluator" not in got["log"]
+        or config == "planners_2_one_killed"
+    )
     if config == "planners_2_one_killed":
         assert got["killed"] and "is gone; re-dispatching" in got["log"], got["log"][-3000:]
 
@@ -120,7 +151,13 @@ def test_the_report_scores_what_the_tuner_scored(runs: dict[str, dict]) -> None:
     assert not errors
     train, test = split_for_session(config, demos)
     initial = random_policy(space, np.random.default_rng(SEED), config.domain)
-    cold = cross_validate({"initial random": initial}, {"train": train, "test": test}, space=space, loss=build_loss(config, model),
-                          model=model, evaluator=SerialEvaluator(optimizer))
+    cold = cross_validate(
+        {"initial random": initial},
+        {"train": train, "test": test},
+        space=space,
+        loss=build_loss(config, model),
+        model=model,
+        evaluator=SerialEvaluator(optimizer),
+    )
     for demo_set in ("train", "test"):
         assert table[("initial random", demo_set)] == cold.row("initial random", demo_set).total

@@ -14,7 +14,13 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-CORE = ["dlmioc_ros/robot", "dlmioc_ros/planning", "dlmioc_ros/learning", "dlmioc_ros/recording", "dlmioc_ros/training.py"]
+CORE = [
+    "dlmioc_ros/robot",
+    "dlmioc_ros/planning",
+    "dlmioc_ros/learning",
+    "dlmioc_ros/recording",
+    "dlmioc_ros/training.py",
+]
 ADAPTERS = ["msg_adapters"]
 LAYERS = {
     "core": (CORE, ("msg_adapters", "dlmioc_ros.nodes", "dlmioc_ros.cli", "rclpy")),
@@ -60,5 +66,7 @@ def test_no_layer_imports_a_layer_above_it(layer: str) -> None:
 def test_the_check_sees_a_reverse_edge(tmp_path: Path) -> None:
     # The walker must see imports inside functions and TYPE_CHECKING blocks too.
     probe = tmp_path / "probe.py"
-    probe.write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import rclpy\n\ndef f():\n    from msg_adapters import x\n")
+    probe.write_text(
+        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import rclpy\n\ndef f():\n    from msg_adapters import x\n"
+    )
     assert imported_names(probe) == [(1, "typing"), (3, "rclpy"), (6, "msg_adapters")]

@@ -20,14 +20,17 @@ SPECS = (
 )
 
 
-@pytest.mark.parametrize(("name", "value", "match"), [
-    ("rate", 0.4, r"rate must be in \[0.5, 10.0\], got 0.4"),
-    ("rate", float("nan"), "rate must be finite"),
-    ("count", 6, r"count must be in \[1, 5\], got 6"),
-    ("mode", "c", r"mode must be one of \['a', 'b'\], got 'c'"),
-    ("box", [0.0], "box must have 2 values, got 1"),
-    ("box", [0.0, float("inf")], "box must be finite"),
-])
+@pytest.mark.parametrize(
+    ("name", "value", "match"),
+    [
+        ("rate", 0.4, r"rate must be in \[0.5, 10.0\], got 0.4"),
+        ("rate", float("nan"), "rate must be finite"),
+        ("count", 6, r"count must be in \[1, 5\], got 6"),
+        ("mode", "c", r"mode must be one of \['a', 'b'\], got 'c'"),
+        ("box", [0.0], "box must have 2 values, got 1"),
+        ("box", [0.0, float("inf")], "box must be finite"),
+    ],
+)
 def test_a_value_outside_its_option_is_rejected_naming_it(name: str, value: object, match: str) -> None:
     spec = next(s for s in SPECS if s.name == name)
     with pytest.raises(OptionError, match=match):
@@ -35,7 +38,14 @@ def test_a_value_outside_its_option_is_rejected_naming_it(name: str, value: obje
 
 
 def test_values_inside_pass_unchanged() -> None:
-    assert [s.check(v) for s, v in zip(SPECS, (0.5, 5, "b", [2.0, 3.0], ["x", "y"], True))] == [0.5, 5, "b", [2.0, 3.0], ["x", "y"], True]
+    assert [s.check(v) for s, v in zip(SPECS, (0.5, 5, "b", [2.0, 3.0], ["x", "y"], True))] == [
+        0.5,
+        5,
+        "b",
+        [2.0, 3.0],
+        ["x", "y"],
+        True,
+    ]
 
 
 def test_cli_flags_carry_the_defaults_and_parse_every_kind() -> None:
@@ -43,9 +53,20 @@ def test_cli_flags_carry_the_defaults_and_parse_every_kind() -> None:
     add_arguments(parser, SPECS)
     defaults = values_from_arguments(parser.parse_args([]), SPECS)
     assert defaults == {"rate": 2.0, "count": 3, "mode": "a", "box": [0.0, 1.0], "paths": [], "flag": False}
-    parsed = values_from_arguments(parser.parse_args(
-        ["--rate", "4", "--count", "2", "--mode", "b", "--box", "1", "2", "--paths", "p", "q", "--flag"]), SPECS)
-    assert parsed == {"rate": 4.0, "count": 2, "mode": "b", "box": [1.0, 2.0], "paths": ["p", "q"], "flag": True}
+    parsed = values_from_arguments(
+        parser.parse_args(
+            ["--rate", "4", "--count", "2", "--mode", "b", "--box", "1", "2", "--paths", "p", "q", "--flag"]
+        ),
+        SPECS,
+    )
+    assert parsed == {
+        "rate": 4.0,
+        "count": 2,
+        "mode": "b",
+        "box": [1.0, 2.0],
+        "paths": ["p", "q"],
+        "flag": True,
+    }
     with pytest.raises(SystemExit):
         parser.parse_args(["--mode", "c"])
 
@@ -55,7 +76,9 @@ def test_training_config_takes_its_defaults_and_ranges_from_the_options() -> Non
     for spec in TRAINING_OPTIONS:
         want = tuple(spec.default) if isinstance(spec.default, list) else spec.default
         assert getattr(config, spec.name) == want, spec.name
-    with pytest.raises(LearningError, match=r"TrainingConfig.test_fraction must be in \[0.0, 0.9\], got 0.95"):
+    with pytest.raises(
+        LearningError, match=r"TrainingConfig.test_fraction must be in \[0.0, 0.9\], got 0.95"
+    ):
         TrainingConfig(test_fraction=0.95)
     with pytest.raises(LearningError, match="restarts must be one of"):
         TrainingConfig(restarts="sometimes")

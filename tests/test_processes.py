@@ -9,7 +9,13 @@ import time
 
 import pytest
 
-from dlmioc_ros.processes import isolated_environment, node_command, ros_arg_value, stop_node_process, stop_node_processes
+from dlmioc_ros.processes import (
+    isolated_environment,
+    node_command,
+    ros_arg_value,
+    stop_node_process,
+    stop_node_processes,
+)
 
 # A stand-in for a node: prints "ready", then reacts to signals as the script says.
 CHILD = """
@@ -33,7 +39,14 @@ def child(mode: str) -> subprocess.Popen:
 
 
 def test_ros_arg_values_are_what_rcl_parses() -> None:
-    assert [ros_arg_value(v) for v in (True, False, 2.0, 1e-3, 3, "planner_1")] == ["true", "false", "2.0", "0.001", "3", "planner_1"]
+    assert [ros_arg_value(v) for v in (True, False, 2.0, 1e-3, 3, "planner_1")] == [
+        "true",
+        "false",
+        "2.0",
+        "0.001",
+        "3",
+        "planner_1",
+    ]
     assert ros_arg_value(["/bags/a b", "c"]) == "['/bags/a b','c']"
     assert ros_arg_value([0.0, 10.0]) == "[0.0,10.0]"
     assert ros_arg_value([]) == "[]"
@@ -41,13 +54,29 @@ def test_ros_arg_values_are_what_rcl_parses() -> None:
 
 def test_node_command_names_the_module_node_and_parameters() -> None:
     cmd = node_command("planner", {"planner_id": "p1", "live_requests": False}, node_name="p1", python="py")
-    assert cmd == ["py", "-m", "dlmioc_ros.nodes.planner", "--ros-args", "-r", "__node:=p1",
-                   "-p", "planner_id:=p1", "-p", "live_requests:=false"]
+    assert cmd == [
+        "py",
+        "-m",
+        "dlmioc_ros.nodes.planner",
+        "--ros-args",
+        "-r",
+        "__node:=p1",
+        "-p",
+        "planner_id:=p1",
+        "-p",
+        "live_requests:=false",
+    ]
     assert node_command("tuner", python="py") == ["py", "-m", "dlmioc_ros.nodes.tuner", "--ros-args"]
 
 
 def test_isolated_environment_confines_discovery_to_this_host() -> None:
-    base = {"ROS_LOCALHOST_ONLY": "1", "ROS_STATIC_PEERS": "10.0.0.2", "ROS_DISCOVERY_SERVER": "x", "PATH": "/bin", "ROS_DOMAIN_ID": "0"}
+    base = {
+        "ROS_LOCALHOST_ONLY": "1",
+        "ROS_STATIC_PEERS": "10.0.0.2",
+        "ROS_DISCOVERY_SERVER": "x",
+        "PATH": "/bin",
+        "ROS_DOMAIN_ID": "0",
+    }
     env = isolated_environment(42, base)
     assert env == {"PATH": "/bin", "ROS_DOMAIN_ID": "42", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     assert base["ROS_LOCALHOST_ONLY"] == "1"  # a copy

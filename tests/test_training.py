@@ -49,7 +49,9 @@ def test_load_bag_demos_reads_both_storages_with_their_scenes(tmp_path: Path, te
         contexts, plans = teacher.contexts(rng, 2, theta, obstacle=True)
         free, free_plans = teacher.contexts(rng, 1, theta, obstacle=False)
         contexts, plans = contexts + free, plans + free_plans
-        bags = teacher.write_bags(tmp_path / storage, contexts, plans, rng, storage=storage, first_ns=first_ns)
+        bags = teacher.write_bags(
+            tmp_path / storage, contexts, plans, rng, storage=storage, first_ns=first_ns
+        )
         suffix = ".mcap" if storage == "mcap" else ".db3"
         assert all(_storage_file(b).suffix == suffix for b in bags)
         for k, (bag, context, plan) in enumerate(zip(bags, contexts, plans)):
@@ -76,7 +78,9 @@ def test_load_bag_demos_reads_both_storages_with_their_scenes(tmp_path: Path, te
 
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
-def test_corrupt_and_truncated_bags_are_reported_and_the_rest_load(tmp_path: Path, teacher: Teacher, storage: str) -> None:
+def test_corrupt_and_truncated_bags_are_reported_and_the_rest_load(
+    tmp_path: Path, teacher: Teacher, storage: str
+) -> None:
     rng = np.random.default_rng(6)
     contexts, plans = teacher.contexts(rng, 4, teacher.theta(), obstacle=False)
     bags = teacher.write_bags(tmp_path, contexts, plans, rng, storage=storage)
@@ -116,15 +120,30 @@ def bag_problem(tmp_path_factory: pytest.TempPathFactory, teacher: Teacher) -> d
     teacher.write_bags(root / "bags", contexts, plans, rng, noise=0.005)
     held_rng = np.random.default_rng(101)
     held, held_plans = teacher.contexts(held_rng, 5, theta_star, obstacle=False)
-    held_out = {f"held/{k}": teacher.demo(c, p, held_rng, noise=0.0) for k, (c, p) in enumerate(zip(held, held_plans))}
+    held_out = {
+        f"held/{k}": teacher.demo(c, p, held_rng, noise=0.0) for k, (c, p) in enumerate(zip(held, held_plans))
+    }
     return {"root": root, "bags": root / "bags", "held_out": held_out, "theta_star": theta_star}
 
 
 def _train(bags: Path, output: Path, generations: int) -> int:
-    return train_cli.main([
-        str(bags), "--output", str(output), "--generations", str(generations), "--workers", "1", "--seed", str(SEED),
-        "--horizon", "12", "--population", str(POPULATION),
-    ])
+    return train_cli.main(
+        [
+            str(bags),
+            "--output",
+            str(output),
+            "--generations",
+            str(generations),
+            "--workers",
+            "1",
+            "--seed",
+            str(SEED),
+            "--horizon",
+            "12",
+            "--population",
+            str(POPULATION),
+        ]
+    )
 
 
 def _result(output: Path) -> tuple[dict, list[dict[str, str]]]:
@@ -153,8 +172,12 @@ def test_train_from_bags_lowers_the_held_out_loss(trained: Path, bag_problem: di
     assert float(history[-1]["best_so_far"]) < 0.5 * float(history[0]["best_so_far"])
     # the tool's own held-out table (2 of the 8 bags) says the same
     table = (trained / "cross_validation.md").read_text()
-    rows = {(m.group(1), m.group(2)): float(m.group(3))
-            for m in re.finditer(r"^\| (learned|initial random) \| (train|test) \| \d+ \| ([0-9.e+-]+) \|", table, re.M)}
+    rows = {
+        (m.group(1), m.group(2)): float(m.group(3))
+        for m in re.finditer(
+            r"^\| (learned|initial random) \| (train|test) \| \d+ \| ([0-9.e+-]+) \|", table, re.M
+        )
+    }
     assert set(rows) == {(p, s) for p in ("learned", "initial random") for s in ("train", "test")}, table
     assert rows[("learned", "test")] < rows[("initial random", "test")]
 
@@ -177,19 +200,28 @@ def test_rerun_with_the_same_output_resumes_bit_identically(
     assert [int(r["generation"]) for r in history] == list(range(GENERATIONS))
     assert resumed["theta"] == reference["theta"]  # exact floats
     assert resumed["loss"] == reference["loss"]
-    assert (resumed["generations"], resumed["evaluations"]) == (reference["generations"], reference["evaluations"])
+    assert (resumed["generations"], resumed["evaluations"]) == (
+        reference["generations"],
+        reference["evaluations"],
+    )
     timing = {"wall_time", "elapsed"}
     for got, want in zip(history, ref_history):
-        assert {k: v for k, v in got.items() if k not in timing} == {k: v for k, v in want.items() if k not in timing}
+        assert {k: v for k, v in got.items() if k not in timing} == {
+            k: v for k, v in want.items() if k not in timing
+        }
 
 
 @pytest.mark.slow
-def test_sqlite3_bags_train_exactly_like_mcap_bags(trained: Path, bag_problem: dict, teacher: Teacher) -> None:
+def test_sqlite3_bags_train_exactly_like_mcap_bags(
+    trained: Path, bag_problem: dict, teacher: Teacher
+) -> None:
     # The same demos as bag_problem's (same generator sequence), stored as sqlite3: the storage
     # must make no difference to what is learned.
     rng = np.random.default_rng(1)
     contexts, plans = teacher.contexts(rng, BAGS, bag_problem["theta_star"], obstacle=False)
-    bags = teacher.write_bags(bag_problem["root"] / "sqlite_bags", contexts, plans, rng, noise=0.005, storage="sqlite3")
+    bags = teacher.write_bags(
+        bag_problem["root"] / "sqlite_bags", contexts, plans, rng, noise=0.005, storage="sqlite3"
+    )
     assert all(_storage_file(b).suffix == ".db3" for b in bags)
     output = bag_problem["root"] / "from_sqlite3"
     assert _train(bag_problem["root"] / "sqlite_bags", output, GENERATIONS) == 0
@@ -198,17 +230,26 @@ def test_sqlite3_bags_train_exactly_like_mcap_bags(trained: Path, bag_problem: d
     assert got["theta"] == want["theta"] and got["loss"] == want["loss"]
 
 
-@pytest.mark.parametrize("module", ["dlmioc_ros.learning", "dlmioc_ros.training", "dlmioc_ros.planning", "dlmioc_ros.robot"])
+@pytest.mark.parametrize(
+    "module", ["dlmioc_ros.learning", "dlmioc_ros.training", "dlmioc_ros.planning", "dlmioc_ros.robot"]
+)
 def test_the_core_imports_without_rclpy(module: str) -> None:
     # ROS-free core: a fresh interpreter imports it and rclpy stays out of sys.modules.
     code = f"import sys, {module}; print('rclpy' in sys.modules)"
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
-                          cwd=Path(__file__).resolve().parents[1])
+    done = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=Path(__file__).resolve().parents[1],
+    )
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "False"
 
 
-def test_bag_sketches_and_scenes_in_another_frame_are_reported_and_skipped(tmp_path: Path, teacher: Teacher) -> None:
+def test_bag_sketches_and_scenes_in_another_frame_are_reported_and_skipped(
+    tmp_path: Path, teacher: Teacher
+) -> None:
     import msg_adapters as ma
     from msg_adapters.bags import DemoBagWriter
     from dlmioc_ros.planning import Sphere
@@ -218,13 +259,23 @@ def test_bag_sketches_and_scenes_in_another_frame_are_reported_and_skipped(tmp_p
     names = list(teacher.model.joint_names)
     q0 = np.asarray(teacher.model.default_posture, dtype=float)
     trace = teacher.model.end_effector_positions(np.stack([q0, q0 + 0.1, q0 + 0.2]))
-    for k, (scene_frame, path_frame) in enumerate((("world", "world"), ("camera", "world"), ("world", "camera"), ("", ""))):
+    for k, (scene_frame, path_frame) in enumerate(
+        (("world", "world"), ("camera", "world"), ("world", "camera"), ("", ""))
+    ):
         stamp = (1_700_000_400 + k) * 10**9
-        writer.write_messages([
-            ("/scene", ma.obstacles_to_marker_array([Sphere(center=[0.6, -0.4, 0.3], radius=0.05)], scene_frame, rt), stamp),
-            ("/joint_states", ma.positions_to_joint_state(q0, names, rt), stamp + 1),
-            ("/demos/sketch", ma.points_to_path(trace, path_frame, rt, stamp=stamp / 1e9), stamp + 2),
-        ])
+        writer.write_messages(
+            [
+                (
+                    "/scene",
+                    ma.obstacles_to_marker_array(
+                        [Sphere(center=[0.6, -0.4, 0.3], radius=0.05)], scene_frame, rt
+                    ),
+                    stamp,
+                ),
+                ("/joint_states", ma.positions_to_joint_state(q0, names, rt), stamp + 1),
+                ("/demos/sketch", ma.points_to_path(trace, path_frame, rt, stamp=stamp / 1e9), stamp + 2),
+            ]
+        )
     demos, errors = load_bag_demos([tmp_path / "bags"], teacher.model)
     assert sorted(k.split("/")[0] for k in demos) == ["demo_0001", "demo_0004"], (list(demos), errors)
     assert [e.split(":")[0].split("/")[0] for e in errors] == ["demo_0002", "demo_0003"], errors

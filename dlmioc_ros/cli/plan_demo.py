@@ -15,7 +15,14 @@ from typing import Sequence
 import numpy as np
 
 from dlmioc_ros.errors import DlmiocError
-from dlmioc_ros.planning import MotionOptimizer, ParameterSpace, PlannerOptions, PlanningContext, PositionGoal, Sphere
+from dlmioc_ros.planning import (
+    MotionOptimizer,
+    ParameterSpace,
+    PlannerOptions,
+    PlanningContext,
+    PositionGoal,
+    Sphere,
+)
 from dlmioc_ros.robot import ArmModel, KeyPoint, RobotModelError, default_lwr_model
 
 
@@ -23,7 +30,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="plan_demo", description=__doc__.split("\n\n")[0])
     parser.add_argument("--urdf", help="URDF file (default: the bundled KUKA LWR 4+)")
     parser.add_argument("--end-effector", help="end-effector frame of --urdf")
-    parser.add_argument("--key-points", help="comma-separated key-point frames of --urdf (default: end effector)")
+    parser.add_argument(
+        "--key-points", help="comma-separated key-point frames of --urdf (default: end effector)"
+    )
     parser.add_argument("--horizon", type=int, default=20, help="number of optimized steps T (default 20)")
     parser.add_argument("--duration", type=float, default=2.0, help="motion duration in s (default 2)")
     parser.add_argument("--theta", type=float, default=5.0, help="value of every exposed θ entry (default 5)")
@@ -38,7 +47,9 @@ def load_model(args: argparse.Namespace) -> ArmModel:
     if not args.end_effector:
         raise RobotModelError("--end-effector is required with --urdf")
     frames = args.key_points.split(",") if args.key_points else [args.end_effector]
-    return ArmModel.from_urdf_file(args.urdf, key_points=[KeyPoint(f, 0.05) for f in frames], end_effector=args.end_effector)
+    return ArmModel.from_urdf_file(
+        args.urdf, key_points=[KeyPoint(f, 0.05) for f in frames], end_effector=args.end_effector
+    )
 
 
 def main(args: Sequence[str] | None = None) -> int:
@@ -65,7 +76,9 @@ def main(args: Sequence[str] | None = None) -> int:
     theta_near = theta * (1.0 + 0.05 * rng.standard_normal(space.dim))
     warm = optimizer.solve(context, space.decode(theta_near), warm_start=cold.warm_start)
     print(f"robot: {model.model.name}, {model.n_joints} joints, T = {opts.horizon}, dt = {cold.dt:.3f} s")
-    print(f"{'solve':<6} {'status':<16} {'success':<8} {'goal err [mm]':>13} {'violation':>10} {'clearance [m]':>13} {'GN steps':>8} {'time [ms]':>9}")
+    print(
+        f"{'solve':<6} {'status':<16} {'success':<8} {'goal err [mm]':>13} {'violation':>10} {'clearance [m]':>13} {'GN steps':>8} {'time [ms]':>9}"
+    )
     for label, res in (("cold", cold), ("warm", warm)):
         print(
             f"{label:<6} {res.status:<16} {str(res.success):<8} {1e3 * res.goal_error:>13.3f} {res.max_violation:>10.2e} "

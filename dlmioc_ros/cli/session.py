@@ -33,7 +33,9 @@ from dlmioc_ros.processes import DISCOVERY_RANGES, isolated_environment, node_co
 from dlmioc_ros.training import default_bag_path
 
 
-def session_environment(domain_id: int, *, discovery_range: str = "LOCALHOST", static_peers: Sequence[str] = ()) -> dict[str, str]:
+def session_environment(
+    domain_id: int, *, discovery_range: str = "LOCALHOST", static_peers: Sequence[str] = ()
+) -> dict[str, str]:
     """Our own domain, this machine only by default: nothing else sees the session, and it sees
     nothing else (``discovery_range="SUBNET"`` / ``static_peers`` admit planners on other hosts)."""
     env = isolated_environment(domain_id, discovery_range=discovery_range, static_peers=static_peers)
@@ -113,19 +115,29 @@ class SessionClient:
         model = default_lwr_model()
         types = rclpy_types()
         got: dict[str, object] = {}
-        node.create_subscription(JointTrajectory, "planned_trajectory", lambda m: got.setdefault("trajectory", m), RELIABLE_QOS)
+        node.create_subscription(
+            JointTrajectory, "planned_trajectory", lambda m: got.setdefault("trajectory", m), RELIABLE_QOS
+        )
         node.create_subscription(PathMsg, "planned_path", lambda m: got.setdefault("path", m), RELIABLE_QOS)
-        node.create_subscription(Float64MultiArray, "theta", lambda m: got.__setitem__("theta", m), LATCHED_QOS)
+        node.create_subscription(
+            Float64MultiArray, "theta", lambda m: got.__setitem__("theta", m), LATCHED_QOS
+        )
         joint_pub = node.create_publisher(JointState, "joint_states", RELIABLE_QOS)
         goal_pub = node.create_publisher(PoseStamped, "goal_pose", RELIABLE_QOS)
         q_start = np.array(model.default_posture)
         goal = np.array([0.45, 0.40, 0.40])
         deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline and (goal_pub.get_subscription_count() == 0 or joint_pub.get_subscription_count() == 0):
+        while time.monotonic() < deadline and (
+            goal_pub.get_subscription_count() == 0 or joint_pub.get_subscription_count() == 0
+        ):
             rclpy.spin_once(node, timeout_sec=0.1)
         sent = False
         while time.monotonic() < deadline and "trajectory" not in got:
-            joint_pub.publish(positions_to_joint_state(q_start, model.joint_names, types, stamp=node.get_clock().now().nanoseconds * 1e-9))
+            joint_pub.publish(
+                positions_to_joint_state(
+                    q_start, model.joint_names, types, stamp=node.get_clock().now().nanoseconds * 1e-9
+                )
+            )
             rclpy.spin_once(node, timeout_sec=0.1)
             if not sent:
                 time.sleep(0.3)  # let the joint state arrive before the goal that uses it
@@ -155,25 +167,43 @@ class SessionClient:
 
 def main(args: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="dlmioc_session", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--bags", type=Path, default=None, help="bag directory or folder of bags (default: bundled sample)")
+    parser.add_argument(
+        "--bags", type=Path, default=None, help="bag directory or folder of bags (default: bundled sample)"
+    )
     parser.add_argument("--planners", type=int, default=2, help="planner node processes")
     parser.add_argument("--generations", type=int, default=25)
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--output", type=Path, default=None, help="results folder (default: results/session-<time>)")
-    parser.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: random in 120..219)")
+    parser.add_argument(
+        "--output", type=Path, default=None, help="results folder (default: results/session-<time>)"
+    )
+    parser.add_argument(
+        "--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: random in 120..219)"
+    )
     parser.add_argument("--timeout", type=float, default=600.0, help="s the tuner may take")
     parser.add_argument("--quiet-planners", action="store_true", help="do not echo the planners' logs")
-    parser.add_argument("--discovery-range", default="LOCALHOST", choices=DISCOVERY_RANGES,
-                        help="ROS_AUTOMATIC_DISCOVERY_RANGE (SUBNET: planners on other machines may join)")
-    parser.add_argument("--static-peers", nargs="*", default=(), help="ROS_STATIC_PEERS: hosts of remote planners")
+    parser.add_argument(
+        "--discovery-range",
+        default="LOCALHOST",
+        choices=DISCOVERY_RANGES,
+        help="ROS_AUTOMATIC_DISCOVERY_RANGE (SUBNET: planners on other machines may join)",
+    )
+    parser.add_argument(
+        "--static-peers", nargs="*", default=(), help="ROS_STATIC_PEERS: hosts of remote planners"
+    )
     opts = parser.parse_args(args)
     bags = opts.bags or default_bag_path()
     output = opts.output or Path("results") / f"session-{datetime.now():%Y%m%d-%H%M%S}"
     output = output.resolve()
-    domain = opts.domain_id if opts.domain_id is not None else 120 + int.from_bytes(os.urandom(2), "little") % 100
+    domain = (
+        opts.domain_id if opts.domain_id is not None else 120 + int.from_bytes(os.urandom(2), "little") % 100
+    )
     env = session_environment(domain, discovery_range=opts.discovery_range, static_peers=opts.static_peers)
     python = sys.executable
-    where = "localhost only" if opts.discovery_range == "LOCALHOST" and not opts.static_peers else f"discovery {opts.discovery_range}"
+    where = (
+        "localhost only"
+        if opts.discovery_range == "LOCALHOST" and not opts.static_peers
+        else f"discovery {opts.discovery_range}"
+    )
     print(f"dlmioc_session: ROS_DOMAIN_ID={domain} ({where}), bags {bags}, results {output}", flush=True)
     started = time.monotonic()
     procs: list[tuple[str, subprocess.Popen]] = []
@@ -183,27 +213,38 @@ def main(args: Sequence[str] | None = None) -> int:
         for i in range(1, opts.planners + 1):
             name = f"planner_{i}"
             # one live answer, not one per planner
-            cmd = node_command("planner", {"planner_id": name, "live_requests": i == 1}, node_name=name, python=python)
+            cmd = node_command(
+                "planner", {"planner_id": name, "live_requests": i == 1}, node_name=name, python=python
+            )
             proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
             procs.append((name, proc))
             logs[name] = []
             _pump(proc, name, logs[name], not opts.quiet_planners)
-        tuner_cmd = node_command("tuner", {
-            "bags": [str(Path(bags).resolve())],
-            "output_dir": str(output),
-            "max_generations": opts.generations,
-            "seed": opts.seed,
-            "exit_when_done": False,  # keep θ latched for the live request
-            "planner_wait": 20.0,
-        }, python=python)
-        tuner = subprocess.Popen(tuner_cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        tuner_cmd = node_command(
+            "tuner",
+            {
+                "bags": [str(Path(bags).resolve())],
+                "output_dir": str(output),
+                "max_generations": opts.generations,
+                "seed": opts.seed,
+                "exit_when_done": False,  # keep θ latched for the live request
+                "planner_wait": 20.0,
+            },
+            python=python,
+        )
+        tuner = subprocess.Popen(
+            tuner_cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+        )
         procs.append(("tuner", tuner))
         logs["tuner"] = []
         _pump(tuner, "tuner", logs["tuner"], True)
         state = client.wait_for_tuner(tuner, timeout=opts.timeout)
         if state != "finished":
-            why = {"": f"exited with {tuner.returncode} before finishing", "timeout": f"did not finish within {opts.timeout} s",
-                   "failed": "reports state failed (see its log)"}[state]
+            why = {
+                "": f"exited with {tuner.returncode} before finishing",
+                "timeout": f"did not finish within {opts.timeout} s",
+                "failed": "reports state failed (see its log)",
+            }[state]
             print(f"dlmioc_session: the tuner {why}", file=sys.stderr)
             return 1
         print("\n--- live plan request with the learned θ ---", flush=True)
@@ -214,12 +255,23 @@ def main(args: Sequence[str] | None = None) -> int:
         summary = answer["summary"]
         theta_label = answer["theta"].layout.dim[0].label if "theta" in answer else "(none)"
         theta_values = list(answer["theta"].data) if "theta" in answer else []
-        print(f"planned_trajectory: {summary['points']} points over {summary['duration_s']:.2f} s, "
-              f"end-effector goal error {summary['goal_error_mm']:.2f} mm; planned_path with {summary['path_points']} poses")
-        print("θ in use by the planners: " + ", ".join(f"{n}={v:.3f}" for n, v in zip(theta_label.split(","), theta_values)))
+        print(
+            f"planned_trajectory: {summary['points']} points over {summary['duration_s']:.2f} s, "
+            f"end-effector goal error {summary['goal_error_mm']:.2f} mm; planned_path with {summary['path_points']} poses"
+        )
+        print(
+            "θ in use by the planners: "
+            + ", ".join(f"{n}={v:.3f}" for n, v in zip(theta_label.split(","), theta_values))
+        )
         learned = yaml.safe_load((output / "result.yaml").read_text()).get("theta") or {}
-        same = bool(learned) and all(abs(learned.get(n, math.inf) - v) < 1e-9 for n, v in zip(theta_label.split(","), theta_values))
-        print("that θ is the learned one in result.yaml" if same else "WARNING: the planners' θ differs from result.yaml")
+        same = bool(learned) and all(
+            abs(learned.get(n, math.inf) - v) < 1e-9 for n, v in zip(theta_label.split(","), theta_values)
+        )
+        print(
+            "that θ is the learned one in result.yaml"
+            if same
+            else "WARNING: the planners' θ differs from result.yaml"
+        )
         if not same:
             return 1
         for name in ("result.yaml", "cross_validation.md", "learning_curve.png", "cross_validation.png"):

@@ -35,14 +35,30 @@ from dlmioc_ros.training import (
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="train_from_bags", description=__doc__.split("\n\n")[0])
-    parser.add_argument("bags", nargs="*", type=Path, help="bag directories or folders of bags (default: bundled sample)")
-    parser.add_argument("--output", type=Path, default=Path("results/train_from_bags"), help="results and checkpoint folder")
-    parser.add_argument("--generations", type=int, default=30, help="generations to run in total (resume counts)")
-    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="planner processes (1 = in this process)")
+    parser.add_argument(
+        "bags", nargs="*", type=Path, help="bag directories or folders of bags (default: bundled sample)"
+    )
+    parser.add_argument(
+        "--output", type=Path, default=Path("results/train_from_bags"), help="results and checkpoint folder"
+    )
+    parser.add_argument(
+        "--generations", type=int, default=30, help="generations to run in total (resume counts)"
+    )
+    parser.add_argument(
+        "--workers", type=int, default=os.cpu_count() or 1, help="planner processes (1 = in this process)"
+    )
     parser.add_argument("--horizon", type=int, default=20)
     parser.add_argument("--duration", type=float, default=2.0)
-    parser.add_argument("--world-frame", default="world", help="frame of sketches, grasp points and scenes in the bags ('' also passes)")
-    parser.add_argument("--exposed", nargs="+", help="θ entries to search (default: joint velocity weights + task/cylinder/posture)")
+    parser.add_argument(
+        "--world-frame",
+        default="world",
+        help="frame of sketches, grasp points and scenes in the bags ('' also passes)",
+    )
+    parser.add_argument(
+        "--exposed",
+        nargs="+",
+        help="θ entries to search (default: joint velocity weights + task/cylinder/posture)",
+    )
     add_arguments(parser, TRAINING_OPTIONS)  # the tuner node's session parameters, as flags
     return parser
 
@@ -67,11 +83,25 @@ def main(args: Sequence[str] | None = None) -> int:
         return 2
     train, test = split_for_session(config, demos)
     print(f"{len(demos)} demos from {len(bags)} path(s): {len(train)} train, {len(test)} held out")
-    evaluator = ProcessPoolEvaluator(spec, workers=opts.workers) if opts.workers > 1 else SerialEvaluator(spec.build_optimizer())
+    evaluator = (
+        ProcessPoolEvaluator(spec, workers=opts.workers)
+        if opts.workers > 1
+        else SerialEvaluator(spec.build_optimizer())
+    )
     opts.output.mkdir(parents=True, exist_ok=True)
     with evaluator:
-        tuner = open_tuner(config, model=model, space=space, evaluator=evaluator, demos=train, checkpoint=opts.output / "checkpoint.pkl", log=print)
-        print(f"{'gen':>4} {'best':>10} {'median':>10} {'best so far':>12} {'evals':>7} {'failed':>6} {'sigma':>7} {'s':>6}")
+        tuner = open_tuner(
+            config,
+            model=model,
+            space=space,
+            evaluator=evaluator,
+            demos=train,
+            checkpoint=opts.output / "checkpoint.pkl",
+            log=print,
+        )
+        print(
+            f"{'gen':>4} {'best':>10} {'median':>10} {'best so far':>12} {'evals':>7} {'failed':>6} {'sigma':>7} {'s':>6}"
+        )
 
         def show(record) -> None:
             print(
@@ -80,7 +110,9 @@ def main(args: Sequence[str] | None = None) -> int:
             )
 
         tuner.run(max_generations=opts.generations, callback=show)
-        paths, table = write_report(tuner, config=config, test_demos=test, evaluator=evaluator, output_dir=opts.output)
+        paths, table = write_report(
+            tuner, config=config, test_demos=test, evaluator=evaluator, output_dir=opts.output
+        )
     result = tuner.result()
     print("\nlearned θ (|θ|, raw weight = |θ| × factor):")
     for name, value in zip(result.names, result.theta):

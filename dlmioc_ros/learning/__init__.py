@@ -5,7 +5,12 @@ generations are planned by an evaluator (``evaluators``), checkpointed atomicall
 (``checkpoint``) and reported as YAML/JSON, CSV and PNG (``report``).
 """
 
-from dlmioc_ros.learning.checkpoint import atomic_write_bytes, atomic_write_text, load_checkpoint, save_checkpoint
+from dlmioc_ros.learning.checkpoint import (
+    atomic_write_bytes,
+    atomic_write_text,
+    load_checkpoint,
+    save_checkpoint,
+)
 from dlmioc_ros.learning.demos import (
     DEFAULT_LIMIT_TOLERANCE,
     DemoReference,

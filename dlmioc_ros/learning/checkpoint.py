@@ -19,7 +19,13 @@ from typing import Any, Mapping
 
 from dlmioc_ros.learning.errors import LearningError
 
-__all__ = ["CHECKPOINT_FORMAT", "atomic_write_bytes", "atomic_write_text", "load_checkpoint", "save_checkpoint"]
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "load_checkpoint",
+    "save_checkpoint",
+]
 
 CHECKPOINT_FORMAT = "dlmioc_ros.tuner-checkpoint/1"
 
@@ -70,5 +76,7 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         raise LearningError(f"checkpoint {path} is unreadable: {err}") from err
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         found = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
-        raise LearningError(f"{path} is not a tuner checkpoint of format {CHECKPOINT_FORMAT} (found {found!r})")
+        raise LearningError(
+            f"{path} is not a tuner checkpoint of format {CHECKPOINT_FORMAT} (found {found!r})"
+        )
     return payload["state"]

@@ -279,7 +279,9 @@ class JointTrajectoryDemo:
         names = _names(self.joint_names, "JointTrajectoryDemo.joint_names", positions.shape[1])
         object.__setattr__(self, "joint_names", names)
 
-    def conform(self, model: ArmModel, *, limit_tolerance: float = DEFAULT_LIMIT_TOLERANCE) -> "JointTrajectoryDemo":
+    def conform(
+        self, model: ArmModel, *, limit_tolerance: float = DEFAULT_LIMIT_TOLERANCE
+    ) -> "JointTrajectoryDemo":
         """This demo with columns in ``model.joint_names`` order, checked against the model."""
         columns = _model_columns(model, self.joint_names, self.positions.shape[1], "JointTrajectoryDemo")
         _check_context_size(model, self.context, "JointTrajectoryDemo")
@@ -289,7 +291,9 @@ class JointTrajectoryDemo:
 
     def reference(self, model: ArmModel, rows: int) -> DemoReference:
         q = joint_path_rows(self.conform(model).positions, rows)
-        return DemoReference(rows=rows, joint_trajectory=_frozen(q), key_points=_frozen(model.key_point_positions(q)))
+        return DemoReference(
+            rows=rows, joint_trajectory=_frozen(q), key_points=_frozen(model.key_point_positions(q))
+        )
 
 
 @dataclass(frozen=True)
@@ -379,7 +383,9 @@ class GraspPointDemo:
         _check_context(self.context, "GraspPointDemo")
         object.__setattr__(self, "point", _vector(self.point, "GraspPointDemo.point", 3))
 
-    def conform(self, model: ArmModel, *, limit_tolerance: float = DEFAULT_LIMIT_TOLERANCE) -> "GraspPointDemo":
+    def conform(
+        self, model: ArmModel, *, limit_tolerance: float = DEFAULT_LIMIT_TOLERANCE
+    ) -> "GraspPointDemo":
         _check_context_size(model, self.context, "GraspPointDemo")
         obj = self.context.grasp_object
         if obj is not None:

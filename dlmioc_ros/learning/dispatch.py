@@ -110,8 +110,14 @@ class DispatchOptions:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise LearningError(f"DispatchOptions.{name} must be finite and > 0, got {value!r}")
-        if not (isinstance(self.planner_wait, (int, float)) and math.isfinite(self.planner_wait) and self.planner_wait >= 0):
-            raise LearningError(f"DispatchOptions.planner_wait must be finite and >= 0, got {self.planner_wait!r}")
+        if not (
+            isinstance(self.planner_wait, (int, float))
+            and math.isfinite(self.planner_wait)
+            and self.planner_wait >= 0
+        ):
+            raise LearningError(
+                f"DispatchOptions.planner_wait must be finite and >= 0, got {self.planner_wait!r}"
+            )
         for name in ("max_in_flight", "max_attempts", "max_batch"):
             value = getattr(self, name)
             if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
@@ -119,7 +125,9 @@ class DispatchOptions:
         if self.max_batch > 64:  # msg_adapters.requests.MAX_RECORDS: a message holds at most 64 jobs
             raise LearningError(f"DispatchOptions.max_batch must be <= 64, got {self.max_batch!r}")
         if self.fallback not in FALLBACK_POLICIES:
-            raise LearningError(f"DispatchOptions.fallback must be one of {FALLBACK_POLICIES}, got {self.fallback!r}")
+            raise LearningError(
+                f"DispatchOptions.fallback must be one of {FALLBACK_POLICIES}, got {self.fallback!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -296,8 +304,12 @@ class Dispatcher:
         wrong = {k: (event.values.get(k), v) for k, v in self.expected.items() if event.values.get(k) != v}
         if wrong and planner.compatible:
             planner.compatible = False
-            planner.reason = "; ".join(f"{k} is {got!r}, expected {want!r}" for k, (got, want) in wrong.items())
-            self._log.warning(f"planner {event.planner_id} is incompatible and will not be used: {planner.reason}")
+            planner.reason = "; ".join(
+                f"{k} is {got!r}, expected {want!r}" for k, (got, want) in wrong.items()
+            )
+            self._log.warning(
+                f"planner {event.planner_id} is incompatible and will not be used: {planner.reason}"
+            )
         elif not wrong and not planner.compatible:
             planner.compatible, planner.reason = True, ""
             self._log.info(f"planner {event.planner_id} is compatible again")
@@ -307,7 +319,8 @@ class Dispatcher:
             return "none"
         return ", ".join(
             f"{pid} ({'alive' if self._alive(p, now) else 'silent'}{'' if p.ready else ', not ready'}"
-            f"{'' if p.compatible else ', incompatible: ' + p.reason})" for pid, p in sorted(self._planners.items())
+            f"{'' if p.compatible else ', incompatible: ' + p.reason})"
+            for pid, p in sorted(self._planners.items())
         )
 
     # ------------------------------------------------------------------ statistics
@@ -315,13 +328,27 @@ class Dispatcher:
         """Totals since construction: batches, jobs, remote, fallback, redispatched, timeouts,
         rejected, stale_results, bad_results, and ``per_planner`` (jobs answered by each)."""
         with self._stats_lock:
-            out: dict[str, Any] = {k: int(self._totals.get(k, 0)) for k in (
-                "batches", "jobs", "remote", "fallback", "redispatched", "timeouts", "rejected", "stale_results", "bad_results")}
+            out: dict[str, Any] = {
+                k: int(self._totals.get(k, 0))
+                for k in (
+                    "batches",
+                    "jobs",
+                    "remote",
+                    "fallback",
+                    "redispatched",
+                    "timeouts",
+                    "rejected",
+                    "stale_results",
+                    "bad_results",
+                )
+            }
             out["per_planner"] = dict(self._per_planner)
             return out
 
     # ------------------------------------------------------------------ evaluate
-    def evaluate(self, jobs: Sequence[PlanJob], on_result: ResultCallback | None = None) -> list[PlanResultLike]:
+    def evaluate(
+        self, jobs: Sequence[PlanJob], on_result: ResultCallback | None = None
+    ) -> list[PlanResultLike]:
         """One result per job, in job order (blocks until every job has a result); ``on_result``
         is called as each result becomes final, in this thread."""
         if self._closed or self._cancelled.is_set():
@@ -343,7 +370,10 @@ class Dispatcher:
                 self._totals["batches"] += 1
                 self._per_planner.update(batch.per_planner)
                 self.last_batch = {
-                    **{k: int(batch.stats.get(k, 0)) for k in ("jobs", "remote", "fallback", "redispatched", "timeouts", "rejected")},
+                    **{
+                        k: int(batch.stats.get(k, 0))
+                        for k in ("jobs", "remote", "fallback", "redispatched", "timeouts", "rejected")
+                    },
                     "per_planner": dict(batch.per_planner),
                     "seconds": self.transport.now() - batch.started,
                 }
@@ -391,7 +421,9 @@ class Dispatcher:
 class _Batch:
     """The state of one ``Dispatcher.evaluate`` call."""
 
-    def __init__(self, owner: Dispatcher, jobs: list[PlanJob], number: int, on_result: ResultCallback | None) -> None:
+    def __init__(
+        self, owner: Dispatcher, jobs: list[PlanJob], number: int, on_result: ResultCallback | None
+    ) -> None:
         self.owner = owner
         self.jobs = jobs
         self.number = number
@@ -406,7 +438,9 @@ class _Batch:
         self.load: collections.Counter[str] = collections.Counter()
         # Cold jobs first: they take longest (no warm start), and a long job at the end of the
         # batch leaves the other planners idle (longest-processing-time-first scheduling).
-        self.queue: collections.deque[int] = collections.deque(sorted(range(len(jobs)), key=lambda i: jobs[i].warm_start is not None))
+        self.queue: collections.deque[int] = collections.deque(
+            sorted(range(len(jobs)), key=lambda i: jobs[i].warm_start is not None)
+        )
         self.stats: collections.Counter[str] = collections.Counter({"jobs": len(jobs)})
         self.per_planner: collections.Counter[str] = collections.Counter()
         self.open = len(jobs)
@@ -415,7 +449,9 @@ class _Batch:
 
     def _check_cancelled(self) -> None:
         if self.owner._cancelled.is_set():
-            raise EvaluationCancelled(f"batch {self.number} cancelled with {self.open} of {len(self.jobs)} jobs open")
+            raise EvaluationCancelled(
+                f"batch {self.number} cancelled with {self.open} of {len(self.jobs)} jobs open"
+            )
 
     def run(self) -> list[PlanResultLike]:
         owner, opts = self.owner, self.owner.options
@@ -449,7 +485,9 @@ class _Batch:
         self.stats["redispatched"] += 1
         self.queue.appendleft(i)
         job = self.jobs[i]
-        self.owner._log.warning(f"job {self.keys[i]} ({job.demo_key}, candidate {job.candidate}): {reason}; re-dispatching")
+        self.owner._log.warning(
+            f"job {self.keys[i]} ({job.demo_key}, candidate {job.candidate}): {reason}; re-dispatching"
+        )
 
     def _release(self, i: int) -> str:
         pid = self.in_flight.pop(i)[0]
@@ -475,8 +513,13 @@ class _Batch:
         if answer.status == "result":
             trajectory = answer.result.trajectory  # type: ignore[union-attr]
             if trajectory is not None and trajectory.shape[0] != self.owner.horizon + 1:
-                answer = JobAnswer(answer.key, answer.planner_id, answer.at, "malformed",
-                                   message=f"trajectory has {trajectory.shape[0]} rows, expected {self.owner.horizon + 1}")
+                answer = JobAnswer(
+                    answer.key,
+                    answer.planner_id,
+                    answer.at,
+                    "malformed",
+                    message=f"trajectory has {trajectory.shape[0]} rows, expected {self.owner.horizon + 1}",
+                )
             else:
                 if i in self.in_flight:  # first result wins, whoever sent it
                     self._release(i)
@@ -493,7 +536,9 @@ class _Batch:
         self._release(i)
         if answer.status == "rejected":
             self.stats["rejected"] += 1
-            self.owner._log.error(f"planner {answer.planner_id} rejected {answer.key}: {answer.message}; solving it in-process")
+            self.owner._log.error(
+                f"planner {answer.planner_id} rejected {answer.key}: {answer.message}; solving it in-process"
+            )
             self._fallback_now.append(i)
         else:
             self._requeue(i, f"{answer.planner_id} answered {answer.status}: {answer.message[:200]}")
@@ -503,7 +548,12 @@ class _Batch:
         owner = self.owner
         for i, (pid, deadline, incarnation) in list(self.in_flight.items()):
             planner = owner._planners.get(pid)
-            gone = planner is None or not owner._alive(planner, now) or not planner.compatible or planner.incarnation != incarnation
+            gone = (
+                planner is None
+                or not owner._alive(planner, now)
+                or not planner.compatible
+                or planner.incarnation != incarnation
+            )
             if gone or now > deadline:
                 self._release(i)
                 if not gone:
@@ -536,10 +586,19 @@ class _Batch:
                 break
             turn = next(owner._rr)
             first = self.queue[0]
-            pid = min(free, key=lambda p: (p in self.tried[first], self.load[p], (trusted.index(p) - turn) % len(trusted)))
+            pid = min(
+                free,
+                key=lambda p: (
+                    p in self.tried[first],
+                    self.load[p],
+                    (trusted.index(p) - turn) % len(trusted),
+                ),
+            )
             # Guided chunks: several jobs per message while much is queued (fewer messages), single
             # jobs towards the end (no planner finishes the batch far behind the others).
-            size = min(opts.max_batch, opts.max_in_flight - self.load[pid], -(-len(self.queue) // (2 * len(trusted))))
+            size = min(
+                opts.max_batch, opts.max_in_flight - self.load[pid], -(-len(self.queue) // (2 * len(trusted)))
+            )
             chunk: list[tuple[str, PlanJob]] = []
             while self.queue and len(chunk) < max(1, size):
                 i = self.queue.popleft()
@@ -558,10 +617,14 @@ class _Batch:
         return to_fallback
 
     def _solve_in_process(self, indices: list[int]) -> None:
-        indices = [i for i in indices if self.results[i] is None]  # a late remote answer may have come meanwhile
+        indices = [
+            i for i in indices if self.results[i] is None
+        ]  # a late remote answer may have come meanwhile
         if not indices:
             return
-        self.owner._log.info(f"batch {self.number}: {len(indices)} jobs solved in-process by the fallback evaluator")
+        self.owner._log.info(
+            f"batch {self.number}: {len(indices)} jobs solved in-process by the fallback evaluator"
+        )
         for i, result in zip(indices, self.owner.fallback.evaluate([self.jobs[i] for i in indices])):
             if self.results[i] is None:
                 self._finish(i, result, None)

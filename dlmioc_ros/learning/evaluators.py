@@ -32,7 +32,14 @@ from typing import Callable, Optional, Protocol, Sequence, runtime_checkable
 import numpy as np
 
 from dlmioc_ros.learning.errors import LearningError
-from dlmioc_ros.planning import CostWeights, MotionOptimizer, PlannerOptions, PlanningContext, PlanningError, WarmStart
+from dlmioc_ros.planning import (
+    CostWeights,
+    MotionOptimizer,
+    PlannerOptions,
+    PlanningContext,
+    PlanningError,
+    WarmStart,
+)
 from dlmioc_ros.robot import LWR_DEFAULT_POSTURE, LWR_KEY_POINTS, ArmModel, KeyPoint, bundled_urdf_path
 
 __all__ = [
@@ -122,7 +129,9 @@ class Evaluator(Protocol):
 
     horizon: int
 
-    def evaluate(self, jobs: Sequence[PlanJob], on_result: Optional[ResultCallback] = None) -> list[PlanResultLike]: ...
+    def evaluate(
+        self, jobs: Sequence[PlanJob], on_result: Optional[ResultCallback] = None
+    ) -> list[PlanResultLike]: ...
 
     def close(self) -> None: ...
 
@@ -164,7 +173,9 @@ class PlannerSpec:
         if self.default_posture is not None:
             object.__setattr__(self, "default_posture", tuple(float(v) for v in self.default_posture))
         if not isinstance(self.options, PlannerOptions):
-            raise LearningError(f"PlannerSpec.options must be PlannerOptions, got {type(self.options).__name__}")
+            raise LearningError(
+                f"PlannerSpec.options must be PlannerOptions, got {type(self.options).__name__}"
+            )
 
     @classmethod
     def bundled_lwr(cls, options: PlannerOptions) -> "PlannerSpec":
@@ -202,7 +213,9 @@ class SerialEvaluator:
         self.optimizer = optimizer
         self.horizon = int(optimizer.options.horizon)
 
-    def evaluate(self, jobs: Sequence[PlanJob], on_result: Optional[ResultCallback] = None) -> list[PlanResultLike]:
+    def evaluate(
+        self, jobs: Sequence[PlanJob], on_result: Optional[ResultCallback] = None
+    ) -> list[PlanResultLike]:
         results = []
         for i, job in enumerate(jobs):
             results.append(solve_job(self.optimizer, job))
@@ -246,7 +259,9 @@ class ProcessPoolEvaluator:
 
     def __init__(self, spec: PlannerSpec, *, workers: int | None = None, start_method: str = "spawn") -> None:
         if workers is None:
-            workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+            workers = (
+                len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+            )
         if workers < 1:
             raise LearningError(f"ProcessPoolEvaluator.workers must be >= 1, got {workers}")
         self.spec = spec
@@ -259,7 +274,9 @@ class ProcessPoolEvaluator:
             initargs=(spec,),
         )
 
-    def evaluate(self, jobs: Sequence[PlanJob], on_result: Optional[ResultCallback] = None) -> list[PlanResultLike]:
+    def evaluate(
+        self, jobs: Sequence[PlanJob], on_result: Optional[ResultCallback] = None
+    ) -> list[PlanResultLike]:
         if self._pool is None:
             raise LearningError("ProcessPoolEvaluator is closed")
         if not jobs:
@@ -267,7 +284,9 @@ class ProcessPoolEvaluator:
         # Small chunks balance uneven solve times (10-150 ms) at ~0.1 ms IPC cost per job.
         chunksize = max(1, len(jobs) // (8 * self.workers))
         results = []
-        for i, result in enumerate(self._pool.map(_solve_in_worker, jobs, chunksize=chunksize)):  # in order, as they come
+        for i, result in enumerate(
+            self._pool.map(_solve_in_worker, jobs, chunksize=chunksize)
+        ):  # in order, as they come
             results.append(result)
             if on_result is not None:
                 on_result(i, result)

@@ -277,7 +277,9 @@ class ElbowHeight:
     def value(self, reference: DemoReference, plan: PlanFeatures) -> float:
         names = plan.model.key_point_names
         if self.key_point not in names:
-            raise LearningError(f"ElbowHeight.key_point {self.key_point!r} is not a key point of the model: {list(names)}")
+            raise LearningError(
+                f"ElbowHeight.key_point {self.key_point!r} is not a key point of the model: {list(names)}"
+            )
         z = plan.key_points[:, names.index(self.key_point), 2]
         return float(np.mean(z) - self.reference_height)
 
@@ -366,9 +368,13 @@ class WeightedTerm:
         if not isinstance(self.term, LossTerm):
             raise LearningError(f"WeightedTerm.term must be a LossTerm, got {type(self.term).__name__}")
         if not (math.isfinite(self.weight) and self.weight > 0):
-            raise LearningError(f"WeightedTerm.weight of {self.name!r} must be finite and > 0, got {self.weight!r}")
+            raise LearningError(
+                f"WeightedTerm.weight of {self.name!r} must be finite and > 0, got {self.weight!r}"
+            )
         if self.half_life is not None and not (math.isfinite(self.half_life) and self.half_life > 0):
-            raise LearningError(f"WeightedTerm.half_life of {self.name!r} must be > 0 generations, got {self.half_life!r}")
+            raise LearningError(
+                f"WeightedTerm.half_life of {self.name!r} must be > 0 generations, got {self.half_life!r}"
+            )
         if not (0.0 < self.drop_fraction < 1.0):
             raise LearningError(f"WeightedTerm.drop_fraction must be in (0, 1), got {self.drop_fraction!r}")
 
@@ -384,10 +390,14 @@ class WeightedTerm:
         """Weight at a generation; 0 once a temporary term has decayed below its drop threshold."""
         if self.half_life is None:
             return self.weight
-        return decayed_weight(self.weight, self.half_life, self.start_generation, generation, self.drop_fraction)
+        return decayed_weight(
+            self.weight, self.half_life, self.start_generation, generation, self.drop_fraction
+        )
 
 
-def decayed_weight(weight: float, half_life: float, start: int, generation: int, drop_fraction: float) -> float:
+def decayed_weight(
+    weight: float, half_life: float, start: int, generation: int, drop_fraction: float
+) -> float:
     """``weight × 2^-(generation − start) / half_life``, or 0 once below ``drop_fraction × weight``."""
     factor = 0.5 ** (max(0, generation - start) / half_life)
     return weight * factor if factor >= drop_fraction else 0.0
@@ -435,7 +445,9 @@ class LossReport:
     failures: int
 
     @classmethod
-    def combine(cls, per_demo: Mapping[str, PlanLoss], weights: Mapping[str, float] | None = None) -> "LossReport":
+    def combine(
+        cls, per_demo: Mapping[str, PlanLoss], weights: Mapping[str, float] | None = None
+    ) -> "LossReport":
         """Combine per-demo losses; ``weights`` (> 0) of the temporary demos, all others weigh 1."""
         if not per_demo:
             raise LearningError("a loss report needs at least one demo")
@@ -447,7 +459,10 @@ class LossReport:
         names: list[str] = []
         for loss in per_demo.values():
             names.extend(n for n in loss.terms if n not in names)
-        terms = {n: sum(w[k] * loss.terms.get(n, 0.0) for k, loss in per_demo.items()) / total_weight for n in names}
+        terms = {
+            n: sum(w[k] * loss.terms.get(n, 0.0) for k, loss in per_demo.items()) / total_weight
+            for n in names
+        }
         permanent_keys = [k for k in per_demo if k not in weights]
         if permanent_keys:
             permanent = sum(per_demo[k].permanent for k in permanent_keys) / len(permanent_keys)
@@ -469,7 +484,9 @@ def _usable(trajectory: object, reference: DemoReference) -> bool:
     arr = np.asarray(trajectory, dtype=float)
     if arr.ndim != 2 or arr.shape[0] != reference.rows:
         # A planner with another horizon than the references were built for is a set-up bug.
-        raise LearningError(f"plan trajectory has shape {arr.shape}, the demo reference expects {reference.rows} rows")
+        raise LearningError(
+            f"plan trajectory has shape {arr.shape}, the demo reference expects {reference.rows} rows"
+        )
     return bool(np.all(np.isfinite(arr)))
 
 
@@ -491,14 +508,18 @@ class CompositeLoss:
         terms = tuple(self.terms)
         for i, t in enumerate(terms):
             if not isinstance(t, WeightedTerm):
-                raise LearningError(f"CompositeLoss.terms[{i}] must be a WeightedTerm, got {type(t).__name__}")
+                raise LearningError(
+                    f"CompositeLoss.terms[{i}] must be a WeightedTerm, got {type(t).__name__}"
+                )
         names = [t.name for t in terms]
         if len(set(names)) != len(names):
             raise LearningError(f"CompositeLoss.terms names must be unique, got {names}")
         if "failure" in names:
             raise LearningError("'failure' is reserved for the failed-plan penalty")
         if not (math.isfinite(self.failure_penalty) and self.failure_penalty > 0):
-            raise LearningError(f"CompositeLoss.failure_penalty must be finite and > 0, got {self.failure_penalty!r}")
+            raise LearningError(
+                f"CompositeLoss.failure_penalty must be finite and > 0, got {self.failure_penalty!r}"
+            )
         object.__setattr__(self, "terms", terms)
 
     @property
@@ -565,7 +586,9 @@ class CompositeLoss:
             penalty = self.failure_penalty if usable else 2.0 * self.failure_penalty
             terms["failure"] = penalty
             permanent += penalty
-        return PlanLoss(total=float(sum(terms.values())), terms=terms, raw=raw, permanent=permanent, failed=failed)
+        return PlanLoss(
+            total=float(sum(terms.values())), terms=terms, raw=raw, permanent=permanent, failed=failed
+        )
 
 
 def imitation_loss(

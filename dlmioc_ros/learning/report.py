@@ -43,8 +43,22 @@ __all__ = [
 ]
 
 _HISTORY_COLUMNS = (
-    "generation", "restart", "population", "demos", "epoch", "best_loss", "median_loss",
-    "best_permanent", "mean_loss", "best_so_far", "evaluations", "failed_plans", "sigma", "wall_time", "elapsed", "advice",
+    "generation",
+    "restart",
+    "population",
+    "demos",
+    "epoch",
+    "best_loss",
+    "median_loss",
+    "best_permanent",
+    "mean_loss",
+    "best_so_far",
+    "evaluations",
+    "failed_plans",
+    "sigma",
+    "wall_time",
+    "elapsed",
+    "advice",
 )
 
 
@@ -186,7 +200,9 @@ def split_demos(
     return ({k: demos[k] for k in keys if k not in test}, {k: demos[k] for k in keys if k in test})
 
 
-def random_policy(space: ParameterSpace, rng: np.random.Generator, domain: tuple[float, float] = (0.0, 10.0)) -> np.ndarray:
+def random_policy(
+    space: ParameterSpace, rng: np.random.Generator, domain: tuple[float, float] = (0.0, 10.0)
+) -> np.ndarray:
     """An initial random policy as the tuner would start from: θ ~ U(domain)."""
     return rng.uniform(domain[0], domain[1], space.dim)
 
@@ -235,7 +251,16 @@ class CrossValidationTable:
         """A fixed-width text table: policy, set, total, per-term contributions, failures."""
         terms = self.term_names
         header = ["policy", "set", "total", *terms, "failed"]
-        lines = [[r.policy, r.demo_set, f"{r.total:.4g}", *(f"{r.terms.get(t, 0.0):.4g}" for t in terms), str(r.failures)] for r in self.rows]
+        lines = [
+            [
+                r.policy,
+                r.demo_set,
+                f"{r.total:.4g}",
+                *(f"{r.terms.get(t, 0.0):.4g}" for t in terms),
+                str(r.failures),
+            ]
+            for r in self.rows
+        ]
         widths = [max(len(h), *(len(line[i]) for line in lines)) for i, h in enumerate(header)]
         out = ["  ".join(h.ljust(w) for h, w in zip(header, widths))]
         out.append("  ".join("-" * w for w in widths))
@@ -248,12 +273,25 @@ class CrossValidationTable:
         writer = csv.writer(buffer, lineterminator="\n")
         writer.writerow(["policy", "set", "total", *terms, "failures", "demos"])
         for r in self.rows:
-            writer.writerow([r.policy, r.demo_set, r.total, *(r.terms.get(t, 0.0) for t in terms), r.failures, r.demos])
+            writer.writerow(
+                [r.policy, r.demo_set, r.total, *(r.terms.get(t, 0.0) for t in terms), r.failures, r.demos]
+            )
         atomic_write_text(path, buffer.getvalue())
 
     def as_dicts(self) -> list[dict[str, Any]]:
-        return [_plain({"policy": r.policy, "set": r.demo_set, "total": r.total, "terms": dict(r.terms),
-                        "failures": r.failures, "demos": r.demos}) for r in self.rows]
+        return [
+            _plain(
+                {
+                    "policy": r.policy,
+                    "set": r.demo_set,
+                    "total": r.total,
+                    "terms": dict(r.terms),
+                    "failures": r.failures,
+                    "demos": r.demos,
+                }
+            )
+            for r in self.rows
+        ]
 
 
 def cross_validate(
@@ -275,10 +313,19 @@ def cross_validate(
     for set_name, demos in demo_sets.items():
         model_demos = {k: d.conform(model) for k, d in demos.items()}
         reports, _ = evaluate_policies(
-            [policies[n] for n in names], model_demos, space=space, loss=loss, model=model, evaluator=evaluator
+            [policies[n] for n in names],
+            model_demos,
+            space=space,
+            loss=loss,
+            model=model,
+            evaluator=evaluator,
         )
         for name, report in zip(names, reports):
-            rows.append(CrossValidationRow(name, set_name, report.total, dict(report.terms), report.failures, len(demos)))
+            rows.append(
+                CrossValidationRow(
+                    name, set_name, report.total, dict(report.terms), report.failures, len(demos)
+                )
+            )
     return CrossValidationTable(tuple(rows))
 
 
@@ -303,7 +350,14 @@ def plot_cross_validation(path: str | Path, table: CrossValidationTable, *, titl
             bottom = 0.0
             for t, term in enumerate(terms):
                 value = row.terms.get(term, 0.0)
-                ax.bar(x, value, width * 0.9, bottom=bottom, color=colors[t], label=term if (s == 0 and p == 0) else None)
+                ax.bar(
+                    x,
+                    value,
+                    width * 0.9,
+                    bottom=bottom,
+                    color=colors[t],
+                    label=term if (s == 0 and p == 0) else None,
+                )
                 bottom += value
             ticks.append(x)
             labels.append(policy)

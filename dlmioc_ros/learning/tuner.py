@@ -61,7 +61,9 @@ __all__ = [
 ]
 
 # Options the tuner sets itself: seeding/sampling (see the module docstring) and silence.
-_RESERVED_CMA_OPTIONS = frozenset({"seed", "randn", "verbose", "verb_log", "verb_disp", "signals_filename", "popsize"})
+_RESERVED_CMA_OPTIONS = frozenset(
+    {"seed", "randn", "verbose", "verb_log", "verb_disp", "signals_filename", "popsize"}
+)
 
 
 class _GeneratorNormal:
@@ -112,18 +114,30 @@ class TunerOptions:
     def __post_init__(self) -> None:
         low, high = (float(v) for v in self.domain)
         if not (math.isfinite(low) and math.isfinite(high) and low < high):
-            raise LearningError(f"TunerOptions.domain must be finite (low, high) with low < high, got {self.domain!r}")
+            raise LearningError(
+                f"TunerOptions.domain must be finite (low, high) with low < high, got {self.domain!r}"
+            )
         object.__setattr__(self, "domain", (low, high))
-        if self.population_size is not None and not (isinstance(self.population_size, int) and self.population_size >= 2):
-            raise LearningError(f"TunerOptions.population_size must be an int >= 2, got {self.population_size!r}")
+        if self.population_size is not None and not (
+            isinstance(self.population_size, int) and self.population_size >= 2
+        ):
+            raise LearningError(
+                f"TunerOptions.population_size must be an int >= 2, got {self.population_size!r}"
+            )
         if self.restarts not in ("none", "ipop", "bipop"):
-            raise LearningError(f"TunerOptions.restarts must be 'none', 'ipop' or 'bipop', got {self.restarts!r}")
+            raise LearningError(
+                f"TunerOptions.restarts must be 'none', 'ipop' or 'bipop', got {self.restarts!r}"
+            )
         if not (isinstance(self.max_restarts, int) and self.max_restarts >= 0):
             raise LearningError(f"TunerOptions.max_restarts must be an int >= 0, got {self.max_restarts!r}")
         if self.warm_start not in ("anchored", "chained", "none"):
-            raise LearningError(f"TunerOptions.warm_start must be 'anchored', 'chained' or 'none', got {self.warm_start!r}")
+            raise LearningError(
+                f"TunerOptions.warm_start must be 'anchored', 'chained' or 'none', got {self.warm_start!r}"
+            )
         if not (math.isfinite(self.limit_tolerance) and self.limit_tolerance >= 0):
-            raise LearningError(f"TunerOptions.limit_tolerance must be >= 0 rad, got {self.limit_tolerance!r}")
+            raise LearningError(
+                f"TunerOptions.limit_tolerance must be >= 0 rad, got {self.limit_tolerance!r}"
+            )
         reserved = sorted(_RESERVED_CMA_OPTIONS.intersection(self.cma_options))
         if reserved:
             raise LearningError(f"TunerOptions.cma_options must not set {reserved}; the tuner sets them")
@@ -159,7 +173,9 @@ class TemporaryDemo:
             raise LearningError(f"TemporaryDemo.drop_fraction must be in (0, 1), got {self.drop_fraction!r}")
 
     def weight_at(self, generation: int) -> float:
-        return decayed_weight(self.weight, self.half_life, self.start_generation, generation, self.drop_fraction)
+        return decayed_weight(
+            self.weight, self.half_life, self.start_generation, generation, self.drop_fraction
+        )
 
 
 @dataclass(frozen=True)
@@ -327,14 +343,22 @@ def evaluate_policies(
         theta = np.asarray(theta, dtype=float)
         weights = space.decode(theta)
         for key in keys:
-            jobs.append(PlanJob(key, i, demos[key].context, theta, weights, None if cold[i] else warm_starts.get(key)))
+            jobs.append(
+                PlanJob(key, i, demos[key].context, theta, weights, None if cold[i] else warm_starts.get(key))
+            )
     scores: list[PlanLoss | None] = [None] * len(jobs)
 
     def score(j: int, res: PlanResultLike) -> None:
         # Called as each plan arrives: scoring overlaps with the plans still being computed.
         key = keys[j % len(keys)]
-        scores[j] = loss.evaluate(references.get(key, demos[key], rows), model=model, trajectory=res.trajectory,
-                                  dt=res.dt, success=res.success, generation=generation)
+        scores[j] = loss.evaluate(
+            references.get(key, demos[key], rows),
+            model=model,
+            trajectory=res.trajectory,
+            dt=res.dt,
+            success=res.success,
+            generation=generation,
+        )
 
     results = evaluator.evaluate(jobs, on_result=score)
     if len(results) != len(jobs):
@@ -352,7 +376,9 @@ def evaluate_policies(
     return reports, grid
 
 
-def _successful_plans(demos: Mapping[str, Demonstration], results: Sequence[PlanResultLike]) -> dict[str, tuple[np.ndarray, float]]:
+def _successful_plans(
+    demos: Mapping[str, Demonstration], results: Sequence[PlanResultLike]
+) -> dict[str, tuple[np.ndarray, float]]:
     """(trajectory, dt) per demo key of the successful ``results`` (in ``demos`` order), copied:
     a failed plan may violate constraints and is nothing to show or execute."""
     plans = {}
@@ -564,7 +590,12 @@ class Tuner:
     ) -> None:
         """Advice: a term whose weight halves every ``half_life`` generations and is then dropped."""
         self.loss = self.loss.with_term(
-            term, weight, half_life=half_life, generation=self.generation, drop_fraction=drop_fraction, label=label
+            term,
+            weight,
+            half_life=half_life,
+            generation=self.generation,
+            drop_fraction=drop_fraction,
+            label=label,
         )
         self.save_checkpoint()
 
@@ -620,10 +651,18 @@ class Tuner:
         """Loss of one θ on the tuner's demos (or others), with the current warm starts."""
         demos = self.demos if demos is None else demos
         reports, _ = evaluate_policies(
-            [np.asarray(theta, dtype=float)], demos, space=self.space, loss=self.loss, model=self.model,
-            evaluator=self.evaluator, warm_starts=self.warm_starts if demos is self.demos else None,
-            demo_weights={k: t.weight_at(self.generation) for k, t in self.temporary_demos.items() if k in demos},
-            generation=self.generation, references=self._references if demos is self.demos else None,
+            [np.asarray(theta, dtype=float)],
+            demos,
+            space=self.space,
+            loss=self.loss,
+            model=self.model,
+            evaluator=self.evaluator,
+            warm_starts=self.warm_starts if demos is self.demos else None,
+            demo_weights={
+                k: t.weight_at(self.generation) for k, t in self.temporary_demos.items() if k in demos
+            },
+            generation=self.generation,
+            references=self._references if demos is self.demos else None,
         )
         return reports[0]
 
@@ -644,9 +683,17 @@ class Tuner:
             thetas.append(np.abs(np.asarray(self.es.mean, dtype=float)))
             cold.append(True)
         reports, results = evaluate_policies(
-            thetas, self.demos, space=self.space, loss=self.loss, model=self.model, evaluator=self.evaluator,
-            warm_starts=None if mode == "none" else self.warm_starts, cold=cold, demo_weights=demo_weights,
-            generation=generation, references=self._references,
+            thetas,
+            self.demos,
+            space=self.space,
+            loss=self.loss,
+            model=self.model,
+            evaluator=self.evaluator,
+            warm_starts=None if mode == "none" else self.warm_starts,
+            cold=cold,
+            demo_weights=demo_weights,
+            generation=generation,
+            references=self._references,
         )
         values = [r.total for r in reports[: len(candidates)]]
         self._tell(values)
@@ -667,8 +714,13 @@ class Tuner:
         if advice or self.best is None or policy_report.permanent < self.best.loss:
             # While advice is active the permanent losses cannot tell whether it helped; follow
             # the search so that a live planner shows where the advice takes it.
-            self.best = BestPolicy(policy, policy_report.permanent, generation, dict(policy_report.terms),
-                                   {key: loss.permanent for key, loss in policy_report.per_demo.items()})
+            self.best = BestPolicy(
+                policy,
+                policy_report.permanent,
+                generation,
+                dict(policy_report.terms),
+                {key: loss.permanent for key, loss in policy_report.per_demo.items()},
+            )
             self.best_plans = _successful_plans(self.demos, policy_results)
         wall = time.perf_counter() - start
         self.elapsed += wall

@@ -43,7 +43,10 @@ __all__ = [
 
 # θ and the scene: the latest value matters and late joiners must get it (like robot_description).
 LATCHED_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 # Requests, results and demos: nothing may be dropped; a deep queue absorbs a generation's burst.
 RELIABLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.RELIABLE)
@@ -67,11 +70,17 @@ def declare(
     ``constraints`` goes to ``additional_constraints`` (shown by ``ros2 param describe``): the
     allowed values of a choice or the shape of an array, which the numeric ranges cannot say.
     """
-    descriptor = ParameterDescriptor(description=description, read_only=read_only, additional_constraints=constraints)
+    descriptor = ParameterDescriptor(
+        description=description, read_only=read_only, additional_constraints=constraints
+    )
     if float_range is not None:
-        descriptor.floating_point_range = [FloatingPointRange(from_value=float(float_range[0]), to_value=float(float_range[1]), step=0.0)]
+        descriptor.floating_point_range = [
+            FloatingPointRange(from_value=float(float_range[0]), to_value=float(float_range[1]), step=0.0)
+        ]
     if int_range is not None:
-        descriptor.integer_range = [IntegerRange(from_value=int(int_range[0]), to_value=int(int_range[1]), step=0)]
+        descriptor.integer_range = [
+            IntegerRange(from_value=int(int_range[0]), to_value=int(int_range[1]), step=0)
+        ]
     if isinstance(default, (list, tuple)) and not default:
         # rclpy types an empty list as BYTE_ARRAY and would reject a string-array override.
         descriptor.dynamic_typing = True
@@ -88,21 +97,53 @@ def declare_option(node: Node, spec: OptionSpec) -> None:
         elif spec.kind is float:
             float_range = bounds
     default = list(spec.default) if isinstance(spec.default, (list, tuple)) else spec.default
-    declare(node, spec.name, default, spec.description, read_only=spec.read_only, float_range=float_range,
-            int_range=int_range, constraints=spec.constraint_text)
+    declare(
+        node,
+        spec.name,
+        default,
+        spec.description,
+        read_only=spec.read_only,
+        float_range=float_range,
+        int_range=int_range,
+        constraints=spec.constraint_text,
+    )
 
 
 def declare_model_parameters(node: Node) -> None:
     """Robot model, key points, planner horizon and the θ layout (read-only: fixed at start)."""
-    declare(node, "robot_description", "", "URDF XML of the arm (robot_state_publisher convention); wins over urdf_path", read_only=True)
+    declare(
+        node,
+        "robot_description",
+        "",
+        "URDF XML of the arm (robot_state_publisher convention); wins over urdf_path",
+        read_only=True,
+    )
     declare(node, "urdf_path", "", "URDF file of the arm; empty = the bundled KUKA LWR 4+", read_only=True)
     declare(node, "end_effector", "lwr_palm", "end-effector frame (goal and sketch frame)", read_only=True)
-    declare(node, "key_points", [kp.frame for kp in LWR_KEY_POINTS], "key-point frames for costs, losses and obstacle checks", read_only=True,
-            constraints="frames of the URDF")
-    declare(node, "key_point_radii", [kp.radius for kp in LWR_KEY_POINTS], "collision radius in m of each key point", read_only=True,
-            constraints="one per key point, >= 0")
-    declare(node, "default_posture", list(LWR_DEFAULT_POSTURE), "q_default in rad, model joint order; empty = mid-range", read_only=True,
-            constraints="one per joint, or empty")
+    declare(
+        node,
+        "key_points",
+        [kp.frame for kp in LWR_KEY_POINTS],
+        "key-point frames for costs, losses and obstacle checks",
+        read_only=True,
+        constraints="frames of the URDF",
+    )
+    declare(
+        node,
+        "key_point_radii",
+        [kp.radius for kp in LWR_KEY_POINTS],
+        "collision radius in m of each key point",
+        read_only=True,
+        constraints="one per key point, >= 0",
+    )
+    declare(
+        node,
+        "default_posture",
+        list(LWR_DEFAULT_POSTURE),
+        "q_default in rad, model joint order; empty = mid-range",
+        read_only=True,
+        constraints="one per joint, or empty",
+    )
     declare(node, "horizon", 20, "optimized steps T per plan", read_only=True, int_range=(3, 1000))
     declare(node, "duration", 2.0, "motion duration in s", read_only=True, float_range=(0.1, 120.0))
     declare(
@@ -139,7 +180,7 @@ def read_model_config(node: Node) -> ModelConfig:
     path = get("urdf_path") or ""
     if not xml.strip():
         try:
-            xml = (open(path).read() if path else bundled_urdf_path().read_text())
+            xml = open(path).read() if path else bundled_urdf_path().read_text()
         except OSError as err:
             raise NodeConfigError(f"parameter urdf_path: cannot read {path!r}: {err}") from err
     frames = list(get("key_points") or [])
@@ -147,7 +188,9 @@ def read_model_config(node: Node) -> ModelConfig:
     if not frames:
         raise NodeConfigError("parameter key_points must name at least one frame")
     if len(radii) != len(frames):
-        raise NodeConfigError(f"parameter key_point_radii has {len(radii)} entries for {len(frames)} key_points")
+        raise NodeConfigError(
+            f"parameter key_point_radii has {len(radii)} entries for {len(frames)} key_points"
+        )
     posture = list(get("default_posture") or [])
     spec = PlannerSpec(
         urdf_xml=xml,
@@ -165,8 +208,12 @@ def reject_non_finite(params: Sequence[rclpy.parameter.Parameter]) -> SetParamet
     for param in params:
         value = param.value
         if isinstance(value, float) and not math.isfinite(value):
-            return SetParametersResult(successful=False, reason=f"parameter {param.name} must be finite, got {value}")
-        if isinstance(value, (list, tuple)) and any(isinstance(v, float) and not math.isfinite(v) for v in value):
+            return SetParametersResult(
+                successful=False, reason=f"parameter {param.name} must be finite, got {value}"
+            )
+        if isinstance(value, (list, tuple)) and any(
+            isinstance(v, float) and not math.isfinite(v) for v in value
+        ):
             return SetParametersResult(successful=False, reason=f"parameter {param.name} contains NaN or inf")
     return SetParametersResult(successful=True)
 
@@ -175,7 +222,9 @@ def reject_non_finite(params: Sequence[rclpy.parameter.Parameter]) -> SetParamet
 STOP_POLL_PERIOD = 0.1  # s
 
 
-def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, *, executor: Executor | None = None) -> int:
+def run_node(
+    make_node: Callable[[], Node], args: Sequence[str] | None = None, *, executor: Executor | None = None
+) -> int:
     """Jazzy lifecycle: init, build, spin until Ctrl-C / SIGTERM / shutdown, destroy, try_shutdown.
 
     SIGINT and SIGTERM are handled here, not by rclpy: rclpy's deferred handler thread now and

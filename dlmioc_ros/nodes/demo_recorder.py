@@ -85,7 +85,13 @@ from msg_adapters import (
 )
 from msg_adapters.geometry import ADD
 
-__all__ = ["DemoRecorderNode", "RecorderConfig", "declare_recorder_parameters", "main", "read_recorder_config"]
+__all__ = [
+    "DemoRecorderNode",
+    "RecorderConfig",
+    "declare_recorder_parameters",
+    "main",
+    "read_recorder_config",
+]
 
 NODE_NAME = "demo_recorder"
 STATUS_NAME = "demo_recorder"
@@ -112,7 +118,10 @@ _DESCRIPTIONS = {
 # 1 kHz driver, 10 s at 100 Hz, so that a scheduling hiccup of the recorder on a loaded machine
 # does not drop samples (a run of lost samples longer than max_gap aborts the demo).
 JOINT_STATE_QOS = QoSProfile(
-    history=SENSOR_QOS.history, depth=1000, reliability=SENSOR_QOS.reliability, durability=SENSOR_QOS.durability
+    history=SENSOR_QOS.history,
+    depth=1000,
+    reliability=SENSOR_QOS.reliability,
+    durability=SENSOR_QOS.durability,
 )
 _WARN_PERIOD = 2.0  # s between warnings about the same kind of bad input
 # Reasons a JointState is dropped before it reaches the segmenter.
@@ -146,15 +155,36 @@ class RecorderConfig:
 def declare_recorder_parameters(node: Node) -> None:
     """The recorder's own parameters (besides the shared model ones)."""
     defaults = SegmenterOptions()
-    declare(node, "output_dir", "",
-            f"directory of the demo bags (demo_NNNN/ inside); empty = {DEFAULT_ROOT}/<YYYYmmdd-HHMMSS>",
-            read_only=True)
-    declare(node, "storage", "mcap", "rosbag2 storage of the demo bags", read_only=True, constraints=" or ".join(STORAGES))
-    declare(node, "status_period", 1.0, "seconds between demo_recorder/status messages", read_only=True,
-            float_range=(0.05, 3600.0))
-    declare(node, "world_frame", DEFAULT_FRAME,
-            "frame of the scene markers ('' is read as this frame; other frames are dropped); bagged with each demo",
-            read_only=True)
+    declare(
+        node,
+        "output_dir",
+        "",
+        f"directory of the demo bags (demo_NNNN/ inside); empty = {DEFAULT_ROOT}/<YYYYmmdd-HHMMSS>",
+        read_only=True,
+    )
+    declare(
+        node,
+        "storage",
+        "mcap",
+        "rosbag2 storage of the demo bags",
+        read_only=True,
+        constraints=" or ".join(STORAGES),
+    )
+    declare(
+        node,
+        "status_period",
+        1.0,
+        "seconds between demo_recorder/status messages",
+        read_only=True,
+        float_range=(0.05, 3600.0),
+    )
+    declare(
+        node,
+        "world_frame",
+        DEFAULT_FRAME,
+        "frame of the scene markers ('' is read as this frame; other frames are dropped); bagged with each demo",
+        read_only=True,
+    )
     for name in _OPTION_NAMES:
         default = getattr(defaults, name)
         if isinstance(default, bool):
@@ -290,11 +320,19 @@ class DemoRecorderNode(Node):
         except AdapterError as err:
             reason = _drop_reason(msg, self.joint_names)
             self.dropped[reason] += 1
-            self._warn_throttled(reason, f"dropped a JointState ({reason}, {self.dropped[reason]} so far): {err}")
+            self._warn_throttled(
+                reason, f"dropped a JointState ({reason}, {self.dropped[reason]} so far): {err}"
+            )
             return
         try:
-            check_joint_limits(q, self.joint_names, self._lower, self._upper, tolerance=LIMIT_TOLERANCE,
-                               where="JointState.position")
+            check_joint_limits(
+                q,
+                self.joint_names,
+                self._lower,
+                self._upper,
+                tolerance=LIMIT_TOLERANCE,
+                where="JointState.position",
+            )
         except AdapterError as err:
             # Only this sample goes: a segment in progress survives a brief excursion (see the docstring).
             self.dropped["out_of_limits"] += 1
@@ -327,7 +365,11 @@ class DemoRecorderNode(Node):
             obstacles = marker_array_obstacles(msg, expected_frame="" if unnamed else world)
         except AdapterError as err:
             self.bad_scenes += 1
-            kept = "no scene" if self._obstacles is None else f"the previous scene ({len(self._obstacles)} obstacles)"
+            kept = (
+                "no scene"
+                if self._obstacles is None
+                else f"the previous scene ({len(self._obstacles)} obstacles)"
+            )
             self.get_logger().error(
                 f"ignored an invalid scene ({self.bad_scenes} so far), keeping {kept}: {err} "
                 f"(scene markers must be in world_frame {world!r}; the recorder does not transform them)"
@@ -390,7 +432,9 @@ class DemoRecorderNode(Node):
             return path
         except Exception as err:  # noqa: BLE001 - never lose a worker error silently
             self.write_failures += 1
-            self.get_logger().error(f"demo {demo.key}: unexpected error while saving: {type(err).__name__}: {err}")
+            self.get_logger().error(
+                f"demo {demo.key}: unexpected error while saving: {type(err).__name__}: {err}"
+            )
             return None
         finally:
             with self._pending_lock:
@@ -426,7 +470,9 @@ class DemoRecorderNode(Node):
         """Log the segmenter's events; ``gap_note`` explains a gap made of dropped out-of-limit states."""
         for event in self.segmenter.pop_events():
             if event.key in ("non_finite", "time_not_increasing"):
-                self._warn_throttled(f"segmenter/{event.key}", f"{event.text} ({self.segmenter.counts[event.key]} so far)")
+                self._warn_throttled(
+                    f"segmenter/{event.key}", f"{event.text} ({self.segmenter.counts[event.key]} so far)"
+                )
             else:
                 self.get_logger().warning(event.text + (gap_note if event.key == "gap" else ""))
 
@@ -466,8 +512,14 @@ class DemoRecorderNode(Node):
         if self.write_failures:
             message = f"{self.write_failures} demos could not be saved; {message}"
         self.status_pub.publish(
-            diagnostics(STATUS_NAME, self.status_values(), self._types, level=level, message=message,
-                        stamp=self.get_clock().now().nanoseconds * 1e-9)
+            diagnostics(
+                STATUS_NAME,
+                self.status_values(),
+                self._types,
+                level=level,
+                message=message,
+                stamp=self.get_clock().now().nanoseconds * 1e-9,
+            )
         )
 
 

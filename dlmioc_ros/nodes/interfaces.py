@@ -65,7 +65,9 @@ def node_tables(name: str, node: Node) -> str:
     for topic, kind, qos, direction in sorted(set(rows)):
         lines.append(f"| `{topic}` | {kind} | {qos} | {direction} |")
     services = sorted(
-        (srv.srv_name, _type_name(srv.srv_type)) for srv in node.services if not srv.srv_name.split("/")[-1].startswith(("describe_", "get_", "list_", "set_"))
+        (srv.srv_name, _type_name(srv.srv_type))
+        for srv in node.services
+        if not srv.srv_name.split("/")[-1].startswith(("describe_", "get_", "list_", "set_"))
     )
     if services:
         lines += ["", "| service | type |", "|---|---|"]
@@ -102,10 +104,18 @@ def all_node_tables() -> str:
         node = None
         try:
             # The planner's request topic embeds its id: build it with a placeholder id.
-            overrides = [rclpy.parameter.Parameter("planner_id", value="planner_id")] if name == "planner" else []
+            overrides = (
+                [rclpy.parameter.Parameter("planner_id", value="planner_id")] if name == "planner" else []
+            )
             node = factory(context=context, parameter_overrides=overrides)
-            block = node_tables(name, node).replace("/plan_requests/planner_id", "/plan_requests/<planner_id>")
-            blocks.append(block.replace("| `planner_id` | string | `'planner_id'` |", "| `planner_id` | string | `''` |"))
+            block = node_tables(name, node).replace(
+                "/plan_requests/planner_id", "/plan_requests/<planner_id>"
+            )
+            blocks.append(
+                block.replace(
+                    "| `planner_id` | string | `'planner_id'` |", "| `planner_id` | string | `''` |"
+                )
+            )
         finally:
             if node is not None:
                 node.destroy_node()

@@ -191,7 +191,12 @@ class PlannerNode(Node):
         self._busy = False
         self._stop = threading.Event()
         self._worker: threading.Thread | None = None
-        self._counts = {"served": 0, "failed": 0, "live_plans": 0, **{f"dropped_{name}": 0 for name in _INPUTS}}
+        self._counts = {
+            "served": 0,
+            "failed": 0,
+            "live_plans": 0,
+            **{f"dropped_{name}": 0 for name in _INPUTS},
+        }
         self._q_latest: np.ndarray | None = None
         self._obstacles: tuple = ()
         self._scene_ok = True
@@ -240,7 +245,9 @@ class PlannerNode(Node):
         )
         self._heartbeat_timer = self.create_timer(self.config.heartbeat_period, self._publish_heartbeat)
 
-        self._worker = threading.Thread(target=self._work, name=f"{self.config.planner_id}-solver", daemon=True)
+        self._worker = threading.Thread(
+            target=self._work, name=f"{self.config.planner_id}-solver", daemon=True
+        )
         self._worker.start()
         self.get_logger().info(
             f"planner {self.config.planner_id}: {len(self.joint_names)} joints, T = {self.optimizer.options.horizon}, "
@@ -250,12 +257,45 @@ class PlannerNode(Node):
     # ------------------------------------------------------------------ parameters
     def _declare_parameters(self) -> None:
         declare_model_parameters(self)
-        declare(self, "planner_id", "", "id of this planner: topic plan_requests/<id>, heartbeat status name; empty = <node name>_<pid>", read_only=True)
-        declare(self, "world_frame", "world", "frame of goals, scene markers and paths ('' is read as this frame)", read_only=True)
-        declare(self, "use_goal_orientation", False, "live goal_pose also constrains the end-effector orientation")
-        declare(self, "live_requests", True, "answer goal_pose / goal_joints (false: serve only tuner requests)", read_only=True)
-        declare(self, "heartbeat_period", 0.5, "seconds between planner_heartbeat messages", float_range=(0.05, 60.0))
-        declare(self, "max_pending", 1000, "queued plans at most; further requests are answered 'busy'", read_only=True, int_range=(1, 100_000))
+        declare(
+            self,
+            "planner_id",
+            "",
+            "id of this planner: topic plan_requests/<id>, heartbeat status name; empty = <node name>_<pid>",
+            read_only=True,
+        )
+        declare(
+            self,
+            "world_frame",
+            "world",
+            "frame of goals, scene markers and paths ('' is read as this frame)",
+            read_only=True,
+        )
+        declare(
+            self, "use_goal_orientation", False, "live goal_pose also constrains the end-effector orientation"
+        )
+        declare(
+            self,
+            "live_requests",
+            True,
+            "answer goal_pose / goal_joints (false: serve only tuner requests)",
+            read_only=True,
+        )
+        declare(
+            self,
+            "heartbeat_period",
+            0.5,
+            "seconds between planner_heartbeat messages",
+            float_range=(0.05, 60.0),
+        )
+        declare(
+            self,
+            "max_pending",
+            1000,
+            "queued plans at most; further requests are answered 'busy'",
+            read_only=True,
+            int_range=(1, 100_000),
+        )
 
     def _on_set_parameters(self, params: Sequence[Parameter]) -> SetParametersResult:
         result = reject_non_finite(params)
@@ -290,13 +330,22 @@ class PlannerNode(Node):
 
     def _check_frame(self, frame: str, where: str) -> None:
         if frame not in ("", self.config.world_frame):
-            raise AdapterError(f"{where}.header.frame_id {frame!r} is not the world frame {self.config.world_frame!r}")
+            raise AdapterError(
+                f"{where}.header.frame_id {frame!r} is not the world frame {self.config.world_frame!r}"
+            )
 
     # ------------------------------------------------------------------ inputs
     def _on_joint_state(self, msg: JointState) -> None:
         try:
             q = joint_state_positions(msg, self.joint_names)
-            check_joint_limits(q, self.joint_names, self.model.lower, self.model.upper, tolerance=JOINT_LIMIT_TOLERANCE, where="JointState.position")
+            check_joint_limits(
+                q,
+                self.joint_names,
+                self.model.lower,
+                self.model.upper,
+                tolerance=JOINT_LIMIT_TOLERANCE,
+                where="JointState.position",
+            )
         except _INPUT_ERRORS as err:
             self._drop("joint_states", err, throttle=True)
             return
@@ -336,7 +385,13 @@ class PlannerNode(Node):
     def _on_goal_joints(self, msg: JointState) -> None:
         try:
             goal = JointGoal(positions=joint_state_positions(msg, self.joint_names, allow_extra=False))
-            check_joint_limits(goal.positions, self.joint_names, self.model.lower, self.model.upper, where="goal_joints position")
+            check_joint_limits(
+                goal.positions,
+                self.joint_names,
+                self.model.lower,
+                self.model.upper,
+                where="goal_joints position",
+            )
             self._enqueue_live(goal)
         except _INPUT_ERRORS as err:
             self._drop("goal", err)
@@ -344,9 +399,13 @@ class PlannerNode(Node):
     def _enqueue_live(self, goal: Any) -> None:
         q = self._q_latest
         if q is None:
-            raise AdapterError("no valid joint state has been received on joint_states yet; cannot plan from an unknown start")
+            raise AdapterError(
+                "no valid joint state has been received on joint_states yet; cannot plan from an unknown start"
+            )
         if not self._scene_ok:
-            raise AdapterError("the last scene message was invalid; live planning is off until a valid scene arrives")
+            raise AdapterError(
+                "the last scene message was invalid; live planning is off until a valid scene arrives"
+            )
         if getattr(goal, "frame", None) is not None:
             self.model.frame_id(goal.frame)
         context = PlanningContext(q_start=q, goal=goal, obstacles=self._obstacles)
@@ -385,16 +444,24 @@ class PlannerNode(Node):
                 self._wake.notify()
                 return
             self._counts["dropped_request"] += len(accepted)
-        self.get_logger().warn(f"{len(accepted)} requests: {self.config.max_pending} plans pending, answered busy",
-                               throttle_duration_sec=2.0)
+        self.get_logger().warn(
+            f"{len(accepted)} requests: {self.config.max_pending} plans pending, answered busy",
+            throttle_duration_sec=2.0,
+        )
         for request in accepted:
-            self._reply_failure(request.key, "busy", f"planner {self.config.planner_id} has {self.config.max_pending} plans pending")
+            self._reply_failure(
+                request.key,
+                "busy",
+                f"planner {self.config.planner_id} has {self.config.max_pending} plans pending",
+            )
 
     def _reply_failure(self, key: str | None, status: str, message: str) -> None:
         if key is None:
             return
         failed = FailedPlan(status=status, message=message)
-        self._pub_results.publish(encode_plan_result(failed, key, self.config.planner_id, self.joint_names, self._types))
+        self._pub_results.publish(
+            encode_plan_result(failed, key, self.config.planner_id, self.joint_names, self._types)
+        )
 
     # ------------------------------------------------------------------ worker
     def _work(self) -> None:
@@ -418,13 +485,17 @@ class PlannerNode(Node):
             except Exception as err:  # noqa: BLE001 - the worker must survive anything
                 if self._stop.is_set():  # the node is being destroyed under us
                     return
-                self.get_logger().error(f"{work.kind} plan {', '.join(r.key for r in work.requests)} crashed: {type(err).__name__}: {err}")
+                self.get_logger().error(
+                    f"{work.kind} plan {', '.join(r.key for r in work.requests)} crashed: {type(err).__name__}: {err}"
+                )
                 # An evaluation chunk that could not be answered times out at the tuner and is re-sent.
             finally:
                 with self._lock:
                     self._busy = False
 
-    def _solve(self, context: PlanningContext, weights: CostWeights, warm_start: WarmStart | None, key: str = "") -> Any:
+    def _solve(
+        self, context: PlanningContext, weights: CostWeights, warm_start: WarmStart | None, key: str = ""
+    ) -> Any:
         job = PlanJob(key, -1, context, np.zeros(0), weights, warm_start)
         result = solve_job(self.optimizer, job)
         with self._lock:
@@ -451,7 +522,9 @@ class PlannerNode(Node):
             except AdapterError as err:
                 result = FailedPlan(status="numerical_failure", message=str(err))
             answers.append((request.key, result))
-        self._pub_results.publish(encode_plan_results(answers, self.config.planner_id, self.joint_names, self._types))
+        self._pub_results.publish(
+            encode_plan_results(answers, self.config.planner_id, self.joint_names, self._types)
+        )
 
     def _solve_live(self, work: _Work) -> None:
         result = self._solve(work.context, work.weights, None)
@@ -461,13 +534,22 @@ class PlannerNode(Node):
             )
             return
         stamp = self.get_clock().now().to_msg()
-        trajectory = trajectory_to_joint_trajectory(result.trajectory, result.dt, self.joint_names, self._types, frame_id=self.config.world_frame)
-        path = points_to_path(self.model.end_effector_positions(result.trajectory), self.config.world_frame, self._types, stamp=stamp)
+        trajectory = trajectory_to_joint_trajectory(
+            result.trajectory, result.dt, self.joint_names, self._types, frame_id=self.config.world_frame
+        )
+        path = points_to_path(
+            self.model.end_effector_positions(result.trajectory),
+            self.config.world_frame,
+            self._types,
+            stamp=stamp,
+        )
         self._pub_trajectory.publish(trajectory)
         self._pub_path.publish(path)
         with self._lock:
             self._counts["live_plans"] += 1
-        self.get_logger().info(f"live plan: {result.status} in {1e3 * result.solve_time:.1f} ms, {result.trajectory.shape[0]} points")
+        self.get_logger().info(
+            f"live plan: {result.status} in {1e3 * result.solve_time:.1f} ms, {result.trajectory.shape[0]} points"
+        )
 
     # ------------------------------------------------------------------ state, read-only
     @property
@@ -506,11 +588,21 @@ class PlannerNode(Node):
         return out
 
     def _publish_heartbeat(self) -> None:
-        values: dict[str, object] = {**self.counts(), **self._static_values, "theta_source": self._theta_source}
+        values: dict[str, object] = {
+            **self.counts(),
+            **self._static_values,
+            "theta_source": self._theta_source,
+        }
         level = 0 if self._scene_ok else 1
-        msg = diagnostics(self.config.planner_id, values, self._types, level=level,
-                          message="ok" if self._scene_ok else "invalid scene: live planning off",
-                          hardware_id=self.config.planner_id, stamp=self.get_clock().now().to_msg())
+        msg = diagnostics(
+            self.config.planner_id,
+            values,
+            self._types,
+            level=level,
+            message="ok" if self._scene_ok else "invalid scene: live planning off",
+            hardware_id=self.config.planner_id,
+            stamp=self.get_clock().now().to_msg(),
+        )
         self._pub_heartbeat.publish(msg)
 
     # ------------------------------------------------------------------ teardown

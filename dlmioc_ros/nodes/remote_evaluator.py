@@ -40,7 +40,14 @@ from dlmioc_ros.learning.dispatch import (
 )
 from dlmioc_ros.learning.evaluators import Evaluator, PlanJob, PlannerSpec
 from dlmioc_ros.nodes.common import RELIABLE_QOS
-from msg_adapters import AdapterError, RecordError, decode_plan_results, diagnostic_status, encode_plan_requests, rclpy_types
+from msg_adapters import (
+    AdapterError,
+    RecordError,
+    decode_plan_results,
+    diagnostic_status,
+    encode_plan_requests,
+    rclpy_types,
+)
 
 __all__ = ["EvaluationCancelled", "RemotePlannerEvaluator", "TopicTransport", "planner_announcement"]
 
@@ -68,7 +75,9 @@ class TopicTransport:
         callback_group: for the two subscriptions; default a new mutually exclusive group.
     """
 
-    def __init__(self, node: Node, *, joint_names: Sequence[str], callback_group: CallbackGroup | None = None) -> None:
+    def __init__(
+        self, node: Node, *, joint_names: Sequence[str], callback_group: CallbackGroup | None = None
+    ) -> None:
         self.node = node
         self.joint_names = tuple(joint_names)
         self._types = rclpy_types()
@@ -82,8 +91,12 @@ class TopicTransport:
         self._closed = False
         group = callback_group or MutuallyExclusiveCallbackGroup()
         self._subscriptions = [
-            node.create_subscription(DiagnosticArray, "planner_heartbeat", self._on_heartbeat, RELIABLE_QOS, callback_group=group),
-            node.create_subscription(Float64MultiArray, "plan_results", self._on_result, RELIABLE_QOS, callback_group=group),
+            node.create_subscription(
+                DiagnosticArray, "planner_heartbeat", self._on_heartbeat, RELIABLE_QOS, callback_group=group
+            ),
+            node.create_subscription(
+                Float64MultiArray, "plan_results", self._on_result, RELIABLE_QOS, callback_group=group
+            ),
         ]
 
     def now(self) -> float:
@@ -105,7 +118,10 @@ class TopicTransport:
         for status in msg.status:
             pid = status.name
             if not isinstance(pid, str) or not _PLANNER_ID.match(pid):
-                self._log.warning(f"ignoring heartbeat of planner {pid!r}: not a topic-name token", throttle_duration_sec=10.0)
+                self._log.warning(
+                    f"ignoring heartbeat of planner {pid!r}: not a topic-name token",
+                    throttle_duration_sec=10.0,
+                )
                 continue
             try:
                 reading = diagnostic_status(msg, pid)
@@ -114,7 +130,9 @@ class TopicTransport:
                 continue
             publisher = self._publishers.get(pid)
             if publisher is None and not self._closed:
-                publisher = self._publishers[pid] = self.node.create_publisher(Float64MultiArray, f"plan_requests/{pid}", RELIABLE_QOS)
+                publisher = self._publishers[pid] = self.node.create_publisher(
+                    Float64MultiArray, f"plan_requests/{pid}", RELIABLE_QOS
+                )
             ready = publisher is not None and publisher.get_subscription_count() > 0
             self._push(PlannerHeard(pid, now, dict(reading.values), ready))
 
@@ -128,12 +146,18 @@ class TopicTransport:
         answers = []
         for item in decoded:
             if isinstance(item, RecordError):
-                self._log.warning(f"plan result {item.key} from {item.planner_id or '?'} is malformed: {item.error}",
-                                  throttle_duration_sec=5.0)
+                self._log.warning(
+                    f"plan result {item.key} from {item.planner_id or '?'} is malformed: {item.error}",
+                    throttle_duration_sec=5.0,
+                )
                 if item.key is not None and item.planner_id:
-                    answers.append(JobAnswer(item.key, item.planner_id, now, "malformed", message=str(item.error)))
+                    answers.append(
+                        JobAnswer(item.key, item.planner_id, now, "malformed", message=str(item.error))
+                    )
             elif item.status in _HANDBACKS:
-                answers.append(JobAnswer(item.request_key, item.planner_id, now, item.status, message=item.message))
+                answers.append(
+                    JobAnswer(item.request_key, item.planner_id, now, item.status, message=item.message)
+                )
             else:
                 answers.append(JobAnswer(item.request_key, item.planner_id, now, "result", result=item))
         with self._cond:

@@ -61,7 +61,14 @@ from dlmioc_ros.learning.dispatch import DispatchOptions, EvaluationCancelled
 from dlmioc_ros.nodes.remote_evaluator import RemotePlannerEvaluator
 from dlmioc_ros.options import OptionError, OptionSpec, check_all
 from dlmioc_ros.planning import GraspObject
-from dlmioc_ros.training import TRAINING_OPTIONS, TrainingConfig, format_table, open_tuner, split_for_session, write_report
+from dlmioc_ros.training import (
+    TRAINING_OPTIONS,
+    TrainingConfig,
+    format_table,
+    open_tuner,
+    split_for_session,
+    write_report,
+)
 from msg_adapters.bag_demos import load_bag_demos
 from msg_adapters import (
     GRASP_OBJECT_NS,
@@ -82,18 +89,41 @@ _EVALUATORS = ("remote", "inprocess")
 TUNER_NODE_OPTIONS: tuple[OptionSpec, ...] = (
     OptionSpec("bags", [], "bag directories or folders of bags replayed as demos at start", items=str),
     OptionSpec("output_dir", "", "results folder (result.yaml, history.csv, PNGs); empty = no report"),
-    OptionSpec("checkpoint", "", "checkpoint file, resumed from if present; empty = <output_dir>/checkpoint.pkl or none"),
-    OptionSpec("max_generations", 0, "stop after this many generations in total; 0 = run for ever", 0, 1_000_000),
+    OptionSpec(
+        "checkpoint",
+        "",
+        "checkpoint file, resumed from if present; empty = <output_dir>/checkpoint.pkl or none",
+    ),
+    OptionSpec(
+        "max_generations", 0, "stop after this many generations in total; 0 = run for ever", 0, 1_000_000
+    ),
     OptionSpec("min_demos", 1, "start the generations once this many demos are in", 1, 100_000),
-    OptionSpec("evaluator", "remote", "remote (planner nodes, in-process fallback) or inprocess", choices=_EVALUATORS,
-               constraints="remote or inprocess"),
+    OptionSpec(
+        "evaluator",
+        "remote",
+        "remote (planner nodes, in-process fallback) or inprocess",
+        choices=_EVALUATORS,
+        constraints="remote or inprocess",
+    ),
     OptionSpec("workers", 1, "processes of the in-process evaluator", 1, 256),
-    OptionSpec("job_timeout", DispatchOptions.job_timeout, "s before a remote plan is re-dispatched", 0.1, 3600.0),
-    OptionSpec("heartbeat_timeout", DispatchOptions.heartbeat_timeout, "s without heartbeat or result after which a planner is "
-               "gone (the floor: a planner whose messages arrive late gets 4x its longest recent gap)", 0.1, 600.0),
+    OptionSpec(
+        "job_timeout", DispatchOptions.job_timeout, "s before a remote plan is re-dispatched", 0.1, 3600.0
+    ),
+    OptionSpec(
+        "heartbeat_timeout",
+        DispatchOptions.heartbeat_timeout,
+        "s without heartbeat or result after which a planner is "
+        "gone (the floor: a planner whose messages arrive late gets 4x its longest recent gap)",
+        0.1,
+        600.0,
+    ),
     OptionSpec("planner_wait", 2.0, "s a generation waits for a first planner", 0.0, 600.0),
     OptionSpec("exit_when_done", False, "shut down after max_generations and the report"),
-    OptionSpec("world_frame", "world", "frame of sketches, grasp points, scene markers and best paths ('' is read as this frame)"),
+    OptionSpec(
+        "world_frame",
+        "world",
+        "frame of sketches, grasp points, scene markers and best paths ('' is read as this frame)",
+    ),
     OptionSpec("status_period", 1.0, "seconds between tuner/status messages", 0.05, 60.0),
 )
 """The tuner node's own parameters (the session ones are ``training.TRAINING_OPTIONS``)."""
@@ -139,8 +169,14 @@ class TunerNodeConfig:
 
     def __post_init__(self) -> None:
         try:
-            check_all(TUNER_NODE_OPTIONS, {spec.name: getattr(self, spec.name) for spec in TUNER_NODE_OPTIONS
-                                           if spec.name not in ("output_dir", "checkpoint")})
+            check_all(
+                TUNER_NODE_OPTIONS,
+                {
+                    spec.name: getattr(self, spec.name)
+                    for spec in TUNER_NODE_OPTIONS
+                    if spec.name not in ("output_dir", "checkpoint")
+                },
+            )
         except OptionError as err:
             raise NodeConfigError(f"parameter {err}") from err
         if not self.world_frame.strip():
@@ -161,7 +197,11 @@ def read_config(node: Node) -> TunerNodeConfig:
     values["domain"] = tuple(float(v) for v in values["domain"])
     training = TrainingConfig(**values)
     output = Path(get("output_dir")).expanduser() if get("output_dir") else None
-    checkpoint = Path(get("checkpoint")).expanduser() if get("checkpoint") else (output / "checkpoint.pkl" if output else None)
+    checkpoint = (
+        Path(get("checkpoint")).expanduser()
+        if get("checkpoint")
+        else (output / "checkpoint.pkl" if output else None)
+    )
     return TunerNodeConfig(
         model=read_model_config(node),
         training=training,
@@ -213,13 +253,17 @@ class TunerNode(Node):
                 joint_names=self.model.joint_names,
                 fallback=fallback,
                 options=DispatchOptions(
-                    job_timeout=cfg.job_timeout, heartbeat_timeout=cfg.heartbeat_timeout, planner_wait=cfg.planner_wait
+                    job_timeout=cfg.job_timeout,
+                    heartbeat_timeout=cfg.heartbeat_timeout,
+                    planner_wait=cfg.planner_wait,
                 ),
             )
         else:
             self.evaluator = ProcessPoolEvaluator(spec, workers=cfg.workers) if cfg.workers > 1 else fallback
 
-        demos, errors = load_bag_demos(cfg.bags, self.model, world_frame=cfg.world_frame) if cfg.bags else ({}, [])
+        demos, errors = (
+            load_bag_demos(cfg.bags, self.model, world_frame=cfg.world_frame) if cfg.bags else ({}, [])
+        )
         for error in errors:
             self._drop("bag", error)
         self.train, self.test = split_for_session(cfg.training, demos)
@@ -241,16 +285,31 @@ class TunerNode(Node):
         self.best_path_pub = self.create_publisher(PathMsg, "tuner/best_paths", RELIABLE_QOS)
         # Between generations (and before the first) progress says nothing: status shows what the
         # node is waiting for and what it dropped, every status_period.
-        self.status_pub = self.create_publisher(DiagnosticArray, "tuner/status", LATCHED_QOS)  # the latest state counts
+        self.status_pub = self.create_publisher(
+            DiagnosticArray, "tuner/status", LATCHED_QOS
+        )  # the latest state counts
         self.create_timer(cfg.status_period, self._publish_status)
         self.create_subscription(MarkerArray, "scene", self._on_scene, LATCHED_QOS)
         self.create_subscription(JointState, "joint_states", self._on_joint_state, SENSOR_QOS)
-        self.create_subscription(JointTrajectory, "demos/trajectory", lambda m: self._on_trajectory(m, False), RELIABLE_QOS)
+        self.create_subscription(
+            JointTrajectory, "demos/trajectory", lambda m: self._on_trajectory(m, False), RELIABLE_QOS
+        )
         self.create_subscription(PathMsg, "demos/sketch", lambda m: self._on_sketch(m, False), RELIABLE_QOS)
-        self.create_subscription(JointTrajectory, "demos/temporary/trajectory", lambda m: self._on_trajectory(m, True), RELIABLE_QOS)
-        self.create_subscription(PathMsg, "demos/temporary/sketch", lambda m: self._on_sketch(m, True), RELIABLE_QOS)
-        self.create_subscription(PointStamped, "demos/grasp", lambda m: self._on_grasp(m, False), RELIABLE_QOS)
-        self.create_subscription(PointStamped, "demos/temporary/grasp", lambda m: self._on_grasp(m, True), RELIABLE_QOS)
+        self.create_subscription(
+            JointTrajectory,
+            "demos/temporary/trajectory",
+            lambda m: self._on_trajectory(m, True),
+            RELIABLE_QOS,
+        )
+        self.create_subscription(
+            PathMsg, "demos/temporary/sketch", lambda m: self._on_sketch(m, True), RELIABLE_QOS
+        )
+        self.create_subscription(
+            PointStamped, "demos/grasp", lambda m: self._on_grasp(m, False), RELIABLE_QOS
+        )
+        self.create_subscription(
+            PointStamped, "demos/temporary/grasp", lambda m: self._on_grasp(m, True), RELIABLE_QOS
+        )
         self._publish_theta()
         self.get_logger().info(
             f"tuner ready: d = {self.space.dim} ({', '.join(self.space.names)}), {len(self.tuner.demos)} train demos, "
@@ -265,7 +324,9 @@ class TunerNode(Node):
         return reject_non_finite(params)
 
     def _advice(self) -> tuple[float, float]:
-        return float(self.get_parameter("temporary_weight").value), float(self.get_parameter("temporary_half_life").value)
+        return float(self.get_parameter("temporary_weight").value), float(
+            self.get_parameter("temporary_half_life").value
+        )
 
     # ------------------------------------------------------------------ inputs (enqueue only)
     def _drop(self, reason: str, error: str) -> None:
@@ -306,8 +367,14 @@ class TunerNode(Node):
             return
         try:
             key = ("advice/" if temporary else "topic/") + demo_key(msg)
-            demo = sketch_demo(msg, self._q_current, self.model, obstacles=self._scene, label=key,
-                               expected_frame=self._expected_frame(msg.header.frame_id))
+            demo = sketch_demo(
+                msg,
+                self._q_current,
+                self.model,
+                obstacles=self._scene,
+                label=key,
+                expected_frame=self._expected_frame(msg.header.frame_id),
+            )
         except DlmiocError as err:
             self._drop("temporary_sketch" if temporary else "sketch", str(err))
             return
@@ -316,15 +383,27 @@ class TunerNode(Node):
     def _on_grasp(self, msg: PointStamped, temporary: bool) -> None:
         reason = "temporary_grasp" if temporary else "grasp"
         if self._q_current is None:
-            self._drop(reason, "no joint_states received yet: a grasp demo starts at the current configuration")
+            self._drop(
+                reason, "no joint_states received yet: a grasp demo starts at the current configuration"
+            )
             return
         if self._grasp_object is None:
-            self._drop(reason, f"the scene has no grasp object (a '{GRASP_OBJECT_NS}' marker): a grasp point needs the object it is on")
+            self._drop(
+                reason,
+                f"the scene has no grasp object (a '{GRASP_OBJECT_NS}' marker): a grasp point needs the object it is on",
+            )
             return
         try:
             key = ("advice/" if temporary else "topic/") + demo_key(msg)
-            demo = grasp_demo(msg, self._q_current, self.model, grasp_object=self._grasp_object, obstacles=self._scene, label=key,
-                              expected_frame=self._expected_frame(msg.header.frame_id))
+            demo = grasp_demo(
+                msg,
+                self._q_current,
+                self.model,
+                grasp_object=self._grasp_object,
+                obstacles=self._scene,
+                label=key,
+                expected_frame=self._expected_frame(msg.header.frame_id),
+            )
         except DlmiocError as err:
             self._drop(reason, str(err))
             return
@@ -395,7 +474,11 @@ class TunerNode(Node):
                 self.get_logger().info(f"  θ {name:<32} {value:8.3f}  raw {result.raw_weights[name]:.4g}")
         if self.config.output_dir is not None:
             paths, table = write_report(
-                self.tuner, config=self.config.training, test_demos=self.test, evaluator=self.evaluator, output_dir=self.config.output_dir
+                self.tuner,
+                config=self.config.training,
+                test_demos=self.test,
+                evaluator=self.evaluator,
+                output_dir=self.config.output_dir,
             )
             if table is not None:
                 for line in format_table(table).splitlines():
@@ -441,8 +524,15 @@ class TunerNode(Node):
 
     def _publish_status(self) -> None:
         values = self.status_values()
-        self.status_pub.publish(diagnostics("tuner", values, self.types, message=str(values["state"]),
-                                            stamp=self.get_clock().now().nanoseconds * 1e-9))
+        self.status_pub.publish(
+            diagnostics(
+                "tuner",
+                values,
+                self.types,
+                message=str(values["state"]),
+                stamp=self.get_clock().now().nanoseconds * 1e-9,
+            )
+        )
 
     def _publish_progress(self, record: Any) -> None:
         stats = getattr(self.evaluator, "last_batch", {}) or {}
@@ -462,7 +552,9 @@ class TunerNode(Node):
             **{f"dropped_{k}": v for k, v in dropped.items()},
             **{f"remote_{k}": v for k, v in stats.items() if isinstance(v, (int, float, str))},
         }
-        self.progress_pub.publish(diagnostics("tuner", values, self.types, message=f"generation {record.generation}"))
+        self.progress_pub.publish(
+            diagnostics("tuner", values, self.types, message=f"generation {record.generation}")
+        )
         self.get_logger().info(
             f"generation {record.generation}: best {record.best_loss:.5g}, median {record.median_loss:.5g}, "
             f"best so far {record.best_so_far:.5g}, {record.evaluations} plans, {record.demos} demos "
@@ -475,8 +567,15 @@ class TunerNode(Node):
         for k, (key, (trajectory, dt)) in enumerate(self.tuner.best_plans.items()):
             ns = now + k
             stamp = self.types.Time(sec=ns // 10**9, nanosec=ns % 10**9)
-            plan = trajectory_to_joint_trajectory(trajectory, dt, self.model.joint_names, self.types, stamp=stamp, frame_id=key)
-            path = points_to_path(self.model.end_effector_positions(trajectory), self.config.world_frame, self.types, stamp=stamp)
+            plan = trajectory_to_joint_trajectory(
+                trajectory, dt, self.model.joint_names, self.types, stamp=stamp, frame_id=key
+            )
+            path = points_to_path(
+                self.model.end_effector_positions(trajectory),
+                self.config.world_frame,
+                self.types,
+                stamp=stamp,
+            )
             self.best_plan_pub.publish(plan)
             self.best_path_pub.publish(path)
 

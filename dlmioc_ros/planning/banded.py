@@ -71,7 +71,9 @@ class BlockSystem:
         self.blocks = np.zeros((n_steps + 1, 3, n_joints, n_joints)) if blocks is None else blocks
         self._banded: tuple[BandedIndex, float, np.ndarray] | None = None  # see solve()
 
-    def add_residuals(self, rows: np.ndarray, residual: np.ndarray, jacobians: Sequence[tuple[int, np.ndarray]]) -> None:
+    def add_residuals(
+        self, rows: np.ndarray, residual: np.ndarray, jacobians: Sequence[tuple[int, np.ndarray]]
+    ) -> None:
         """Add Σ‖r‖² for residuals r_s (S, m) that depend on q_{rows[s]+offset}.
 
         ``jacobians`` lists (offset, J) with J (S, m, n) = ∂r_s / ∂q_{rows[s]+offset}; offsets must

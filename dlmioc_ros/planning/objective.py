@@ -92,14 +92,22 @@ class GraspProfile:
 class Problem:
     """One motion-optimization problem: model + options + context γ + raw weights."""
 
-    def __init__(self, model: ArmModel, options: PlannerOptions, context: PlanningContext, weights: CostWeights) -> None:
+    def __init__(
+        self, model: ArmModel, options: PlannerOptions, context: PlanningContext, weights: CostWeights
+    ) -> None:
         n = model.n_joints
         if context.q_start.shape != (n,):
-            raise PlanningError(f"q_start must have shape ({n},) for joints {list(model.joint_names)}, got {context.q_start.shape}")
+            raise PlanningError(
+                f"q_start must have shape ({n},) for joints {list(model.joint_names)}, got {context.q_start.shape}"
+            )
         if weights.joint_velocity.shape != (n,):
-            raise PlanningError(f"weights are for {weights.joint_velocity.shape[0]} joints, the model has {n}")
+            raise PlanningError(
+                f"weights are for {weights.joint_velocity.shape[0]} joints, the model has {n}"
+            )
         if isinstance(context.goal, JointGoal) and context.goal.positions.shape != (n,):
-            raise PlanningError(f"JointGoal.positions must have shape ({n},), got {context.goal.positions.shape}")
+            raise PlanningError(
+                f"JointGoal.positions must have shape ({n},), got {context.goal.positions.shape}"
+            )
         self.model = model
         self.options = options
         self.context = context
@@ -118,7 +126,9 @@ class Problem:
             return frames.index(fid)
 
         names = model.key_point_names
-        self.task_slots = np.array([names.index(k) for k in self._resolve(options.task_key_points, names)], dtype=int)
+        self.task_slots = np.array(
+            [names.index(k) for k in self._resolve(options.task_key_points, names)], dtype=int
+        )
         self.collision_slots = np.array(
             [names.index(k) for k in self._resolve(options.collision_key_points, names)], dtype=int
         )
@@ -134,7 +144,11 @@ class Problem:
         rotation_slots = []
         if weights.orientation > 0:
             rotation_slots.append(self.orientation_slot)
-        if isinstance(context.goal, PositionGoal) and context.goal.orientation is not None and self.goal_slot not in rotation_slots:
+        if (
+            isinstance(context.goal, PositionGoal)
+            and context.goal.orientation is not None
+            and self.goal_slot not in rotation_slots
+        ):
             rotation_slots.append(self.goal_slot)
         self.rotation_slots = tuple(rotation_slots)
         self.orientation_axis = np.asarray(options.orientation_axis, dtype=float)
@@ -151,7 +165,15 @@ class Problem:
         self._obstacle_frames = [obstacle_axis_frame(o) for o in context.obstacles]
         eye = np.eye(n)
         self._limit_jacobian = np.broadcast_to(np.concatenate([eye, -eye]), (self.T, 2 * n, n))
-        self.n_eq = 0 if context.goal is None else (n if isinstance(context.goal, JointGoal) else 3 + (3 if context.goal.orientation is not None else 0))
+        self.n_eq = (
+            0
+            if context.goal is None
+            else (
+                n
+                if isinstance(context.goal, JointGoal)
+                else 3 + (3 if context.goal.orientation is not None else 0)
+            )
+        )
         self.n_ineq = 2 * n + len(self.collision_slots) * len(self.obstacles)
 
     def start_clearance(self) -> float:
@@ -170,7 +192,9 @@ class Problem:
     # ------------------------------------------------------------------ evaluation
     def evaluate(self, Q: np.ndarray, *, derivatives: bool) -> Evaluation:
         T, n, dt, w = self.T, self.n, self.dt, self.weights
-        pos, rot, jac = self.model.kinematics(Q, self.frames, jacobians=derivatives, rotations=self.rotation_slots)
+        pos, rot, jac = self.model.kinematics(
+            Q, self.frames, jacobians=derivatives, rotations=self.rotation_slots
+        )
         system = BlockSystem(T, n, blocks=self._smooth_blocks.copy()) if derivatives else None
         terms: dict[str, float] = {}
         rows = np.arange(1, T + 1)
@@ -309,7 +333,9 @@ class Problem:
             terms["orientation"] = 0.0
             return
         c = np.sqrt(0.5 * w * self.dt)
-        axis_world = rot[1:, self.rotation_slots.index(self.orientation_slot)] @ self.orientation_axis  # (T, 3)
+        axis_world = (
+            rot[1:, self.rotation_slots.index(self.orientation_slot)] @ self.orientation_axis
+        )  # (T, 3)
         residual = c * (self.orientation_direction - axis_world)
         terms["orientation"] = float(np.sum(residual**2))
         if system is not None:

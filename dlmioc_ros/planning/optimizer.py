@@ -107,7 +107,9 @@ class MotionOptimizer:
         self._index = BandedIndex(self.options.horizon, model.n_joints)
 
     # ------------------------------------------------------------------ public
-    def solve(self, context: PlanningContext, weights: CostWeights, *, warm_start: WarmStart | None = None) -> PlanResult:
+    def solve(
+        self, context: PlanningContext, weights: CostWeights, *, warm_start: WarmStart | None = None
+    ) -> PlanResult:
         """Plan for context γ with raw weights (``ParameterSpace.decode(θ)``).
 
         Raises ``PlanningError`` (a ValueError) for malformed input; returns ``success=False``
@@ -118,7 +120,17 @@ class MotionOptimizer:
         failure = self._precheck(problem)
         if failure is not None:
             status, message = failure
-            return self._result(problem, np.tile(context.q_start, (problem.T + 1, 1)), None, status, message, 0, 0, start, None)
+            return self._result(
+                problem,
+                np.tile(context.q_start, (problem.T + 1, 1)),
+                None,
+                status,
+                message,
+                0,
+                0,
+                start,
+                None,
+            )
         Q, lam_eq, lam_in, mu = self._initial_state(problem, warm_start)
         return self._augmented_lagrangian(problem, Q, lam_eq, lam_in, mu, start)
 
@@ -132,12 +144,18 @@ class MotionOptimizer:
         model, ctx = self.model, problem.context
         q0 = ctx.q_start
         if not model.within_limits(q0, tolerance=1e-6):
-            bad = [model.joint_names[i] for i in np.flatnonzero((q0 < model.lower - 1e-6) | (q0 > model.upper + 1e-6))]
+            bad = [
+                model.joint_names[i]
+                for i in np.flatnonzero((q0 < model.lower - 1e-6) | (q0 > model.upper + 1e-6))
+            ]
             return "invalid_start", f"start configuration outside the joint limits of {bad}"
         start_clearance = problem.start_clearance()
         if start_clearance < 0.0:
             # Within the margin is fine (the plan moves out); penetration means a wrong world model.
-            return "start_in_collision", f"start configuration penetrates an obstacle by {-start_clearance:.3f} m"
+            return (
+                "start_in_collision",
+                f"start configuration penetrates an obstacle by {-start_clearance:.3f} m",
+            )
         goal = ctx.goal
         if isinstance(goal, JointGoal):
             if not model.within_limits(goal.positions, tolerance=1e-9):
@@ -147,7 +165,10 @@ class MotionOptimizer:
             origin, reach = _reach_bound(model, frame)
             distance = float(np.linalg.norm(goal.position - origin))
             if distance > reach:
-                return "unreachable_goal", f"goal is {distance:.3f} m from the arm base, beyond its reach of {reach:.3f} m"
+                return (
+                    "unreachable_goal",
+                    f"goal is {distance:.3f} m from the arm base, beyond its reach of {reach:.3f} m",
+                )
             names = model.key_point_names
             radius = model.key_point_radii[names.index(frame)] if frame in names else 0.0
             for i, obstacle in enumerate(ctx.obstacles):
@@ -158,7 +179,9 @@ class MotionOptimizer:
                     )
         return None
 
-    def _initial_state(self, problem: Problem, warm: WarmStart | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    def _initial_state(
+        self, problem: Problem, warm: WarmStart | None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         T, n = problem.T, problem.n
         q0 = problem.context.q_start
         lam_eq = np.zeros(problem.n_eq)
@@ -217,7 +240,12 @@ class MotionOptimizer:
         return value
 
     def _constraint_terms(
-        self, ev: Evaluation, lam_eq: np.ndarray, lam_in: np.ndarray, mu: float, active: np.ndarray | None = None
+        self,
+        ev: Evaluation,
+        lam_eq: np.ndarray,
+        lam_in: np.ndarray,
+        mu: float,
+        active: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Gradient (T+1, n) and diagonal Hessian blocks (T+1, n, n) of the AL constraint terms.
 
@@ -273,7 +301,10 @@ class MotionOptimizer:
         total_steps = 0
         damping = 1e-6
         prev_violation = np.inf
-        status, message = "iteration_limit", f"no convergence within {opts.max_outer_iterations} outer iterations"
+        status, message = (
+            "iteration_limit",
+            f"no convergence within {opts.max_outer_iterations} outer iterations",
+        )
         # ``ev`` always describes Q; it carries derivatives when the last accepted trial had them.
         ev = problem.evaluate(Q, derivatives=True)
         outer = 0
@@ -289,12 +320,26 @@ class MotionOptimizer:
                     ev = problem.evaluate(Q, derivatives=True)
                 merit = self._merit(ev, lam_eq, lam_in, mu)
                 extra_grad, extra_blocks = self._constraint_terms(ev, lam_eq, lam_in, mu)
-                step = ev.system.solve(self._index, damping, extra_grad=extra_grad, extra_diagonal_blocks=extra_blocks)
+                step = ev.system.solve(
+                    self._index, damping, extra_grad=extra_grad, extra_diagonal_blocks=extra_blocks
+                )
                 while step is None:
                     damping = max(damping * 10.0, 1e-6)
                     if damping > 1e6:
-                        return self._result(problem, Q, ev, "numerical_failure", "Gauss-Newton system is not positive definite", total_steps, outer, start, (lam_eq, lam_in, mu))
-                    step = ev.system.solve(self._index, damping, extra_grad=extra_grad, extra_diagonal_blocks=extra_blocks)
+                        return self._result(
+                            problem,
+                            Q,
+                            ev,
+                            "numerical_failure",
+                            "Gauss-Newton system is not positive definite",
+                            total_steps,
+                            outer,
+                            start,
+                            (lam_eq, lam_in, mu),
+                        )
+                    step = ev.system.solve(
+                        self._index, damping, extra_grad=extra_grad, extra_diagonal_blocks=extra_blocks
+                    )
                 if ev.ineq.size:
                     step = self._model_step(ev, lam_eq, lam_in, mu, damping, step, extra_grad)
                 slope = float(np.sum((ev.system.grad[1:] + extra_grad[1:]) * step))
@@ -354,7 +399,9 @@ class MotionOptimizer:
         warm = None
         if multipliers is not None:
             lam_eq, lam_in, mu = multipliers
-            warm = WarmStart(trajectory=Q.copy(), eq_multipliers=lam_eq.copy(), ineq_multipliers=lam_in.copy(), penalty=mu)
+            warm = WarmStart(
+                trajectory=Q.copy(), eq_multipliers=lam_eq.copy(), ineq_multipliers=lam_in.copy(), penalty=mu
+            )
         return PlanResult(
             trajectory=Q,
             dt=problem.dt,
@@ -382,7 +429,13 @@ _EARLY_VIOLATION = 10.0
 # Semismooth-Newton passes that refine a step's inequality active set (MotionOptimizer._model_step).
 _MODEL_PASSES = 5
 
-_INPUT_FAILURES = ("invalid_start", "start_in_collision", "unreachable_goal", "goal_in_collision", "numerical_failure")
+_INPUT_FAILURES = (
+    "invalid_start",
+    "start_in_collision",
+    "unreachable_goal",
+    "goal_in_collision",
+    "numerical_failure",
+)
 
 
 def _violations(ev: Evaluation, n: int) -> tuple[float, float, float]:

@@ -99,7 +99,9 @@ class PlannerOptions:
                 raise PlanningError(f"PlannerOptions.{name} must be a non-zero 3-vector, got {vec!r}")
             object.__setattr__(self, name, tuple(v / norm for v in vec))
         if self.initialization not in ("ik", "constant"):
-            raise PlanningError(f"PlannerOptions.initialization must be 'ik' or 'constant', got {self.initialization!r}")
+            raise PlanningError(
+                f"PlannerOptions.initialization must be 'ik' or 'constant', got {self.initialization!r}"
+            )
         for name in ("task_key_points", "collision_key_points"):
             value = getattr(self, name)
             if value is not None:

@@ -17,7 +17,15 @@ import numpy as np
 
 from dlmioc_ros.planning.scene import PlanningError
 
-__all__ = ["COST_WEIGHT_SCALARS", "CostWeights", "ParameterSpec", "ParameterSpace", "parameter_registry", "default_exposed", "DEFAULT_EXPOSED"]
+__all__ = [
+    "COST_WEIGHT_SCALARS",
+    "CostWeights",
+    "ParameterSpec",
+    "ParameterSpace",
+    "parameter_registry",
+    "default_exposed",
+    "DEFAULT_EXPOSED",
+]
 
 
 @dataclass(frozen=True)
@@ -40,7 +48,9 @@ class ParameterSpec:
         if not (np.isfinite(self.factor) and self.factor > 0):
             raise PlanningError(f"ParameterSpec.factor of {self.name!r} must be > 0, got {self.factor!r}")
         if not (np.isfinite(self.default_raw) and self.default_raw >= 0):
-            raise PlanningError(f"ParameterSpec.default_raw of {self.name!r} must be >= 0, got {self.default_raw!r}")
+            raise PlanningError(
+                f"ParameterSpec.default_raw of {self.name!r} must be >= 0, got {self.default_raw!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -94,7 +104,9 @@ class CostWeights:
                 f"{self.joint_acceleration.shape} must have the same shape"
             )
         if self.grasp_surface.shape != (3,):
-            raise PlanningError(f"CostWeights.grasp_surface must have shape (3,), got {self.grasp_surface.shape}")
+            raise PlanningError(
+                f"CostWeights.grasp_surface must have shape (3,), got {self.grasp_surface.shape}"
+            )
         for name in _SCALAR_FIELDS:
             value = float(getattr(self, name))
             if not (np.isfinite(value) and value >= 0):
@@ -114,7 +126,9 @@ class CostWeights:
         extra = len(_SCALAR_FIELDS) + 3
         n2 = values.shape[0] - extra if values.ndim == 1 else -1
         if n2 < 2 or n2 % 2:
-            raise PlanningError(f"CostWeights vector must have 2n + {extra} entries (n >= 1), got shape {values.shape}")
+            raise PlanningError(
+                f"CostWeights vector must have 2n + {extra} entries (n >= 1), got shape {values.shape}"
+            )
         n = n2 // 2
         scalars = values[2 * n : 2 * n + len(_SCALAR_FIELDS)]
         return cls(
@@ -165,12 +179,16 @@ def parameter_registry(joint_names: Sequence[str]) -> tuple[ParameterSpec, ...]:
     for joint in joint_names:
         specs.append(ParameterSpec(f"joint_velocity/{joint}", f"velocity penalty of {joint}", 0.2, 1.0))
     for joint in joint_names:
-        specs.append(ParameterSpec(f"joint_acceleration/{joint}", f"acceleration penalty of {joint}", 0.002, 0.01))
+        specs.append(
+            ParameterSpec(f"joint_acceleration/{joint}", f"acceleration penalty of {joint}", 0.002, 0.01)
+        )
     for name, meaning, factor, default in _SCALAR_SPECS:
         specs.append(ParameterSpec(name, meaning, factor, default))
     for feature in _SURFACE_FEATURES:
         # α enters non-linearly (inside an exponential); |θ| × factor keeps it >= 0.
-        specs.append(ParameterSpec(f"grasp_surface/{feature}", f"α for the surface {feature} feature", 0.2, 0.0))
+        specs.append(
+            ParameterSpec(f"grasp_surface/{feature}", f"α for the surface {feature} feature", 0.2, 0.0)
+        )
     return tuple(specs)
 
 
@@ -233,7 +251,9 @@ class ParameterSpace:
         """All raw weights by name for a search vector θ (shape (dim,))."""
         theta = np.asarray(theta, dtype=float)
         if theta.shape != (self.dim,):
-            raise PlanningError(f"theta must have shape ({self.dim},) for {list(self.names)}, got {theta.shape}")
+            raise PlanningError(
+                f"theta must have shape ({self.dim},) for {list(self.names)}, got {theta.shape}"
+            )
         if not np.all(np.isfinite(theta)):
             raise PlanningError(f"theta contains NaN or inf: {theta}")
         raw = dict(self._raw_defaults)

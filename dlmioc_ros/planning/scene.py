@@ -129,7 +129,9 @@ class PositionGoal:
         if self.orientation is not None:
             rot = np.array(self.orientation, dtype=float)
             if rot.shape != (3, 3) or not np.all(np.isfinite(rot)):
-                raise PlanningError(f"PositionGoal.orientation must be a finite (3, 3) matrix, got {rot.shape}")
+                raise PlanningError(
+                    f"PositionGoal.orientation must be a finite (3, 3) matrix, got {rot.shape}"
+                )
             if not np.allclose(rot.T @ rot, np.eye(3), atol=1e-6) or np.linalg.det(rot) < 0:
                 raise PlanningError("PositionGoal.orientation must be a rotation matrix")
             rot.setflags(write=False)
@@ -213,13 +215,17 @@ class PlanningContext:
     def __post_init__(self) -> None:
         object.__setattr__(self, "q_start", _vector(self.q_start, "PlanningContext.q_start"))
         if self.goal is not None and not isinstance(self.goal, (PositionGoal, JointGoal)):
-            raise PlanningError(f"PlanningContext.goal must be a PositionGoal or JointGoal, got {type(self.goal).__name__}")
+            raise PlanningError(
+                f"PlanningContext.goal must be a PositionGoal or JointGoal, got {type(self.goal).__name__}"
+            )
         if self.goal is None and self.grasp_object is None:
             raise PlanningError("PlanningContext needs a goal or a grasp_object")
         obstacles = tuple(self.obstacles)
         for i, obstacle in enumerate(obstacles):
             if not isinstance(obstacle, (Sphere, Cylinder)):
-                raise PlanningError(f"PlanningContext.obstacles[{i}] must be a Sphere or Cylinder, got {type(obstacle).__name__}")
+                raise PlanningError(
+                    f"PlanningContext.obstacles[{i}] must be a Sphere or Cylinder, got {type(obstacle).__name__}"
+                )
         object.__setattr__(self, "obstacles", obstacles)
         if isinstance(self.goal, JointGoal) and self.goal.positions.shape != self.q_start.shape:
             raise PlanningError(

@@ -143,7 +143,9 @@ class SegmenterOptions:
                 try:
                     value = float(value)
                 except (TypeError, ValueError) as err:
-                    raise RecordingError(f"SegmenterOptions.{f.name} must be a number, got {value!r}") from err
+                    raise RecordingError(
+                        f"SegmenterOptions.{f.name} must be a number, got {value!r}"
+                    ) from err
                 if not math.isfinite(value):
                     raise RecordingError(f"SegmenterOptions.{f.name} must be finite, got {value!r}")
             if not low <= value <= high:
@@ -181,7 +183,11 @@ class RecordedDemo:
     trigger: str = "auto"
 
     def __post_init__(self) -> None:
-        if isinstance(self.start_ns, bool) or not isinstance(self.start_ns, (int, np.integer)) or self.start_ns < 0:
+        if (
+            isinstance(self.start_ns, bool)
+            or not isinstance(self.start_ns, (int, np.integer))
+            or self.start_ns < 0
+        ):
             raise RecordingError(f"RecordedDemo.start_ns must be an integer >= 0, got {self.start_ns!r}")
         object.__setattr__(self, "start_ns", int(self.start_ns))
         times = np.array(self.times, dtype=float)
@@ -330,7 +336,10 @@ class DemoSegmenter:
             raise RecordingError(f"options must be SegmenterOptions, got {type(options).__name__}")
         self._options = options
         if not options.auto_segment and self._state == "moving":
-            self._event("discarded", f"automatic segment of {len(self._seg_t)} samples dropped: auto_segment switched off")
+            self._event(
+                "discarded",
+                f"automatic segment of {len(self._seg_t)} samples dropped: auto_segment switched off",
+            )
             self._clear_segment("waiting_for_rest")
 
     def pop_events(self) -> list[SegmentEvent]:
@@ -366,7 +375,10 @@ class DemoSegmenter:
         if self._last_t is not None:
             dt = t - self._last_t
             if dt <= 0.0 and -dt <= opts.max_gap:
-                self._drop("time_not_increasing", f"sample at t={t:.6f} dropped: not after the previous one ({self._last_t:.6f})")
+                self._drop(
+                    "time_not_increasing",
+                    f"sample at t={t:.6f} dropped: not after the previous one ({self._last_t:.6f})",
+                )
                 return None
             if dt <= 0.0:
                 self._abort("clock_reset", f"time jumped back by {-dt:.3f} s (clock reset)")
@@ -386,7 +398,10 @@ class DemoSegmenter:
         note = ""
         if self._state == "moving":
             note = f"; the automatic segment in progress ({len(self._seg_t)} samples) was dropped"
-            self._event("discarded", f"automatic segment of {len(self._seg_t)} samples dropped: manual recording started")
+            self._event(
+                "discarded",
+                f"automatic segment of {len(self._seg_t)} samples dropped: manual recording started",
+            )
         self._seg_t, self._seg_q = [], []
         self._state = "manual"
         self._last_abort = ""
@@ -401,7 +416,9 @@ class DemoSegmenter:
         self._state = "waiting_for_rest"
         if times.shape[0] < 2:
             self._count("too_few_samples", f"manual recording rejected: {times.shape[0]} samples (need >= 2)")
-            return TriggerResult(False, f"recording rejected: {times.shape[0]} samples recorded, need at least 2")
+            return TriggerResult(
+                False, f"recording rejected: {times.shape[0]} samples recorded, need at least 2"
+            )
         duration = float(times[-1] - times[0])
         problem = self._check(duration, positions, "manual recording")
         if problem:

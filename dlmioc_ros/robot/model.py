@@ -341,7 +341,12 @@ LWR_BARRETT_KEY_POINTS: tuple[KeyPoint, ...] = LWR_KEY_POINTS[:5] + (
     KeyPoint("bh_f3_tip", 0.02),
 )
 # Hand rest posture by joint name: fingers half closed, finger 1 spread to a three-finger grip.
-_BARRETT_REST = {"bh_spread_joint": 0.5, "bh_f1_flex_joint": 0.8, "bh_f2_flex_joint": 0.8, "bh_f3_flex_joint": 0.8}
+_BARRETT_REST = {
+    "bh_spread_joint": 0.5,
+    "bh_f1_flex_joint": 0.8,
+    "bh_f2_flex_joint": 0.8,
+    "bh_f3_flex_joint": 0.8,
+}
 
 
 def default_lwr_barrett_model(*, key_points: Sequence[KeyPoint] = LWR_BARRETT_KEY_POINTS) -> ArmModel:
@@ -350,4 +355,6 @@ def default_lwr_barrett_model(*, key_points: Sequence[KeyPoint] = LWR_BARRETT_KE
     probe = pin.buildModelFromXML(xml)
     rest = dict(zip((f"lwr_a{i}_joint" for i in range(1, 8)), LWR_DEFAULT_POSTURE)) | _BARRETT_REST
     posture = [rest[name] for name in probe.names[1:]]  # joint order comes from the model
-    return ArmModel.from_urdf_string(xml, key_points=key_points, end_effector="lwr_palm", default_posture=posture)
+    return ArmModel.from_urdf_string(
+        xml, key_points=key_points, end_effector="lwr_palm", default_posture=posture
+    )

@@ -55,7 +55,9 @@ def test_plan_speed_on_the_bundled_lwr_writes_its_figures(plan_speed, tmp_path, 
     assert plan_speed.main(["--horizons", "20", "--contexts", "2", "--repeats", "1", "--json", str(out)]) == 0
     assert "successful solves only" in capsys.readouterr().out
     payload = json.loads(out.read_text())
-    assert {"benchmark", "robot", "python", "load_average_1min", "settings", "contexts", "results"} <= set(payload)
+    assert {"benchmark", "robot", "python", "load_average_1min", "settings", "contexts", "results"} <= set(
+        payload
+    )
     assert payload["load_average_1min"]["cores"] >= 1
     assert payload["benchmark"] == "plan_speed" and payload["robot"] == "kuka_lwr4"
     assert "profile" not in payload
@@ -70,7 +72,12 @@ def test_plan_speed_on_the_bundled_lwr_writes_its_figures(plan_speed, tmp_path, 
 
 def test_plan_speed_profile_reports_where_the_cold_time_goes(plan_speed, tmp_path, capsys):
     out = tmp_path / "profile.json"
-    assert plan_speed.main(["--horizons", "20", "--contexts", "2", "--repeats", "1", "--profile", "--json", str(out)]) == 0
+    assert (
+        plan_speed.main(
+            ["--horizons", "20", "--contexts", "2", "--repeats", "1", "--profile", "--json", str(out)]
+        )
+        == 0
+    )
     assert "by own time" in capsys.readouterr().out
     profile = json.loads(out.read_text())["profile"]
     assert profile["horizon"] == 20 and profile["solves"] == profile["successful_solves"] == 2
@@ -80,7 +87,9 @@ def test_plan_speed_profile_reports_where_the_cold_time_goes(plan_speed, tmp_pat
     assert per_step["with_derivatives"] >= 1.0  # every accepted full step is evaluated with derivatives
     assert per_step["total"] == pytest.approx(per_step["with_derivatives"] + per_step["values_only"])
     assert _finite_positive(profile["ms_per_gn_step"])
-    assert profile["blocks"][0]["block"] == "solve (total)" and profile["blocks"][0]["share"] == pytest.approx(1.0)
+    assert profile["blocks"][0]["block"] == "solve (total)" and profile["blocks"][0][
+        "share"
+    ] == pytest.approx(1.0)
     assert all(0.0 <= b["share"] <= 1.0 + 1e-9 for b in profile["blocks"])
     for key, share in (("top_cumulative", "cumulative_share"), ("top_own", "own_share")):
         rows = profile[key]
@@ -97,8 +106,24 @@ def test_plan_speed_with_a_urdf_path_samples_reachable_goals(plan_speed, tmp_pat
 
     out = tmp_path / "urdf.json"
     posture = [str(v) for v in LWR_DEFAULT_POSTURE]
-    argv = ["--horizons", "20", "--contexts", "2", "--repeats", "1", "--urdf", str(bundled_urdf_path()),
-            "--end-effector", "lwr_palm", "--key-points", LWR_KEY_POINTS, "--default-posture", *posture, "--json", str(out)]
+    argv = [
+        "--horizons",
+        "20",
+        "--contexts",
+        "2",
+        "--repeats",
+        "1",
+        "--urdf",
+        str(bundled_urdf_path()),
+        "--end-effector",
+        "lwr_palm",
+        "--key-points",
+        LWR_KEY_POINTS,
+        "--default-posture",
+        *posture,
+        "--json",
+        str(out),
+    ]
     assert plan_speed.main(argv) == 0
     payload = json.loads(out.read_text())
     assert payload["settings"]["default_posture"] == pytest.approx(list(LWR_DEFAULT_POSTURE))
@@ -111,7 +136,9 @@ def test_plan_speed_rejects_a_default_posture_of_the_wrong_length(plan_speed):
     from dlmioc_ros.robot import bundled_urdf_path
 
     with pytest.raises(SystemExit) as exit_info:
-        plan_speed.main(["--urdf", str(bundled_urdf_path()), "--end-effector", "lwr_palm", "--default-posture", "0", "1"])
+        plan_speed.main(
+            ["--urdf", str(bundled_urdf_path()), "--end-effector", "lwr_palm", "--default-posture", "0", "1"]
+        )
     assert exit_info.value.code == 2
 
 
@@ -122,23 +149,57 @@ def test_recover_has_the_three_variants(recover):
 @pytest.mark.parametrize("variant", ["full", "sketch", "final"])
 def test_recover_smallest_run_writes_its_figures(recover, variant, tmp_path, capsys):
     out = tmp_path / f"recover_{variant}.json"
-    argv = ["--variant", variant, "--train", "1", "--test", "1", "--horizon", "3", "--max-generations", "1",
-            "--workers", "0", "--json", str(out)]
+    argv = [
+        "--variant",
+        variant,
+        "--train",
+        "1",
+        "--test",
+        "1",
+        "--horizon",
+        "3",
+        "--max-generations",
+        "1",
+        "--workers",
+        "0",
+        "--json",
+        str(out),
+    ]
     assert recover.main(argv) == 0
     assert "held-out mean loss" in capsys.readouterr().out
     payload = json.loads(out.read_text())
     assert payload["benchmark"] == "recover"
     setup = payload["setup"]
-    assert (setup["train"], setup["test"], setup["horizon"], setup["max_generations"], setup["workers"]) == (1, 1, 3, 1, 0)
+    assert (setup["train"], setup["test"], setup["horizon"], setup["max_generations"], setup["workers"]) == (
+        1,
+        1,
+        3,
+        1,
+        0,
+    )
     assert setup["seeds"] == [1]
     (row,) = payload["results"]
     assert row["variant"] == variant and row["seed"] == 1 and row["dim"] == 12
     assert row["generations"] == 1 and row["evaluations"] >= 1 and row["failed_plans"] <= row["evaluations"]
-    for key in ("oracle_test_loss", "learned_test_loss", "heldout_ratio", "heldout_ratio_cma_mean",
-                "random_heldout_ratio", "train_ratio", "tuner_seconds", "wall_seconds", "parameter_rms_error"):
+    for key in (
+        "oracle_test_loss",
+        "learned_test_loss",
+        "heldout_ratio",
+        "heldout_ratio_cma_mean",
+        "random_heldout_ratio",
+        "train_ratio",
+        "tuner_seconds",
+        "wall_seconds",
+        "parameter_rms_error",
+    ):
         assert _finite_positive(row[key]), key
     assert math.isfinite(row["scale"])
-    assert len(row["theta_star"]) == len(row["theta_learned_normalized"]) == len(row["parameter_abs_error"]) == 12
+    assert (
+        len(row["theta_star"])
+        == len(row["theta_learned_normalized"])
+        == len(row["parameter_abs_error"])
+        == 12
+    )
     assert all(1.0 <= v <= 9.0 for v in row["theta_star"].values())
     assert isinstance(row["reached_1.1x"], bool)
     assert (row["evaluations_to_1.1x"] is None) == (not row["reached_1.1x"])

@@ -9,7 +9,16 @@ import pytest
 from dlmioc_ros.cli.plan_demo import main
 from dlmioc_ros.robot import bundled_urdf_path
 
-HEADER = ("solve", "status", "success", "goal err [mm]", "violation", "clearance [m]", "GN steps", "time [ms]")
+HEADER = (
+    "solve",
+    "status",
+    "success",
+    "goal err [mm]",
+    "violation",
+    "clearance [m]",
+    "GN steps",
+    "time [ms]",
+)
 
 
 def table_rows(out: str) -> dict[str, list[str]]:
@@ -50,7 +59,14 @@ def test_custom_urdf_and_end_effector(capsys):
 
 
 def test_custom_key_points(capsys):
-    args = ["--urdf", str(bundled_urdf_path()), "--end-effector", "lwr_palm", "--key-points", "lwr_elbow,lwr_palm"]
+    args = [
+        "--urdf",
+        str(bundled_urdf_path()),
+        "--end-effector",
+        "lwr_palm",
+        "--key-points",
+        "lwr_elbow,lwr_palm",
+    ]
     assert main(args) == 0
     assert table_rows(capsys.readouterr().out)["cold"][2] == "True"
 
@@ -84,7 +100,11 @@ def test_unreachable_goal_returns_1(capsys):
     assert rows["cold"][1] == "unreachable_goal" and rows["cold"][2] == "False"
 
 
-@pytest.mark.parametrize("args", [["--horizon", "2"], ["--duration", "-1"], ["--theta", "nan"]], ids=["horizon", "duration", "theta"])
+@pytest.mark.parametrize(
+    "args",
+    [["--horizon", "2"], ["--duration", "-1"], ["--theta", "nan"]],
+    ids=["horizon", "duration", "theta"],
+)
 def test_bad_planner_arguments_return_2(capsys, args):
     assert main(args) == 2
     assert capsys.readouterr().err.startswith("plan_demo: ")

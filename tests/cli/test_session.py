@@ -17,13 +17,23 @@ from dlmioc_ros.cli import session  # noqa: E402
 @pytest.mark.ros
 @pytest.mark.slow
 def test_the_main_job_learns_from_the_sample_bags_and_plans_with_the_learned_theta(
-    ros_env: dict[str, str], tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+    ros_env: dict[str, str],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     # ros_env has already confined os.environ (which the session copies) to a private domain.
-    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [str(Path(__file__).resolve().parents[2]), os.environ.get("PYTHONPATH")])))
+    monkeypatch.setenv(
+        "PYTHONPATH",
+        os.pathsep.join(
+            filter(None, [str(Path(__file__).resolve().parents[2]), os.environ.get("PYTHONPATH")])
+        ),
+    )
     output = tmp_path / "session"
     domain = int(ros_env["ROS_DOMAIN_ID"])
-    code = session.main(["--generations", "5", "--output", str(output), "--domain-id", str(domain), "--quiet-planners"])
+    code = session.main(
+        ["--generations", "5", "--output", str(output), "--domain-id", str(domain), "--quiet-planners"]
+    )
     out = capsys.readouterr().out
     assert code == 0, out[-3000:]
     assert "that θ is the learned one in result.yaml" in out

@@ -10,7 +10,6 @@ for the small run: it was missing in 2 of 100 seeds.
 from __future__ import annotations
 
 import csv
-import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -47,10 +46,14 @@ def test_gradients_match_finite_differences(rng: np.random.Generator) -> None:
     np.testing.assert_allclose(ml, _fd(lambda v: -cost(data, v).mean(axis=1), w), atol=1e-6)
     # Eq. 6 with p^L ∝ L p_w is grad log E_pw[L]: exactly in closed form, approximately by sampling.
     target = _fd(lambda v: np.log(loss.expected(v, cfg)), w)
-    np.testing.assert_allclose(fig2.dlm_gradient(w, loss, z, replace(cfg, exact_gradients=True)), target, atol=1e-6)
+    np.testing.assert_allclose(
+        fig2.dlm_gradient(w, loss, z, replace(cfg, exact_gradients=True)), target, atol=1e-6
+    )
     np.testing.assert_allclose(fig2.dlm_gradient(w, loss, z, cfg), target, atol=0.03)
     # Closed-form expected loss against the samples behind it.
-    np.testing.assert_allclose(loss(fig2.sample_policy(w, z, cfg)).mean(axis=1), loss.expected(w, cfg), rtol=0.02)
+    np.testing.assert_allclose(
+        loss(fig2.sample_policy(w, z, cfg)).mean(axis=1), loss.expected(w, cfg), rtol=0.02
+    )
 
 
 def test_small_run_shows_the_early_dlm_lead() -> None:
@@ -89,7 +92,15 @@ def test_script_writes_table_csv_and_png(tmp_path: Path, capsys: pytest.CaptureF
     with (tmp_path / fig2.TABLE_CSV).open() as fh:
         rows = list(csv.DictReader(fh))
     assert [int(r["iteration"]) for r in rows] == expected_iterations
-    assert {"ml_mean", "ml_std", "dlm_mean", "dlm_std", "diff_mean", "dlm_ahead_fraction", "crossing_iteration"} <= set(rows[0])
+    assert {
+        "ml_mean",
+        "ml_std",
+        "dlm_mean",
+        "dlm_std",
+        "diff_mean",
+        "dlm_ahead_fraction",
+        "crossing_iteration",
+    } <= set(rows[0])
     with (tmp_path / fig2.CURVES_CSV).open() as fh:
         assert len(list(csv.reader(fh))) == QUICK.iterations + 2  # header + iterations 0..60
     assert (tmp_path / fig2.PNG_NAME).read_bytes()[:8] == PNG_MAGIC

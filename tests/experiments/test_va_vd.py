@@ -46,10 +46,15 @@ def _rows(path: Path) -> list[dict[str, str]]:
 def test_align_frame_axis_levels_the_palm(rng: np.random.Generator) -> None:
     model = default_lwr_model()
     q_in = np.asarray(model.default_posture) + rng.uniform(-0.15, 0.15, model.n_joints)
-    tilt_in = common.frame_axis_tilt(model, q_in, frame=va.PALM_FRAME, axis=va.PALM_NORMAL, direction=va.LEVEL_DIRECTION)
-    q, residual = common.align_frame_axis(model, q_in, frame=va.PALM_FRAME, axis=va.PALM_NORMAL,
-                                          direction=va.LEVEL_DIRECTION)
-    tilt = common.frame_axis_tilt(model, q, frame=va.PALM_FRAME, axis=va.PALM_NORMAL, direction=va.LEVEL_DIRECTION)
+    tilt_in = common.frame_axis_tilt(
+        model, q_in, frame=va.PALM_FRAME, axis=va.PALM_NORMAL, direction=va.LEVEL_DIRECTION
+    )
+    q, residual = common.align_frame_axis(
+        model, q_in, frame=va.PALM_FRAME, axis=va.PALM_NORMAL, direction=va.LEVEL_DIRECTION
+    )
+    tilt = common.frame_axis_tilt(
+        model, q, frame=va.PALM_FRAME, axis=va.PALM_NORMAL, direction=va.LEVEL_DIRECTION
+    )
     assert tilt_in[0] > 30.0 and tilt[0] < 1.0 and residual < 0.02
     assert model.within_limits(q)
 
@@ -63,8 +68,9 @@ def test_reach_contexts_respect_their_settings(rng: np.random.Generator) -> None
         goal = context.goal.position
         assert goal[0] >= 0.35 and goal[2] >= 0.15 and np.linalg.norm(goal - ee0) >= 0.25
         assert context.obstacles == ()
-        tilt = common.frame_axis_tilt(model, context.q_start, frame=va.PALM_FRAME, axis=va.PALM_NORMAL,
-                                      direction=va.LEVEL_DIRECTION)
+        tilt = common.frame_axis_tilt(
+            model, context.q_start, frame=va.PALM_FRAME, axis=va.PALM_NORMAL, direction=va.LEVEL_DIRECTION
+        )
         assert tilt[0] < 2.0
 
 
@@ -81,14 +87,21 @@ def test_teacher_theta_and_normalization() -> None:
     with pytest.raises(ValueError, match="does not expose"):
         common.ScriptedTeacher("bad", {"cylinder_radial": 1.0}).theta_vector(space)
     # Entries the teacher does not name take the space's default θ.
-    partial = common.ScriptedTeacher("p", {"task_velocity": 9.0}).theta_vector(ParameterSpace(model.joint_names))
+    partial = common.ScriptedTeacher("p", {"task_velocity": 9.0}).theta_vector(
+        ParameterSpace(model.joint_names)
+    )
     assert partial[ParameterSpace(model.joint_names).names.index("posture")] == pytest.approx(5.0)
 
 
 def test_markdown_table_and_formatting() -> None:
     table = common.markdown_table(["a", "b"], [["x", 1.23456], ["y", math.nan]], digits=3)
     lines = table.splitlines()
-    assert lines[0] == "| a | b |" and lines[1] == "|---|---:|" and lines[2] == "| x | 1.23 |" and lines[3] == "| y | - |"
+    assert (
+        lines[0] == "| a | b |"
+        and lines[1] == "|---|---:|"
+        and lines[2] == "| x | 1.23 |"
+        and lines[3] == "| y | - |"
+    )
     assert common.mean_std([1.0, 3.0]) == "2 ± 1" and common.mean_std([]) == "-"
 
 
@@ -105,8 +118,36 @@ def test_significance_helpers() -> None:
 def test_convergence_is_censored_at_the_budget() -> None:
     cfg = vd.VDConfig(domains=(1.0,), seeds=2, bipop=False)
     runs = (
-        vd.Run("[0, 1]", 1.0, "none", 0, 1.0, 1.0, 0.0, 300, None, 0, "", ((100, 3.0), (200, 1.05), (300, 1.0)), 0.0),
-        vd.Run("[0, 1]", 1.0, "none", 1, 2.0, 2.0, 0.0, 300, None, 0, "", ((100, 3.0), (200, 2.5), (300, 2.0)), 0.0),
+        vd.Run(
+            "[0, 1]",
+            1.0,
+            "none",
+            0,
+            1.0,
+            1.0,
+            0.0,
+            300,
+            None,
+            0,
+            "",
+            ((100, 3.0), (200, 1.05), (300, 1.0)),
+            0.0,
+        ),
+        vd.Run(
+            "[0, 1]",
+            1.0,
+            "none",
+            1,
+            2.0,
+            2.0,
+            0.0,
+            300,
+            None,
+            0,
+            "",
+            ((100, 3.0), (200, 2.5), (300, 2.0)),
+            0.0,
+        ),
     )
     result = vd.VDResult(cfg, 0, runs, 1.0, 1.0, 300, 0.0)
     assert result.target == pytest.approx(1.1) and result.task == "level"
@@ -133,7 +174,9 @@ def test_vd_sketch_task_reuses_the_vbc_pieces() -> None:
     finally:
         evaluator.close()
     assert len(task.train) == 2 and len(task.test) == 1 and not set(task.train) & set(task.test)
-    assert all(isinstance(d, SketchDemo) and d.context.obstacles for d in (*task.train.values(), *task.test.values()))
+    assert all(
+        isinstance(d, SketchDemo) and d.context.obstacles for d in (*task.train.values(), *task.test.values())
+    )
     np.testing.assert_array_equal(task.theta_star, vbc.teacher_theta(space, "II"))
     assert "type II" in description
 
@@ -161,19 +204,34 @@ def test_va_quick_favoured_joints_ordering(va_quick: Path) -> None:
     forearm = float(rows[("forearm", "learned")]["shoulder_over_forearm"])
     assert shoulder < forearm
     # The teachers' own ratios are what the styles are built on.
-    assert float(rows[("shoulder", "teacher θ*")]["shoulder_over_forearm"]) < 1 < float(
-        rows[("forearm", "teacher θ*")]["shoulder_over_forearm"])
+    assert (
+        float(rows[("shoulder", "teacher θ*")]["shoulder_over_forearm"])
+        < 1
+        < float(rows[("forearm", "teacher θ*")]["shoulder_over_forearm"])
+    )
 
 
 def test_va_quick_outputs(va_quick: Path) -> None:
-    for name in (va.TABLE_MD, va.WEIGHTS_CSV, va.LOSSES_CSV, va.CROSS_CSV, va.BEHAVIOUR_CSV, va.HISTORY_CSV, va.PNG_NAME):
+    for name in (
+        va.TABLE_MD,
+        va.WEIGHTS_CSV,
+        va.LOSSES_CSV,
+        va.CROSS_CSV,
+        va.BEHAVIOUR_CSV,
+        va.HISTORY_CSV,
+        va.PNG_NAME,
+    ):
         assert (va_quick / name).stat().st_size > 0
     assert (va_quick / va.PNG_NAME).read_bytes()[:8] == PNG_MAGIC
     assert len(_rows(va_quick / va.WEIGHTS_CSV)) == 4  # 2 styles × (θ*, learned)
     assert len(_rows(va_quick / va.BEHAVIOUR_CSV)) == 6  # 2 styles × (oracle, learned, random)
     assert len(_rows(va_quick / va.HISTORY_CSV)) == 2 * va.QUICK.generations
     cross = {r["policy"]: r for r in _rows(va_quick / va.CROSS_CSV)}
-    assert set(cross) == {"shoulder", "forearm"} and set(cross["shoulder"]) == {"policy", "shoulder", "forearm"}
+    assert set(cross) == {"shoulder", "forearm"} and set(cross["shoulder"]) == {
+        "policy",
+        "shoulder",
+        "forearm",
+    }
     table = (va_quick / va.TABLE_MD).read_text()
     assert "| shoulder | learned |" in table and "| forearm | teacher θ* |" in table
     assert "favoured joints get lower velocity weights" in table
@@ -187,7 +245,10 @@ VD_QUICK_SETTINGS = ["[0, 1]", "[0, 10]", "[0, 10] BIPOP"]
 @pytest.fixture(scope="module")
 def vd_quick(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("vd")
-    assert vd.main(["--quick", "--workers", "0", "--seed", "0", "--task", *VD_QUICK_TASKS, "--out", str(out)]) == 0
+    assert (
+        vd.main(["--quick", "--workers", "0", "--seed", "0", "--task", *VD_QUICK_TASKS, "--out", str(out)])
+        == 0
+    )
     return out
 
 
@@ -197,7 +258,9 @@ def test_vd_quick_outputs_and_rows(vd_quick: Path) -> None:
     assert (vd_quick / vd.PNG_NAME).read_bytes()[:8] == PNG_MAGIC
     summary = _rows(vd_quick / vd.TABLE_CSV)
     # one row group per task, one row per setting within it
-    assert [(r["task"], r["setting"]) for r in summary] == [(t, s) for t in VD_QUICK_TASKS for s in VD_QUICK_SETTINGS]
+    assert [(r["task"], r["setting"]) for r in summary] == [
+        (t, s) for t in VD_QUICK_TASKS for s in VD_QUICK_SETTINGS
+    ]
     assert all(int(r["runs"]) == vd.QUICK.seeds for r in summary)
     for task in VD_QUICK_TASKS:
         oracle = {float(r["oracle_train"]) for r in summary if r["task"] == task}
@@ -214,11 +277,16 @@ def test_vd_quick_outputs_and_rows(vd_quick: Path) -> None:
     tests = _rows(vd_quick / vd.TESTS_CSV)
     assert {t["test"] for t in tests} == {"Kruskal–Wallis", "Welch t"}
     assert {t["task"] for t in tests} == set(VD_QUICK_TASKS)
-    assert len([t for t in tests if t["task"] == "level"]) == len([t for t in tests if t["task"] == "sketch-I"])
+    assert len([t for t in tests if t["task"] == "level"]) == len(
+        [t for t in tests if t["task"] == "sketch-I"]
+    )
     assert all(0.0 <= float(t["p"]) <= 1.0 for t in tests)
     table = (vd_quick / vd.TABLE_MD).read_text()
     for task in VD_QUICK_TASKS:
-        assert f"| {task} | [0, 10] BIPOP |" in table and f"| {task} | final training loss | Kruskal–Wallis |" in table
+        assert (
+            f"| {task} | [0, 10] BIPOP |" in table
+            and f"| {task} | final training loss | Kruskal–Wallis |" in table
+        )
     assert "- sketch-I: V-B type I sketches" in table
 
 
@@ -226,7 +294,9 @@ def test_vd_quick_curves_are_monotone_within_budget(vd_quick: Path) -> None:
     budget = vd.QUICK.generations * (4 + int(3 * math.log(len(va.EXPOSED))) + 1) * vd.QUICK.train
     curves: dict[tuple[str, str, str], list[tuple[int, float]]] = {}
     for r in _rows(vd_quick / vd.CURVES_CSV):
-        curves.setdefault((r["task"], r["setting"], r["seed"]), []).append((int(r["plans"]), float(r["best_so_far"])))
+        curves.setdefault((r["task"], r["setting"], r["seed"]), []).append(
+            (int(r["plans"]), float(r["best_so_far"]))
+        )
     assert len(curves) == len(VD_QUICK_TASKS) * 3 * vd.QUICK.seeds
     for points in curves.values():
         losses = [v for _, v in points]

@@ -7,8 +7,6 @@ The small runs check only what a run of this size shows reliably (thresholds cho
 from __future__ import annotations
 
 import csv
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -38,7 +36,9 @@ def test_scaled_space_overrides_only_the_named_factor(arm) -> None:
     assert weights.grasp_center == pytest.approx(5.0 * 2.0)  # registry factor
     assert weights.grasp_axis == pytest.approx(3000.0)  # fixed raw default
     np.testing.assert_allclose(weights.grasp_surface, [0.0, 0.0, 0.0])  # θ = 5 is α = 0 (signed)
-    np.testing.assert_allclose(space.encode({"grasp_surface_scale": 0.05})[space.names.index("grasp_surface_scale")], 5.0)
+    np.testing.assert_allclose(
+        space.encode({"grasp_surface_scale": 0.05})[space.names.index("grasp_surface_scale")], 5.0
+    )
     np.testing.assert_allclose(space.decode(ve.teacher_theta(space)).grasp_surface, [2.0, 0.0, 0.0])
     np.testing.assert_allclose(space.decode(ve.teacher_theta(space, "bulge")).grasp_surface, [-1.0, 0.0, 0.0])
     with pytest.raises(ValueError):
@@ -55,7 +55,9 @@ def test_signed_alpha_decodes_negative_below_5_and_positive_above(arm) -> None:
             theta = np.full(space.dim, 5.0)
             theta[i] = value
             alphas.append(space.decode(theta).grasp_surface[k])
-        np.testing.assert_allclose(alphas, [ve.ALPHA_FACTOR * (v - 5.0) for v in (0.0, 2.0, 4.9, 5.0, 5.1, 8.0, 10.0)])
+        np.testing.assert_allclose(
+            alphas, [ve.ALPHA_FACTOR * (v - 5.0) for v in (0.0, 2.0, 4.9, 5.0, 5.1, 8.0, 10.0)]
+        )
         assert alphas[0] < alphas[1] < alphas[2] < 0.0 == alphas[3] < alphas[4] < alphas[5] < alphas[6]
     # A function of |θ| like every entry (the tuner plans |mean|): θ and −θ decode alike.
     theta = np.array([3.0, 7.0, 4.0, 1.5, 6.0, 9.0])
@@ -101,9 +103,13 @@ def test_upward_potential_adds_a_linear_term_with_the_right_gradient(arm, rng) -
         Qp, Qm = Q.copy(), Q.copy()
         Qp[-1, j] += h
         Qm[-1, j] -= h
-        diff = lambda P: upward.evaluate(P, derivatives=False).cost - plain.evaluate(P, derivatives=False).cost  # noqa: E731
+        diff = lambda P: (
+            upward.evaluate(P, derivatives=False).cost - plain.evaluate(P, derivatives=False).cost
+        )  # noqa: E731
         fd[j] = (diff(Qp) - diff(Qm)) / (2 * h)
-    np.testing.assert_allclose(e1.system.grad[-1] - e0.system.grad[-1], fd, atol=1e-6 * max(1.0, np.abs(fd).max()))
+    np.testing.assert_allclose(
+        e1.system.grad[-1] - e0.system.grad[-1], fd, atol=1e-6 * max(1.0, np.abs(fd).max())
+    )
     assert np.abs(fd).max() > 0.1
 
 
@@ -128,7 +134,9 @@ def test_teacher_heights_sit_at_the_narrow_sections_near_the_centre_of_mass(arm)
     assert 0.31 < heights["gourd"] < 0.36  # above the bulb (0.24), past the centre of mass (0.30)
     for name, z in heights.items():
         assert abs(z - ve.OBJECTS[name][1]) > 0.03  # not simply the centre of mass
-        assert _radius(name, z) < _radius(name, ve.OBJECTS[name][1]) - 0.002  # narrower than at the centre of mass
+        assert (
+            _radius(name, z) < _radius(name, ve.OBJECTS[name][1]) - 0.002
+        )  # narrower than at the centre of mass
 
 
 def test_bulge_teacher_heights_sit_at_the_wide_sections_near_the_centre_of_mass(arm) -> None:
@@ -139,7 +147,9 @@ def test_bulge_teacher_heights_sit_at_the_wide_sections_near_the_centre_of_mass(
     assert 0.22 < heights["bottle"] < 0.30  # on the body (radius 4.5 cm up to ~0.33), far below the neck
     assert _radius("bottle", heights["bottle"]) > 0.0445
     assert 0.22 <= heights["vase"] < 0.26  # between the bulge crest (0.22) and the centre of mass (0.26)
-    assert 0.32 < heights["waisted cylinder"] < 0.36  # moved up from the centre of mass (0.31), away from the waist
+    assert (
+        0.32 < heights["waisted cylinder"] < 0.36
+    )  # moved up from the centre of mass (0.31), away from the waist
     assert 0.24 < heights["gourd"] < 0.28  # on the bulb (crest 0.24), 3 cm from the centre of mass (0.30)
     for name, z in heights.items():
         com = ve.OBJECTS[name][1]
@@ -147,18 +157,27 @@ def test_bulge_teacher_heights_sit_at_the_wide_sections_near_the_centre_of_mass(
             assert _radius(name, z) > _radius(name, com) - 1e-4
         else:  # wider than at the centre of mass (the vase only slightly: its bulge crest is 4 cm away)
             assert _radius(name, z) > _radius(name, com) + 0.0002
-    assert heights["waisted cylinder"] - 0.31 > 0.015 and 0.30 - heights["gourd"] > 0.02  # not simply the centre of mass
-    assert _radius("waisted cylinder", heights["waisted cylinder"]) > _radius("waisted cylinder", 0.31) + 0.003
+    assert (
+        heights["waisted cylinder"] - 0.31 > 0.015 and 0.30 - heights["gourd"] > 0.02
+    )  # not simply the centre of mass
+    assert (
+        _radius("waisted cylinder", heights["waisted cylinder"]) > _radius("waisted cylinder", 0.31) + 0.003
+    )
     assert _radius("gourd", heights["gourd"]) > _radius("gourd", 0.30) + 0.005
 
 
 def test_fig6_bars_and_markdown(tmp_path) -> None:
     from dlmioc_ros.learning import CrossValidationRow, CrossValidationTable
 
-    rows = tuple(CrossValidationRow(p, s, 0.03, {"sketch": 0.01, "elbow_height": 0.02}, 0, 4)
-                 for s in vbc.SETS for p in vbc.POLICIES)
+    rows = tuple(
+        CrossValidationRow(p, s, 0.03, {"sketch": 0.01, "elbow_height": 0.02}, 0, 4)
+        for s in vbc.SETS
+        for p in vbc.POLICIES
+    )
     path = tmp_path / "bars.png"
-    helpers.fig6_bars(path, CrossValidationTable(rows), sets=vbc.SETS, policies=vbc.POLICIES, trained_on_elbow=("B",))
+    helpers.fig6_bars(
+        path, CrossValidationTable(rows), sets=vbc.SETS, policies=vbc.POLICIES, trained_on_elbow=("B",)
+    )
     assert path.read_bytes()[:8] == PNG_MAGIC
     table = helpers.markdown_table(["a", "b"], [["x", "1"]])
     assert table.splitlines() == ["| a | b |", "|---|---:|", "| x | 1 |"]
@@ -177,7 +196,9 @@ def test_vbc_small_run(tmp_path) -> None:
         assert paths[key].read_bytes()[:8] == PNG_MAGIC
     with paths["table_csv"].open() as fh:
         rows = list(csv.DictReader(fh))
-    assert {(r["policy"], r["set"]) for r in rows} == {(p, s) for p in (*vbc.POLICIES, *vbc.REFERENCES) for s in vbc.SETS}
+    assert {(r["policy"], r["set"]) for r in rows} == {
+        (p, s) for p in (*vbc.POLICIES, *vbc.REFERENCES) for s in vbc.SETS
+    }
     assert {"sketch", "elbow_height"} <= set(rows[0])
     with paths["per_demo_csv"].open() as fh:
         per_demo = list(csv.DictReader(fh))
@@ -191,7 +212,10 @@ def test_vbc_small_run(tmp_path) -> None:
     # The type I imitation policy beats the random one on type I's held-out sketches.
     assert result.sketch("A", "I-test") < result.sketch("random", "I-test")
     # The teachers' own θ* sit at the sketch noise floor (1 cm noise -> well under 2 cm) on their sets.
-    assert result.median_sketch("teacher I", "I-test") < 0.02 and result.median_sketch("teacher II", "II-test") < 0.02
+    assert (
+        result.median_sketch("teacher I", "I-test") < 0.02
+        and result.median_sketch("teacher II", "II-test") < 0.02
+    )
     assert all(np.isfinite(t).all() for t in result.thetas.values())
 
 
@@ -210,7 +234,8 @@ def test_ve_small_run(tmp_path) -> None:
     with paths["table_csv"].open() as fh:
         rows = list(csv.DictReader(fh))
     assert [(r["concept"], r["phase"], r["set"]) for r in rows] == [
-        (c, p, s) for c in ve.TEACHERS for p in ve.PHASES for s in ve.SETS]
+        (c, p, s) for c in ve.TEACHERS for p in ve.PHASES for s in ve.SETS
+    ]
     assert all(int(r["demos"]) == len(ve.OBJECTS) for r in rows)
     with paths["per_demo_csv"].open() as fh:
         assert len(list(csv.DictReader(fh))) == len(ve.TEACHERS) * len(ve.PHASES) * 2 * len(ve.OBJECTS)
@@ -218,11 +243,15 @@ def test_ve_small_run(tmp_path) -> None:
         result = run[concept]
         assert result.mean_error("learned", "train") < result.mean_error("random", "train")
         assert result.mean_error("learned, system changed", "train") > result.mean_error("learned", "train")
-        assert set(result.claims()) >= {"learned beats random on train", "system change raises the error on train"}
+        assert set(result.claims()) >= {
+            "learned beats random on train",
+            "system change raises the error on train",
+        }
     # Both concepts on the same placements; the demo points differ by the concepts' heights.
     narrow, bulge = run["narrow"], run["bulge"]
-    assert [d.context.grasp_object.base.tolist() for d in narrow.demos["train"].values()] == \
-        [d.context.grasp_object.base.tolist() for d in bulge.demos["train"].values()]
+    assert [d.context.grasp_object.base.tolist() for d in narrow.demos["train"].values()] == [
+        d.context.grasp_object.base.tolist() for d in bulge.demos["train"].values()
+    ]
     text = paths["table_md"].read_text()
     assert "| recalibrated | test |" in text and "Concept 'bulge'" in text
 
@@ -268,7 +297,8 @@ def test_ve_main_quick(tmp_path, capsys) -> None:
     concepts = ve.QUICK.concepts
     assert concepts == tuple(ve.TEACHERS) == ("narrow", "bulge")
     assert [(r["concept"], r["phase"], r["set"]) for r in rows] == [
-        (c, p, s) for c in concepts for p in ve.PHASES for s in ve.SETS]
+        (c, p, s) for c in concepts for p in ve.PHASES for s in ve.SETS
+    ]
     per_set = {"train": ve.QUICK.train_per_object, "test": ve.QUICK.test_per_object}
     assert all(int(r["demos"]) == len(ve.OBJECTS) * per_set[r["set"]] for r in rows)
     assert all(float(r["error_mm"]) >= 0 for r in rows)
@@ -289,7 +319,12 @@ def test_ve_main_quick(tmp_path, capsys) -> None:
 
 
 def test_ve_main_one_concept(tmp_path) -> None:
-    assert ve.main(["--quick", "--workers", "1", "--generations", "1", "--concept", "bulge", "--out", str(tmp_path)]) == 0
+    assert (
+        ve.main(
+            ["--quick", "--workers", "1", "--generations", "1", "--concept", "bulge", "--out", str(tmp_path)]
+        )
+        == 0
+    )
     with (tmp_path / "ve_table.csv").open() as fh:
         assert {r["concept"] for r in csv.DictReader(fh)} == {"bulge"}
     with pytest.raises(SystemExit):

@@ -121,7 +121,9 @@ def test_joint_limits_are_checked_with_a_tolerance(model, context):
     q[6, 1] = model.upper[1] + 0.03  # sensor overshoot within the default 0.05 rad
     JointTrajectoryDemo(context, q).conform(model)
     q[6, 1] = model.upper[1] + 0.2
-    with pytest.raises(LearningError, match=r"outside the joint limits of lwr_a2_joint by 0\.2000 rad at sample 6"):
+    with pytest.raises(
+        LearningError, match=r"outside the joint limits of lwr_a2_joint by 0\.2000 rad at sample 6"
+    ):
         JointTrajectoryDemo(context, q).conform(model)
     with pytest.raises(LearningError, match="lwr_a2_joint"):
         JointTrajectoryDemo(context, q).reference(model, 11)
@@ -155,20 +157,30 @@ def test_bad_sketch_final_and_grasp_demos_are_rejected(model, context):
 
 def test_a_grasp_point_must_lie_on_the_context_object(model):
     bottle = GraspObject(
-        base=[0.6, 0.0, 0.2], axis=[0, 0, 1], height=0.3, profile_heights=[0.0, 0.1, 0.2, 0.3],
-        profile_radii=[0.04, 0.05, 0.03, 0.02], center_of_mass_height=0.12,
+        base=[0.6, 0.0, 0.2],
+        axis=[0, 0, 1],
+        height=0.3,
+        profile_heights=[0.0, 0.1, 0.2, 0.3],
+        profile_radii=[0.04, 0.05, 0.03, 0.02],
+        center_of_mass_height=0.12,
     )
     context = PlanningContext(q_start=np.array(model.default_posture), goal=None, grasp_object=bottle)
     demo = GraspPointDemo(context, [0.6, 0.05, 0.35])
     np.testing.assert_array_equal(demo.reference(model, 11).grasp_point, [0.6, 0.05, 0.35])
-    with pytest.raises(LearningError, match=r"not on the grasp object: height 0\.150 m .* 0\.300 m from the axis"):
+    with pytest.raises(
+        LearningError, match=r"not on the grasp object: height 0\.150 m .* 0\.300 m from the axis"
+    ):
         GraspPointDemo(context, [0.6, 0.3, 0.35]).conform(model)
     with pytest.raises(LearningError, match="height 1.150 m"):
         GraspPointDemo(context, [0.6, 0.0, 1.35]).conform(model)  # centimetres taken for metres
 
 
 def test_synthetic_demos_have_the_requested_key_point_noise(model, rng):
-    from dlmioc_ros.learning.synthetic import noisy_final_configuration_demo, noisy_joint_demo, random_reach_contexts
+    from dlmioc_ros.learning.synthetic import (
+        noisy_final_configuration_demo,
+        noisy_joint_demo,
+        random_reach_contexts,
+    )
 
     (context,) = random_reach_contexts(model, rng, 1)
     plan = _joint_path(model, 21)
@@ -182,4 +194,9 @@ def test_synthetic_demos_have_the_requested_key_point_noise(model, rng):
     assert np.sqrt(np.mean(np.sum(moved**2, axis=1))) == pytest.approx(0.02, rel=0.05)
     obstacle = context.obstacles[0]
     start_points = model.key_point_positions(context.q_start)
-    assert np.min(np.linalg.norm(start_points - obstacle.center, axis=1) - obstacle.radius - model.key_point_radii) > 0.05
+    assert (
+        np.min(
+            np.linalg.norm(start_points - obstacle.center, axis=1) - obstacle.radius - model.key_point_radii
+        )
+        > 0.05
+    )

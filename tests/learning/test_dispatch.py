@@ -54,7 +54,9 @@ class FakeResult:
     source: str = "remote"
 
 
-def plan_of(job: PlanJob, *, source: str = "remote", value: float | None = None, rows: int = HORIZON + 1) -> FakeResult:
+def plan_of(
+    job: PlanJob, *, source: str = "remote", value: float | None = None, rows: int = HORIZON + 1
+) -> FakeResult:
     """The deterministic plan of a job: every entry equals its candidate index."""
     fill = float(job.candidate) if value is None else value
     return FakeResult(trajectory=np.full((rows, N_JOINTS), fill), source=source)
@@ -113,7 +115,9 @@ class SimPlanner:
 
     def mode(self, job: PlanJob) -> str:
         self.received[job.candidate] += 1
-        mode = self.behaviour(job, self.received[job.candidate]) if callable(self.behaviour) else self.behaviour
+        mode = (
+            self.behaviour(job, self.received[job.candidate]) if callable(self.behaviour) else self.behaviour
+        )
         assert mode in MODES, mode
         return mode
 
@@ -187,18 +191,28 @@ class FakeTransport:
             elif mode == "duplicate":
                 answers = [
                     JobAnswer(key, planner_id, at, "result", plan_of(job)),
-                    JobAnswer(key, planner_id, at + planner.duplicate_delay, "result", plan_of(job, value=-1.0, source="duplicate")),
+                    JobAnswer(
+                        key,
+                        planner_id,
+                        at + planner.duplicate_delay,
+                        "result",
+                        plan_of(job, value=-1.0, source="duplicate"),
+                    ),
                 ]
             else:
                 answers = [JobAnswer(key, planner_id, at, mode, message=f"{mode} by {planner_id}")]
             for answer in answers:
                 self._schedule(answer.at, "answer", (planner, self.t, answer))
-        self.max_outstanding[planner_id] = max(self.max_outstanding[planner_id], len(self.outstanding[planner_id]))
+        self.max_outstanding[planner_id] = max(
+            self.max_outstanding[planner_id], len(self.outstanding[planner_id])
+        )
 
     def wait(self, timeout: float) -> list[Any]:
         self.waits += 1
         if self.waits > self.max_waits:
-            raise AssertionError(f"the dispatcher is spinning: {self.waits} wait() calls at fake time {self.t}")
+            raise AssertionError(
+                f"the dispatcher is spinning: {self.waits} wait() calls at fake time {self.t}"
+            )
         assert timeout >= 0, timeout
         if self._woken:
             self._woken = False
@@ -309,8 +323,15 @@ def rig(*planners: SimPlanner, expected: Mapping[str, str] = EXPECTED, **options
     fallback = FakeFallback(transport)
     log = FakeLog()
     opts = DispatchOptions(**{"job_timeout": 30.0, "max_in_flight": 4, "heartbeat_timeout": 5.0, **options})
-    dispatcher = Dispatcher(transport, horizon=HORIZON, fallback=fallback, expected=expected, options=opts,
-                            tuner_id=TUNER, log=log)
+    dispatcher = Dispatcher(
+        transport,
+        horizon=HORIZON,
+        fallback=fallback,
+        expected=expected,
+        options=opts,
+        tuner_id=TUNER,
+        log=log,
+    )
     return Rig(transport, dispatcher, fallback, log)
 
 
@@ -327,7 +348,9 @@ def test_dispatch_module_imports_no_ros() -> None:
     tree = ast.parse(inspect.getsource(dispatch))
     imported = {alias.name for node in ast.walk(tree) if isinstance(node, ast.Import) for alias in node.names}
     imported |= {node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom) and node.module}
-    assert not {m for m in imported if m.split(".")[0] in ("rclpy", "rcl_interfaces", "std_msgs", "diagnostic_msgs")}
+    assert not {
+        m for m in imported if m.split(".")[0] in ("rclpy", "rcl_interfaces", "std_msgs", "diagnostic_msgs")
+    }
     assert not any(m.startswith("dlmioc_ros.nodes") for m in imported)
 
 
@@ -391,7 +414,9 @@ def test_faster_planner_takes_more_jobs() -> None:
 
 
 def test_dead_planner_jobs_redispatched_after_liveness_floor() -> None:
-    r = rig(SimPlanner("a", die_at=1.5), SimPlanner("b"), max_in_flight=2, job_timeout=30.0, heartbeat_timeout=5.0)
+    r = rig(
+        SimPlanner("a", die_at=1.5), SimPlanner("b"), max_in_flight=2, job_timeout=30.0, heartbeat_timeout=5.0
+    )
     jobs = make_jobs(8)
     results = r.run(jobs)
     assert_results_match(jobs, results)
@@ -620,8 +645,16 @@ def test_no_planner_uses_fallback_after_planner_wait() -> None:
     t, candidates = r.fallback.calls[0]
     assert candidates == [0, 1, 2]
     assert 3.0 <= t <= 3.0 + 1e-3
-    assert r.last == {"jobs": 3, "remote": 0, "fallback": 3, "redispatched": 0, "timeouts": 0, "rejected": 0,
-                      "per_planner": {}, "seconds": pytest.approx(3.0, abs=1e-3)}
+    assert r.last == {
+        "jobs": 3,
+        "remote": 0,
+        "fallback": 3,
+        "redispatched": 0,
+        "timeouts": 0,
+        "rejected": 0,
+        "per_planner": {},
+        "seconds": pytest.approx(3.0, abs=1e-3),
+    }
 
 
 def test_no_planner_and_no_wait_uses_fallback_at_once() -> None:
@@ -676,7 +709,9 @@ def test_planner_missing_an_expected_value_is_incompatible() -> None:
     transport = FakeTransport(expected={})  # heartbeats announce only the session
     transport.add(SimPlanner("p"))
     fallback = FakeFallback(transport)
-    d = Dispatcher(transport, horizon=HORIZON, fallback=fallback, expected=EXPECTED, tuner_id=TUNER, log=FakeLog())
+    d = Dispatcher(
+        transport, horizon=HORIZON, fallback=fallback, expected=EXPECTED, tuner_id=TUNER, log=FakeLog()
+    )
     jobs = make_jobs(2)
     assert_results_match(jobs, d.evaluate(jobs))
     assert transport.sends == [] and fallback.candidates == [0, 1]
@@ -695,7 +730,9 @@ def test_incompatible_planner_becomes_usable_when_compatible() -> None:
 
 
 def test_planner_turning_incompatible_gets_its_jobs_redispatched() -> None:
-    turn = SimPlanner("turn", values=lambda t: {"planner_hash": "changed"} if t >= 2.0 else {}, behaviour="silent")
+    turn = SimPlanner(
+        "turn", values=lambda t: {"planner_hash": "changed"} if t >= 2.0 else {}, behaviour="silent"
+    )
     r = rig(turn, SimPlanner("ok"), max_in_flight=1)
     jobs = make_jobs(2)
     assert_results_match(jobs, r.run(jobs))
@@ -786,7 +823,9 @@ def test_cancel_while_waiting_for_answers_raises_promptly() -> None:
     r.transport.call_at(2.0, r.dispatcher.cancel)
     with pytest.raises(EvaluationCancelled, match="3 of 3 jobs open"):
         r.run(make_jobs(3))
-    assert r.transport.t == pytest.approx(2.0, abs=1e-3)  # woken: neither the poll (5 s) nor the answers (10 s)
+    assert r.transport.t == pytest.approx(
+        2.0, abs=1e-3
+    )  # woken: neither the poll (5 s) nor the answers (10 s)
     assert len(r.transport.sends) == 3 and r.fallback.calls == []
     assert r.last["jobs"] == 3 and r.last["remote"] == 0
     # answers of the cancelled batch are stale for the dispatcher (it raises before looking, though)
@@ -813,8 +852,18 @@ def test_context_manager_closes() -> None:
 def test_stats_and_last_batch_numbers() -> None:
     busy_once = lambda job, n: "busy" if (job.candidate, n) == (0, 1) else "result"  # noqa: E731
     r = rig(SimPlanner("a", behaviour=busy_once), SimPlanner("b"), max_in_flight=2)
-    assert r.stats == {"batches": 0, "jobs": 0, "remote": 0, "fallback": 0, "redispatched": 0, "timeouts": 0,
-                       "rejected": 0, "stale_results": 0, "bad_results": 0, "per_planner": {}}
+    assert r.stats == {
+        "batches": 0,
+        "jobs": 0,
+        "remote": 0,
+        "fallback": 0,
+        "redispatched": 0,
+        "timeouts": 0,
+        "rejected": 0,
+        "stale_results": 0,
+        "bad_results": 0,
+        "per_planner": {},
+    }
     assert r.last == {}
     jobs = make_jobs(4)
     assert_results_match(jobs, r.run(jobs))
@@ -882,8 +931,16 @@ def test_dispatch_options_validation(kwargs: dict[str, Any]) -> None:
 
 
 def test_dispatch_options_valid_edges() -> None:
-    opts = DispatchOptions(planner_wait=0, max_in_flight=1, max_attempts=1, max_batch=1, job_timeout=1, fallback="never")
-    assert (opts.planner_wait, opts.max_in_flight, opts.max_attempts, opts.max_batch, opts.fallback) == (0, 1, 1, 1, "never")
+    opts = DispatchOptions(
+        planner_wait=0, max_in_flight=1, max_attempts=1, max_batch=1, job_timeout=1, fallback="never"
+    )
+    assert (opts.planner_wait, opts.max_in_flight, opts.max_attempts, opts.max_batch, opts.fallback) == (
+        0,
+        1,
+        1,
+        1,
+        "never",
+    )
 
 
 @pytest.mark.parametrize("status", ANSWER_STATUSES)

@@ -86,7 +86,9 @@ def test_imitation_loss_is_zero_for_identical_behaviour_and_grows_with_deviation
     term = TERMS[kind]
     reference = _demos(model, context, plan)[kind].reference(model, ROWS)
     assert term.applies_to(reference)
-    values = [term.value(reference, PlanFeatures(model, _bump(model, plan, s), DT)) for s in (0.0, 0.05, 0.1, 0.2)]
+    values = [
+        term.value(reference, PlanFeatures(model, _bump(model, plan, s), DT)) for s in (0.0, 0.05, 0.1, 0.2)
+    ]
     assert values[0] == pytest.approx(0.0, abs=1e-12)
     assert values[1] > 1e-4 and values[1] < values[2] < values[3]
 
@@ -119,7 +121,10 @@ def test_key_point_loss_is_paper_eq8(model, context, plan):
     reference = JointTrajectoryDemo(context, plan).reference(model, ROWS)
     got = KeyPointImitation(timing="time").value(reference, PlanFeatures(model, other, DT))
     # Σ_{t=1..T} Σ_k ‖φ_k(q_demo,t) − φ_k(q_t)‖² with the demo resampled to equidistant rows.
-    expected = np.sum((model.key_point_positions(joint_path_rows(plan, ROWS))[1:] - model.key_point_positions(other)[1:]) ** 2)
+    expected = np.sum(
+        (model.key_point_positions(joint_path_rows(plan, ROWS))[1:] - model.key_point_positions(other)[1:])
+        ** 2
+    )
     assert got == pytest.approx(expected, rel=1e-12)
 
 
@@ -146,13 +151,17 @@ def test_sketch_distance_is_invariant_to_sampling_density(rng):
     sparse_ref = SketchDemo(context, corners).reference(default_lwr_model(), ROWS)
     dense_ref = SketchDemo(context, dense).reference(default_lwr_model(), ROWS)
     np.testing.assert_allclose(
-        symmetric_path_distance(trace, sparse_ref.sketch), symmetric_path_distance(trace, dense_ref.sketch), rtol=1e-9
+        symmetric_path_distance(trace, sparse_ref.sketch),
+        symmetric_path_distance(trace, dense_ref.sketch),
+        rtol=1e-9,
     )
     # A smooth curve sketched with 8 or 80 points: the same distance up to the chord error.
     t = np.linspace(0, 1, 80)
     curve = np.stack([0.5 * t, 0.2 * np.sin(np.pi * t), 0.5 + 0 * t], axis=1)
     coarse, fine = curve[::11], curve
-    assert symmetric_path_distance(trace, coarse) == pytest.approx(symmetric_path_distance(trace, fine), rel=0.05)
+    assert symmetric_path_distance(trace, coarse) == pytest.approx(
+        symmetric_path_distance(trace, fine), rel=0.05
+    )
     # Distances are to segments: a 2-point sketch of a straight line matches a densely sampled trace.
     line = np.array([[0.0, 0.0, 0.5], [0.5, 0.0, 0.5]])
     assert symmetric_path_distance(resample_path(line, 57), line) == pytest.approx(0.0, abs=1e-12)
@@ -175,9 +184,13 @@ def test_objective_terms_measure_what_they_say(model, plan):
     elbow = ElbowHeight()
     z = model.key_point_positions(plan)[:, model.key_point_names.index("lwr_elbow"), 2]
     assert elbow.value(reference, straight) == pytest.approx(float(np.mean(z)))
-    assert ElbowHeight(reference_height=0.5).value(reference, straight) == pytest.approx(float(np.mean(z)) - 0.5)
+    assert ElbowHeight(reference_height=0.5).value(reference, straight) == pytest.approx(
+        float(np.mean(z)) - 0.5
+    )
     ee = model.end_effector_positions(plan)
-    assert PathLength().value(reference, straight) == pytest.approx(float(np.sum(np.linalg.norm(np.diff(ee, axis=0), axis=1))))
+    assert PathLength().value(reference, straight) == pytest.approx(
+        float(np.sum(np.linalg.norm(np.diff(ee, axis=0), axis=1)))
+    )
     assert PathLength().value(reference, bumped) > PathLength().value(reference, straight)
     assert PathLength("joints").value(reference, bumped) > PathLength("joints").value(reference, straight)
     # A constant-velocity motion has no acceleration or jerk; the slow-in/slow-out one has.
@@ -194,7 +207,9 @@ def test_objective_terms_measure_what_they_say(model, plan):
 
 
 def _evaluate(loss, reference, model, trajectory, success=True, generation=0):
-    return loss.evaluate(reference, model=model, trajectory=trajectory, dt=DT, success=success, generation=generation)
+    return loss.evaluate(
+        reference, model=model, trajectory=trajectory, dt=DT, success=success, generation=generation
+    )
 
 
 def test_failed_plans_cost_a_finite_penalty_and_are_flagged(model, context, plan):

@@ -26,19 +26,27 @@ def test_small_recovery_run_beats_the_random_initial_policy_on_held_out_contexts
     contexts = random_reach_contexts(model, rng, 8)
     plans = evaluator.evaluate([PlanJob("c", 0, c, theta_star, space.decode(theta_star)) for c in contexts])
     assert all(p.success for p in plans)
-    demos = {f"d{i}": noisy_joint_demo(model, c, p.trajectory, rng, key_point_noise=0.02) for i, (c, p) in enumerate(zip(contexts, plans))}
+    demos = {
+        f"d{i}": noisy_joint_demo(model, c, p.trajectory, rng, key_point_noise=0.02)
+        for i, (c, p) in enumerate(zip(contexts, plans))
+    }
     train = dict(list(demos.items())[:4])
     test = dict(list(demos.items())[4:])
     loss = imitation_loss()
 
-    tuner = Tuner(space, loss, evaluator, model=model, rng=np.random.default_rng(3), options=TunerOptions(), demos=train)
+    tuner = Tuner(
+        space, loss, evaluator, model=model, rng=np.random.default_rng(3), options=TunerOptions(), demos=train
+    )
     initial = np.abs(np.array(tuner.es.mean))  # the random initial policy θ0 ~ U(0, 10)^d
     result = tuner.run(max_generations=12)
 
     table = cross_validate(
         {"oracle": theta_star, "learned": result.theta, "random": initial},
         {"train": train, "test": test},
-        space=space, loss=loss, model=model, evaluator=evaluator,
+        space=space,
+        loss=loss,
+        model=model,
+        evaluator=evaluator,
     )
     oracle, learned, random = (table.row(p, "test").total for p in ("oracle", "learned", "random"))
     assert table.row("learned", "test").failures == 0

@@ -38,11 +38,23 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 def _history(n: int) -> tuple[GenerationRecord, ...]:
     return tuple(
         GenerationRecord(
-            generation=g, restart=0, population=6, demos=3, epoch=1, best_loss=1.0 / (g + 1),
-            median_loss=2.0 / (g + 1), best_permanent=1.0 / (g + 1), mean_loss=1.2 / (g + 1), best_so_far=1.0 / (g + 1),
+            generation=g,
+            restart=0,
+            population=6,
+            demos=3,
+            epoch=1,
+            best_loss=1.0 / (g + 1),
+            median_loss=2.0 / (g + 1),
+            best_permanent=1.0 / (g + 1),
+            mean_loss=1.2 / (g + 1),
+            best_so_far=1.0 / (g + 1),
             best_theta=np.array([2.5, 7.0]),
-            evaluations=18 * (g + 1), failed_plans=int(g == 1), sigma=2.0 * 0.9**g, wall_time=0.5,
-            elapsed=0.5 * (g + 1), terms={"key_points": 0.8 / (g + 1), **({"failure": 0.2} if g == 1 else {})},
+            evaluations=18 * (g + 1),
+            failed_plans=int(g == 1),
+            sigma=2.0 * 0.9**g,
+            wall_time=0.5,
+            elapsed=0.5 * (g + 1),
+            terms={"key_points": 0.8 / (g + 1), **({"failure": 0.2} if g == 1 else {})},
         )
         for g in range(n)
     )
@@ -56,8 +68,16 @@ def space():
 def test_results_are_written_as_yaml_json_csv_and_png(tmp_path, space):
     history = _history(4)
     result = TunerResult(
-        theta=np.array([2.5, 7.0]), mean=np.array([2.4, 7.1]), names=space.names, raw_weights={"task_velocity": 1.0, "posture": 0.14},
-        loss=0.25, generations=4, evaluations=72, failed_plans=1, elapsed=2.0, stop={"max_generations": 4},
+        theta=np.array([2.5, 7.0]),
+        mean=np.array([2.4, 7.1]),
+        names=space.names,
+        raw_weights={"task_velocity": 1.0, "posture": 0.14},
+        loss=0.25,
+        generations=4,
+        evaluations=72,
+        failed_plans=1,
+        elapsed=2.0,
+        stop={"max_generations": 4},
         history=history,
     )
     paths = write_results(tmp_path / "run", result, space)
@@ -69,7 +89,11 @@ def test_results_are_written_as_yaml_json_csv_and_png(tmp_path, space):
     rows = list(csv.DictReader(paths["history"].open()))
     assert len(rows) == 4
     assert float(rows[2]["best_loss"]) == pytest.approx(1 / 3)
-    assert rows[1]["failed_plans"] == "1" and float(rows[1]["term:failure"]) == 0.2 and float(rows[0]["term:failure"]) == 0.0
+    assert (
+        rows[1]["failed_plans"] == "1"
+        and float(rows[1]["term:failure"]) == 0.2
+        and float(rows[0]["term:failure"]) == 0.0
+    )
     assert paths["learning_curve"].read_bytes().startswith(PNG_MAGIC)
     as_json = write_results(tmp_path / "json", result, space, fmt="json", plot=False)
     assert json.loads(as_json["result"].read_text())["theta"]["posture"] == 7.0
@@ -97,15 +121,26 @@ def test_cross_validation_table_has_a_row_per_policy_and_set_with_term_contribut
     theta = rng.uniform(1, 9, space.dim)
     contexts = random_reach_contexts(model, rng, 4)
     plans = evaluator.evaluate([PlanJob("c", 0, c, theta, space.decode(theta)) for c in contexts])
-    demos = {f"d{i}": noisy_joint_demo(model, c, p.trajectory, rng, key_point_noise=0.0) for i, (c, p) in enumerate(zip(contexts, plans))}
+    demos = {
+        f"d{i}": noisy_joint_demo(model, c, p.trajectory, rng, key_point_noise=0.0)
+        for i, (c, p) in enumerate(zip(contexts, plans))
+    }
     train, test = split_demos(demos, test_fraction=0.5, rng=rng)
     loss = imitation_loss().with_term(ElbowHeight(), 0.1)  # evaluation loss incl. an extra objective
     table = cross_validate(
-        {"truth": theta, "random": random_policy(space, rng)}, {"train": train, "test": test},
-        space=space, loss=loss, model=model, evaluator=evaluator,
+        {"truth": theta, "random": random_policy(space, rng)},
+        {"train": train, "test": test},
+        space=space,
+        loss=loss,
+        model=model,
+        evaluator=evaluator,
     )
     assert [(r.policy, r.demo_set) for r in table.rows] == [
-        ("truth", "train"), ("random", "train"), ("truth", "test"), ("random", "test")]
+        ("truth", "train"),
+        ("random", "train"),
+        ("truth", "test"),
+        ("random", "test"),
+    ]
     for row in table.rows:
         assert sum(row.terms.values()) == pytest.approx(row.total)
         assert set(row.terms) == {"key_points", "elbow_height"} and row.demos == 2

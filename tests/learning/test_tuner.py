@@ -32,12 +32,25 @@ from dlmioc_ros.learning import (
 from dlmioc_ros.learning.evaluators import solve_job
 from dlmioc_ros.learning.losses import CompositeLoss, KeyPointImitation, WeightedTerm
 from dlmioc_ros.learning.synthetic import noisy_joint_demo, random_reach_contexts
-from dlmioc_ros.planning import MotionOptimizer, ParameterSpace, PlannerOptions, PlanningContext, PlanningError, PositionGoal
+from dlmioc_ros.planning import (
+    MotionOptimizer,
+    ParameterSpace,
+    PlannerOptions,
+    PlanningContext,
+    PlanningError,
+    PositionGoal,
+)
 from dlmioc_ros.robot import default_lwr_model
 
 HORIZON = 10
 OPTIONS = PlannerOptions(horizon=HORIZON, duration=1.5)
-EXPOSED = ("joint_velocity/lwr_a1_joint", "joint_velocity/lwr_a2_joint", "task_velocity", "posture", "cylinder_radial")
+EXPOSED = (
+    "joint_velocity/lwr_a1_joint",
+    "joint_velocity/lwr_a2_joint",
+    "task_velocity",
+    "posture",
+    "cylinder_radial",
+)
 
 
 def build_problem(seed: int = 3, demos: int = 3):
@@ -50,7 +63,9 @@ def build_problem(seed: int = 3, demos: int = 3):
     theta_star = rng.uniform(1.0, 9.0, space.dim)
     results = evaluator.evaluate([PlanJob("c", 0, c, theta_star, space.decode(theta_star)) for c in contexts])
     assert all(r.success for r in results)
-    demo_list = [noisy_joint_demo(model, c, r.trajectory, rng, key_point_noise=0.01) for c, r in zip(contexts, results)]
+    demo_list = [
+        noisy_joint_demo(model, c, r.trajectory, rng, key_point_noise=0.01) for c, r in zip(contexts, results)
+    ]
     return model, evaluator, space, demo_list, theta_star
 
 
@@ -62,12 +77,22 @@ def problem():
 def make_tuner(problem, seed: int, **kwargs) -> Tuner:
     model, evaluator, space, demos, _ = problem
     options = kwargs.pop("options", TunerOptions(population_size=6))
-    return Tuner(space, imitation_loss(), evaluator, model=model, rng=np.random.default_rng(seed),
-                 options=options, demos=kwargs.pop("demos", demos), **kwargs)
+    return Tuner(
+        space,
+        imitation_loss(),
+        evaluator,
+        model=model,
+        rng=np.random.default_rng(seed),
+        options=options,
+        demos=kwargs.pop("demos", demos),
+        **kwargs,
+    )
 
 
 def losses_of(history):
-    return [(r.best_loss, r.median_loss, r.best_so_far, r.evaluations, r.failed_plans, r.sigma) for r in history]
+    return [
+        (r.best_loss, r.median_loss, r.best_so_far, r.evaluations, r.failed_plans, r.sigma) for r in history
+    ]
 
 
 # ---------------------------------------------------------------------- paper setup
@@ -149,7 +174,9 @@ def test_a_killed_tuner_loses_at_most_the_generation_in_flight(problem, tmp_path
     here = Path(__file__).resolve().parent  # tests/learning: the child imports this module ...
     tests, root = here.parent, here.parents[1]  # ... the tests' helpers and the repository's packages
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(here), str(tests), str(root)]))
-    proc = subprocess.Popen([sys.executable, "-c", script], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", script], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
     try:
         deadline = time.monotonic() + 60
         generation = 0
@@ -201,11 +228,15 @@ def test_demos_can_be_added_and_removed_between_generations(problem):
 def test_the_tuner_rejects_bad_demos(problem):
     model, _, _, demos, _ = problem
     tuner = make_tuner(problem, 4, demos=demos[:1])
-    bad = JointTrajectoryDemo(demos[0].context, demos[0].positions, joint_names=tuple(f"j{i}" for i in range(7)))
+    bad = JointTrajectoryDemo(
+        demos[0].context, demos[0].positions, joint_names=tuple(f"j{i}" for i in range(7))
+    )
     with pytest.raises(LearningError, match="unknown"):
         tuner.add_demo(bad)
     only_keypoints = CompositeLoss((WeightedTerm(KeyPointImitation()),))
-    strict = Tuner(problem[2], only_keypoints, problem[1], model=model, rng=np.random.default_rng(0), demos=demos[:1])
+    strict = Tuner(
+        problem[2], only_keypoints, problem[1], model=model, rng=np.random.default_rng(0), demos=demos[:1]
+    )
     sketch = SketchDemo(demos[0].context, np.array([[0.5, 0.0, 0.5], [0.5, 0.2, 0.5]]))
     with pytest.raises(LearningError, match="no permanent term .* applies to a SketchDemo"):
         strict.add_demo(sketch)
@@ -313,8 +344,15 @@ class _CountingEvaluator:
 def test_anchored_warm_starts_come_from_cold_plans_of_the_cma_mean_in_one_batch(problem):
     model, evaluator, space, demos, _ = problem
     counting = _CountingEvaluator(evaluator)
-    tuner = Tuner(space, imitation_loss(), counting, model=model, rng=np.random.default_rng(12),
-                  options=TunerOptions(population_size=6), demos=demos)
+    tuner = Tuner(
+        space,
+        imitation_loss(),
+        counting,
+        model=model,
+        rng=np.random.default_rng(12),
+        options=TunerOptions(population_size=6),
+        demos=demos,
+    )
     records, centres = [], []
     for _ in range(3):
         centres.append(np.abs(np.asarray(tuner.es.mean)))
@@ -359,9 +397,13 @@ def test_a_temporary_demo_steers_the_tuner_and_fades(problem, tmp_path):
     np.testing.assert_array_equal(during.best_theta, tuner.best.theta)
     report = tuner.evaluate(tuner.best.theta)  # at generation 3: the advice weighs 3 × 2^-1
     assert tuner.temporary_demos[key].weight_at(tuner.generation) == pytest.approx(1.5)
-    weighted = (sum(report.per_demo[k].total for k in report.per_demo if k != key) + 1.5 * report.per_demo[key].total) / 4.5
+    weighted = (
+        sum(report.per_demo[k].total for k in report.per_demo if k != key) + 1.5 * report.per_demo[key].total
+    ) / 4.5
     assert report.total == pytest.approx(weighted)
-    assert report.permanent == pytest.approx(np.mean([report.per_demo[k].permanent for k in report.per_demo if k != key]))
+    assert report.permanent == pytest.approx(
+        np.mean([report.per_demo[k].permanent for k in report.per_demo if k != key])
+    )
     records = [tuner.run_generation() for _ in range(3)]  # weights 1.5, 0.75 (< 0.2 × 3 at generation 5)
     assert [r.advice for r in records] == [1, 1, 0]
     assert key not in tuner.demos and key not in tuner.temporary_demos and len(tuner.demos) == 3
@@ -373,20 +415,32 @@ def test_the_best_plans_are_the_plans_of_the_best_policy_and_survive_a_resume(pr
     model, evaluator, space, demos, _ = problem
     counting = _CountingEvaluator(evaluator)
     path = tmp_path / "t.ckpt"
-    tuner = Tuner(space, imitation_loss(), counting, model=model, rng=np.random.default_rng(12),
-                  options=TunerOptions(population_size=6), demos=demos, checkpoint=path)
+    tuner = Tuner(
+        space,
+        imitation_loss(),
+        counting,
+        model=model,
+        rng=np.random.default_rng(12),
+        options=TunerOptions(population_size=6),
+        demos=demos,
+        checkpoint=path,
+    )
     assert tuner.best_plans == {}
     for _ in range(3):
         tuner.run_generation()
         batch = counting.batches[-1]
-        plans = {job.demo_key: res for job, res in zip(batch, evaluator.evaluate(batch)) if job.candidate == 6}
+        plans = {
+            job.demo_key: res for job, res in zip(batch, evaluator.evaluate(batch)) if job.candidate == 6
+        }
         if tuner.best.generation == tuner.generation - 1:  # improved: the anchored mean's cold plans
             expected = {key: (res.trajectory, res.dt) for key, res in plans.items()}
     assert set(tuner.best_plans) == set(tuner.demos) == {"demo000", "demo001", "demo002"}
     for key, (trajectory, dt) in tuner.best_plans.items():
         np.testing.assert_array_equal(trajectory, expected[key][0])
         assert trajectory.shape == (HORIZON + 1, 7) and dt == expected[key][1] == pytest.approx(1.5 / HORIZON)
-        np.testing.assert_array_equal(trajectory[0], tuner.demos[key].context.q_start)  # a plan starts at q_start
+        np.testing.assert_array_equal(
+            trajectory[0], tuner.demos[key].context.q_start
+        )  # a plan starts at q_start
     resumed = Tuner.resume(path, model=model, evaluator=evaluator)
     assert set(resumed.best_plans) == set(tuner.best_plans)
     for key, (trajectory, dt) in resumed.best_plans.items():
@@ -418,7 +472,9 @@ def test_demo_and_term_changes_are_checkpointed_at_once(problem, tmp_path):
     np.testing.assert_array_equal(reopened().demos[key].positions, tuner.demos[key].positions)
     assert reopened().epoch == tuner.epoch == 2
     advice = tuner.add_temporary_demo(demos[2], key="advice", weight=2.0, half_life=4.0)
-    assert reopened().temporary_demos == {advice: tuner.temporary_demos[advice]} and advice in reopened().demos
+    assert (
+        reopened().temporary_demos == {advice: tuner.temporary_demos[advice]} and advice in reopened().demos
+    )
     tuner.remove_demo("demo000")
     assert list(reopened().demos) == ["demo001", "advice"]
     tuner.add_term(ElbowHeight(), 0.5)

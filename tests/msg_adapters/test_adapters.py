@@ -85,7 +85,9 @@ def test_importing_the_package_needs_no_ros() -> None:
         "('rclpy', 'rosbags', 'trajectory_msgs', 'sensor_msgs', 'std_msgs')]; "
         "assert not bad, bad"
     )
-    subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, check=True, env=dict(os.environ, PYTHONPATH=str(ROOT))
+    )
 
 
 _BUILD_ALL = """
@@ -141,7 +143,10 @@ def test_duration_round_trip(types: ma.MessageTypes, seconds: float) -> None:
     assert 0 <= duration.nanosec < 1_000_000_000
     for copy in wire_copies(duration):
         assert ma.duration_to_seconds(copy) == pytest.approx(seconds, abs=1e-9)
-    assert (ma.seconds_to_duration(-0.25, types).sec, ma.seconds_to_duration(-0.25, types).nanosec) == (-1, 750_000_000)
+    assert (ma.seconds_to_duration(-0.25, types).sec, ma.seconds_to_duration(-0.25, types).nanosec) == (
+        -1,
+        750_000_000,
+    )
 
 
 def test_stamp_errors(types: ma.MessageTypes) -> None:
@@ -202,13 +207,25 @@ def joint_state(**fields: Any) -> SimpleNamespace:
     [
         ({}, ("a1", "a2", "a3"), r"JointState.name lacks joints \['a3'\]; it has \['a1', 'a2'\]"),
         ({"name": ["a1", "a1"]}, ("a1",), r"JointState.name has duplicate names \['a1'\]"),
-        ({"position": [0.1]}, ("a1",), r"JointState.position has shape \(1,\) but JointState.name has 2 joints"),
+        (
+            {"position": [0.1]},
+            ("a1",),
+            r"JointState.position has shape \(1,\) but JointState.name has 2 joints",
+        ),
         ({"position": [0.1, float("nan")]}, ("a1", "a2"), r"JointState.position .*NaN or inf.*\['a2'\]"),
         ({"position": [0.1, float("inf")]}, ("a2",), r"NaN or inf.*\['a2'\]"),
-        ({"velocity": [1.0]}, ("a1",), r"JointState.velocity has shape \(1,\); it must be empty or match the 2"),
+        (
+            {"velocity": [1.0]},
+            ("a1",),
+            r"JointState.velocity has shape \(1,\); it must be empty or match the 2",
+        ),
         ({"name": ["a1", ""]}, ("a1",), r"JointState.name contains an empty name"),
         ({"name": [], "position": []}, ("a1",), r"JointState.name is empty"),
-        ({"name": [f"j{i}" for i in range(65)], "position": [0.0] * 65}, ("j1",), r"JointState.name has 65 entries, more than the cap of 64"),
+        (
+            {"name": [f"j{i}" for i in range(65)], "position": [0.0] * 65},
+            ("j1",),
+            r"JointState.name has 65 entries, more than the cap of 64",
+        ),
         ({"position": [[0.1, 0.2]]}, ("a1",), r"JointState.position must be 1-D, got shape \(1, 2\)"),
         ({}, ("a1", "a1"), r"joint_names \(requested\) has duplicate names \['a1'\]"),
     ],
@@ -232,7 +249,9 @@ def test_trajectory_round_trip_in_model_order(types: ma.MessageTypes, rng: np.ra
     n_steps, dt = 30, 0.05
     positions = np.cumsum(rng.normal(0, 0.01, (n_steps + 1, len(ARM))), axis=0)  # PlanResult.trajectory shape
     order = rng.permutation(len(ARM))
-    msg = ma.trajectory_to_joint_trajectory(positions[:, order], dt, [ARM[i] for i in order], types, stamp=7.25)
+    msg = ma.trajectory_to_joint_trajectory(
+        positions[:, order], dt, [ARM[i] for i in order], types, stamp=7.25
+    )
     assert [p.time_from_start.nanosec for p in msg.points[:3]] == [0, 50_000_000, 100_000_000]
     for copy in wire_copies(msg):
         times, got = ma.joint_trajectory_arrays(copy, ARM)
@@ -255,14 +274,23 @@ def test_trajectory_derivatives_are_exact_for_quadratics(types: ma.MessageTypes)
         assert list(point.velocities) == [0.0, 0.0] and list(point.accelerations) == [0.0, 0.0]
     single = ma.trajectory_to_joint_trajectory(positions[:1], 0.1, ["x", "y"], types)
     assert len(single.points) == 1 and list(single.points[0].velocities) == [0.0, 0.0]
-    np.testing.assert_allclose(ma.joint_trajectory_arrays(wire_copies(msg)[2], ["y", "x"])[1], positions[:, ::-1])
+    np.testing.assert_allclose(
+        ma.joint_trajectory_arrays(wire_copies(msg)[2], ["y", "x"])[1], positions[:, ::-1]
+    )
 
 
-def fake_trajectory(times: list[float], rows: list[list[float]], names: tuple[str, ...] = ("a1", "a2")) -> SimpleNamespace:
+def fake_trajectory(
+    times: list[float], rows: list[list[float]], names: tuple[str, ...] = ("a1", "a2")
+) -> SimpleNamespace:
     points = [
         SimpleNamespace(
-            positions=row, velocities=[], accelerations=[], effort=[],
-            time_from_start=SimpleNamespace(sec=int(np.floor(t)), nanosec=int(round((t - np.floor(t)) * 1e9))),
+            positions=row,
+            velocities=[],
+            accelerations=[],
+            effort=[],
+            time_from_start=SimpleNamespace(
+                sec=int(np.floor(t)), nanosec=int(round((t - np.floor(t)) * 1e9))
+            ),
         )
         for t, row in zip(times, rows)
     ]
@@ -272,16 +300,34 @@ def fake_trajectory(times: list[float], rows: list[list[float]], names: tuple[st
 @pytest.mark.parametrize(
     ("msg", "match"),
     [
-        (fake_trajectory([0.0, 0.5, 0.5], [[0, 0]] * 3), r"must increase strictly: points\[2\] at 0.5 s follows points\[1\] at 0.5 s"),
-        (fake_trajectory([0.0, 0.5, 0.2], [[0, 0]] * 3), r"points\[2\] at 0.2 s follows points\[1\] at 0.5 s"),
+        (
+            fake_trajectory([0.0, 0.5, 0.5], [[0, 0]] * 3),
+            r"must increase strictly: points\[2\] at 0.5 s follows points\[1\] at 0.5 s",
+        ),
+        (
+            fake_trajectory([0.0, 0.5, 0.2], [[0, 0]] * 3),
+            r"points\[2\] at 0.2 s follows points\[1\] at 0.5 s",
+        ),
         (fake_trajectory([-1.0, 0.5], [[0, 0]] * 2), r"points\[0\].time_from_start must be ≥ 0"),
-        (fake_trajectory([0.0, 0.5], [[0, 0], [0]]), r"points\[1\].positions has shape \(1,\), expected \(2,\)"),
-        (fake_trajectory([0.0, 0.5], [[0, 0], [0, float("nan")]]), r"NaN or inf .*\['a2'\]; first at index \(1, 1\)"),
+        (
+            fake_trajectory([0.0, 0.5], [[0, 0], [0]]),
+            r"points\[1\].positions has shape \(1,\), expected \(2,\)",
+        ),
+        (
+            fake_trajectory([0.0, 0.5], [[0, 0], [0, float("nan")]]),
+            r"NaN or inf .*\['a2'\]; first at index \(1, 1\)",
+        ),
         (fake_trajectory([], []), r"JointTrajectory.points is empty"),
-        (fake_trajectory([0.0], [[0, 0, 0]], ("a1", "a2", "hand")), r"has joints \['hand'\] that the model does not know"),
+        (
+            fake_trajectory([0.0], [[0, 0, 0]], ("a1", "a2", "hand")),
+            r"has joints \['hand'\] that the model does not know",
+        ),
         (fake_trajectory([0.0], [[0]], ("a1",)), r"JointTrajectory.joint_names lacks joints \['a2'\]"),
         (fake_trajectory([0.0], [[0, 0]], ("a1", "a1")), r"joint_names has duplicate names \['a1'\]"),
-        (SimpleNamespace(joint_names=["a1", "a2"], points=[None] * (ma.MAX_POINTS + 1)), r"has 100001 entries, more than the cap of 100000"),
+        (
+            SimpleNamespace(joint_names=["a1", "a2"], points=[None] * (ma.MAX_POINTS + 1)),
+            r"has 100001 entries, more than the cap of 100000",
+        ),
         (SimpleNamespace(joint_names=["a1", "a2"]), r"has no field 'points'"),
     ],
 )
@@ -337,7 +383,9 @@ def test_path_round_trip(types: ma.MessageTypes, rng: np.random.Generator) -> No
         ma.path_points(msg)
     msg.poses[4].header.frame_id = ""
     msg.poses[2].pose.position.y = float("nan")
-    with raises(r"Path.poses positions \(shape \(25, 3\)\) contains NaN or inf at 1 entries; first at index \(2, 1\)"):
+    with raises(
+        r"Path.poses positions \(shape \(25, 3\)\) contains NaN or inf at 1 entries; first at index \(2, 1\)"
+    ):
         ma.path_points(msg)
 
 
@@ -372,7 +420,10 @@ def random_rotation(rng: np.random.Generator) -> np.ndarray:
 
 
 def test_pose_goal_round_trip(types: ma.MessageTypes, rng: np.random.Generator) -> None:
-    for rotation in [random_rotation(rng) for _ in range(5)] + [np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, -1.0, 1.0])]:
+    for rotation in [random_rotation(rng) for _ in range(5)] + [
+        np.diag([1.0, -1.0, -1.0]),
+        np.diag([-1.0, -1.0, 1.0]),
+    ]:
         goal = PositionGoal(position=rng.uniform(-1, 1, 3), frame="tool0", orientation=rotation)
         msg = ma.position_goal_to_pose_stamped(goal, "world", types)
         for copy in wire_copies(msg):
@@ -381,7 +432,12 @@ def test_pose_goal_round_trip(types: ma.MessageTypes, rng: np.random.Generator) 
             np.testing.assert_array_equal(back.position, goal.position)
             assert back.frame == "tool0"
     # the quaternion is normalized; without use_orientation it is not read
-    msg.pose.orientation.x, msg.pose.orientation.y, msg.pose.orientation.z, msg.pose.orientation.w = 0.0, 0.0, 0.0, 2.0
+    msg.pose.orientation.x, msg.pose.orientation.y, msg.pose.orientation.z, msg.pose.orientation.w = (
+        0.0,
+        0.0,
+        0.0,
+        2.0,
+    )
     np.testing.assert_allclose(ma.pose_goal(msg, use_orientation=True).orientation, np.eye(3))
     msg.pose.orientation.w = 0.0
     assert ma.pose_goal(msg, use_orientation=False).orientation is None
@@ -449,11 +505,15 @@ def test_marker_semantics(types: ma.MessageTypes) -> None:
     array = types.MarkerArray(markers=first[1:] + second + clear_all + second)
     assert_same_obstacles(ma.marker_array_obstacles(array), [c])
     # DELETE removes the earlier (ns, id); a re-ADD replaces it
-    delete = ma.obstacles_to_marker_array([a], "world", types, namespace="old", clear_previous=False).markers[0]
+    delete = ma.obstacles_to_marker_array([a], "world", types, namespace="old", clear_previous=False).markers[
+        0
+    ]
     delete.action = 2
     array = types.MarkerArray(markers=first[1:] + [delete])
     assert_same_obstacles(ma.marker_array_obstacles(array), [b])
-    readd = ma.obstacles_to_marker_array([c], "world", types, namespace="old", clear_previous=False).markers[0]
+    readd = ma.obstacles_to_marker_array([c], "world", types, namespace="old", clear_previous=False).markers[
+        0
+    ]
     array = types.MarkerArray(markers=first[1:] + [readd])
     assert_same_obstacles(ma.marker_array_obstacles(array), [b, c])
 
@@ -475,7 +535,10 @@ def test_marker_cylinder_reading(types: ma.MessageTypes) -> None:
 @pytest.mark.parametrize(
     ("edit", "match"),
     [
-        ({"type": 1}, r"markers\[0\] \(ns 'obstacles', id 0\) has unsupported type 1 \(CUBE\); only SPHERE \(2\) and CYLINDER \(3\)"),
+        (
+            {"type": 1},
+            r"markers\[0\] \(ns 'obstacles', id 0\) has unsupported type 1 \(CUBE\); only SPHERE \(2\) and CYLINDER \(3\)",
+        ),
         ({"type": 7}, r"unsupported type 7 \(SPHERE_LIST\)"),
         ({"action": 1}, r"has unknown action 1; expected ADD 0, DELETE 2, DELETEALL 3"),
         ({"scale.x": -0.2}, r"scale must be > 0 on every axis, got \(x, y, z\) = \(-0.2, 0.2, 0.2\)"),
@@ -506,7 +569,9 @@ def test_cylinder_and_array_marker_errors(types: ma.MessageTypes) -> None:
     a = one_marker(types, Sphere(center=[0, 0, 0], radius=0.1))
     b = one_marker(types, Sphere(center=[1, 0, 0], radius=0.1))
     b.header.frame_id, b.id = "map", 1
-    with raises(r"markers\[1\] \(ns 'obstacles', id 1\) header.frame_id is 'map', but markers\[0\] is 'world'"):
+    with raises(
+        r"markers\[1\] \(ns 'obstacles', id 1\) header.frame_id is 'map', but markers\[0\] is 'world'"
+    ):
         ma.marker_array_obstacles(types.MarkerArray(markers=[a, b]))
     with raises(r"MarkerArray.markers has 10001 entries, more than the cap of 10000"):
         ma.marker_array_obstacles(SimpleNamespace(markers=[None] * 10_001))
@@ -525,8 +590,12 @@ GRASP_RADII = [0.041, 0.0455, 0.0302, 0.0218, 0.0265]
 def make_grasp_object(axis: Any = (0.2, -0.3, 0.9), **changes: Any) -> GraspObject:
     """A bottle-like object with a tilted axis (normalized by GraspObject) and an uneven profile."""
     fields: dict[str, Any] = dict(
-        base=[0.61, -0.13, 0.047], axis=axis, height=0.24, profile_heights=GRASP_HEIGHTS,
-        profile_radii=GRASP_RADII, center_of_mass_height=0.093,
+        base=[0.61, -0.13, 0.047],
+        axis=axis,
+        height=0.24,
+        profile_heights=GRASP_HEIGHTS,
+        profile_radii=GRASP_RADII,
+        center_of_mass_height=0.093,
     )
     fields.update(changes)
     return GraspObject(**fields)
@@ -549,12 +618,17 @@ SCENE_OBSTACLES = [
 ]
 
 
-@pytest.mark.parametrize("axis", [(0.2, -0.3, 0.9), (-0.8, 0.5, -0.3), (0.0, 0.0, 1.0), (0.0, 0.0, -1.0), (0.0, 1.0, 0.0)])
+@pytest.mark.parametrize(
+    "axis", [(0.2, -0.3, 0.9), (-0.8, 0.5, -0.3), (0.0, 0.0, 1.0), (0.0, 0.0, -1.0), (0.0, 1.0, 0.0)]
+)
 def test_scene_round_trip(types: ma.MessageTypes, axis: tuple[float, float, float]) -> None:
     grasp = make_grasp_object(axis=axis)
     msg = ma.scene_to_marker_array(SCENE_OBSTACLES, "world", types, grasp_object=grasp, stamp=3.5)
     assert [(m.ns, m.action) for m in msg.markers] == [
-        ("obstacles", DELETEALL), ("obstacles", ADD), ("obstacles", ADD), (ma.GRASP_OBJECT_NS, DELETEALL),
+        ("obstacles", DELETEALL),
+        ("obstacles", ADD),
+        ("obstacles", ADD),
+        (ma.GRASP_OBJECT_NS, DELETEALL),
         (ma.GRASP_OBJECT_NS, ADD),
     ]
     assert ma.GRASP_OBJECT_NS == "grasp_object"
@@ -565,9 +639,15 @@ def test_scene_round_trip(types: ma.MessageTypes, axis: tuple[float, float, floa
     position = marker.pose.position
     np.testing.assert_allclose([position.x, position.y, position.z], grasp.base, rtol=0, atol=0)
     o = marker.pose.orientation
-    np.testing.assert_allclose(ma.quaternion_to_matrix(np.array([o.x, o.y, o.z, o.w]))[:, 2], grasp.axis, atol=1e-12)
-    np.testing.assert_allclose([[p.x, p.y, p.z] for p in marker.points],
-                               np.c_[GRASP_RADII, np.zeros(5), GRASP_HEIGHTS], rtol=0, atol=0)
+    np.testing.assert_allclose(
+        ma.quaternion_to_matrix(np.array([o.x, o.y, o.z, o.w]))[:, 2], grasp.axis, atol=1e-12
+    )
+    np.testing.assert_allclose(
+        [[p.x, p.y, p.z] for p in marker.points],
+        np.c_[GRASP_RADII, np.zeros(5), GRASP_HEIGHTS],
+        rtol=0,
+        atol=0,
+    )
     for copy in wire_copies(msg):
         scene = ma.marker_array_scene(copy, expected_frame="world")
         assert isinstance(scene, ma.SceneContents)
@@ -661,41 +741,72 @@ def _swap_heights(m: Any) -> None:
 @pytest.mark.parametrize(
     ("edit", "match"),
     [
-        (lambda m: setattr(m, "type", SPHERE),
-         r"markers\[0\] \(ns 'grasp_object', id 0\) has type 2 \(SPHERE\); a grasp object is a LINE_STRIP \(4\)"),
+        (
+            lambda m: setattr(m, "type", SPHERE),
+            r"markers\[0\] \(ns 'grasp_object', id 0\) has type 2 \(SPHERE\); a grasp object is a LINE_STRIP \(4\)",
+        ),
         (lambda m: setattr(m, "type", 5), r"has type 5 \(LINE_LIST\); a grasp object is a LINE_STRIP"),
         (lambda m: setattr(m, "points", m.points[:3]), r"markers\[0\].points needs ≥ 4 entries, got 3"),
         (lambda m: setattr(m, "points", []), r"markers\[0\].points needs ≥ 4 entries, got 0"),
-        (_swap_heights, r"\(ns 'grasp_object', id 0\) is not a valid grasp object: .*profile_heights must increase strictly"),
+        (
+            _swap_heights,
+            r"\(ns 'grasp_object', id 0\) is not a valid grasp object: .*profile_heights must increase strictly",
+        ),
         (_set_point(2, "z", 0.04), r"profile_heights must increase strictly"),  # repeated height
         (_set_point(0, "z", -0.01), r"profile_heights must increase strictly within \[0, height\]"),
         (_set_point(2, "x", 0.0), r"is not a valid grasp object: GraspObject.profile_radii must be > 0"),
         (_set_point(1, "z", float("nan")), r"markers\[0\].points\[1\] \(shape \(3,\)\) contains NaN or inf"),
         (_set_point(3, "y", float("inf")), r"markers\[0\].points\[3\] .*NaN or inf"),
-        (lambda m: setattr(m, "text", "height=0.24"),
-         r"markers\[0\].text lacks center_of_mass_height \(e.g. 'height=0.25;center_of_mass_height=0.1'\)"),
+        (
+            lambda m: setattr(m, "text", "height=0.24"),
+            r"markers\[0\].text lacks center_of_mass_height \(e.g. 'height=0.25;center_of_mass_height=0.1'\)",
+        ),
         (lambda m: setattr(m, "text", ""), r"text lacks height, center_of_mass_height"),
-        (lambda m: setattr(m, "text", "height=0.24;center_of_mass_height=0.09;mass=0.3"),
-         r"text item 'mass=0.3' is not one of height=<m>, center_of_mass_height=<m>"),
-        (lambda m: setattr(m, "text", "height 0.24;center_of_mass_height=0.09"), r"text item 'height 0.24' is not one of"),
-        (lambda m: setattr(m, "text", "height=tall;center_of_mass_height=0.09"),
-         r"text height must be a number in metres, got 'tall'"),
-        (lambda m: setattr(m, "text", "height=0.24;center_of_mass_height=nan"),
-         r"text center_of_mass_height must be finite, got 'nan'"),
-        (lambda m: setattr(m, "text", "height=0.24;height=0.25;center_of_mass_height=0.1"), r"text gives height twice"),
-        (lambda m: setattr(m, "text", "height=0.24;center_of_mass_height=0.3"),
-         r"is not a valid grasp object: GraspObject.center_of_mass_height must lie in \[0, height\], got 0.3"),
-        (lambda m: setattr(m, "text", "height=0.2;center_of_mass_height=0.1"),  # profile reaches 0.24 m
-         r"profile_heights must increase strictly within \[0, height\]"),
-        (lambda m: setattr(m, "text", "height=0;center_of_mass_height=0"), r"GraspObject.height must be finite and > 0, got 0.0"),
+        (
+            lambda m: setattr(m, "text", "height=0.24;center_of_mass_height=0.09;mass=0.3"),
+            r"text item 'mass=0.3' is not one of height=<m>, center_of_mass_height=<m>",
+        ),
+        (
+            lambda m: setattr(m, "text", "height 0.24;center_of_mass_height=0.09"),
+            r"text item 'height 0.24' is not one of",
+        ),
+        (
+            lambda m: setattr(m, "text", "height=tall;center_of_mass_height=0.09"),
+            r"text height must be a number in metres, got 'tall'",
+        ),
+        (
+            lambda m: setattr(m, "text", "height=0.24;center_of_mass_height=nan"),
+            r"text center_of_mass_height must be finite, got 'nan'",
+        ),
+        (
+            lambda m: setattr(m, "text", "height=0.24;height=0.25;center_of_mass_height=0.1"),
+            r"text gives height twice",
+        ),
+        (
+            lambda m: setattr(m, "text", "height=0.24;center_of_mass_height=0.3"),
+            r"is not a valid grasp object: GraspObject.center_of_mass_height must lie in \[0, height\], got 0.3",
+        ),
+        (
+            lambda m: setattr(m, "text", "height=0.2;center_of_mass_height=0.1"),  # profile reaches 0.24 m
+            r"profile_heights must increase strictly within \[0, height\]",
+        ),
+        (
+            lambda m: setattr(m, "text", "height=0;center_of_mass_height=0"),
+            r"GraspObject.height must be finite and > 0, got 0.0",
+        ),
         (lambda m: setattr(m.pose.orientation, "w", 0.0), r"markers\[0\].pose.orientation has zero norm"),
-        (lambda m: setattr(m.header, "frame_id", "map"), r"header.frame_id is 'map', but expected_frame is 'world'"),
+        (
+            lambda m: setattr(m.header, "frame_id", "map"),
+            r"header.frame_id is 'map', but expected_frame is 'world'",
+        ),
         (lambda m: setattr(m, "action", 1), r"has unknown action 1"),
     ],
 )
 def test_grasp_object_marker_errors(types: ma.MessageTypes, edit: Any, match: str) -> None:
     marker = ma.grasp_object_marker(make_grasp_object(axis=(0, 0, 1)), "world", types)
-    ma.marker_array_scene(types.MarkerArray(markers=[marker]), expected_frame="world")  # valid before the edit
+    ma.marker_array_scene(
+        types.MarkerArray(markers=[marker]), expected_frame="world"
+    )  # valid before the edit
     edit(marker)
     array = types.MarkerArray(markers=[marker])
     with raises(match):
@@ -735,8 +846,14 @@ def fake_multiarray(label: str = "a,b", data: list[float] | None = None, **layou
     data = [1.0, 2.0] if data is None else data
     dims = layout.pop("dims", None)
     if dims is None:
-        dims = [SimpleNamespace(label=label, size=layout.pop("size", len(data)), stride=layout.pop("stride", len(data)))]
-    return SimpleNamespace(layout=SimpleNamespace(dim=dims, data_offset=layout.pop("data_offset", 0)), data=data)
+        dims = [
+            SimpleNamespace(
+                label=label, size=layout.pop("size", len(data)), stride=layout.pop("stride", len(data))
+            )
+        ]
+    return SimpleNamespace(
+        layout=SimpleNamespace(dim=dims, data_offset=layout.pop("data_offset", 0)), data=data
+    )
 
 
 @pytest.mark.parametrize(
@@ -746,12 +863,18 @@ def fake_multiarray(label: str = "a,b", data: list[float] | None = None, **layou
         (fake_multiarray("a,b,c", [1.0, 2.0, 3.0]), r"missing \[\], unknown \['c'\]"),
         (fake_multiarray("a,a"), r"label has duplicate names \['a'\]"),
         (fake_multiarray("", []), r"label must list the parameter names"),
-        (fake_multiarray("a,b", [1.0]), r"data has shape \(1,\), dim\[0\] size 1, stride 1, and the label names 2"),
+        (
+            fake_multiarray("a,b", [1.0]),
+            r"data has shape \(1,\), dim\[0\] size 1, stride 1, and the label names 2",
+        ),
         (fake_multiarray("a,b", size=3), r"dim\[0\] size 3, stride 2"),
         (fake_multiarray("a,b", [1.0, float("nan")]), r"Float64MultiArray.data .*NaN or inf.*\['b'\]"),
         (fake_multiarray(dims=[]), r"must hold exactly 1 dimension, got 0"),
         (fake_multiarray(data_offset=1), r"data_offset must be 0, got 1"),
-        (fake_multiarray(data=[0.0] * 4097, label=",".join(f"p{i}" for i in range(4097))), r"more than the cap of 4096"),
+        (
+            fake_multiarray(data=[0.0] * 4097, label=",".join(f"p{i}" for i in range(4097))),
+            r"more than the cap of 4096",
+        ),
     ],
 )
 def test_multiarray_theta_errors(msg: Any, match: str) -> None:
@@ -774,12 +897,26 @@ def test_theta_builder_errors(types: ma.MessageTypes) -> None:
 
 
 def test_diagnostics_round_trip(types: ma.MessageTypes) -> None:
-    values = {"generation": 12, "best_loss": 0.123456789012, "sigma": np.float64(0.5), "failed": float("nan"), "ok": True}
-    msg = ma.diagnostics("dlmioc/tuner", values, types, level=1, message="slow", hardware_id="cpu0", stamp=9.5)
+    values = {
+        "generation": 12,
+        "best_loss": 0.123456789012,
+        "sigma": np.float64(0.5),
+        "failed": float("nan"),
+        "ok": True,
+    }
+    msg = ma.diagnostics(
+        "dlmioc/tuner", values, types, level=1, message="slow", hardware_id="cpu0", stamp=9.5
+    )
     for copy in wire_copies(msg):
         reading = ma.diagnostic_status(copy, "dlmioc/tuner")
         assert (reading.level, reading.message, reading.hardware_id) == (1, "slow", "cpu0")
-        assert reading.values == {"generation": "12", "best_loss": "0.123456789012", "sigma": "0.5", "failed": "nan", "ok": "True"}
+        assert reading.values == {
+            "generation": "12",
+            "best_loss": "0.123456789012",
+            "sigma": "0.5",
+            "failed": "nan",
+            "ok": "True",
+        }
         assert float(reading.values["best_loss"]) == values["best_loss"]
     for level in (0, 2, 3):
         copies = wire_copies(ma.diagnostics("x", {}, types, level=level))

@@ -21,7 +21,14 @@ import pytest
 from dlmioc_ros.learning import GraspPointDemo, JointTrajectoryDemo, LearningError, SketchDemo
 from dlmioc_ros.planning.scene import GraspObject, PositionGoal, Sphere
 from dlmioc_ros.recording import DemoSegmenter, RecordedDemo, RecordingError
-from msg_adapters.bags import DEMO_TOPIC, DemoBagWriter, demo_to_joint_trajectory, find_bags, read_demo_bags, typestore
+from msg_adapters.bags import (
+    DEMO_TOPIC,
+    DemoBagWriter,
+    demo_to_joint_trajectory,
+    find_bags,
+    read_demo_bags,
+    typestore,
+)
 from dlmioc_ros.robot import default_lwr_model
 from msg_adapters import (
     AdapterError,
@@ -55,7 +62,8 @@ def model():
 def recorded(rng: np.random.Generator) -> list[RecordedDemo]:
     seg = DemoSegmenter(NAMES)
     return [
-        d for k, (t, q) in enumerate(two_moves().samples(rng, noise=1e-4))
+        d
+        for k, (t, q) in enumerate(two_moves().samples(rng, noise=1e-4))
         if (d := seg.feed(t, q, stamp_ns=1_700_000_000 * 10**9 + k * 10_000_000)) is not None
     ]
 
@@ -97,10 +105,16 @@ def test_published_and_bagged_messages_agree(rng: np.random.Generator) -> None:
     demo = recorded(rng)[0]
     ours = demo_to_joint_trajectory(demo, TYPES)
     theirs = demo_to_joint_trajectory(demo, rclpy_types())
-    assert (theirs.header.stamp.sec, theirs.header.stamp.nanosec) == (ours.header.stamp.sec, ours.header.stamp.nanosec)
+    assert (theirs.header.stamp.sec, theirs.header.stamp.nanosec) == (
+        ours.header.stamp.sec,
+        ours.header.stamp.nanosec,
+    )
     for a, b in zip(ours.points, theirs.points):
         np.testing.assert_array_equal(a.positions, np.asarray(b.positions))
-        assert (a.time_from_start.sec, a.time_from_start.nanosec) == (b.time_from_start.sec, b.time_from_start.nanosec)
+        assert (a.time_from_start.sec, a.time_from_start.nanosec) == (
+            b.time_from_start.sec,
+            b.time_from_start.nanosec,
+        )
 
 
 def test_numbering_resumes_after_existing_and_partial_bags(tmp_path: Path, rng: np.random.Generator) -> None:
@@ -133,7 +147,9 @@ def _storage_file(bag: Path) -> Path:
 
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
-def test_damaged_bags_are_reported_and_skipped(tmp_path: Path, rng: np.random.Generator, storage: str) -> None:
+def test_damaged_bags_are_reported_and_skipped(
+    tmp_path: Path, rng: np.random.Generator, storage: str
+) -> None:
     demos = recorded(rng)
     writer = DemoBagWriter(tmp_path, storage=storage)
     bags = [writer.write(demos[k % 2], obstacles=(SPHERE,)) for k in range(6)]
@@ -148,7 +164,9 @@ def test_damaged_bags_are_reported_and_skipped(tmp_path: Path, rng: np.random.Ge
         _storage_file(bags[2]).write_bytes(bytes(raw))
     else:
         with sqlite3.connect(_storage_file(bags[2])) as db:
-            row_id, payload = db.execute("SELECT id, data FROM messages ORDER BY timestamp DESC LIMIT 1").fetchone()
+            row_id, payload = db.execute(
+                "SELECT id, data FROM messages ORDER BY timestamp DESC LIMIT 1"
+            ).fetchone()
             payload = bytearray(payload)
             payload[-20] ^= 0x01
             db.execute("UPDATE messages SET data = ? WHERE id = ?", (bytes(payload), row_id))
@@ -201,13 +219,17 @@ def test_recorded_with_ros2_bag_style_topics(tmp_path: Path, model) -> None:
     store = typestore()
     q0 = np.array(model.default_posture)
     joint_state = positions_to_joint_state(q0, model.joint_names, TYPES, stamp=1.0)
-    sketch = points_to_path(np.array([[0.6, 0.0, 0.5], [0.6, 0.2, 0.5], [0.5, 0.3, 0.4]]), "world", TYPES, stamp=2.0)
+    sketch = points_to_path(
+        np.array([[0.6, 0.0, 0.5], [0.6, 0.2, 0.5], [0.5, 0.3, 0.4]]), "world", TYPES, stamp=2.0
+    )
     grasp = point_to_point_stamped(np.array([0.5, 0.3, 0.4]), "world", TYPES, stamp=3.0)
     duplicate = point_to_point_stamped(np.array([0.5, 0.3, 0.45]), "world", TYPES, stamp=3.0)
-    entries = [("/robot/joint_states", joint_state, "sensor_msgs/msg/JointState"),
-               ("/robot/demos/sketch", sketch, "nav_msgs/msg/Path"),
-               ("/robot/demos/grasp", grasp, "geometry_msgs/msg/PointStamped"),
-               ("/robot/demos/grasp", duplicate, "geometry_msgs/msg/PointStamped")]
+    entries = [
+        ("/robot/joint_states", joint_state, "sensor_msgs/msg/JointState"),
+        ("/robot/demos/sketch", sketch, "nav_msgs/msg/Path"),
+        ("/robot/demos/grasp", grasp, "geometry_msgs/msg/PointStamped"),
+        ("/robot/demos/grasp", duplicate, "geometry_msgs/msg/PointStamped"),
+    ]
     with Writer(tmp_path / "rec", version=9, storage_plugin=StoragePlugin.MCAP) as writer:
         conns = {}
         for k, (topic, msg, typename) in enumerate(entries):
@@ -217,7 +239,10 @@ def test_recorded_with_ros2_bag_style_topics(tmp_path: Path, model) -> None:
     read, errors = read_demo_bags(tmp_path / "rec")
     assert errors == []
     assert [(r.kind, r.key) for r in read] == [
-        ("sketch", "rec/2.000000000"), ("grasp", "rec/3.000000000"), ("grasp", "rec/3.000000000#2")]
+        ("sketch", "rec/2.000000000"),
+        ("grasp", "rec/3.000000000"),
+        ("grasp", "rec/3.000000000#2"),
+    ]
     assert all(r.joint_state is not None and r.scene is None for r in read)
     demo = sketch_demo(read[0].message, np.asarray(read[0].joint_state.position), model, label=read[0].key)
     assert isinstance(demo, SketchDemo) and demo.label == "rec/2.000000000"
@@ -251,14 +276,21 @@ _CRASH = textwrap.dedent("""
 
 @pytest.mark.slow
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
-def test_crash_mid_write_loses_only_the_unfinished_demo(tmp_path: Path, rng: np.random.Generator, storage: str) -> None:
+def test_crash_mid_write_loses_only_the_unfinished_demo(
+    tmp_path: Path, rng: np.random.Generator, storage: str
+) -> None:
     demos = recorded(rng)
     writer = DemoBagWriter(tmp_path, storage=storage)
     done = [writer.write(demos[k % 2]) for k in range(3)]
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     for where in ("mid_bag", "before_rename"):
-        proc = subprocess.run([sys.executable, "-c", _CRASH, str(tmp_path), where, storage], env=env,
-                              capture_output=True, text=True, timeout=60)
+        proc = subprocess.run(
+            [sys.executable, "-c", _CRASH, str(tmp_path), where, storage],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         assert proc.returncode == -9, proc.stderr
     partial = sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".partial-"))
     assert [p.split("-")[1] for p in partial] == ["demo_0004", "demo_0005"]
@@ -290,7 +322,9 @@ def _trajectory(model, rng: np.random.Generator, types, *, names=None, stamp=(1_
     names = list(names or model.joint_names)
     order = [model.joint_names.index(n) if n in model.joint_names else None for n in names]
     columns = np.stack([q[:, i] if i is not None else rng.normal(size=12) for i in order], axis=1)
-    return q, trajectory_to_joint_trajectory(columns, 0.1, names, types, stamp=types.Time(sec=stamp[0], nanosec=stamp[1]))
+    return q, trajectory_to_joint_trajectory(
+        columns, 0.1, names, types, stamp=types.Time(sec=stamp[0], nanosec=stamp[1])
+    )
 
 
 @pytest.mark.parametrize("flavor", ["rclpy", "rosbags"])
@@ -335,14 +369,26 @@ def test_sketch_and_grasp_demos(model) -> None:
         sketch_demo(path, q0[:3], model)
     with pytest.raises(AdapterError, match="frame_id is 'world', expected 'map'"):
         sketch_demo(path, q0, model, expected_frame="map")
-    with pytest.raises(AdapterError, match=r"joint limits \(tolerance 0.05 rad\) for joints \['lwr_a2_joint'\]"):
+    with pytest.raises(
+        AdapterError, match=r"joint limits \(tolerance 0.05 rad\) for joints \['lwr_a2_joint'\]"
+    ):
         sketch_demo(path, q0 + np.array([0, 3, 0, 0, 0, 0, 0]), model)
 
-    bottle = GraspObject(base=[0.6, 0.2, 0.0], axis=[0, 0, 1], height=0.25, profile_heights=[0, 0.1, 0.2, 0.25],
-                         profile_radii=[0.04, 0.04, 0.02, 0.015], center_of_mass_height=0.1)
+    bottle = GraspObject(
+        base=[0.6, 0.2, 0.0],
+        axis=[0, 0, 1],
+        height=0.25,
+        profile_heights=[0, 0.1, 0.2, 0.25],
+        profile_radii=[0.04, 0.04, 0.02, 0.015],
+        center_of_mass_height=0.1,
+    )
     point = point_to_point_stamped(np.array([0.6, 0.2, 0.12]), "world", TYPES, stamp=3.0)
     grasp = grasp_demo(point, q0, model, grasp_object=bottle)
-    assert isinstance(grasp, GraspPointDemo) and grasp.context.goal is None and grasp.context.grasp_object is bottle
+    assert (
+        isinstance(grasp, GraspPointDemo)
+        and grasp.context.goal is None
+        and grasp.context.grasp_object is bottle
+    )
     with pytest.raises(AdapterError, match="grasp_object must be a GraspObject"):
         grasp_demo(point, q0, model, grasp_object="bottle")  # type: ignore[arg-type]
 
@@ -374,8 +420,13 @@ def test_sample_bags_read_back_as_demos(model) -> None:
 @pytest.mark.slow
 def test_sample_bag_script_runs(tmp_path: Path) -> None:
     script = ROOT / "bags" / "make_sample_bags.py"
-    done = subprocess.run([sys.executable, str(script), "--out", str(tmp_path), "--contexts", "2", "--seed", "3"],
-                          env=dict(os.environ, PYTHONPATH=str(ROOT)), capture_output=True, text=True, timeout=120)
+    done = subprocess.run(
+        [sys.executable, str(script), "--out", str(tmp_path), "--contexts", "2", "--seed", "3"],
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode == 0, done.stderr
     read, errors = read_demo_bags(tmp_path)
     assert errors == [] and len(read) == 2

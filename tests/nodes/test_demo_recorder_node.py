@@ -64,8 +64,6 @@ TOL = DEFAULT_LIMIT_TOLERANCE  # 0.05 rad: what the recorder (and the tuner) acc
 FAST = {"rest_duration": 0.3, "pre_roll": 0.1, "post_roll": 0.1, "max_gap": 1.0, "status_period": 0.2}
 
 
-
-
 def with_joint(q: np.ndarray, index: int, value: float) -> np.ndarray:
     out = np.array(q, dtype=float)
     out[index] = value
@@ -90,18 +88,28 @@ class Recorder:
         cmd = node_command("demo_recorder", {"output_dir": str(output), **FAST, **params})
         self.output = output
         self.log = open(output.parent / f"{output.name}.log", "w+")
-        self.proc = subprocess.Popen(cmd, env={**env, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"},
-                                     stdout=self.log, stderr=subprocess.STDOUT, cwd=ROOT)
+        self.proc = subprocess.Popen(
+            cmd,
+            env={**env, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"},
+            stdout=self.log,
+            stderr=subprocess.STDOUT,
+            cwd=ROOT,
+        )
         self.context = Context()
         rclpy.init(context=self.context)
         self.node = Node("recorder_test_helper", context=self.context)
         self.demos: queue.Queue[JointTrajectory] = queue.Queue()
         self.status: list[dict[str, str]] = []
-        self.demo_sub = self.node.create_subscription(JointTrajectory, "demos/trajectory", self.demos.put, RELIABLE_QOS)
-        self.status_sub = self.node.create_subscription(DiagnosticArray, "demo_recorder/status", self._on_status, RELIABLE_QOS)
+        self.demo_sub = self.node.create_subscription(
+            JointTrajectory, "demos/trajectory", self.demos.put, RELIABLE_QOS
+        )
+        self.status_sub = self.node.create_subscription(
+            DiagnosticArray, "demo_recorder/status", self._on_status, RELIABLE_QOS
+        )
         # a reliable publisher, as a robot driver's: matches the recorder's best-effort subscription
-        self.joints = self.node.create_publisher(JointState, "joint_states",
-                                                 QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        self.joints = self.node.create_publisher(
+            JointState, "joint_states", QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        )
         self.scene = self.node.create_publisher(MarkerArray, "scene", LATCHED_QOS)
         self.start_client = self.node.create_client(Trigger, "demo_recorder/start_recording")
         self.stop_client = self.node.create_client(Trigger, "demo_recorder/stop_recording")
@@ -118,9 +126,15 @@ class Recorder:
         def ready() -> bool:
             if self.proc.poll() is not None:
                 raise AssertionError(f"recorder exited with {self.proc.returncode}:\n{self.output_log()}")
-            return (self.joints.get_subscription_count() > 0 and self.scene.get_subscription_count() > 0
-                    and self.demo_sub.get_publisher_count() > 0 and self.status_sub.get_publisher_count() > 0
-                    and self.start_client.service_is_ready() and self.stop_client.service_is_ready())
+            return (
+                self.joints.get_subscription_count() > 0
+                and self.scene.get_subscription_count() > 0
+                and self.demo_sub.get_publisher_count() > 0
+                and self.status_sub.get_publisher_count() > 0
+                and self.start_client.service_is_ready()
+                and self.stop_client.service_is_ready()
+            )
+
         wait_until(ready, timeout, "the recorder's topics and services")
 
     def output_log(self) -> str:
@@ -179,8 +193,6 @@ class Recorder:
         self.log.close()
 
 
-
-
 @pytest.fixture
 def recorder_factory(ros_env: dict[str, str], tmp_path: Path) -> Iterator[Callable[..., Recorder]]:
     made: list[Recorder] = []
@@ -208,7 +220,9 @@ class InProcess:
 
     def node(self, name: str = "inprocess", **params: Any) -> DemoRecorderNode:
         overrides = {"output_dir": str(self.tmp_path / name), **FAST, **params}
-        node = DemoRecorderNode(context=self.context, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+        node = DemoRecorderNode(
+            context=self.context, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()]
+        )
         self.nodes.append(node)
         return node
 
@@ -239,7 +253,9 @@ def within_limits(q: np.ndarray) -> bool:
     return bool(np.all((q >= LOWER - TOL) & (q <= UPPER + TOL)))
 
 
-def reference_demos(node: DemoRecorderNode, samples: list[tuple[int, np.ndarray]]) -> tuple[list[RecordedDemo], DemoSegmenter]:
+def reference_demos(
+    node: DemoRecorderNode, samples: list[tuple[int, np.ndarray]]
+) -> tuple[list[RecordedDemo], DemoSegmenter]:
     """What a plain segmenter with the node's options makes of ``samples``."""
     segmenter = DemoSegmenter(NAMES, node.segmenter.options)
     demos = [segmenter.feed(ns * 1e-9, q, stamp_ns=ns) for ns, q in samples]
@@ -262,7 +278,9 @@ def assert_matches_bags(published: list[JointTrajectory], output: Path) -> None:
         np.testing.assert_array_equal(times_bag, times_pub)
 
 
-def check_against_stream(msg: JointTrajectory, sent: dict[int, np.ndarray], start: np.ndarray, end: np.ndarray) -> None:
+def check_against_stream(
+    msg: JointTrajectory, sent: dict[int, np.ndarray], start: np.ndarray, end: np.ndarray
+) -> None:
     """The demo's stamp is one of the sent samples' and it runs from rest at ``start`` to rest at ``end``."""
     stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
     assert stamp in sent
@@ -276,7 +294,9 @@ def check_against_stream(msg: JointTrajectory, sent: dict[int, np.ndarray], star
 
 
 @pytest.mark.ros
-def test_streamed_motions_become_bagged_and_published_demos(recorder_factory: Callable[..., Recorder]) -> None:
+def test_streamed_motions_become_bagged_and_published_demos(
+    recorder_factory: Callable[..., Recorder],
+) -> None:
     rec = recorder_factory()
     rec.scene.publish(ma.obstacles_to_marker_array([SPHERE], "world", TYPES))
     wait_until(lambda: rec.latest_status().get("scene_obstacles") == "1", 10.0, "the scene")
@@ -308,11 +328,16 @@ def test_streamed_motions_become_bagged_and_published_demos(recorder_factory: Ca
     def drops_counted() -> dict[str, str] | None:
         s = rec.latest_status()
         return s if s.get("demos_saved") == "2" and int(s.get("dropped/wrong_length", 0)) >= 1 else None
+
     status = wait_until(drops_counted, 10.0, "the status to count the bad joint states")
     assert int(status["dropped/non_finite"]) >= 1 and int(status["dropped/missing_joints"]) >= 1
     assert status["state"] == "idle" and status["write_failures"] == "0"
     log = rec.output_log()
-    assert "demo 1 saved to" in log and "demo 2 saved to" in log and "dropped a JointState (missing_joints, 1 so far)" in log
+    assert (
+        "demo 1 saved to" in log
+        and "demo 2 saved to" in log
+        and "dropped a JointState (missing_joints, 1 so far)" in log
+    )
 
     # runtime parameters: thresholds may change, bad values are refused
     assert rec.set_parameter("move_speed", float("nan")).successful is False
@@ -330,7 +355,9 @@ def test_streamed_motions_become_bagged_and_published_demos(recorder_factory: Ca
 
 
 @pytest.mark.ros
-def test_out_of_limit_joint_states_are_dropped_and_a_long_excursion_aborts_the_segment(inprocess: InProcess) -> None:
+def test_out_of_limit_joint_states_are_dropped_and_a_long_excursion_aborts_the_segment(
+    inprocess: InProcess,
+) -> None:
     node = inprocess.node()
     # demo 1: a 3-sample encoder glitch (a1 0.06 rad past its limit) in the middle of a motion that
     # ends pushed 0.03 rad past a4's limit (within the tolerance: recorded as measured, not clipped)
@@ -347,9 +374,9 @@ def test_out_of_limit_joint_states_are_dropped_and_a_long_excursion_aborts_the_s
     assert node.segmenter.state == "moving" and node.segmenter.counts["gap"] == 0
     back = motion(q_far, Q0, 0.6)
     first_inside = next(k for k, q in enumerate(back) if within_limits(q))
-    fed += inprocess.feed(node, back[:first_inside + 1])
+    fed += inprocess.feed(node, back[: first_inside + 1])
     assert node.segmenter.state == "waiting_for_rest" and node.segmenter.counts["gap"] == 1
-    fed += inprocess.feed(node, back[first_inside + 1:] + rest(Q0, 0.6))
+    fed += inprocess.feed(node, back[first_inside + 1 :] + rest(Q0, 0.6))
     # demo 2: a clean motion afterwards
     q2 = Q0 + np.array([-0.3, 0.1, 0.2, 0.0, 0.3, 0.0, 0.0])
     fed += inprocess.feed(node, motion(Q0, q2, 0.6) + rest(q2, 0.6))
@@ -367,7 +394,9 @@ def test_out_of_limit_joint_states_are_dropped_and_a_long_excursion_aborts_the_s
     expected, segmenter = reference_demos(node, kept)
     assert len(expected) == 2 and segmenter.counts["gap"] == 1
     bagged, errors = read_demo_bags(node.config.output_dir)
-    assert errors == [] and [b.key for b in bagged] == [f"demo_{k + 1:04d}/{d.key}" for k, d in enumerate(expected)]
+    assert errors == [] and [b.key for b in bagged] == [
+        f"demo_{k + 1:04d}/{d.key}" for k, d in enumerate(expected)
+    ]
     for bag_demo, demo in zip(bagged, expected):
         _, q = ma.joint_trajectory_arrays(bag_demo.message, NAMES)
         np.testing.assert_array_equal(q, demo.positions)
@@ -404,7 +433,9 @@ def test_scenes_outside_world_frame_are_dropped_and_the_previous_scene_kept(inpr
     inprocess.feed(other, rest(Q0, 0.6) + motion(Q0, q1, 0.6) + rest(q1, 0.6))
     wait_until(lambda: other.demos_saved == 1, 10.0, "the demo to be bagged")
     (bagged,), errors = read_demo_bags(other.config.output_dir)
-    assert errors == [] and {m.header.frame_id for m in bagged.scene.markers if m.action == 0} == {"base_link"}
+    assert errors == [] and {m.header.frame_id for m in bagged.scene.markers if m.action == 0} == {
+        "base_link"
+    }
     (obstacle,) = ma.marker_array_obstacles(bagged.scene, expected_frame="base_link")
     np.testing.assert_allclose(obstacle.center, SPHERE_2.center)
     assert obstacle.radius == pytest.approx(SPHERE_2.radius)
@@ -414,7 +445,9 @@ def test_scenes_outside_world_frame_are_dropped_and_the_previous_scene_kept(inpr
 
 
 @pytest.mark.ros
-def test_bad_input_is_counted_and_dropped_while_a_demo_records(recorder_factory: Callable[..., Recorder]) -> None:
+def test_bad_input_is_counted_and_dropped_while_a_demo_records(
+    recorder_factory: Callable[..., Recorder],
+) -> None:
     rec = recorder_factory()
     rec.scene.publish(scene([SPHERE], "world"))
     wait_until(lambda: rec.latest_status().get("scene_obstacles") == "1", 10.0, "the scene")
@@ -433,11 +466,19 @@ def test_bad_input_is_counted_and_dropped_while_a_demo_records(recorder_factory:
         (JointState(), "missing_joints", 1),  # empty
         (JointState(name=list(NAMES), position=list(with_joint(move[40], 2, np.nan))), "non_finite", 1),
         (ma.positions_to_joint_state(move[40], wrong_names, TYPES), "missing_joints", 2),
-        (ma.positions_to_joint_state(with_joint(move[40], 0, UPPER[0] + 0.1), NAMES, TYPES), "out_of_limits", 1),
+        (
+            ma.positions_to_joint_state(with_joint(move[40], 0, UPPER[0] + 0.1), NAMES, TYPES),
+            "out_of_limits",
+            1,
+        ),
     ]
     for msg, reason, count in bad:
         rec.send_raw(msg)
-        wait_until(lambda: rec.latest_status().get(f"dropped/{reason}") == str(count), 10.0, f"dropped/{reason} = {count}")
+        wait_until(
+            lambda: rec.latest_status().get(f"dropped/{reason}") == str(count),
+            10.0,
+            f"dropped/{reason} = {count}",
+        )
     status = rec.latest_status()
     assert status["state"] == "moving" and status["demos_saved"] == "0"
     rec.send(move[40:] + rest(q1, 0.6))
@@ -446,22 +487,48 @@ def test_bad_input_is_counted_and_dropped_while_a_demo_records(recorder_factory:
     check_against_stream(demo, rec.sent, Q0, q1)
     assert_matches_bags([demo], rec.output)
     (bagged,), _ = read_demo_bags(rec.output)
-    (obstacle,) = ma.marker_array_obstacles(bagged.scene, expected_frame="world")  # the world scene, not the camera one
+    (obstacle,) = ma.marker_array_obstacles(
+        bagged.scene, expected_frame="world"
+    )  # the world scene, not the camera one
     np.testing.assert_allclose(obstacle.center, SPHERE.center)
     _, q = ma.joint_trajectory_arrays(demo, NAMES)
     assert within_limits(q)
     ma.joint_trajectory_demo(demo, MODEL)  # the tuner takes it
-    status = wait_until(lambda: rec.latest_status() if rec.latest_status().get("demos_saved") == "1" else None,
-                        10.0, "the status after the demo")
-    assert {key: status[key] for key in ("dropped/missing_joints", "dropped/non_finite", "dropped/out_of_limits",
-                                         "dropped/wrong_length", "dropped/malformed", "bad_scenes", "segmenter/gap",
-                                         "write_failures", "state")} == {
-        "dropped/missing_joints": "2", "dropped/non_finite": "1", "dropped/out_of_limits": "1",
-        "dropped/wrong_length": "0", "dropped/malformed": "0", "bad_scenes": "1", "segmenter/gap": "0",
-        "write_failures": "0", "state": "idle"}
+    status = wait_until(
+        lambda: rec.latest_status() if rec.latest_status().get("demos_saved") == "1" else None,
+        10.0,
+        "the status after the demo",
+    )
+    assert {
+        key: status[key]
+        for key in (
+            "dropped/missing_joints",
+            "dropped/non_finite",
+            "dropped/out_of_limits",
+            "dropped/wrong_length",
+            "dropped/malformed",
+            "bad_scenes",
+            "segmenter/gap",
+            "write_failures",
+            "state",
+        )
+    } == {
+        "dropped/missing_joints": "2",
+        "dropped/non_finite": "1",
+        "dropped/out_of_limits": "1",
+        "dropped/wrong_length": "0",
+        "dropped/malformed": "0",
+        "bad_scenes": "1",
+        "segmenter/gap": "0",
+        "write_failures": "0",
+        "state": "idle",
+    }
     log = rec.output_log()
     assert "header.frame_id is 'camera', but expected_frame is 'world'" in log
-    assert "dropped a JointState (out_of_limits, 1 so far)" in log and "lwr_a1_joint = 3.0671 rad is 0.1000 rad beyond" in log
+    assert (
+        "dropped a JointState (out_of_limits, 1 so far)" in log
+        and "lwr_a1_joint = 3.0671 rad is 0.1000 rad beyond" in log
+    )
     assert rec.terminate() == 0
 
 
@@ -489,13 +556,19 @@ def test_trigger_services_record_between_start_and_stop(recorder_factory: Callab
 
 @pytest.mark.ros
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
-def test_stopping_the_node_saves_a_manual_recording_in_progress(recorder_factory: Callable[..., Recorder], sig: int) -> None:
+def test_stopping_the_node_saves_a_manual_recording_in_progress(
+    recorder_factory: Callable[..., Recorder], sig: int
+) -> None:
     rec = recorder_factory(auto_segment=False)
     q1 = Q0 + np.array([0.2, 0.3, 0.0, -0.2, 0.0, 0.1, 0.0])
     rec.send(rest(Q0, 0.2))
     assert rec.call(rec.start_client).success
     rec.send(motion(Q0, q1, 0.6))  # still recording: stop_recording never comes
-    wait_until(lambda: int(rec.latest_status().get("segment_samples", 0)) >= 60, 10.0, "the recorder to have the whole motion")
+    wait_until(
+        lambda: int(rec.latest_status().get("segment_samples", 0)) >= 60,
+        10.0,
+        "the recorder to have the whole motion",
+    )
     rec.proc.send_signal(sig)
     assert rec.proc.wait(timeout=15.0) == 0, rec.output_log()
     log = rec.output_log()
@@ -509,9 +582,21 @@ def test_stopping_the_node_saves_a_manual_recording_in_progress(recorder_factory
 
 @pytest.mark.ros
 def test_bad_start_parameters_exit_with_an_error(ros_env: dict[str, str], tmp_path: Path) -> None:
-    cmd = [sys.executable, "-m", "dlmioc_ros.nodes.demo_recorder", "--ros-args",
-           "-p", f"output_dir:={tmp_path}", "-p", "rest_speed:=0.5", "-p", "move_speed:=0.1"]
-    done = subprocess.run(cmd, env={**ros_env, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=60)
+    cmd = [
+        sys.executable,
+        "-m",
+        "dlmioc_ros.nodes.demo_recorder",
+        "--ros-args",
+        "-p",
+        f"output_dir:={tmp_path}",
+        "-p",
+        "rest_speed:=0.5",
+        "-p",
+        "move_speed:=0.1",
+    ]
+    done = subprocess.run(
+        cmd, env={**ros_env, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=60
+    )
     assert done.returncode == 2
     assert "rest_speed (0.5) must be below move_speed (0.1)" in done.stdout + done.stderr
 
@@ -520,7 +605,10 @@ def test_bad_start_parameters_exit_with_an_error(ros_env: dict[str, str], tmp_pa
 @pytest.mark.slow
 def test_announced_demos_survive_sigkill(recorder_factory: Callable[..., Recorder]) -> None:
     rec = recorder_factory()
-    targets = [Q0 + np.array([0.3, 0.2, 0.0, -0.2, 0.0, 0.1, 0.0]), Q0 + np.array([-0.2, 0.0, 0.3, 0.2, 0.0, 0.0, 0.2])]
+    targets = [
+        Q0 + np.array([0.3, 0.2, 0.0, -0.2, 0.0, 0.1, 0.0]),
+        Q0 + np.array([-0.2, 0.0, 0.3, 0.2, 0.0, 0.0, 0.2]),
+    ]
     q, stream = Q0, rest(Q0, 0.5)
     for target in targets:
         stream += motion(q, target, 0.6) + rest(target, 0.5)
@@ -531,7 +619,9 @@ def test_announced_demos_survive_sigkill(recorder_factory: Callable[..., Recorde
     third = motion(q, Q0, 2.0)
     sender = threading.Thread(target=rec.send, args=(third,))
     sender.start()
-    wait_until(lambda: rec.latest_status().get("state") == "moving", 10.0, "the recorder to record the third motion")
+    wait_until(
+        lambda: rec.latest_status().get("state") == "moving", 10.0, "the recorder to record the third motion"
+    )
     rec.proc.send_signal(signal.SIGKILL)
     assert rec.proc.wait(timeout=10.0) == -signal.SIGKILL
     sender.join()

@@ -63,7 +63,9 @@ TYPES = ma.rclpy_types()
 SPEC = PlannerSpec.bundled_lwr(PlannerOptions())  # what the planner nodes of these tests run (all defaults)
 
 
-def reach_jobs(model: ArmModel, space: ParameterSpace, contexts: int, candidates: int, seed: int) -> list[PlanJob]:
+def reach_jobs(
+    model: ArmModel, space: ParameterSpace, contexts: int, candidates: int, seed: int
+) -> list[PlanJob]:
     """``candidates`` θ around the default × ``contexts`` reaches around one sphere (deterministic)."""
     rng = np.random.default_rng(seed)
     found: list[PlanningContext] = []
@@ -74,11 +76,16 @@ def reach_jobs(model: ArmModel, space: ParameterSpace, contexts: int, candidates
         center = 0.5 * (start + goal) + np.array([0.0, 0.0, 0.12])
         if min(np.linalg.norm(goal - center), np.linalg.norm(start - center)) < 0.17:
             continue
-        found.append(PlanningContext(q_start=q0, goal=PositionGoal(position=goal), obstacles=(Sphere(center=center, radius=0.05),)))
+        found.append(
+            PlanningContext(
+                q_start=q0, goal=PositionGoal(position=goal), obstacles=(Sphere(center=center, radius=0.05),)
+            )
+        )
     thetas = [space.default_theta() * (1.0 + 0.2 * rng.standard_normal(space.dim)) for _ in range(candidates)]
     return [
         PlanJob(f"demo_{c}", k, context, theta, space.decode(theta))
-        for k, theta in enumerate(thetas) for c, context in enumerate(found)
+        for k, theta in enumerate(thetas)
+        for c, context in enumerate(found)
     ]
 
 
@@ -92,7 +99,9 @@ def assert_same_results(got: Sequence[Any], want: Sequence[Any]) -> None:
         assert (a.warm_start is None) == (b.warm_start is None), k
         if a.warm_start is not None:
             for part in ("trajectory", "eq_multipliers", "ineq_multipliers"):
-                np.testing.assert_array_equal(getattr(a.warm_start, part), getattr(b.warm_start, part), err_msg=f"job {k} {part}")
+                np.testing.assert_array_equal(
+                    getattr(a.warm_start, part), getattr(b.warm_start, part), err_msg=f"job {k} {part}"
+                )
             assert a.warm_start.penalty == b.warm_start.penalty, k
 
 
@@ -132,17 +141,32 @@ class Graph:
         self.context = Context()
         rclpy.init(context=self.context)
         params = {"planner_id": PLANNER_ID, "heartbeat_period": 0.1, **overrides}
-        self.planner = PlannerNode(context=self.context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+        self.planner = PlannerNode(
+            context=self.context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()]
+        )
         self.helper = Node("test_helper", context=self.context)
         self.inbox: dict[str, queue.Queue] = {}
-        for topic, kind in (("planned_trajectory", JointTrajectory), ("planned_path", PathMsg), ("plan_results", Float64MultiArray),
-                            ("planner_heartbeat", DiagnosticArray)):
+        for topic, kind in (
+            ("planned_trajectory", JointTrajectory),
+            ("planned_path", PathMsg),
+            ("plan_results", Float64MultiArray),
+            ("planner_heartbeat", DiagnosticArray),
+        ):
             box = self.inbox[topic] = queue.Queue()
             self.helper.create_subscription(kind, topic, box.put, RELIABLE_QOS)
         qos = {"joint_states": SENSOR_QOS, "scene": LATCHED_QOS, "theta": LATCHED_QOS}
-        kinds = {"joint_states": JointState, "scene": MarkerArray, "theta": Float64MultiArray, "goal_pose": PoseStamped,
-                 "goal_joints": JointState, f"plan_requests/{PLANNER_ID}": Float64MultiArray}
-        self.pubs = {topic: self.helper.create_publisher(kind, topic, qos.get(topic, RELIABLE_QOS)) for topic, kind in kinds.items()}
+        kinds = {
+            "joint_states": JointState,
+            "scene": MarkerArray,
+            "theta": Float64MultiArray,
+            "goal_pose": PoseStamped,
+            "goal_joints": JointState,
+            f"plan_requests/{PLANNER_ID}": Float64MultiArray,
+        }
+        self.pubs = {
+            topic: self.helper.create_publisher(kind, topic, qos.get(topic, RELIABLE_QOS))
+            for topic, kind in kinds.items()
+        }
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.planner)
         self.executor.add_node(self.helper)
@@ -154,7 +178,9 @@ class Graph:
             wait_until(lambda: pub.get_subscription_count() > 0, 10.0, f"the planner to subscribe to {topic}")
         for topic, sub in zip(self.inbox, self.helper.subscriptions):
             wait_until(lambda: sub.get_publisher_count() > 0, 10.0, f"the planner to publish {topic}")
-        self.reference = MotionOptimizer(PlannerSpec.bundled_lwr(PlannerOptions()).build_model(), PlannerOptions())
+        self.reference = MotionOptimizer(
+            PlannerSpec.bundled_lwr(PlannerOptions()).build_model(), PlannerOptions()
+        )
 
     def publish(self, topic: str, msg: Any) -> None:
         self.pubs[topic].publish(msg)
@@ -162,15 +188,25 @@ class Graph:
     def counts_reach(self, **wanted: int) -> None:
         """Wait until the planner's counters reach ``wanted`` (exactly)."""
         try:
-            wait_until(lambda: all(self.planner.counts()[k] == v for k, v in wanted.items()), 10.0, f"counts {wanted}")
+            wait_until(
+                lambda: all(self.planner.counts()[k] == v for k, v in wanted.items()),
+                10.0,
+                f"counts {wanted}",
+            )
         except AssertionError as err:
             raise AssertionError(f"{err}; have {self.planner.counts()}") from None
 
     def send_state(self, q: np.ndarray) -> None:
         order = list(reversed(range(len(self.names))))  # message order differs from the model's
-        msg = ma.positions_to_joint_state(np.r_[q[order], 0.02], [self.names[i] for i in order] + ["gripper"], TYPES)
+        msg = ma.positions_to_joint_state(
+            np.r_[q[order], 0.02], [self.names[i] for i in order] + ["gripper"], TYPES
+        )
         self.publish("joint_states", msg)
-        wait_until(lambda: self.planner.start_state is not None and np.array_equal(self.planner.start_state, q), 10.0, "the joint state")
+        wait_until(
+            lambda: self.planner.start_state is not None and np.array_equal(self.planner.start_state, q),
+            10.0,
+            "the joint state",
+        )
 
     def send_goal(self, position: Sequence[float], frame: str = "world") -> None:
         goal = PositionGoal(position=np.asarray(position, dtype=float))
@@ -236,7 +272,9 @@ def test_live_goal_joints_plans_from_the_latest_state(graph: Graph) -> None:
     graph.send_state(START)
     graph.send_state(latest)  # the plan must leave from this one, not the first
     order = [2, 0, 6, 1, 5, 3, 4]  # message order differs from the model's
-    graph.publish("goal_joints", JointState(name=[graph.names[i] for i in order], position=q_goal[order].tolist()))
+    graph.publish(
+        "goal_joints", JointState(name=[graph.names[i] for i in order], position=q_goal[order].tolist())
+    )
     trajectory, path = graph.get("planned_trajectory"), graph.get("planned_path")
     times, q = ma.joint_trajectory_arrays(trajectory, graph.names)
     assert q.shape == (21, 7)
@@ -245,7 +283,9 @@ def test_live_goal_joints_plans_from_the_latest_state(graph: Graph) -> None:
     assert np.max(np.abs(q[-1] - START)) > 0.5  # a real motion, not the start echoed back
     np.testing.assert_allclose(times, 0.1 * np.arange(21), atol=1e-9)
     context = PlanningContext(q_start=latest, goal=JointGoal(positions=q_goal))
-    reference = graph.reference.solve(context, graph.planner.space.decode(graph.planner.space.default_theta()))
+    reference = graph.reference.solve(
+        context, graph.planner.space.decode(graph.planner.space.default_theta())
+    )
     np.testing.assert_array_equal(q, reference.trajectory)
     points = ma.path_points(path, expected_frame="world")
     np.testing.assert_allclose(points, graph.model.end_effector_positions(q), atol=1e-9)
@@ -264,7 +304,9 @@ def test_robot_description_parameter_gives_the_default_plan(ros_env: dict[str, s
         g.send_goal(GOAL)
         trajectory, path = g.get("planned_trajectory"), g.get("planned_path")
         q = ma.joint_trajectory_arrays(trajectory, g.names)[1]
-        np.testing.assert_array_equal(q, reference_plan(g, g.planner.space.default_theta(), obstacles=()).trajectory)
+        np.testing.assert_array_equal(
+            q, reference_plan(g, g.planner.space.default_theta(), obstacles=()).trajectory
+        )
         assert np.linalg.norm(ma.path_points(path, expected_frame="world")[-1] - GOAL) < 1.5e-3
         g.counts_reach(served=1, failed=0, live_plans=1)
     finally:
@@ -304,7 +346,9 @@ def test_bad_inputs_are_dropped_and_the_node_keeps_serving(graph: Graph) -> None
     nan_state[3] = math.nan
     graph.publish("joint_states", JointState(name=names, position=nan_state.tolist()))
     graph.publish("joint_states", JointState(name=["foo", *names[1:]], position=START.tolist()))
-    graph.publish("joint_states", JointState(name=names, position=(START + np.r_[0.0, 0.0, 0.0, 3.0, 0, 0, 0]).tolist()))
+    graph.publish(
+        "joint_states", JointState(name=names, position=(START + np.r_[0.0, 0.0, 0.0, 3.0, 0, 0, 0]).tolist())
+    )
     graph.publish("joint_states", JointState(name=names, position=START.tolist()[:6]))
     graph.counts_reach(dropped_joint_states=4)
     assert graph.planner.start_state is None
@@ -323,8 +367,12 @@ def test_bad_inputs_are_dropped_and_the_node_keeps_serving(graph: Graph) -> None
     graph.publish("goal_pose", nan_pose)
     graph.send_goal(GOAL, frame="map")  # unknown frame
     graph.publish("goal_joints", JointState(name=["x1", *names[1:]], position=START.tolist()))
-    graph.publish("goal_joints", JointState(name=[*names, "gripper"], position=[*START.tolist(), 0.0]))  # unknown joint
-    graph.publish("goal_joints", JointState(name=names, position=(START + 5.0).tolist()))  # outside the limits
+    graph.publish(
+        "goal_joints", JointState(name=[*names, "gripper"], position=[*START.tolist(), 0.0])
+    )  # unknown joint
+    graph.publish(
+        "goal_joints", JointState(name=names, position=(START + 5.0).tolist())
+    )  # outside the limits
     graph.counts_reach(dropped_goal=5)
     graph.send_goal((3.0, 0.0, 0.5))  # beyond the arm's reach: planned, fails, nothing published
     graph.counts_reach(served=1, failed=1)
@@ -337,13 +385,23 @@ def test_bad_inputs_are_dropped_and_the_node_keeps_serving(graph: Graph) -> None
     graph.counts_reach(dropped_goal=6)
 
     # a request for another arm (a joint name this planner does not have): answered "rejected"
-    job = PlanJob("d", 0, PlanningContext(q_start=START, goal=PositionGoal(position=GOAL)), space.default_theta(),
-                  space.decode(space.default_theta()))
+    job = PlanJob(
+        "d",
+        0,
+        PlanningContext(q_start=START, goal=PositionGoal(position=GOAL)),
+        space.default_theta(),
+        space.decode(space.default_theta()),
+    )
     bad_request = ma.encode_plan_request(job, "t/0/0", names[:-1] + ["other_a7_joint"], TYPES)
     graph.publish(f"plan_requests/{PLANNER_ID}", bad_request)
     rejected = ma.decode_plan_result(graph.get("plan_results"), names)
-    assert (rejected.request_key, rejected.planner_id, rejected.status, rejected.success, rejected.trajectory) == (
-        "t/0/0", PLANNER_ID, "rejected", False, None)
+    assert (
+        rejected.request_key,
+        rejected.planner_id,
+        rejected.status,
+        rejected.success,
+        rejected.trajectory,
+    ) == ("t/0/0", PLANNER_ID, "rejected", False, None)
     assert "missing ['lwr_a7_joint'], unknown ['other_a7_joint']" in rejected.message, rejected.message
     graph.publish(f"plan_requests/{PLANNER_ID}", Float64MultiArray())  # no key: dropped, no answer
     graph.counts_reach(dropped_request=2)
@@ -358,13 +416,26 @@ def test_bad_inputs_are_dropped_and_the_node_keeps_serving(graph: Graph) -> None
     q = ma.joint_trajectory_arrays(graph.get("planned_trajectory"), graph.names)[1]
     np.testing.assert_array_equal(q, reference_plan(graph, space.default_theta()).trajectory)
     points = ma.path_points(graph.get("planned_path"), expected_frame="world")
-    np.testing.assert_allclose(points, graph.model.end_effector_positions(q), atol=1e-9)  # this plan's path, not another's
+    np.testing.assert_allclose(
+        points, graph.model.end_effector_positions(q), atol=1e-9
+    )  # this plan's path, not another's
     graph.counts_reach(served=3, failed=1, live_plans=1, dropped=4 + 2 + 6 + 1 + 2)
     assert graph.inbox["planned_trajectory"].empty() and graph.inbox["planned_path"].empty()
     heartbeat = ma.diagnostic_status(graph.get("planner_heartbeat"), PLANNER_ID)
-    assert {"served", "failed", "dropped", "pending", "horizon", "theta_hash", "planner_hash", "session"} <= set(heartbeat.values)
+    assert {
+        "served",
+        "failed",
+        "dropped",
+        "pending",
+        "horizon",
+        "theta_hash",
+        "planner_hash",
+        "session",
+    } <= set(heartbeat.values)
     assert heartbeat.values["horizon"] == "20" and heartbeat.values["joint_names"] == ",".join(names)
-    assert heartbeat.values["planner_hash"] == SPEC.fingerprint()  # a tuner on the bundled defaults uses this planner
+    assert (
+        heartbeat.values["planner_hash"] == SPEC.fingerprint()
+    )  # a tuner on the bundled defaults uses this planner
 
 
 @pytest.mark.ros
@@ -387,12 +458,19 @@ def test_bad_start_parameters_fail_cleanly(ros_env: dict[str, str]) -> None:
     rclpy.init(context=context)
     try:
         bad = (
-            [("planner_id", "9lives")], [("heartbeat_period", 0.001)], [("horizon", 2.5)],
+            [("planner_id", "9lives")],
+            [("heartbeat_period", 0.001)],
+            [("horizon", 2.5)],
             [("key_points", ["no_such_frame"]), ("key_point_radii", [0.05])],
         )
-        for overrides, match in zip(bad, ("topic-name token", "out of range", "bad parameter override", "unknown frame 'no_such_frame'")):
+        for overrides, match in zip(
+            bad,
+            ("topic-name token", "out of range", "bad parameter override", "unknown frame 'no_such_frame'"),
+        ):
             with pytest.raises(ValueError, match=match):
-                PlannerNode(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in overrides])
+                PlannerNode(
+                    context=context, parameter_overrides=[Parameter(k, value=v) for k, v in overrides]
+                )
     finally:
         rclpy.shutdown(context=context)
 
@@ -402,7 +480,9 @@ def test_evaluation_request_round_trip(graph: Graph) -> None:
     space = graph.planner.space
     jobs = reach_jobs(graph.model, space, contexts=2, candidates=2, seed=3)
     for k, job in enumerate(jobs):  # one request per message: one answer message each
-        graph.publish(f"plan_requests/{PLANNER_ID}", ma.encode_plan_request(job, f"t/1/{k}", graph.names, TYPES))
+        graph.publish(
+            f"plan_requests/{PLANNER_ID}", ma.encode_plan_request(job, f"t/1/{k}", graph.names, TYPES)
+        )
     answers = {}
     for _ in jobs:
         result = ma.decode_plan_result(graph.get("plan_results"), graph.names)
@@ -420,13 +500,17 @@ def test_evaluation_request_round_trip(graph: Graph) -> None:
     warm = warm_started(jobs, cold)
     chunk = [*warm, jobs[0]]
     keys = [f"t/2/{k}" for k in range(len(chunk))]
-    graph.publish(f"plan_requests/{PLANNER_ID}", ma.encode_plan_requests(list(zip(keys, chunk)), graph.names, TYPES))
+    graph.publish(
+        f"plan_requests/{PLANNER_ID}", ma.encode_plan_requests(list(zip(keys, chunk)), graph.names, TYPES)
+    )
     records = ma.decode_plan_results(graph.get("plan_results"), graph.names)
     assert [r.request_key for r in records] == keys and {r.planner_id for r in records} == {PLANNER_ID}
     want = [solve_job(graph.reference, job) for job in chunk]
     assert_same_results(records, want)
     # the planner used the warm starts: a warm-started plan differs from the cold plan of its job
-    assert any(not np.array_equal(w.trajectory, c.trajectory) for w, c in zip(want, cold)), "the warm starts changed nothing"
+    assert any(not np.array_equal(w.trajectory, c.trajectory) for w, c in zip(want, cold)), (
+        "the warm starts changed nothing"
+    )
     graph.counts_reach(served=len(jobs) + len(chunk), failed=0, pending=0, dropped=0)
 
 
@@ -442,8 +526,13 @@ def test_remote_evaluator_survives_a_silent_planner(graph: Graph) -> None:
     beat = helper.create_publisher(DiagnosticArray, "planner_heartbeat", RELIABLE_QOS)
     other_spec = PlannerSpec.bundled_lwr(PlannerOptions(duration=3.0))  # same arm and horizon, other plans
     assert other_spec.fingerprint() != SPEC.fingerprint()
-    values = {"horizon": "20", "theta_names": ",".join(space.names), "joint_names": ",".join(graph.names),
-              "planner_hash": SPEC.fingerprint(), "session": "s1"}
+    values = {
+        "horizon": "20",
+        "theta_names": ",".join(space.names),
+        "joint_names": ",".join(graph.names),
+        "planner_hash": SPEC.fingerprint(),
+        "session": "s1",
+    }
 
     def heartbeat() -> None:
         beat.publish(ma.diagnostics("p_silent", values, TYPES))
@@ -455,13 +544,24 @@ def test_remote_evaluator_survives_a_silent_planner(graph: Graph) -> None:
     graph.executor.add_node(tuner)
     fallback = SerialEvaluator(graph.reference)
     options = DispatchOptions(job_timeout=1.0, max_in_flight=2, heartbeat_timeout=1.0, planner_wait=5.0)
-    evaluator = RemotePlannerEvaluator(tuner, spec=SPEC, joint_names=graph.names, fallback=fallback, options=options,
-                                       tuner_id="tuner_t")
+    evaluator = RemotePlannerEvaluator(
+        tuner, spec=SPEC, joint_names=graph.names, fallback=fallback, options=options, tuner_id="tuner_t"
+    )
     try:
-        wait_until(lambda: heard_planners(evaluator) == sorted([PLANNER_ID, "p_silent"]), 10.0, "both planners")
-        stale = ma.encode_plan_result(fallback.evaluate(reach_jobs(graph.model, space, 1, 1, 9))[0], "tuner_t/99/0", "p_x", graph.names, TYPES)
+        wait_until(
+            lambda: heard_planners(evaluator) == sorted([PLANNER_ID, "p_silent"]), 10.0, "both planners"
+        )
+        stale = ma.encode_plan_result(
+            fallback.evaluate(reach_jobs(graph.model, space, 1, 1, 9))[0],
+            "tuner_t/99/0",
+            "p_x",
+            graph.names,
+            TYPES,
+        )
         results_pub = helper.create_publisher(Float64MultiArray, "plan_results", RELIABLE_QOS)
-        wait_until(lambda: results_pub.get_subscription_count() >= 2, 10.0, "the evaluator's result subscription")
+        wait_until(
+            lambda: results_pub.get_subscription_count() >= 2, 10.0, "the evaluator's result subscription"
+        )
         jobs = reach_jobs(graph.model, space, contexts=4, candidates=2, seed=5)
         results_pub.publish(stale)  # a key of no batch of this evaluator: ignored
         results = evaluator.evaluate(jobs)
@@ -473,9 +573,14 @@ def test_remote_evaluator_survives_a_silent_planner(graph: Graph) -> None:
         assert batch["timeouts"] == batch["redispatched"] == options.max_in_flight, batch
 
         def silent_keys() -> list[str]:
-            return [r.key for msg in list(requests["p_silent"]) for r in ma.decode_plan_requests(msg, graph.names)]
+            return [
+                r.key for msg in list(requests["p_silent"]) for r in ma.decode_plan_requests(msg, graph.names)
+            ]
+
         wait_until(lambda: len(silent_keys()) >= options.max_in_flight, 5.0, "p_silent's requests")
-        assert len(silent_keys()) == options.max_in_flight and all(k.startswith("tuner_t/0/") for k in silent_keys())
+        assert len(silent_keys()) == options.max_in_flight and all(
+            k.startswith("tuner_t/0/") for k in silent_keys()
+        )
         assert requests["p_wrong"] == [] and requests["p_other"] == []
         wait_until(lambda: evaluator.stats()["stale_results"] >= 1, 5.0, "the stale result to be counted")
         assert heard_planners(evaluator) == sorted([PLANNER_ID, "p_silent"])  # (still heartbeating)
@@ -490,9 +595,13 @@ def test_remote_evaluator_survives_a_silent_planner(graph: Graph) -> None:
 def test_live_planners_sees_planners_heard_before_the_first_batch(graph: Graph) -> None:
     tuner = Node("tuner", context=graph.context)
     graph.executor.add_node(tuner)
-    evaluator = RemotePlannerEvaluator(tuner, spec=SPEC, joint_names=graph.names, fallback=SerialEvaluator(graph.reference))
+    evaluator = RemotePlannerEvaluator(
+        tuner, spec=SPEC, joint_names=graph.names, fallback=SerialEvaluator(graph.reference)
+    )
     try:
-        wait_until(lambda: evaluator.live_planners() == [PLANNER_ID], 5.0, "the planner (heartbeat every 0.1 s)")
+        wait_until(
+            lambda: evaluator.live_planners() == [PLANNER_ID], 5.0, "the planner (heartbeat every 0.1 s)"
+        )
     finally:
         evaluator.close()
         graph.executor.remove_node(tuner)
@@ -505,8 +614,13 @@ def test_remote_evaluator_sends_rejected_jobs_to_the_fallback(graph: Graph) -> N
     tuner = Node("tuner", context=graph.context)
     graph.executor.add_node(tuner)
     fallback = SerialEvaluator(graph.reference)
-    evaluator = RemotePlannerEvaluator(tuner, spec=SPEC, joint_names=graph.names, fallback=fallback,
-                                       options=DispatchOptions(planner_wait=5.0))
+    evaluator = RemotePlannerEvaluator(
+        tuner,
+        spec=SPEC,
+        joint_names=graph.names,
+        fallback=fallback,
+        options=DispatchOptions(planner_wait=5.0),
+    )
     try:
         wait_until(lambda: heard_planners(evaluator) == [PLANNER_ID], 10.0, "the planner")
         good = reach_jobs(graph.model, space, contexts=3, candidates=1, seed=2)
@@ -522,7 +636,10 @@ def test_remote_evaluator_sends_rejected_jobs_to_the_fallback(graph: Graph) -> N
         # warm-started jobs too give the in-process bits
         warm = warm_started(good, results)
         assert_same_results(evaluator.evaluate(warm), fallback.evaluate(warm))
-        assert evaluator.last_batch["per_planner"] == {PLANNER_ID: len(warm)} and evaluator.last_batch["fallback"] == 0
+        assert (
+            evaluator.last_batch["per_planner"] == {PLANNER_ID: len(warm)}
+            and evaluator.last_batch["fallback"] == 0
+        )
     finally:
         evaluator.close()
         graph.executor.remove_node(tuner)
@@ -540,15 +657,25 @@ def test_remote_evaluator_without_planners_uses_the_fallback(ros_env: dict[str, 
     thread.start()
     optimizer = SPEC.build_optimizer()
     space = ParameterSpace(optimizer.model.joint_names)
-    evaluator = RemotePlannerEvaluator(tuner, spec=SPEC, joint_names=optimizer.model.joint_names,
-                                       fallback=SerialEvaluator(optimizer), options=DispatchOptions(planner_wait=0.3))
+    evaluator = RemotePlannerEvaluator(
+        tuner,
+        spec=SPEC,
+        joint_names=optimizer.model.joint_names,
+        fallback=SerialEvaluator(optimizer),
+        options=DispatchOptions(planner_wait=0.3),
+    )
     try:
         jobs = reach_jobs(optimizer.model, space, contexts=3, candidates=2, seed=1)
         results = evaluator.evaluate(jobs)
         assert_same_results(results, [solve_job(optimizer, job) for job in jobs])
         assert evaluator.last_batch["fallback"] == len(jobs) and evaluator.last_batch["remote"] == 0
-        never = RemotePlannerEvaluator(tuner, spec=SPEC, joint_names=optimizer.model.joint_names,
-                                       fallback=SerialEvaluator(optimizer), options=DispatchOptions(fallback="never"))
+        never = RemotePlannerEvaluator(
+            tuner,
+            spec=SPEC,
+            joint_names=optimizer.model.joint_names,
+            fallback=SerialEvaluator(optimizer),
+            options=DispatchOptions(fallback="never"),
+        )
         with pytest.raises(Exception, match="no usable planner"):
             never.evaluate(jobs[:1])
         never.close()
@@ -567,7 +694,11 @@ class Planners:
     """Planner processes started from the real entry point, stopped with SIGTERM then SIGKILL."""
 
     def __init__(self, env: dict[str, str], tmp_path: Path) -> None:
-        self.env = {**env, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")])), "PYTHONUNBUFFERED": "1"}
+        self.env = {
+            **env,
+            "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")])),
+            "PYTHONUNBUFFERED": "1",
+        }
         self.tmp_path = tmp_path
         self.procs: dict[str, subprocess.Popen] = {}
         self.logs: list[Any] = []
@@ -576,8 +707,18 @@ class Planners:
     def start(self, planner_id: str) -> subprocess.Popen:
         log = open(self.tmp_path / f"{planner_id}.log", "w")  # noqa: SIM115 - closed in stop()
         self.logs.append(log)
-        cmd = [sys.executable, "-m", "dlmioc_ros.nodes.planner", "--ros-args", "-r", f"__node:=planner_{planner_id}",
-               "-p", f"planner_id:={planner_id}", "-p", "heartbeat_period:=0.2"]
+        cmd = [
+            sys.executable,
+            "-m",
+            "dlmioc_ros.nodes.planner",
+            "--ros-args",
+            "-r",
+            f"__node:=planner_{planner_id}",
+            "-p",
+            f"planner_id:={planner_id}",
+            "-p",
+            "heartbeat_period:=0.2",
+        ]
         proc = subprocess.Popen(cmd, env=self.env, cwd=self.tmp_path, stdout=log, stderr=subprocess.STDOUT)
         self.procs[planner_id] = proc
         return proc
@@ -617,8 +758,13 @@ class Tuner:
         self.optimizer = SPEC.build_optimizer()
         self.space = ParameterSpace(self.optimizer.model.joint_names)
         self.fallback = SerialEvaluator(self.optimizer)
-        self.evaluator = RemotePlannerEvaluator(self.node, spec=SPEC, joint_names=self.optimizer.model.joint_names,
-                                                fallback=self.fallback, options=options)
+        self.evaluator = RemotePlannerEvaluator(
+            self.node,
+            spec=SPEC,
+            joint_names=self.optimizer.model.joint_names,
+            fallback=self.fallback,
+            options=options,
+        )
         self.thread = threading.Thread(target=self.executor.spin, daemon=True)
         self.thread.start()
 
@@ -641,7 +787,9 @@ def cluster(ros_env: dict[str, str], tmp_path: Path) -> Iterator[tuple[Planners,
         codes = planners.stop()
         for pid, code in codes.items():
             want = -signal.SIGKILL if pid in planners.killed else 0
-            assert code == want, f"planner {pid} exited with {code}, expected {want}:\n{planners.log(pid)[-3000:]}"
+            assert code == want, (
+                f"planner {pid} exited with {code}, expected {want}:\n{planners.log(pid)[-3000:]}"
+            )
 
 
 def _start_two(planners: Planners, tuner: Tuner) -> None:
@@ -662,7 +810,9 @@ def test_two_planner_processes_share_a_batch(cluster: tuple[Planners, Tuner]) ->
     batch = tuner.evaluator.last_batch
     print(f"two planners: {len(jobs)} jobs in {batch['seconds']:.2f} s: {batch}")
     assert batch["fallback"] == 0 and batch["redispatched"] == 0 and batch["timeouts"] == 0, batch
-    assert set(batch["per_planner"]) == {"pa", "pb"} and all(n > 0 for n in batch["per_planner"].values()), batch
+    assert set(batch["per_planner"]) == {"pa", "pb"} and all(n > 0 for n in batch["per_planner"].values()), (
+        batch
+    )
     assert sum(batch["per_planner"].values()) == len(jobs)
 
     # The next generation's way: jobs warm-started from other candidates' plans of their context.
@@ -696,7 +846,9 @@ def test_a_planner_killed_mid_batch_does_not_stall(cluster: tuple[Planners, Tune
     assert killed.is_set()
     assert_same_results(results, tuner.fallback.evaluate(jobs))
     batch = tuner.evaluator.last_batch
-    print(f"pb killed: {len(jobs)} jobs in {batch['seconds']:.2f} s, chunks sent to pb {chunks_to_pb}: {batch}")
+    print(
+        f"pb killed: {len(jobs)} jobs in {batch['seconds']:.2f} s, chunks sent to pb {chunks_to_pb}: {batch}"
+    )
     assert batch["per_planner"]["pb"] >= 1 and batch["per_planner"]["pa"] >= 1, batch
     assert batch["redispatched"] >= 1, batch
     # pb's jobs were taken back because it fell silent (heartbeat_timeout 1 s), not after their

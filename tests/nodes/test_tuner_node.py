@@ -65,13 +65,22 @@ PLANNER = {"horizon": HORIZON, "heartbeat_period": 0.2}
 # generation until their helper hears the tuner: with planner_wait (a remote generation waits this
 # long for a first planner; the planners start after the tuner matched) or with min_demos (the last
 # demo comes from the test).
-TUNER = {"horizon": HORIZON, "population": POPULATION, "seed": SEED, "heartbeat_timeout": 1.0, "planner_wait": 30.0}
-RECORDER = {"horizon": HORIZON, "rest_duration": 0.3, "pre_roll": 0.1, "post_roll": 0.1, "max_gap": 1.0, "status_period": 0.2}
+TUNER = {
+    "horizon": HORIZON,
+    "population": POPULATION,
+    "seed": SEED,
+    "heartbeat_timeout": 1.0,
+    "planner_wait": 30.0,
+}
+RECORDER = {
+    "horizon": HORIZON,
+    "rest_duration": 0.3,
+    "pre_roll": 0.1,
+    "post_roll": 0.1,
+    "max_gap": 1.0,
+    "status_period": 0.2,
+}
 SPEEDUP = 3.0  # joint states: stamps 10 ms apart, sent every 10/SPEEDUP ms
-
-
-
-
 
 
 @pytest.fixture(scope="module")
@@ -86,8 +95,12 @@ class Graph:
     """Node processes from the real entry points, and a helper node in a private context."""
 
     def __init__(self, env: dict[str, str], tmp_path: Path) -> None:
-        self.env = {**env, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")])),
-                    "PYTHONUNBUFFERED": "1", "RCUTILS_COLORIZED_OUTPUT": "0"}
+        self.env = {
+            **env,
+            "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")])),
+            "PYTHONUNBUFFERED": "1",
+            "RCUTILS_COLORIZED_OUTPUT": "0",
+        }
         self.tmp_path = tmp_path
         self.procs: dict[str, subprocess.Popen] = {}
         self.logs: dict[str, Path] = {}  # the log of the latest process under each name
@@ -104,7 +117,9 @@ class Graph:
         self.subs = [
             self.node.create_subscription(DiagnosticArray, "tuner/progress", self._on_progress, RELIABLE_QOS),
             self.node.create_subscription(Float64MultiArray, "theta", self._on_theta, LATCHED_QOS),
-            self.node.create_subscription(DiagnosticArray, "planner_heartbeat", self._on_heartbeat, RELIABLE_QOS),
+            self.node.create_subscription(
+                DiagnosticArray, "planner_heartbeat", self._on_heartbeat, RELIABLE_QOS
+            ),
         ]
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -129,13 +144,17 @@ class Graph:
                 self.served[status.name] = int(values["served"])
 
     # processes
-    def start(self, name: str, module: str, params: dict[str, Any], *, node_name: str | None = None) -> subprocess.Popen:
+    def start(
+        self, name: str, module: str, params: dict[str, Any], *, node_name: str | None = None
+    ) -> subprocess.Popen:
         cmd = node_command(module, params, node_name=node_name)
         self.starts[name] = self.starts.get(name, 0) + 1
         log_path = self.tmp_path / f"{name}.{self.starts[name]}.log"
         self.logs[name] = log_path
         with open(log_path, "w") as log:
-            proc = subprocess.Popen(cmd, env=self.env, cwd=self.tmp_path, stdout=log, stderr=subprocess.STDOUT)
+            proc = subprocess.Popen(
+                cmd, env=self.env, cwd=self.tmp_path, stdout=log, stderr=subprocess.STDOUT
+            )
         self.procs[name] = proc
         return proc
 
@@ -153,8 +172,11 @@ class Graph:
             if "tuning loop stopped" in log:
                 raise AssertionError(f"{name}: the tuning loop died:\n{log[-3000:]}")
             if self.procs[name].poll() is not None:
-                raise AssertionError(f"{name} exited with {self.procs[name].returncode} before {text!r}:\n{log[-3000:]}")
+                raise AssertionError(
+                    f"{name} exited with {self.procs[name].returncode} before {text!r}:\n{log[-3000:]}"
+                )
             return None
+
         try:
             return wait_until(seen, timeout, f"{text!r} in the log of {name}")
         except AssertionError as err:
@@ -174,7 +196,11 @@ class Graph:
 
     def generations(self, name: str) -> list[int]:
         """Generation numbers the node logged, in order (its own record, independent of DDS)."""
-        return [int(line.split("]: generation ")[1].split(":")[0]) for line in self.log(name).splitlines() if "]: generation " in line]
+        return [
+            int(line.split("]: generation ")[1].split(":")[0])
+            for line in self.log(name).splitlines()
+            if "]: generation " in line
+        ]
 
     def wait_ready(self, planners: tuple[str, ...] = (), tuner: bool = True, timeout: float = 60.0) -> None:
         def ready() -> bool:
@@ -184,6 +210,7 @@ class Graph:
             with self.lock:
                 beating = all(p in self.served for p in planners)
             return beating and (not tuner or self.subs[0].get_publisher_count() > 0)
+
         wait_until(ready, timeout, f"planners {planners} and the tuner")
 
     def progress_values(self, key: str) -> list[str]:
@@ -240,7 +267,9 @@ def extra_demo(teacher: Teacher, seed: int = 21) -> JointTrajectory:
     """One more demo of θ*, as the message a recorder would publish."""
     rng = np.random.default_rng(seed)
     (_,), (plan,) = teacher.contexts(rng, 1, teacher.theta(), obstacle=False)
-    msg = ma.trajectory_to_joint_trajectory(teacher.motion(plan, rng, noise=0.005), 1.0 / HZ, teacher.model.joint_names, TYPES)
+    msg = ma.trajectory_to_joint_trajectory(
+        teacher.motion(plan, rng, noise=0.005), 1.0 / HZ, teacher.model.joint_names, TYPES
+    )
     msg.header.stamp = TYPES.Time(sec=1_760_000_000, nanosec=0)
     return msg
 
@@ -256,19 +285,27 @@ def demo_bags(teacher: Teacher, out: Path, count: int, *, seed: int = 1) -> list
 
 @pytest.mark.ros
 @pytest.mark.slow
-def test_recorded_demos_train_a_policy_that_beats_the_random_start(graph: Graph, teacher: Teacher, tmp_path: Path) -> None:
+def test_recorded_demos_train_a_policy_that_beats_the_random_start(
+    graph: Graph, teacher: Teacher, tmp_path: Path
+) -> None:
     demos = 6
     rng = np.random.default_rng(SEED)
     contexts, plans = teacher.chained_contexts(rng, demos, teacher.theta())
     stream = [np.asarray(contexts[0].q_start)] * int(0.6 * HZ)
     for plan in plans:
-        stream += list(teacher.motion(plan, rng, noise=0.005)[1:]) + [np.asarray(plan.trajectory[-1])] * int(0.6 * HZ)
+        stream += list(teacher.motion(plan, rng, noise=0.005)[1:]) + [np.asarray(plan.trajectory[-1])] * int(
+            0.6 * HZ
+        )
 
     graph.planner("planner_1")
     graph.start("recorder", "demo_recorder", {"output_dir": str(tmp_path / "demos"), **RECORDER})
     output = tmp_path / "result"
-    graph.start("tuner", "tuner", {**TUNER, "min_demos": demos, "max_generations": 8, "output_dir": str(output)})
-    joints = graph.node.create_publisher(JointState, "joint_states", QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+    graph.start(
+        "tuner", "tuner", {**TUNER, "min_demos": demos, "max_generations": 8, "output_dir": str(output)}
+    )
+    joints = graph.node.create_publisher(
+        JointState, "joint_states", QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    )
     graph.wait_tuner()
     graph.wait_ready(planners=("planner_1",))
 
@@ -276,6 +313,7 @@ def test_recorded_demos_train_a_policy_that_beats_the_random_start(graph: Graph,
         subs = {i.node_name for i in graph.node.get_subscriptions_info_by_topic("/demos/trajectory")}
         pubs = {i.node_name for i in graph.node.get_publishers_info_by_topic("/demos/trajectory")}
         return "tuner" in subs and "demo_recorder" in pubs and joints.get_subscription_count() > 0
+
     wait_until(wired, 30.0, "recorder, tuner and the joint_states publisher to match")
     time.sleep(0.5)  # node-to-node matching lags the helper's view by a moment
 
@@ -313,7 +351,11 @@ def test_recorded_demos_train_a_policy_that_beats_the_random_start(graph: Graph,
 def test_bag_replay_trains_through_the_node(graph: Graph, teacher: Teacher, tmp_path: Path) -> None:
     demo_bags(teacher, tmp_path / "bags", 8)
     output = tmp_path / "result"
-    graph.start("tuner", "tuner", {**TUNER, "bags": [str(tmp_path / "bags")], "max_generations": 6, "output_dir": str(output)})
+    graph.start(
+        "tuner",
+        "tuner",
+        {**TUNER, "bags": [str(tmp_path / "bags")], "max_generations": 6, "output_dir": str(output)},
+    )
     graph.wait_tuner()
     graph.planner("planner_1")
     graph.wait_ready(planners=("planner_1",))
@@ -341,7 +383,9 @@ def test_bag_replay_trains_through_the_node(graph: Graph, teacher: Teacher, tmp_
 
 
 @pytest.mark.ros
-def test_best_plans_and_paths_are_published_with_a_planner_node(graph: Graph, teacher: Teacher, tmp_path: Path) -> None:
+def test_best_plans_and_paths_are_published_with_a_planner_node(
+    graph: Graph, teacher: Teacher, tmp_path: Path
+) -> None:
     # The best plans come from the planner node's results (which carry their warm start too).
     demo_bags(teacher, tmp_path / "bags", 4)
     demos, errors = load_bag_demos([str(tmp_path / "bags")], teacher.model)
@@ -351,18 +395,32 @@ def test_best_plans_and_paths_are_published_with_a_planner_node(graph: Graph, te
     plan_sub = graph.node.create_subscription(JointTrajectory, "tuner/best_plans", plans.put, RELIABLE_QOS)
     path_sub = graph.node.create_subscription(PathMsg, "tuner/best_paths", paths.put, RELIABLE_QOS)
     generations = 3
-    graph.start("tuner", "tuner", {**TUNER, "bags": [str(tmp_path / "bags")], "max_generations": generations, "test_fraction": 0.0})
+    graph.start(
+        "tuner",
+        "tuner",
+        {**TUNER, "bags": [str(tmp_path / "bags")], "max_generations": generations, "test_fraction": 0.0},
+    )
     graph.wait_tuner()
-    wait_until(lambda: plan_sub.get_publisher_count() > 0 and path_sub.get_publisher_count() > 0, 30.0, "tuner/best_plans and best_paths")
+    wait_until(
+        lambda: plan_sub.get_publisher_count() > 0 and path_sub.get_publisher_count() > 0,
+        30.0,
+        "tuner/best_plans and best_paths",
+    )
     graph.planner("planner_1")  # generation 0 waits for it (planner_wait)
     graph.wait_ready(planners=("planner_1",))
     graph.wait_log("tuner", "tuning finished", 120.0)
     wait_until(lambda: len(graph.progress) == generations, 10.0, "every progress message")
-    assert min(int(v) for v in graph.progress_values("remote_remote")) > 0, graph.progress  # planned by the node
+    assert min(int(v) for v in graph.progress_values("remote_remote")) > 0, (
+        graph.progress
+    )  # planned by the node
     assert all(v == "0" for v in graph.progress_values("failed_plans")), graph.progress
     best = [float(v) for v in graph.progress_values("best_so_far")]
     improved = 1 + sum(b < a for a, b in zip(best, best[1:]))  # generation 0 always sets the best
-    wait_until(lambda: plans.qsize() == paths.qsize() == improved * len(demos), 10.0, f"{improved} × {len(demos)} plans and paths")
+    wait_until(
+        lambda: plans.qsize() == paths.qsize() == improved * len(demos),
+        10.0,
+        f"{improved} × {len(demos)} plans and paths",
+    )
 
     names = list(teacher.model.joint_names)
     for batch in range(improved):
@@ -374,9 +432,15 @@ def test_best_plans_and_paths_are_published_with_a_planner_node(graph: Graph, te
             np.testing.assert_allclose(q[0], demos[plan.header.frame_id].context.q_start, rtol=0, atol=1e-12)
             # its path: the end-effector trace in the world frame, paired by stamp
             assert path.header.frame_id == "world" and path.header.stamp == plan.header.stamp
-            np.testing.assert_allclose(ma.path_points(path, expected_frame="world"), teacher.model.end_effector_positions(q),
-                                       rtol=0, atol=1e-12)
-        assert len({(p.header.stamp.sec, p.header.stamp.nanosec) for p, _ in got}) == len(demos)  # unique stamps
+            np.testing.assert_allclose(
+                ma.path_points(path, expected_frame="world"),
+                teacher.model.end_effector_positions(q),
+                rtol=0,
+                atol=1e-12,
+            )
+        assert len({(p.header.stamp.sec, p.header.stamp.nanosec) for p, _ in got}) == len(
+            demos
+        )  # unique stamps
     assert plans.empty() and paths.empty()  # and no more (all were published before "tuning finished")
 
 
@@ -385,7 +449,9 @@ def test_best_plans_and_paths_are_published_with_a_planner_node(graph: Graph, te
 
 @pytest.mark.ros
 @pytest.mark.slow
-def test_two_planners_share_the_load_and_a_killed_one_does_not_stall(graph: Graph, teacher: Teacher, tmp_path: Path) -> None:
+def test_two_planners_share_the_load_and_a_killed_one_does_not_stall(
+    graph: Graph, teacher: Teacher, tmp_path: Path
+) -> None:
     demo_bags(teacher, tmp_path / "bags", 6)
     generations = 6
     killed: list[tuple[float, int]] = []  # (time, generations completed before planner_2 died)
@@ -413,16 +479,32 @@ def test_two_planners_share_the_load_and_a_killed_one_does_not_stall(graph: Grap
     graph.planner("planner_1")
     graph.planner("planner_2")
     graph.wait_ready(planners=("planner_1", "planner_2"), tuner=False)
-    tuner = graph.start("tuner", "tuner", {**TUNER, "bags": [str(tmp_path / "bags")], "max_generations": generations,
-                                            "test_fraction": 0.0, "exit_when_done": True, "job_timeout": 10.0,
-                                            "min_demos": 7})
+    tuner = graph.start(
+        "tuner",
+        "tuner",
+        {
+            **TUNER,
+            "bags": [str(tmp_path / "bags")],
+            "max_generations": generations,
+            "test_fraction": 0.0,
+            "exit_when_done": True,
+            "job_timeout": 10.0,
+            "min_demos": 7,
+        },
+    )
     demo_pub = graph.node.create_publisher(JointTrajectory, "demos/trajectory", RELIABLE_QOS)
     graph.wait_tuner()
 
     def heard(planner: str) -> bool:  # the tuner opens plan_requests/<id> at the planner's first heartbeat
-        return any(i.node_name == "tuner" for i in graph.node.get_publishers_info_by_topic(f"/plan_requests/{planner}"))
+        return any(
+            i.node_name == "tuner"
+            for i in graph.node.get_publishers_info_by_topic(f"/plan_requests/{planner}")
+        )
+
     wait_until(lambda: heard("planner_1") and heard("planner_2"), 30.0, "the tuner to hear both planners")
-    wait_until(lambda: demo_pub.get_subscription_count() > 0, 30.0, "the tuner's demos/trajectory subscription")
+    wait_until(
+        lambda: demo_pub.get_subscription_count() > 0, 30.0, "the tuner's demos/trajectory subscription"
+    )
     demo_pub.publish(extra_demo(teacher))
     wait_until(lambda: killed, 60.0, "both planners to serve one generation")
     killed_time, killed_after = killed[0]
@@ -439,19 +521,27 @@ def test_two_planners_share_the_load_and_a_killed_one_does_not_stall(graph: Grap
         after = [p for p in graph.progress if int(p["generation"]) >= killed_after]
         served = {g: dict(per) for g, per in answered.items()}
     redispatched = log.count("planner planner_2 is gone; re-dispatching")
-    print(f"planner_2 killed in generation {killed_after}: {finished:.1f} s for the remaining {len(after)} generations, "
-          f"{redispatched} jobs re-dispatched; results per generation and planner {served}; "
-          f"wall times {[round(float(p['wall_time']), 2) for p in graph.progress]}")
+    print(
+        f"planner_2 killed in generation {killed_after}: {finished:.1f} s for the remaining {len(after)} generations, "
+        f"{redispatched} jobs re-dispatched; results per generation and planner {served}; "
+        f"wall times {[round(float(p['wall_time']), 2) for p in graph.progress]}"
+    )
     assert killed_after < generations - 2, "planner_2 was killed too late to show anything"
-    assert served[killed_after].get("planner_1", 0) > 0 and served[killed_after].get("planner_2", 0) > 0  # shared load
+    assert (
+        served[killed_after].get("planner_1", 0) > 0 and served[killed_after].get("planner_2", 0) > 0
+    )  # shared load
     # the survivor took over: every later generation was answered by planner_1 alone
     assert all(set(served[g]) == {"planner_1"} for g in range(killed_after + 1, generations)), served
     assert redispatched >= 1  # planner_2's jobs in flight were sent again
     assert sum(int(p["remote_redispatched"]) for p in after) == redispatched, after
     # ... because planner_2 fell silent (heartbeat_timeout 1 s), not because they waited out their
     # job_timeout (10 s): no job timed out, none went to the in-process fallback
-    assert all(p["remote_timeouts"] == "0" and p["remote_fallback"] == "0" for p in graph.progress), graph.progress
-    assert sum(int(p["remote_remote"]) for p in graph.progress) == sum(int(p["remote_jobs"]) for p in graph.progress)
+    assert all(p["remote_timeouts"] == "0" and p["remote_fallback"] == "0" for p in graph.progress), (
+        graph.progress
+    )
+    assert sum(int(p["remote_remote"]) for p in graph.progress) == sum(
+        int(p["remote_jobs"]) for p in graph.progress
+    )
 
 
 # -- 4. kill -9 and resume --------------------------------------------------------------------------------
@@ -463,12 +553,22 @@ def test_a_killed_tuner_resumes_from_its_checkpoint(graph: Graph, teacher: Teach
     demo_bags(teacher, tmp_path / "bags", 6)
     output = tmp_path / "result"
     generations = 6
-    params = {**TUNER, "bags": [str(tmp_path / "bags")], "max_generations": generations, "output_dir": str(output),
-              "evaluator": "inprocess", "exit_when_done": True}
+    params = {
+        **TUNER,
+        "bags": [str(tmp_path / "bags")],
+        "max_generations": generations,
+        "output_dir": str(output),
+        "evaluator": "inprocess",
+        "exit_when_done": True,
+    }
     # The generations start at once (in-process, bag demos): the node's log is the record of
     # which generations ran; tuner/progress is volatile and may start before the helper matches.
     first = graph.start("tuner", "tuner", params)
-    wait_until(lambda: any(g >= 2 for g in graph.generations("tuner")) or first.poll() is not None, 60.0, "generation 2")
+    wait_until(
+        lambda: any(g >= 2 for g in graph.generations("tuner")) or first.poll() is not None,
+        60.0,
+        "generation 2",
+    )
     graph.kill("tuner")
     assert first.wait(timeout=10.0) == -signal.SIGKILL
     before = graph.generations("tuner")
@@ -496,9 +596,29 @@ def test_a_killed_tuner_resumes_from_its_checkpoint(graph: Graph, teacher: Teach
     # builds it from the same parameters) ends at the same θ.
     from dlmioc_ros.cli import train as train_cli
 
-    assert train_cli.main([str(tmp_path / "bags"), "--output", str(tmp_path / "reference"), "--generations", str(generations),
-                           "--workers", "1", "--seed", str(SEED), "--horizon", str(HORIZON), "--population", str(POPULATION)]) == 0
-    np.testing.assert_array_equal(learned_theta(output, teacher.space.names), learned_theta(tmp_path / "reference", teacher.space.names))
+    assert (
+        train_cli.main(
+            [
+                str(tmp_path / "bags"),
+                "--output",
+                str(tmp_path / "reference"),
+                "--generations",
+                str(generations),
+                "--workers",
+                "1",
+                "--seed",
+                str(SEED),
+                "--horizon",
+                str(HORIZON),
+                "--population",
+                str(POPULATION),
+            ]
+        )
+        == 0
+    )
+    np.testing.assert_array_equal(
+        learned_theta(output, teacher.space.names), learned_theta(tmp_path / "reference", teacher.space.names)
+    )
     reference = history(tmp_path / "reference")
     assert [r["best_loss"] for r in rows] == [r["best_loss"] for r in reference]
 
@@ -508,7 +628,9 @@ def test_a_killed_tuner_resumes_from_its_checkpoint(graph: Graph, teacher: Teach
 
 @pytest.mark.ros
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
-def test_a_signal_stops_a_tuner_waiting_for_planners_promptly(graph: Graph, teacher: Teacher, tmp_path: Path, sig: int) -> None:
+def test_a_signal_stops_a_tuner_waiting_for_planners_promptly(
+    graph: Graph, teacher: Teacher, tmp_path: Path, sig: int
+) -> None:
     demo_bags(teacher, tmp_path / "bags", 4)
     # No planner ever comes: generation 0 sits in the evaluator's 600 s wait for a first planner.
     proc = graph.start("tuner", "tuner", {**TUNER, "bags": [str(tmp_path / "bags")], "planner_wait": 600.0})
@@ -530,12 +652,16 @@ def test_a_signal_stops_a_tuner_waiting_for_planners_promptly(graph: Graph, teac
 
 @pytest.mark.ros
 @pytest.mark.slow
-def test_a_temporary_demo_pulls_theta_towards_it_and_fades(graph: Graph, teacher: Teacher, tmp_path: Path) -> None:
+def test_a_temporary_demo_pulls_theta_towards_it_and_fades(
+    graph: Graph, teacher: Teacher, tmp_path: Path
+) -> None:
     demo_bags(teacher, tmp_path / "bags", 5)  # style A: permanent
     rng = np.random.default_rng(11)
     (context,), (plan,) = teacher.contexts(rng, 1, teacher.theta(THETA_B), obstacle=False)
     demo_b = teacher.demo(context, plan, rng, noise=0.0, label="B")  # style B: shoulder reluctant, wrist free
-    msg_b = ma.trajectory_to_joint_trajectory(np.asarray(plan.trajectory), plan.dt, teacher.model.joint_names, TYPES)
+    msg_b = ma.trajectory_to_joint_trajectory(
+        np.asarray(plan.trajectory), plan.dt, teacher.model.joint_names, TYPES
+    )
     msg_b.header.stamp = TYPES.Time(sec=1_750_000_000, nanosec=0)
     advice = graph.node.create_publisher(JointTrajectory, "demos/temporary/trajectory", RELIABLE_QOS)
     generations = 14  # advice weight × 2^-g from generation 1, dropped below 1 % after 7 generations
@@ -545,11 +671,25 @@ def test_a_temporary_demo_pulls_theta_towards_it_and_fades(graph: Graph, teacher
     # taken at the start of generation 1 whatever the machine's load (and as remote plans equal
     # in-process ones the run is then deterministic).
     status: list[dict[str, str]] = []
-    graph.node.create_subscription(DiagnosticArray, "tuner/status", lambda m: status.append(ma.diagnostic_status(m, "tuner").values),
-                                   LATCHED_QOS)
-    graph.start("tuner", "tuner", {**TUNER, "bags": [str(tmp_path / "bags")], "max_generations": generations,
-                                   "test_fraction": 0.0, "temporary_half_life": 1.0, "temporary_weight": 30.0,
-                                   "status_period": 0.2})
+    graph.node.create_subscription(
+        DiagnosticArray,
+        "tuner/status",
+        lambda m: status.append(ma.diagnostic_status(m, "tuner").values),
+        LATCHED_QOS,
+    )
+    graph.start(
+        "tuner",
+        "tuner",
+        {
+            **TUNER,
+            "bags": [str(tmp_path / "bags")],
+            "max_generations": generations,
+            "test_fraction": 0.0,
+            "temporary_half_life": 1.0,
+            "temporary_weight": 30.0,
+            "status_period": 0.2,
+        },
+    )
     graph.wait_tuner()
     wait_until(lambda: advice.get_subscription_count() > 0, 30.0, "the tuner's advice subscription")
     advice.publish(msg_b)
@@ -567,15 +707,19 @@ def test_a_temporary_demo_pulls_theta_towards_it_and_fades(graph: Graph, teacher
     off = 1 + temporary[1:].index("0")
     assert set(temporary[1:off]) == {"1"} and set(temporary[off:]) == {"0"}, temporary
     with graph.lock:
-        during = [theta for theta, seen in graph.thetas if 1 < seen <= off]  # published after progress 1 .. off - 1
+        during = [
+            theta for theta, seen in graph.thetas if 1 < seen <= off
+        ]  # published after progress 1 .. off - 1
         after = graph.thetas[-1][0]
         assert graph.thetas[-1][1] > off, "no θ was published after the advice faded"
     assert during, f"no θ was published while the advice was active (generations 1..{off - 1})"
     x0 = teacher.initial_policy(SEED)
     losses = teacher.losses([x0, *during, after], {"B": demo_b})
     start_b, during_b, after_b = losses[0], losses[1:-1], losses[-1]
-    print(f"loss on the advice demo: x0 {start_b:.5f}, θ published while active {[round(v, 5) for v in during_b]}, "
-          f"after the fade {after_b:.5f}; temporary_demos per generation {temporary}")
+    print(
+        f"loss on the advice demo: x0 {start_b:.5f}, θ published while active {[round(v, 5) for v in during_b]}, "
+        f"after the fade {after_b:.5f}; temporary_demos per generation {temporary}"
+    )
     # While active the advice pulls θ towards B, closer than where the permanent demos alone put it ...
     assert min(during_b) < 0.7 * after_b and min(during_b) < 0.7 * start_b
     # ... and once it has faded, θ goes back to the permanent (style A) demos: better on fresh
@@ -596,19 +740,38 @@ class InProcess:
         self.context = Context()
         rclpy.init(context=self.context)
         params = {"evaluator": "inprocess", "horizon": HORIZON, "population": 6, "seed": SEED, **overrides}
-        self.tuner = TunerNode(context=self.context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+        self.tuner = TunerNode(
+            context=self.context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()]
+        )
         self.helper = Node("tuner_test_helper", context=self.context)
         self.progress: queue.Queue[dict[str, str]] = queue.Queue()
         self.progress_sub = self.helper.create_subscription(
-            DiagnosticArray, "tuner/progress", lambda m: self.progress.put(ma.diagnostic_status(m, "tuner").values), RELIABLE_QOS)
+            DiagnosticArray,
+            "tuner/progress",
+            lambda m: self.progress.put(ma.diagnostic_status(m, "tuner").values),
+            RELIABLE_QOS,
+        )
         self.status: list[dict[str, str]] = []
         self.status_sub = self.helper.create_subscription(
-            DiagnosticArray, "tuner/status", lambda m: self.status.append(ma.diagnostic_status(m, "tuner").values), RELIABLE_QOS)
-        kinds = {"demos/trajectory": JointTrajectory, "demos/temporary/trajectory": JointTrajectory, "demos/sketch": PathMsg,
-                 "demos/temporary/sketch": PathMsg, "demos/grasp": PointStamped, "demos/temporary/grasp": PointStamped,
-                 "joint_states": JointState, "scene": MarkerArray}
+            DiagnosticArray,
+            "tuner/status",
+            lambda m: self.status.append(ma.diagnostic_status(m, "tuner").values),
+            RELIABLE_QOS,
+        )
+        kinds = {
+            "demos/trajectory": JointTrajectory,
+            "demos/temporary/trajectory": JointTrajectory,
+            "demos/sketch": PathMsg,
+            "demos/temporary/sketch": PathMsg,
+            "demos/grasp": PointStamped,
+            "demos/temporary/grasp": PointStamped,
+            "joint_states": JointState,
+            "scene": MarkerArray,
+        }
         qos = {"scene": LATCHED_QOS}
-        self.pubs = {t: self.helper.create_publisher(k, t, qos.get(t, RELIABLE_QOS)) for t, k in kinds.items()}
+        self.pubs = {
+            t: self.helper.create_publisher(k, t, qos.get(t, RELIABLE_QOS)) for t, k in kinds.items()
+        }
         self.params = AsyncParameterClient(self.helper, "tuner")
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.tuner)
@@ -617,7 +780,9 @@ class InProcess:
         self.thread.start()
         try:
             for topic, pub in self.pubs.items():
-                wait_until(lambda: pub.get_subscription_count() > 0, 10.0, f"the tuner to subscribe to {topic}")
+                wait_until(
+                    lambda: pub.get_subscription_count() > 0, 10.0, f"the tuner to subscribe to {topic}"
+                )
             wait_until(lambda: self.progress_sub.get_publisher_count() > 0, 10.0, "tuner/progress")
         except BaseException:
             self.close()
@@ -641,13 +806,20 @@ class InProcess:
         rclpy.shutdown(context=self.context)
 
 
-def _trajectory(teacher: Teacher, q: np.ndarray, *, names: list[str] | None = None, points: int | None = None,
-                sec: int = 1_700_000_100) -> JointTrajectory:
+def _trajectory(
+    teacher: Teacher,
+    q: np.ndarray,
+    *,
+    names: list[str] | None = None,
+    points: int | None = None,
+    sec: int = 1_700_000_100,
+) -> JointTrajectory:
     """A demo message of ``q`` (model joint order); then broken as asked (the adapters refuse to
     build bad messages, so NaN and out-of-limit values are written into a good one)."""
     finite = np.where(np.isfinite(q), q, 0.0)
-    msg = ma.trajectory_to_joint_trajectory(np.clip(finite, teacher.model.lower, teacher.model.upper), 0.1,
-                                            teacher.model.joint_names, TYPES)
+    msg = ma.trajectory_to_joint_trajectory(
+        np.clip(finite, teacher.model.lower, teacher.model.upper), 0.1, teacher.model.joint_names, TYPES
+    )
     msg.header.stamp = TYPES.Time(sec=sec, nanosec=0)
     for point, row in zip(msg.points, q):
         point.positions = [float(v) for v in row]
@@ -659,7 +831,9 @@ def _trajectory(teacher: Teacher, q: np.ndarray, *, names: list[str] | None = No
 
 
 @pytest.mark.ros
-def test_bad_demos_scenes_and_parameters_are_rejected_and_the_node_keeps_working(ros_env: dict[str, str], teacher: Teacher) -> None:
+def test_bad_demos_scenes_and_parameters_are_rejected_and_the_node_keeps_working(
+    ros_env: dict[str, str], teacher: Teacher
+) -> None:
     rng = np.random.default_rng(3)
     (context,), (plan,) = teacher.contexts(rng, 1, teacher.theta(), obstacle=False)
     good = np.asarray(plan.trajectory)
@@ -675,10 +849,14 @@ def test_bad_demos_scenes_and_parameters_are_rejected_and_the_node_keeps_working
         graph.pubs["demos/trajectory"].publish(_trajectory(teacher, good, points=1))
         graph.pubs["demos/trajectory"].publish(_trajectory(teacher, outside))
         graph.pubs["demos/temporary/trajectory"].publish(_trajectory(teacher, nan))
-        graph.pubs["joint_states"].publish(JointState(name=list(teacher.model.joint_names), position=[math.nan] * 7))
+        graph.pubs["joint_states"].publish(
+            JointState(name=list(teacher.model.joint_names), position=[math.nan] * 7)
+        )
         sketch = ma.points_to_path(teacher.model.end_effector_positions(good), "world", TYPES)
         graph.pubs["demos/sketch"].publish(sketch)  # no (valid) joint state yet
-        bad_scene = ma.obstacles_to_marker_array([Sphere(center=[0.6, 0.25, 0.45], radius=0.08)], "world", TYPES, clear_previous=False)
+        bad_scene = ma.obstacles_to_marker_array(
+            [Sphere(center=[0.6, 0.25, 0.45], radius=0.08)], "world", TYPES, clear_previous=False
+        )
         bad_scene.markers[0].type = 1  # CUBE: no obstacle type
         graph.pubs["scene"].publish(bad_scene)
         want = {"trajectory": 4, "temporary_trajectory": 1, "joint_state": 1, "sketch": 1, "scene": 1}
@@ -686,8 +864,13 @@ def test_bad_demos_scenes_and_parameters_are_rejected_and_the_node_keeps_working
         assert graph.progress.empty() and len(graph.tuner.tuner.demos) == 0
 
         # parameters: only the advice settings are writable, and only with finite in-range values
-        for name, value in (("temporary_weight", math.nan), ("temporary_weight", -1.0), ("temporary_half_life", math.inf),
-                            ("max_generations", 5), ("evaluator", "remote")):
+        for name, value in (
+            ("temporary_weight", math.nan),
+            ("temporary_weight", -1.0),
+            ("temporary_half_life", math.inf),
+            ("max_generations", 5),
+            ("evaluator", "remote"),
+        ):
             result = graph.set_parameter(name, value)
             assert not result.successful, (name, value)
         assert graph.tuner.get_parameter("temporary_weight").value == 1.0
@@ -698,7 +881,9 @@ def test_bad_demos_scenes_and_parameters_are_rejected_and_the_node_keeps_working
         graph.pubs["demos/trajectory"].publish(_trajectory(teacher, good))
         progress = graph.progress.get(timeout=30.0)
         assert progress["generation"] == "0" and progress["demos"] == "1"
-        assert {k: int(v) for k, v in progress.items() if k.startswith("dropped_")} == {f"dropped_{k}": v for k, v in want.items()}
+        assert {k: int(v) for k, v in progress.items() if k.startswith("dropped_")} == {
+            f"dropped_{k}": v for k, v in want.items()
+        }
         assert list(graph.tuner.tuner.demos) == ["topic/1700000100.000000000"]
         assert graph.tuner.done.wait(timeout=30.0) and graph.tuner.tuner.generation == 2
     finally:
@@ -706,16 +891,21 @@ def test_bad_demos_scenes_and_parameters_are_rejected_and_the_node_keeps_working
 
 
 @pytest.mark.ros
-def test_a_resumed_tuner_reports_the_temporary_demos_of_its_checkpoint(ros_env: dict[str, str], teacher: Teacher,
-                                                                       tmp_path: Path) -> None:
+def test_a_resumed_tuner_reports_the_temporary_demos_of_its_checkpoint(
+    ros_env: dict[str, str], teacher: Teacher, tmp_path: Path
+) -> None:
     rng = np.random.default_rng(5)
     _, plans = teacher.contexts(rng, 3, teacher.theta(), obstacle=False)
     checkpoint = str(tmp_path / "tuner.ckpt")
     graph = InProcess(checkpoint=checkpoint, min_demos=2, max_generations=1)
     try:
-        graph.pubs["demos/temporary/trajectory"].publish(_trajectory(teacher, np.asarray(plans[0].trajectory), sec=1_700_000_400))
+        graph.pubs["demos/temporary/trajectory"].publish(
+            _trajectory(teacher, np.asarray(plans[0].trajectory), sec=1_700_000_400)
+        )
         wait_until(lambda: len(graph.tuner.tuner.demos) == 1, 10.0, "the advice")
-        graph.pubs["demos/trajectory"].publish(_trajectory(teacher, np.asarray(plans[1].trajectory), sec=1_700_000_401))
+        graph.pubs["demos/trajectory"].publish(
+            _trajectory(teacher, np.asarray(plans[1].trajectory), sec=1_700_000_401)
+        )
         first = graph.progress.get(timeout=30.0)
         assert graph.tuner.done.wait(timeout=30.0)
     finally:
@@ -726,7 +916,9 @@ def test_a_resumed_tuner_reports_the_temporary_demos_of_its_checkpoint(ros_env: 
     graph = InProcess(checkpoint=checkpoint, min_demos=3, max_generations=2)
     try:
         assert list(graph.tuner.tuner.temporary_demos) == ["advice/1700000400.000000000"]
-        graph.pubs["demos/trajectory"].publish(_trajectory(teacher, np.asarray(plans[2].trajectory), sec=1_700_000_402))
+        graph.pubs["demos/trajectory"].publish(
+            _trajectory(teacher, np.asarray(plans[2].trajectory), sec=1_700_000_402)
+        )
         resumed = graph.progress.get(timeout=30.0)
     finally:
         graph.close()
@@ -734,14 +926,16 @@ def test_a_resumed_tuner_reports_the_temporary_demos_of_its_checkpoint(ros_env: 
 
 
 @pytest.mark.ros
-def test_sketches_grasp_points_and_scenes_in_another_frame_are_dropped(ros_env: dict[str, str], teacher: Teacher,
-                                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+def test_sketches_grasp_points_and_scenes_in_another_frame_are_dropped(
+    ros_env: dict[str, str], teacher: Teacher, monkeypatch: pytest.MonkeyPatch
+) -> None:
     errors: list[tuple[str, str]] = []
     drop = TunerNode._drop
 
     def recording_drop(self: TunerNode, reason: str, error: str) -> None:
         errors.append((reason, error))
         drop(self, reason, error)
+
     monkeypatch.setattr(TunerNode, "_drop", recording_drop)
     rng = np.random.default_rng(3)
     (_,), (plan,) = teacher.contexts(rng, 1, teacher.theta(), obstacle=False)
@@ -751,7 +945,9 @@ def test_sketches_grasp_points_and_scenes_in_another_frame_are_dropped(ros_env: 
     # the robot's world frame is "lab" here: "world" is the frame of some other setup
     graph = InProcess(world_frame="lab", min_demos=100)
     try:
-        graph.pubs["joint_states"].publish(JointState(name=list(teacher.model.joint_names), position=[float(v) for v in good[0]]))
+        graph.pubs["joint_states"].publish(
+            JointState(name=list(teacher.model.joint_names), position=[float(v) for v in good[0]])
+        )
         wait_until(lambda: graph.tuner._q_current is not None, 10.0, "the joint state")
         graph.pubs["scene"].publish(ma.scene_to_marker_array([], "world", TYPES, grasp_object=GRASP_OBJECT))
         wait_until(lambda: graph.dropped() == {"scene": 1}, 10.0, "the scene in 'world' to be dropped")
@@ -763,9 +959,13 @@ def test_sketches_grasp_points_and_scenes_in_another_frame_are_dropped(ros_env: 
             msg = ma.points_to_path(trace, frame, TYPES)
             msg.header.stamp = TYPES.Time(sec=sec, nanosec=0)
             return msg
+
         graph.pubs["demos/sketch"].publish(sketch("world", 1_700_000_500))
         graph.pubs["demos/temporary/sketch"].publish(sketch("world", 1_700_000_501))
-        world_point, lab_point = ma.point_to_point_stamped(on_object, "world", TYPES), ma.point_to_point_stamped(on_object, "lab", TYPES)
+        world_point, lab_point = (
+            ma.point_to_point_stamped(on_object, "world", TYPES),
+            ma.point_to_point_stamped(on_object, "lab", TYPES),
+        )
         world_point.header.stamp = lab_point.header.stamp = TYPES.Time(sec=1_700_000_502, nanosec=0)
         graph.pubs["demos/grasp"].publish(world_point)
         graph.pubs["demos/temporary/grasp"].publish(world_point)
@@ -780,22 +980,31 @@ def test_sketches_grasp_points_and_scenes_in_another_frame_are_dropped(ros_env: 
         graph.pubs["demos/sketch"].publish(sketch("", 1_700_000_511))
         graph.pubs["demos/grasp"].publish(lab_point)
         wait_until(lambda: len(graph.tuner.tuner.demos) == 3, 10.0, "three demos")
-        assert sorted(graph.tuner.tuner.demos) == ["topic/1700000502.000000000", "topic/1700000510.000000000",
-                                                   "topic/1700000511.000000000"]
+        assert sorted(graph.tuner.tuner.demos) == [
+            "topic/1700000502.000000000",
+            "topic/1700000510.000000000",
+            "topic/1700000511.000000000",
+        ]
         assert graph.dropped() == want
     finally:
         graph.close()
 
 
 @pytest.mark.ros
-def test_a_corrupt_bag_is_skipped_and_the_others_train(ros_env: dict[str, str], teacher: Teacher, tmp_path: Path) -> None:
+def test_a_corrupt_bag_is_skipped_and_the_others_train(
+    ros_env: dict[str, str], teacher: Teacher, tmp_path: Path
+) -> None:
     bags = demo_bags(teacher, tmp_path / "bags", 4)
     storage = next(p for p in bags[1].iterdir() if p.suffix == ".mcap")
     storage.write_bytes(storage.read_bytes()[:200])  # truncated
     graph = InProcess(bags=[str(b) for b in bags], test_fraction=0.0, min_demos=4, max_generations=1)
     try:
         assert graph.tuner.dropped == {"bag": 1}
-        assert sorted(k.split("/")[0] for k in graph.tuner.tuner.demos) == [bags[0].name, bags[2].name, bags[3].name]
+        assert sorted(k.split("/")[0] for k in graph.tuner.tuner.demos) == [
+            bags[0].name,
+            bags[2].name,
+            bags[3].name,
+        ]
         rng = np.random.default_rng(4)
         (_,), (plan,) = teacher.contexts(rng, 1, teacher.theta(), obstacle=False)
         graph.pubs["demos/trajectory"].publish(_trajectory(teacher, np.asarray(plan.trajectory)))
@@ -807,18 +1016,29 @@ def test_a_corrupt_bag_is_skipped_and_the_others_train(ros_env: dict[str, str], 
 
 
 @pytest.mark.ros
-def test_progress_reports_the_remote_statistics_of_the_whole_generation(ros_env: dict[str, str], teacher: Teacher,
-                                                                       tmp_path: Path) -> None:
+def test_progress_reports_the_remote_statistics_of_the_whole_generation(
+    ros_env: dict[str, str], teacher: Teacher, tmp_path: Path
+) -> None:
     bags = demo_bags(teacher, tmp_path / "bags", 2)
     # remote evaluator, no planner anywhere: every job of the generation goes to the fallback
-    graph = InProcess(evaluator="remote", planner_wait=0.0, bags=[str(b) for b in bags], test_fraction=0.0, min_demos=3,
-                      max_generations=2)
+    graph = InProcess(
+        evaluator="remote",
+        planner_wait=0.0,
+        bags=[str(b) for b in bags],
+        test_fraction=0.0,
+        min_demos=3,
+        max_generations=2,
+    )
     try:
         graph.pubs["demos/trajectory"].publish(extra_demo(teacher))
         first, second = graph.progress.get(timeout=30.0), graph.progress.get(timeout=30.0)
         jobs = int(second["evaluations"]) - int(first["evaluations"])  # every plan of generation 1
         assert jobs >= 6 * 3  # at least λ × demos
-        assert (int(second["remote_jobs"]), int(second["remote_fallback"]), int(second["remote_remote"])) == (jobs, jobs, 0), second
+        assert (int(second["remote_jobs"]), int(second["remote_fallback"]), int(second["remote_remote"])) == (
+            jobs,
+            jobs,
+            0,
+        ), second
     finally:
         graph.close()
 
@@ -826,20 +1046,33 @@ def test_progress_reports_the_remote_statistics_of_the_whole_generation(ros_env:
 # -- 7. grasp points (paper V-E): live on demos/grasp and from bags ---------------------------------------
 
 GRASP_EXPOSED = ["grasp_axis", "grasp_center", "grasp_ends", "task_velocity", "posture"]
-GRASP_THETA_STAR = np.array([8.0, 10.0, 0.1, 5.0, 5.0])  # a strong pull to the centre of mass, weak end barriers
+GRASP_THETA_STAR = np.array(
+    [8.0, 10.0, 0.1, 5.0, 5.0]
+)  # a strong pull to the centre of mass, weak end barriers
 _Z = np.linspace(0.0, 0.24, 9)
-GRASP_OBJECT = GraspObject(base=[0.55, 0.15, 0.25], axis=[0.0, 0.0, 1.0], height=0.24, profile_heights=_Z,
-                           profile_radii=0.035 + 0.01 * np.cos(_Z / 0.24 * np.pi), center_of_mass_height=0.06)
+GRASP_OBJECT = GraspObject(
+    base=[0.55, 0.15, 0.25],
+    axis=[0.0, 0.0, 1.0],
+    height=0.24,
+    profile_heights=_Z,
+    profile_radii=0.035 + 0.01 * np.cos(_Z / 0.24 * np.pi),
+    center_of_mass_height=0.06,
+)
 
 
 def grasp_teacher(teacher: Teacher, count: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Start configurations and the palm positions θ* ends at on ``GRASP_OBJECT`` from them."""
     space = ParameterSpace(teacher.model.joint_names, exposed=GRASP_EXPOSED)
     q_default = np.asarray(teacher.model.default_posture, dtype=float)
-    starts = [np.clip(q_default + offset, teacher.model.lower, teacher.model.upper)
-              for offset in np.random.default_rng(7).uniform(-0.15, 0.15, (count, teacher.model.n_joints))]
+    starts = [
+        np.clip(q_default + offset, teacher.model.lower, teacher.model.upper)
+        for offset in np.random.default_rng(7).uniform(-0.15, 0.15, (count, teacher.model.n_joints))
+    ]
     contexts = [PlanningContext(q_start=q, goal=None, grasp_object=GRASP_OBJECT) for q in starts]
-    plans = [PlanJob(f"g{k}", 0, c, GRASP_THETA_STAR, space.decode(GRASP_THETA_STAR)) for k, c in enumerate(contexts)]
+    plans = [
+        PlanJob(f"g{k}", 0, c, GRASP_THETA_STAR, space.decode(GRASP_THETA_STAR))
+        for k, c in enumerate(contexts)
+    ]
     results = teacher.evaluator.evaluate(plans)
     assert all(r.success for r in results)
     return starts, [teacher.model.end_effector_positions(np.asarray(r.trajectory)[-1:])[0] for r in results]
@@ -852,10 +1085,14 @@ def _point(xyz: np.ndarray, sec: int) -> PointStamped:
 
 
 @pytest.mark.ros
-def test_grasp_points_on_the_scene_object_train_the_grasp_weights(ros_env: dict[str, str], teacher: Teacher) -> None:
+def test_grasp_points_on_the_scene_object_train_the_grasp_weights(
+    ros_env: dict[str, str], teacher: Teacher
+) -> None:
     starts, points = grasp_teacher(teacher, 3)
     heights = [float((p - GRASP_OBJECT.base) @ GRASP_OBJECT.axis) for p in points]
-    assert all(0.08 < h < 0.12 for h in heights), heights  # θ* grasps below the middle (0.12), towards the centre of mass
+    assert all(0.08 < h < 0.12 for h in heights), (
+        heights
+    )  # θ* grasps below the middle (0.12), towards the centre of mass
     graph = InProcess(min_demos=3, max_generations=30, population=8, exposed_parameters=GRASP_EXPOSED)
     names = list(teacher.model.joint_names)
     try:
@@ -863,12 +1100,18 @@ def test_grasp_points_on_the_scene_object_train_the_grasp_weights(ros_env: dict[
         graph.pubs["joint_states"].publish(JointState(name=names, position=[float(v) for v in starts[0]]))
         wait_until(lambda: graph.tuner._q_current is not None, 10.0, "the joint state")
         graph.pubs["demos/grasp"].publish(_point(points[0], 1_700_000_200))
-        wait_until(lambda: graph.dropped() == {"grasp": 1}, 10.0, "the grasp point without an object to be dropped")
+        wait_until(
+            lambda: graph.dropped() == {"grasp": 1}, 10.0, "the grasp point without an object to be dropped"
+        )
         graph.pubs["scene"].publish(ma.scene_to_marker_array([], "world", TYPES, grasp_object=GRASP_OBJECT))
         wait_until(lambda: graph.tuner._grasp_object is not None, 10.0, "the scene's grasp object")
         # a point half a metre off the object is a frame or unit mistake: refused by the learning core
         graph.pubs["demos/grasp"].publish(_point(GRASP_OBJECT.base + [0.5, 0.0, 0.1], 1_700_000_201))
-        wait_until(lambda: graph.dropped() == {"grasp": 1, "permanent": 1}, 10.0, "the off-object point to be dropped")
+        wait_until(
+            lambda: graph.dropped() == {"grasp": 1, "permanent": 1},
+            10.0,
+            "the off-object point to be dropped",
+        )
         for k, (q, point) in enumerate(zip(starts, points)):
             graph.pubs["joint_states"].publish(JointState(name=names, position=[float(v) for v in q]))
             wait_until(lambda: np.array_equal(graph.tuner._q_current, q), 10.0, f"joint state {k}")
@@ -885,39 +1128,73 @@ def test_grasp_points_on_the_scene_object_train_the_grasp_weights(ros_env: dict[
             last = graph.progress.get()
         assert int(last["failed_plans"]) == 0
         # the loss is the mean palm-to-grasp-point distance in metres (16 mm at generation 0 here)
-        print(f"grasp demos: best loss generation 0 {float(first['best_loss']):.3g} m -> {float(last['best_so_far']):.3g} m")
-        assert float(last["best_so_far"]) < 0.3 * float(first["best_loss"]), (first["best_loss"], last["best_so_far"])
+        print(
+            f"grasp demos: best loss generation 0 {float(first['best_loss']):.3g} m -> {float(last['best_so_far']):.3g} m"
+        )
+        assert float(last["best_so_far"]) < 0.3 * float(first["best_loss"]), (
+            first["best_loss"],
+            last["best_so_far"],
+        )
         assert float(last["best_so_far"]) < 0.002  # within 2 mm of the teacher's grasp points on average
     finally:
         graph.close()
 
 
 @pytest.mark.ros
-def test_grasp_points_replay_from_bags_with_their_scene_and_start(ros_env: dict[str, str], teacher: Teacher, tmp_path: Path) -> None:
+def test_grasp_points_replay_from_bags_with_their_scene_and_start(
+    ros_env: dict[str, str], teacher: Teacher, tmp_path: Path
+) -> None:
     starts, points = grasp_teacher(teacher, 2)
     writer = DemoBagWriter(tmp_path / "bags")
     rt = writer.types
     names = list(teacher.model.joint_names)
     for k, (q, point) in enumerate(zip(starts, points)):
         stamp = 1_700_000_300 + k
-        writer.write_messages([
-            ("/scene", ma.scene_to_marker_array([], "world", rt, grasp_object=GRASP_OBJECT), stamp * 10**9),
-            ("/joint_states", ma.positions_to_joint_state(q, names, rt, stamp=float(stamp)), stamp * 10**9 + 1),
-            ("/demos/grasp", ma.point_to_point_stamped(point, "world", rt, stamp=float(stamp)), stamp * 10**9 + 2),
-        ])
+        writer.write_messages(
+            [
+                (
+                    "/scene",
+                    ma.scene_to_marker_array([], "world", rt, grasp_object=GRASP_OBJECT),
+                    stamp * 10**9,
+                ),
+                (
+                    "/joint_states",
+                    ma.positions_to_joint_state(q, names, rt, stamp=float(stamp)),
+                    stamp * 10**9 + 1,
+                ),
+                (
+                    "/demos/grasp",
+                    ma.point_to_point_stamped(point, "world", rt, stamp=float(stamp)),
+                    stamp * 10**9 + 2,
+                ),
+            ]
+        )
     # a grasp point whose bag has no grasp object is reported and skipped
-    writer.write_messages([("/joint_states", ma.positions_to_joint_state(starts[0], names, rt), 10**9),
-                           ("/demos/grasp", ma.point_to_point_stamped(points[0], "world", rt), 10**9 + 1)])
-    graph = InProcess(bags=[str(tmp_path / "bags")], test_fraction=0.0, min_demos=2, max_generations=1,
-                      exposed_parameters=GRASP_EXPOSED)
+    writer.write_messages(
+        [
+            ("/joint_states", ma.positions_to_joint_state(starts[0], names, rt), 10**9),
+            ("/demos/grasp", ma.point_to_point_stamped(points[0], "world", rt), 10**9 + 1),
+        ]
+    )
+    graph = InProcess(
+        bags=[str(tmp_path / "bags")],
+        test_fraction=0.0,
+        min_demos=2,
+        max_generations=1,
+        exposed_parameters=GRASP_EXPOSED,
+    )
     try:
         assert graph.tuner.dropped == {"bag": 1}
         demos = graph.tuner.tuner.demos
-        assert sorted(demos) == ["demo_0001/1700000300.000000000", "demo_0002/1700000301.000000000"], sorted(demos)
+        assert sorted(demos) == ["demo_0001/1700000300.000000000", "demo_0002/1700000301.000000000"], sorted(
+            demos
+        )
         for key, q, point in zip(sorted(demos), starts, points):
             np.testing.assert_array_equal(demos[key].context.q_start, q)
             np.testing.assert_array_equal(demos[key].point, point)
-            np.testing.assert_allclose(demos[key].context.grasp_object.profile_radii, GRASP_OBJECT.profile_radii, atol=1e-12)
+            np.testing.assert_allclose(
+                demos[key].context.grasp_object.profile_radii, GRASP_OBJECT.profile_radii, atol=1e-12
+            )
         assert graph.tuner.done.wait(timeout=60.0) and graph.tuner.tuner.generation == 1
         assert int(graph.progress.get(timeout=5.0)["failed_plans"]) == 0
     finally:
@@ -925,7 +1202,9 @@ def test_grasp_points_replay_from_bags_with_their_scene_and_start(ros_env: dict[
 
 
 @pytest.mark.ros
-def test_status_shows_what_the_tuner_waits_for_and_what_it_dropped(ros_env: dict[str, str], teacher: Teacher) -> None:
+def test_status_shows_what_the_tuner_waits_for_and_what_it_dropped(
+    ros_env: dict[str, str], teacher: Teacher
+) -> None:
     rng = np.random.default_rng(3)
     (_,), (plan,) = teacher.contexts(rng, 1, teacher.theta(), obstacle=False)
     good = np.asarray(plan.trajectory)
@@ -936,32 +1215,57 @@ def test_status_shows_what_the_tuner_waits_for_and_what_it_dropped(ros_env: dict
         graph.pubs["demos/trajectory"].publish(_trajectory(teacher, nan))
         graph.pubs["demos/trajectory"].publish(_trajectory(teacher, good))
         # no generation yet (1 of 2 demos), so tuner/progress is silent; the status is not
-        status = wait_until(lambda: next((v for v in reversed(graph.status) if v.get("demos") == "1"), None), 10.0,
-                            "a status with the good demo")
-        assert status["state"] == "waiting_for_demos" and status["min_demos"] == "2" and status["generation"] == "0"
+        status = wait_until(
+            lambda: next((v for v in reversed(graph.status) if v.get("demos") == "1"), None),
+            10.0,
+            "a status with the good demo",
+        )
+        assert (
+            status["state"] == "waiting_for_demos"
+            and status["min_demos"] == "2"
+            and status["generation"] == "0"
+        )
         assert status["dropped_trajectory"] == "1" and graph.progress.empty()
         graph.pubs["demos/trajectory"].publish(_trajectory(teacher, good, sec=1_700_000_101))
         assert graph.tuner.done.wait(timeout=30.0)
-        done = wait_until(lambda: graph.status and graph.status[-1]["state"] == "finished" and graph.status[-1], 10.0, "finished")
+        done = wait_until(
+            lambda: graph.status and graph.status[-1]["state"] == "finished" and graph.status[-1],
+            10.0,
+            "finished",
+        )
         assert done["generation"] == "1" and done["demos"] == "2" and float(done["best_loss"]) < 1.0
     finally:
         graph.close()
 
 
 @pytest.mark.ros
-@pytest.mark.parametrize(("module", "params", "message"), [
-    ("tuner", {"domain": [5.0, 1.0]}, "domain"),
-    ("tuner", {"evaluator": "gpu"}, "evaluator must be one of"),
-    ("tuner", {"exposed_parameters": ["no_such_weight"]}, "no_such_weight"),
-    ("tuner", {"world_frame": " "}, "world_frame"),
-    ("planner", {"horizon": 2}, "horizon"),
-    ("planner", {"key_points": ["lwr_elbow"], "key_point_radii": [0.1, 0.2]}, "key_point_radii has 2 entries for 1 key_points"),
-    ("planner", {"urdf_path": "/nonexistent/arm.urdf"}, "urdf_path"),
-])
-def test_bad_start_parameters_exit_2_with_a_message_naming_them(ros_env: dict[str, str], module: str, params: dict,
-                                                                message: str) -> None:
-    done = subprocess.run(node_command(module, params), env={**ros_env, "PYTHONPATH": str(ROOT)}, capture_output=True,
-                          text=True, timeout=60, cwd=ROOT)
+@pytest.mark.parametrize(
+    ("module", "params", "message"),
+    [
+        ("tuner", {"domain": [5.0, 1.0]}, "domain"),
+        ("tuner", {"evaluator": "gpu"}, "evaluator must be one of"),
+        ("tuner", {"exposed_parameters": ["no_such_weight"]}, "no_such_weight"),
+        ("tuner", {"world_frame": " "}, "world_frame"),
+        ("planner", {"horizon": 2}, "horizon"),
+        (
+            "planner",
+            {"key_points": ["lwr_elbow"], "key_point_radii": [0.1, 0.2]},
+            "key_point_radii has 2 entries for 1 key_points",
+        ),
+        ("planner", {"urdf_path": "/nonexistent/arm.urdf"}, "urdf_path"),
+    ],
+)
+def test_bad_start_parameters_exit_2_with_a_message_naming_them(
+    ros_env: dict[str, str], module: str, params: dict, message: str
+) -> None:
+    done = subprocess.run(
+        node_command(module, params),
+        env={**ros_env, "PYTHONPATH": str(ROOT)},
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+    )
     assert done.returncode == 2, (done.returncode, done.stdout[-2000:], done.stderr[-2000:])
     assert message in done.stdout + done.stderr, (done.stdout + done.stderr)[-2000:]
     assert "Traceback" not in done.stdout + done.stderr

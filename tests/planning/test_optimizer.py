@@ -21,7 +21,12 @@ from dlmioc_ros.planning import (
     parameter_registry,
 )
 from dlmioc_ros.planning.geometry import signed_distance
-from dlmioc_ros.robot import LWR_DEFAULT_POSTURE, RobotModelError, default_lwr_barrett_model, default_lwr_model
+from dlmioc_ros.robot import (
+    LWR_DEFAULT_POSTURE,
+    RobotModelError,
+    default_lwr_barrett_model,
+    default_lwr_model,
+)
 
 T = 20
 Q_START = np.array(LWR_DEFAULT_POSTURE)
@@ -86,7 +91,9 @@ def assert_within_limits(arm, trajectory, tol=1e-6):
 
 
 # ---------------------------------------------------------------------------- goals
-@pytest.mark.parametrize("obstacle", [SPHERE, POLE, TILTED], ids=["sphere", "vertical_pole", "tilted_cylinder"])
+@pytest.mark.parametrize(
+    "obstacle", [SPHERE, POLE, TILTED], ids=["sphere", "vertical_pole", "tilted_cylinder"]
+)
 def test_position_goal_around_an_obstacle(arm, optimizer, options, weights, obstacle):
     free = optimizer.solve(PlanningContext(q_start=Q_START, goal=PositionGoal(position=GOAL)), weights)
     assert free.success
@@ -94,7 +101,9 @@ def test_position_goal_around_an_obstacle(arm, optimizer, options, weights, obst
     assert free.obstacle_violation == 0.0 and free.joint_limit_violation == 0.0
     assert key_point_clearance(arm, Q_START[None], obstacle) > 0.1  # the start is well clear
 
-    res = optimizer.solve(PlanningContext(q_start=Q_START, goal=PositionGoal(position=GOAL), obstacles=(obstacle,)), weights)
+    res = optimizer.solve(
+        PlanningContext(q_start=Q_START, goal=PositionGoal(position=GOAL), obstacles=(obstacle,)), weights
+    )
     assert res.success and res.status == "converged", res.message
     assert res.trajectory.shape == (T + 1, 7)
     np.testing.assert_array_equal(res.trajectory[0], Q_START)
@@ -104,7 +113,9 @@ def test_position_goal_around_an_obstacle(arm, optimizer, options, weights, obst
     assert res.min_clearance >= options.obstacle_margin - 1e-3
     per_key_point = key_point_clearances(arm, res.trajectory, obstacle)
     assert per_key_point.shape == (len(arm.key_point_names),)
-    assert np.all(per_key_point >= options.obstacle_margin - 1e-3), dict(zip(arm.key_point_names, per_key_point))
+    assert np.all(per_key_point >= options.obstacle_margin - 1e-3), dict(
+        zip(arm.key_point_names, per_key_point)
+    )
     assert abs(per_key_point.min() - res.min_clearance) < 1e-12
     # The avoidance is tight: some key point rides on the margin (the constraint is active).
     assert res.min_clearance < options.obstacle_margin + 1e-3
@@ -148,10 +159,13 @@ def test_reach_with_the_barrett_hand_model(options):
     hand = default_lwr_barrett_model()
     space = ParameterSpace(hand.joint_names)
     assert hand.n_joints == 11 and space.dim == 16  # 11 joint velocities + 5 shared weights
-    fingers = hand.joint_indices(["bh_spread_joint", "bh_f1_flex_joint", "bh_f2_flex_joint", "bh_f3_flex_joint"])
+    fingers = hand.joint_indices(
+        ["bh_spread_joint", "bh_f1_flex_joint", "bh_f2_flex_joint", "bh_f3_flex_joint"]
+    )
     q0 = hand.default_posture
     res = MotionOptimizer(hand, options).solve(
-        PlanningContext(q_start=q0, goal=PositionGoal(position=GOAL), obstacles=(SPHERE,)), space.decode(np.full(space.dim, 5.0))
+        PlanningContext(q_start=q0, goal=PositionGoal(position=GOAL), obstacles=(SPHERE,)),
+        space.decode(np.full(space.dim, 5.0)),
     )
     assert res.success and res.status == "converged", res.message
     assert res.trajectory.shape == (T + 1, 11)
@@ -211,7 +225,9 @@ def test_same_input_gives_bitwise_identical_output(arm, options, weights):
     first = MotionOptimizer(arm, options).solve(context, weights)
     again = MotionOptimizer(arm, options).solve(context, weights)
     reused = MotionOptimizer(arm, options)
-    reused.solve(PlanningContext(q_start=Q_START, goal=JointGoal(positions=np.zeros(7))), weights)  # other state
+    reused.solve(
+        PlanningContext(q_start=Q_START, goal=JointGoal(positions=np.zeros(7))), weights
+    )  # other state
     third = reused.solve(context, weights)
     for res in (again, third):
         assert np.array_equal(res.trajectory, first.trajectory)
@@ -252,13 +268,19 @@ def test_out_of_limit_start(arm, optimizer, weights):
 
 def test_unknown_goal_frame(optimizer, weights):
     with pytest.raises((RobotModelError, ValueError)):
-        optimizer.solve(PlanningContext(q_start=Q_START, goal=PositionGoal(position=GOAL, frame="lwr_gripper")), weights)
+        optimizer.solve(
+            PlanningContext(q_start=Q_START, goal=PositionGoal(position=GOAL, frame="lwr_gripper")), weights
+        )
 
 
 def test_unreachable_goal(optimizer, weights):
-    res = optimizer.solve(PlanningContext(q_start=Q_START, goal=PositionGoal(position=[3.0, 0.0, 0.3])), weights)
+    res = optimizer.solve(
+        PlanningContext(q_start=Q_START, goal=PositionGoal(position=[3.0, 0.0, 0.3])), weights
+    )
     assert_quick_failure(res, "unreachable_goal")
-    res = optimizer.solve(PlanningContext(q_start=Q_START, goal=JointGoal(positions=np.full(7, 3.1))), weights)
+    res = optimizer.solve(
+        PlanningContext(q_start=Q_START, goal=JointGoal(positions=np.full(7, 3.1))), weights
+    )
     assert_quick_failure(res, "unreachable_goal")
 
 
@@ -305,7 +327,9 @@ def test_stopped_plan_reports_each_violation_separately(arm, weights):
     # sphere, and (the shoulder goal) pushes a joint past its limit — deterministic, unlike a timeout.
     opts = PlannerOptions(horizon=T, max_outer_iterations=1, max_inner_iterations=1)
     stopped = MotionOptimizer(arm, opts)
-    res = stopped.solve(PlanningContext(q_start=Q_START, goal=PositionGoal(position=GOAL), obstacles=(SPHERE,)), weights)
+    res = stopped.solve(
+        PlanningContext(q_start=Q_START, goal=PositionGoal(position=GOAL), obstacles=(SPHERE,)), weights
+    )
     assert res.status == "iteration_limit" and not res.success
     dip = opts.obstacle_margin - key_point_clearance(arm, res.trajectory[1:], SPHERE)
     assert dip > 0.03
@@ -314,7 +338,9 @@ def test_stopped_plan_reports_each_violation_separately(arm, weights):
     assert res.goal_error < res.obstacle_violation  # the obstacle, not the goal, is the worst
     assert res.max_violation == res.obstacle_violation
 
-    res = stopped.solve(PlanningContext(q_start=Q_START, goal=PositionGoal(position=[0.0, 0.0, 0.31])), weights)
+    res = stopped.solve(
+        PlanningContext(q_start=Q_START, goal=PositionGoal(position=[0.0, 0.0, 0.31])), weights
+    )
     assert not res.success
     assert limit_excess(arm, res.trajectory) > 0.03
     assert res.joint_limit_violation == pytest.approx(limit_excess(arm, res.trajectory), abs=1e-12)
@@ -324,7 +350,9 @@ def test_stopped_plan_reports_each_violation_separately(arm, weights):
 
 def test_time_budget_is_respected(arm, weights):
     opts = PlannerOptions(horizon=T, max_solve_time=0.02)
-    res = MotionOptimizer(arm, opts).solve(PlanningContext(q_start=Q_START, goal=PositionGoal(position=[0.0, 0.0, 0.31])), weights)
+    res = MotionOptimizer(arm, opts).solve(
+        PlanningContext(q_start=Q_START, goal=PositionGoal(position=[0.0, 0.0, 0.31])), weights
+    )
     assert res.success is False and res.status == "time_limit", res.status
     assert res.solve_time < 0.5
 
@@ -339,7 +367,9 @@ def test_decode_uses_absolute_theta_times_factor(arm, space, rng):
     w = space.decode(theta)
     assert isinstance(w, CostWeights)
     for j, joint in enumerate(arm.joint_names):
-        assert w.joint_velocity[j] == pytest.approx(abs(theta[space.names.index(f"joint_velocity/{joint}")]) * 0.2)
+        assert w.joint_velocity[j] == pytest.approx(
+            abs(theta[space.names.index(f"joint_velocity/{joint}")]) * 0.2
+        )
     assert w.task_velocity == pytest.approx(abs(theta[space.names.index("task_velocity")]) * 0.4)
     # Non-exposed entries keep their default raw weights.
     assert w.joint_limit == 100.0 and w.grasp_axis == 100.0
@@ -351,7 +381,13 @@ def test_decode_uses_absolute_theta_times_factor(arm, space, rng):
 
 
 def test_encode_decode_round_trip(arm, rng):
-    names = ("joint_velocity/lwr_a3_joint", "posture", "grasp_surface/width", "joint_limit", "joint_acceleration/lwr_a1_joint")
+    names = (
+        "joint_velocity/lwr_a3_joint",
+        "posture",
+        "grasp_surface/width",
+        "joint_limit",
+        "joint_acceleration/lwr_a1_joint",
+    )
     space = ParameterSpace(arm.joint_names, names)
     theta = rng.uniform(0.0, 10.0, space.dim)
     raw = space.raw_values(theta)
@@ -432,7 +468,9 @@ def test_planner_options_reject_bad_values(kwargs):
 
 
 def test_planner_options_normalize_and_derive():
-    opts = PlannerOptions(horizon=40, duration=3.0, orientation_axis=(0.0, 0.0, 2.0), task_key_points=["lwr_palm"])
+    opts = PlannerOptions(
+        horizon=40, duration=3.0, orientation_axis=(0.0, 0.0, 2.0), task_key_points=["lwr_palm"]
+    )
     assert opts.dt == pytest.approx(0.075)
     assert opts.orientation_axis == (0.0, 0.0, 1.0)
     assert opts.task_key_points == ("lwr_palm",)
@@ -450,13 +488,20 @@ def test_empty_key_point_selection_is_handled(arm, weights, selection):
 def test_start_in_collision_is_not_a_success(arm, optimizer, options, weights):
     blocking = Sphere(center=[0.7, 0.0, 0.5], radius=0.08)  # around the forearm/wrist at q_start
     assert key_point_clearance(arm, Q_START[None], blocking) < 0
-    res = optimizer.solve(PlanningContext(q_start=Q_START, goal=PositionGoal(position=GOAL), obstacles=(blocking,)), weights)
-    assert not (res.success and res.min_clearance < options.obstacle_margin - 1e-3), (res.status, res.min_clearance)
+    res = optimizer.solve(
+        PlanningContext(q_start=Q_START, goal=PositionGoal(position=GOAL), obstacles=(blocking,)), weights
+    )
+    assert not (res.success and res.min_clearance < options.obstacle_margin - 1e-3), (
+        res.status,
+        res.min_clearance,
+    )
     assert res.status == "start_in_collision" and res.solve_time < 1.0
 
 
 def test_goal_for_a_frame_on_the_fixed_base_is_unreachable(arm, optimizer, weights):
-    context = PlanningContext(q_start=Q_START, goal=PositionGoal(position=[0.2, 0.2, 0.6], frame="lwr_base_link"))
+    context = PlanningContext(
+        q_start=Q_START, goal=PositionGoal(position=[0.2, 0.2, 0.6], frame="lwr_base_link")
+    )
     res = optimizer.solve(context, weights)
     assert res.status == "unreachable_goal" and not res.success and res.solve_time < 1.0
 
@@ -470,7 +515,12 @@ def test_model_step_sees_obstacle_rows_the_plain_step_would_activate(arm, weight
     from dlmioc_ros.planning.objective import Problem
 
     optimizer = MotionOptimizer(arm, PlannerOptions(horizon=T))
-    problem = Problem(arm, optimizer.options, PlanningContext(q_start=Q_START, goal=PositionGoal(position=GOAL), obstacles=(SPHERE,)), weights)
+    problem = Problem(
+        arm,
+        optimizer.options,
+        PlanningContext(q_start=Q_START, goal=PositionGoal(position=GOAL), obstacles=(SPHERE,)),
+        weights,
+    )
     Q, lam_eq, lam_in, _ = optimizer._initial_state(problem, None)
     ev = problem.evaluate(Q, derivatives=True)
     grad, blocks = optimizer._constraint_terms(ev, lam_eq, lam_in, mu)

@@ -85,7 +85,9 @@ def trajectory(arm) -> np.ndarray:
 def goal_pose(arm, Q):
     """A pose goal 3 cm and ~0.2 rad away from where the trajectory ends."""
     p, R, _ = arm.frame_pose(Q[-1], "lwr_palm")
-    return PositionGoal(position=p[0] + [0.03, -0.02, 0.01], orientation=R[0] @ pin.exp3(np.array([0.1, -0.15, 0.05])))
+    return PositionGoal(
+        position=p[0] + [0.03, -0.02, 0.01], orientation=R[0] @ pin.exp3(np.array([0.1, -0.15, 0.05]))
+    )
 
 
 def all_weights(rng_seed: int = 7) -> dict:
@@ -125,7 +127,14 @@ CASES = {
     "grasp_surface": (("grasp_surface", "grasp_surface_scale"), "grasp"),
 }
 LINEAR = ("joint_velocity", "joint_acceleration", "posture", "terminal_posture")
-LEAST_SQUARES = LINEAR + ("task_velocity", "cylinder_radial", "cylinder_angular", "orientation", "joint_limit", "grasp_axis")
+LEAST_SQUARES = LINEAR + (
+    "task_velocity",
+    "cylinder_radial",
+    "cylinder_angular",
+    "orientation",
+    "joint_limit",
+    "grasp_axis",
+)
 
 
 def isolated_weights(case: str) -> CostWeights:
@@ -165,9 +174,9 @@ def dense_hessian(system: BlockSystem) -> np.ndarray:
             if t - k < 0:
                 continue
             block = system.blocks[t, k]
-            H[t * n:(t + 1) * n, (t - k) * n:(t - k + 1) * n] = block
+            H[t * n : (t + 1) * n, (t - k) * n : (t - k + 1) * n] = block
             if k > 0:
-                H[(t - k) * n:(t - k + 1) * n, t * n:(t + 1) * n] = block.T
+                H[(t - k) * n : (t - k + 1) * n, t * n : (t + 1) * n] = block.T
     return H
 
 
@@ -175,7 +184,9 @@ def assert_gradient_close(analytic: np.ndarray, numeric: np.ndarray, rtol: float
     scale = float(np.max(np.abs(numeric)))
     assert scale > 1e-6, "finite-difference gradient is (almost) zero: the check would be vacuous"
     err = float(np.linalg.norm(analytic - numeric))
-    assert err <= rtol * float(np.linalg.norm(numeric)), f"relative gradient error {err / np.linalg.norm(numeric):.2e}"
+    assert err <= rtol * float(np.linalg.norm(numeric)), (
+        f"relative gradient error {err / np.linalg.norm(numeric):.2e}"
+    )
     np.testing.assert_allclose(analytic, numeric, rtol=rtol, atol=rtol * scale)
 
 
@@ -243,7 +254,11 @@ def test_all_terms_gradient_matches_finite_differences(arm, trajectory):
     # The total is the sum of the per-term gradients.
     total = np.zeros_like(ev.system.grad)
     for case in CASES:
-        total += make_problem(arm, trajectory, isolated_weights(case)).evaluate(trajectory, derivatives=True).system.grad
+        total += (
+            make_problem(arm, trajectory, isolated_weights(case))
+            .evaluate(trajectory, derivatives=True)
+            .system.grad
+        )
     np.testing.assert_allclose(ev.system.grad[1:], total[1:], rtol=1e-10, atol=1e-10 * np.abs(total).max())
 
 
@@ -253,7 +268,9 @@ def test_gauss_newton_hessian_is_symmetric_psd(arm, trajectory, case):
     problem = make_problem(arm, trajectory, isolated_weights(case))
     system = problem.evaluate(trajectory, derivatives=True).system
     # Diagonal blocks are stored in full (the banded copy reads their lower triangle only).
-    np.testing.assert_allclose(system.blocks[:, 0], np.swapaxes(system.blocks[:, 0], 1, 2), atol=1e-9 * np.abs(system.blocks).max())
+    np.testing.assert_allclose(
+        system.blocks[:, 0], np.swapaxes(system.blocks[:, 0], 1, 2), atol=1e-9 * np.abs(system.blocks).max()
+    )
     H = dense_hessian(system)
     scale = float(np.abs(H).max())
     assert scale > 0
@@ -284,7 +301,7 @@ def test_linear_term_hessian_is_exact(arm, trajectory, case):
     cost = lambda Q: problem.evaluate(Q, derivatives=False).terms[case]  # noqa: E731
     e = np.zeros_like(trajectory)
     e[1:] = np.random.default_rng(3).standard_normal((T, N))
-    quad = (cost(trajectory + e) - 2 * cost(trajectory) + cost(trajectory - e))
+    quad = cost(trajectory + e) - 2 * cost(trajectory) + cost(trajectory - e)
     np.testing.assert_allclose(quad, e[1:].reshape(-1) @ H @ e[1:].reshape(-1), rtol=1e-9)
 
 
@@ -356,7 +373,9 @@ def test_goal_constraint_jacobian_matches_finite_differences(arm, trajectory, go
         plus, minus = Q.copy(), Q.copy()
         plus[-1, i] += H_FD
         minus[-1, i] -= H_FD
-        fd[:, i] = (problem.evaluate(plus, derivatives=False).eq - problem.evaluate(minus, derivatives=False).eq) / (2 * H_FD)
+        fd[:, i] = (
+            problem.evaluate(plus, derivatives=False).eq - problem.evaluate(minus, derivatives=False).eq
+        ) / (2 * H_FD)
     np.testing.assert_allclose(ev.eq_jac, fd, rtol=RTOL, atol=RTOL * np.abs(fd).max())
     if goal_kind == "joint":
         np.testing.assert_allclose(ev.eq, Q[-1] - goal.positions, atol=1e-14)
@@ -374,17 +393,19 @@ def test_inequality_jacobians_match_finite_differences(arm, trajectory):
     ev = problem.evaluate(Q, derivatives=True)
     m_i = 2 * N + len(arm.key_point_names) * 2
     assert ev.ineq.shape == (T, m_i) and ev.ineq_jac.shape == (T, m_i, N)
-    assert np.any(ev.ineq[:, 2 * N:] > 0)  # some key points inside the margin: constraint violated
+    assert np.any(ev.ineq[:, 2 * N :] > 0)  # some key points inside the margin: constraint violated
     # ineq[t] depends on Q[t+1] only, so perturbing a joint at every step at once is a valid FD.
     fd = np.zeros_like(ev.ineq_jac)
     for i in range(N):
         plus, minus = Q.copy(), Q.copy()
         plus[1:, i] += H_FD
         minus[1:, i] -= H_FD
-        fd[:, :, i] = (problem.evaluate(plus, derivatives=False).ineq - problem.evaluate(minus, derivatives=False).ineq) / (2 * H_FD)
+        fd[:, :, i] = (
+            problem.evaluate(plus, derivatives=False).ineq - problem.evaluate(minus, derivatives=False).ineq
+        ) / (2 * H_FD)
     np.testing.assert_allclose(ev.ineq_jac, fd, rtol=RTOL, atol=RTOL * np.abs(fd).max())
     np.testing.assert_allclose(ev.ineq[:, :N], Q[1:] - arm.upper, atol=1e-14)
-    np.testing.assert_allclose(ev.ineq[:, N:2 * N], arm.lower - Q[1:], atol=1e-14)
+    np.testing.assert_allclose(ev.ineq[:, N : 2 * N], arm.lower - Q[1:], atol=1e-14)
     # Locality: moving q_5 changes row 4 only.
     moved = Q.copy()
     moved[5] += 0.05
@@ -403,8 +424,8 @@ def test_banded_index_and_solveh_banded_match_dense(rng, n_steps, n_joints):
     for t in range(n_steps):
         for k in range(3):
             if t - k >= 0:
-                A[t * n:(t + 1) * n, (t - k) * n:(t - k + 1) * n] = blocks[t, k]
-                A[(t - k) * n:(t - k + 1) * n, t * n:(t + 1) * n] = blocks[t, k].T
+                A[t * n : (t + 1) * n, (t - k) * n : (t - k + 1) * n] = blocks[t, k]
+                A[(t - k) * n : (t - k + 1) * n, t * n : (t + 1) * n] = blocks[t, k].T
     shift = 1.0 - min(0.0, np.linalg.eigvalsh(A).min())  # make it SPD, condition ~ O(10)
     idx = np.arange(n)
     blocks[:, 0, idx, idx] += shift
@@ -417,7 +438,9 @@ def test_banded_index_and_solveh_banded_match_dense(rng, n_steps, n_joints):
         for col in range(dim - d):
             assert banded[d, col] == A[col + d, col]
     b = rng.standard_normal(dim)
-    np.testing.assert_allclose(solveh_banded(banded, b, lower=True), np.linalg.solve(A, b), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(
+        solveh_banded(banded, b, lower=True), np.linalg.solve(A, b), rtol=1e-9, atol=1e-12
+    )
 
 
 # ---------------------------------------------------------------------------- geometry
@@ -438,9 +461,13 @@ def _cylinder_surface(cyl: Cylinder) -> tuple[np.ndarray, float]:
     z = np.linspace(-cyl.half_length, cyl.half_length, n_z)
     mantle = cyl.center + cyl.radius * ring[:, None, :] + z[None, :, None] * axis
     r = np.linspace(0, cyl.radius, n_r)
-    caps = [cyl.center + r[None, :, None] * ring[:, None, :] + sgn * cyl.half_length * axis for sgn in (-1, 1)]
+    caps = [
+        cyl.center + r[None, :, None] * ring[:, None, :] + sgn * cyl.half_length * axis for sgn in (-1, 1)
+    ]
     pts = np.concatenate([mantle.reshape(-1, 3)] + [c.reshape(-1, 3) for c in caps])
-    gap = 0.5 * np.hypot(2 * np.pi * cyl.radius / n_phi, max(2 * cyl.half_length / (n_z - 1), cyl.radius / (n_r - 1)))
+    gap = 0.5 * np.hypot(
+        2 * np.pi * cyl.radius / n_phi, max(2 * cyl.half_length / (n_z - 1), cyl.radius / (n_r - 1))
+    )
     return pts, gap
 
 
@@ -453,10 +480,26 @@ def _cylinder_test_points(rng, cyl: Cylinder) -> np.ndarray:
     """Points in the cylinder frame: inside, near the mantle, beyond both caps (on and off axis)."""
     _, axis, b1, b2 = obstacle_axis_frame(cyl)
     r, L = cyl.radius, cyl.half_length
-    rho = np.concatenate([rng.uniform(0.05, 0.9, 10) * r, rng.uniform(1.1, 3.0, 10) * r, rng.uniform(0.0, 0.9, 10) * r, rng.uniform(1.2, 3.0, 10) * r])
-    z = np.concatenate([rng.uniform(-0.9, 0.9, 10) * L, rng.uniform(-0.9, 0.9, 10) * L, rng.choice([-1, 1], 10) * rng.uniform(1.1, 2.0, 10) * L, rng.choice([-1, 1], 10) * rng.uniform(1.1, 2.0, 10) * L])
+    rho = np.concatenate(
+        [
+            rng.uniform(0.05, 0.9, 10) * r,
+            rng.uniform(1.1, 3.0, 10) * r,
+            rng.uniform(0.0, 0.9, 10) * r,
+            rng.uniform(1.2, 3.0, 10) * r,
+        ]
+    )
+    z = np.concatenate(
+        [
+            rng.uniform(-0.9, 0.9, 10) * L,
+            rng.uniform(-0.9, 0.9, 10) * L,
+            rng.choice([-1, 1], 10) * rng.uniform(1.1, 2.0, 10) * L,
+            rng.choice([-1, 1], 10) * rng.uniform(1.1, 2.0, 10) * L,
+        ]
+    )
     phi = rng.uniform(0, 2 * np.pi, rho.size)
-    return cyl.center + (rho * np.cos(phi))[:, None] * b1 + (rho * np.sin(phi))[:, None] * b2 + z[:, None] * axis
+    return (
+        cyl.center + (rho * np.cos(phi))[:, None] * b1 + (rho * np.sin(phi))[:, None] * b2 + z[:, None] * axis
+    )
 
 
 def test_sphere_signed_distance_matches_brute_force_and_fd(rng):
@@ -493,7 +536,11 @@ def test_cylinder_signed_distance_matches_brute_force_and_fd(rng):
     on_disk = beyond & (rho < cyl.radius)
     np.testing.assert_allclose(dist[on_disk], np.abs(along[on_disk]) - cyl.half_length, atol=1e-12)
     off_rim = beyond & (rho > cyl.radius)
-    np.testing.assert_allclose(dist[off_rim], np.hypot(rho[off_rim] - cyl.radius, np.abs(along[off_rim]) - cyl.half_length), atol=1e-12)
+    np.testing.assert_allclose(
+        dist[off_rim],
+        np.hypot(rho[off_rim] - cyl.radius, np.abs(along[off_rim]) - cyl.half_length),
+        atol=1e-12,
+    )
     assert on_disk.sum() >= 5 and off_rim.sum() >= 5 and inside.sum() >= 5
     # Points away from the inner medial surfaces (where the nearest face switches).
     d_rad, d_ax = rho - cyl.radius, np.abs(along) - cyl.half_length
@@ -514,7 +561,10 @@ def _check_gradient(pts, obstacle, grad):
 
 @pytest.mark.parametrize(
     "obstacle",
-    [Sphere(center=[0.3, -0.2, 0.5], radius=0.1), Cylinder(center=[0.1, 0.2, 0.3], axis=[0.9, 0.1, 0.2], radius=0.05, half_length=0.1)],
+    [
+        Sphere(center=[0.3, -0.2, 0.5], radius=0.1),
+        Cylinder(center=[0.1, 0.2, 0.3], axis=[0.9, 0.1, 0.2], radius=0.05, half_length=0.1),
+    ],
     ids=["sphere", "cylinder"],
 )
 def test_cylindrical_coordinates_and_gradients(rng, obstacle):
@@ -525,7 +575,12 @@ def test_cylindrical_coordinates_and_gradients(rng, obstacle):
     keep = rho > 0.02
     # Reconstruct the points from (ρ, ϑ, along).
     along = (pts - center) @ axis
-    recon = center + along[:, None] * axis + (rho * np.cos(theta))[:, None] * b1 + (rho * np.sin(theta))[:, None] * b2
+    recon = (
+        center
+        + along[:, None] * axis
+        + (rho * np.cos(theta))[:, None] * b1
+        + (rho * np.sin(theta))[:, None] * b2
+    )
     np.testing.assert_allclose(recon, pts, atol=1e-12)
     assert np.all(theta > -np.pi) and np.all(theta <= np.pi)
     h = 1e-6
@@ -557,7 +612,7 @@ def test_block_system_resolves_with_other_constraint_blocks_at_the_same_damping(
         step = system.solve(index, damping, extra_grad=extra_grad, extra_diagonal_blocks=extra_blocks)
         H = H0.copy()
         for t in range(T):
-            H[t * N:(t + 1) * N, t * N:(t + 1) * N] += extra_blocks[t + 1]
+            H[t * N : (t + 1) * N, t * N : (t + 1) * N] += extra_blocks[t + 1]
         dense = np.linalg.solve(H, -(system.grad[1:] + extra_grad[1:]).reshape(-1))
         np.testing.assert_allclose(step.reshape(-1), dense, rtol=1e-8, atol=1e-10 * np.abs(dense).max())
     plain = system.solve(index, damping)

@@ -15,7 +15,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dlmioc_ros.recording import COUNTERS, DemoSegmenter, RecordedDemo, RecordingError, SegmenterOptions, resample_demo
+from dlmioc_ros.recording import (
+    COUNTERS,
+    DemoSegmenter,
+    RecordedDemo,
+    RecordingError,
+    SegmenterOptions,
+    resample_demo,
+)
 from streams import NAMES, T0, Stream, two_moves
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -34,7 +41,9 @@ def test_auto_segmentation_cuts_rest_to_rest(rng: np.random.Generator) -> None:
     demos = feed_all(seg, stream.samples(rng, noise=1e-4))
     assert len(demos) == 2
     opts = seg.options
-    for demo, (start, end), target in zip(demos, zip(stream.marks[::2], stream.marks[1::2]), [(0.8, -0.4, 0.3), (0.0, 0.2, -0.5)]):
+    for demo, (start, end), target in zip(
+        demos, zip(stream.marks[::2], stream.marks[1::2]), [(0.8, -0.4, 0.3), (0.0, 0.2, -0.5)]
+    ):
         assert demo.trigger == "auto" and demo.joint_names == NAMES
         assert demo.times[0] == 0.0 and np.all(np.diff(demo.times) > 0)
         # starts pre_roll before the speed left rest_speed (a quintic needs ~0.1 s for that, plus
@@ -145,7 +154,10 @@ def test_time_going_backwards_or_repeating_is_dropped() -> None:
 
 def test_clock_reset_is_handled_like_a_gap() -> None:
     first = list(Stream().rest(1.0).move((0.5, 0.0, 0.0), 1.0).samples())[:-20]  # still moving
-    second = [(t - 100.0, q) for t, q in Stream((0.5, 0.0, 0.0)).rest(1.0).move((0.0, 0.0, 0.0), 1.0).rest(1.0).samples()]
+    second = [
+        (t - 100.0, q)
+        for t, q in Stream((0.5, 0.0, 0.0)).rest(1.0).move((0.0, 0.0, 0.0), 1.0).rest(1.0).samples()
+    ]
     seg = DemoSegmenter(NAMES)
     demos = feed_all(seg, first + second)
     assert seg.counts["clock_reset"] == 1 and len(demos) == 1
@@ -161,7 +173,8 @@ def test_segment_cap_aborts() -> None:
 def test_exact_stamps_are_kept() -> None:
     seg = DemoSegmenter(NAMES)
     demos = [
-        d for k, (t, q) in enumerate(two_moves().samples())
+        d
+        for k, (t, q) in enumerate(two_moves().samples())
         if (d := seg.feed(t, q, stamp_ns=1_700_000_000 * 10**9 + k * 10_000_000)) is not None
     ]
     assert all(d.start_ns % 10_000_000 == 0 for d in demos)
@@ -200,7 +213,9 @@ def test_manual_rejections_and_aborts() -> None:
     seg.start()
     seg.feed(*samples[0])
     result = seg.stop()
-    assert not result.success and "1 samples recorded" in result.message and seg.counts["too_few_samples"] == 1
+    assert (
+        not result.success and "1 samples recorded" in result.message and seg.counts["too_few_samples"] == 1
+    )
     seg.start()
     feed_all(seg, samples[1:40])  # at rest: no motion
     result = seg.stop()
@@ -232,7 +247,9 @@ def test_switching_auto_segment_off_drops_the_segment() -> None:
     assert seg.state == "waiting_for_rest"
     assert feed_all(seg, samples[150:]) == []
     seg.set_options(SegmenterOptions())
-    assert len(feed_all(seg, two_moves().samples())) == 2  # the replayed stream starts 5 s back: a clock reset
+    assert (
+        len(feed_all(seg, two_moves().samples())) == 2
+    )  # the replayed stream starts 5 s back: a clock reset
     assert seg.counts["clock_reset"] == 1
 
 
@@ -284,4 +301,6 @@ def test_recorded_demo_validation() -> None:
 
 def test_recording_imports_no_rclpy() -> None:
     code = "import sys, dlmioc_ros.recording; assert 'rclpy' not in sys.modules, 'rclpy imported'"
-    subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, check=True, env=dict(os.environ, PYTHONPATH=str(ROOT))
+    )

@@ -50,7 +50,9 @@ def test_joint_names_and_order_come_from_the_model(arm):
     assert arm.joint_names == LWR_JOINTS
     assert arm.joint_names == tuple(arm.model.names[1:])
     # Reordering the lookup follows the model's order, not the request's.
-    np.testing.assert_array_equal(arm.joint_indices(["lwr_a7_joint", "lwr_a1_joint", "lwr_a4_joint"]), [6, 0, 3])
+    np.testing.assert_array_equal(
+        arm.joint_indices(["lwr_a7_joint", "lwr_a1_joint", "lwr_a4_joint"]), [6, 0, 3]
+    )
     with pytest.raises(RobotModelError):
         arm.joint_indices(["lwr_a8_joint"])
 
@@ -60,7 +62,9 @@ def test_joint_limits_are_the_lwr_data_sheet_values(arm):
     np.testing.assert_allclose(arm.upper, expected, atol=1e-4)  # URDF stores 4 decimals
     np.testing.assert_allclose(arm.lower, -expected, atol=1e-4)
     # 112.5 deg/s everywhere except A5 (180 deg/s).
-    np.testing.assert_allclose(arm.velocity_limit, np.array([112.5] * 4 + [180.0] + [112.5] * 2) * DEG, atol=1e-4)
+    np.testing.assert_allclose(
+        arm.velocity_limit, np.array([112.5] * 4 + [180.0] + [112.5] * 2) * DEG, atol=1e-4
+    )
     np.testing.assert_allclose(arm.default_posture, LWR_DEFAULT_POSTURE)
     assert arm.within_limits(arm.default_posture)
     assert not arm.within_limits(arm.upper + 1e-3)
@@ -77,7 +81,9 @@ def test_key_point_positions_match_pinocchio(rng, arm):
     for t, q in enumerate(qs):
         pin.framesForwardKinematics(model, data, q)
         for k, kp in enumerate(LWR_KEY_POINTS):
-            np.testing.assert_allclose(pos[t, k], data.oMf[model.getFrameId(kp.frame)].translation, atol=1e-12)
+            np.testing.assert_allclose(
+                pos[t, k], data.oMf[model.getFrameId(kp.frame)].translation, atol=1e-12
+            )
     # A single (n,) configuration gives (K, 3).
     np.testing.assert_allclose(arm.key_point_positions(qs[3]), pos[3], atol=1e-14)
     # The configurations are not degenerate: key points move by decimetres across them.
@@ -114,7 +120,9 @@ def test_frame_pose_rotation_and_angular_jacobian_match_finite_differences(rng, 
     qs = random_configs(rng, arm, T)
     pos, rot, jac = arm.frame_pose(qs, "lwr_palm", jacobian=True)
     assert pos.shape == (T, 3) and rot.shape == (T, 3, 3) and jac.shape == (T, 6, 7)
-    np.testing.assert_allclose(rot @ np.swapaxes(rot, 1, 2), np.broadcast_to(np.eye(3), (T, 3, 3)), atol=1e-12)
+    np.testing.assert_allclose(
+        rot @ np.swapaxes(rot, 1, 2), np.broadcast_to(np.eye(3), (T, 3, 3)), atol=1e-12
+    )
     np.testing.assert_allclose(np.linalg.det(rot), 1.0, atol=1e-12)
     model, data = arm.model, arm.model.createData()
     fid = model.getFrameId("lwr_palm")
@@ -161,7 +169,15 @@ def test_unknown_frame_raises_robot_model_error(arm):
 
 @pytest.mark.parametrize(
     "xml",
-    ["", "   \n\t", "garbage", "<robot/>", '<?xml version="1.0"?><foo/>', "<robot name='x'><link", "<robot name='x'></robot>"],
+    [
+        "",
+        "   \n\t",
+        "garbage",
+        "<robot/>",
+        '<?xml version="1.0"?><foo/>',
+        "<robot name='x'><link",
+        "<robot name='x'></robot>",
+    ],
 )
 def test_empty_or_garbage_robot_description_raises(xml):
     with pytest.raises(RobotModelError):
@@ -191,7 +207,9 @@ def test_key_point_validation():
 def test_locked_joints_reduce_the_model(rng):
     xml = bundled_urdf_path().read_text()
     locked = {"lwr_a3_joint": 0.3, "lwr_a7_joint": -0.2}
-    reduced = ArmModel.from_urdf_string(xml, key_points=LWR_KEY_POINTS, end_effector="lwr_palm", locked_joints=locked)
+    reduced = ArmModel.from_urdf_string(
+        xml, key_points=LWR_KEY_POINTS, end_effector="lwr_palm", locked_joints=locked
+    )
     full = default_lwr_model()
     assert reduced.n_joints == 5
     assert reduced.joint_names == tuple(j for j in LWR_JOINTS if j not in locked)
@@ -202,9 +220,13 @@ def test_locked_joints_reduce_the_model(rng):
     free = full.joint_indices(reduced.joint_names)
     q_full[:, free] = q_red
     q_full[:, 2], q_full[:, 6] = 0.3, -0.2
-    np.testing.assert_allclose(reduced.key_point_positions(q_red), full.key_point_positions(q_full), atol=1e-12)
+    np.testing.assert_allclose(
+        reduced.key_point_positions(q_red), full.key_point_positions(q_full), atol=1e-12
+    )
     with pytest.raises(RobotModelError):
-        ArmModel.from_urdf_string(xml, key_points=LWR_KEY_POINTS, end_effector="lwr_palm", locked_joints={"nope": 0.0})
+        ArmModel.from_urdf_string(
+            xml, key_points=LWR_KEY_POINTS, end_effector="lwr_palm", locked_joints={"nope": 0.0}
+        )
 
 
 def test_wrong_configuration_shape_raises_value_error(arm):
@@ -225,7 +247,11 @@ def test_wrong_configuration_shape_raises_value_error(arm):
 BARRETT_JOINTS = LWR_JOINTS + ("bh_f2_flex_joint", "bh_f3_flex_joint", "bh_spread_joint", "bh_f1_flex_joint")
 # Finger geometry of kuka_lwr4_barrett.urdf in the lwr_hand frame: base of each finger, proximal
 # and distal link lengths, and the fixed bend between them (rad).
-FINGER_BASES = {"bh_f1_tip": (0.025, 0.0, 0.09), "bh_f2_tip": (-0.0125, 0.0217, 0.09), "bh_f3_tip": (-0.0125, -0.0217, 0.09)}
+FINGER_BASES = {
+    "bh_f1_tip": (0.025, 0.0, 0.09),
+    "bh_f2_tip": (-0.0125, 0.0217, 0.09),
+    "bh_f3_tip": (-0.0125, -0.0217, 0.09),
+}
 PROXIMAL, DISTAL, BEND = 0.07, 0.058, 0.8
 
 
@@ -251,9 +277,16 @@ def test_barrett_model_loads_with_11_joints_in_model_order(hand):
     assert hand.end_effector == "lwr_palm"
     # The rest posture is assigned by name, so it survives the model's joint order.
     by_name = dict(zip(hand.joint_names, hand.default_posture))
-    assert by_name == {**dict(zip(LWR_JOINTS, LWR_DEFAULT_POSTURE)), "bh_spread_joint": 0.5,
-                       "bh_f1_flex_joint": 0.8, "bh_f2_flex_joint": 0.8, "bh_f3_flex_joint": 0.8}
-    fingers = hand.joint_indices(["bh_spread_joint", "bh_f1_flex_joint", "bh_f2_flex_joint", "bh_f3_flex_joint"])
+    assert by_name == {
+        **dict(zip(LWR_JOINTS, LWR_DEFAULT_POSTURE)),
+        "bh_spread_joint": 0.5,
+        "bh_f1_flex_joint": 0.8,
+        "bh_f2_flex_joint": 0.8,
+        "bh_f3_flex_joint": 0.8,
+    }
+    fingers = hand.joint_indices(
+        ["bh_spread_joint", "bh_f1_flex_joint", "bh_f2_flex_joint", "bh_f3_flex_joint"]
+    )
     np.testing.assert_array_equal(fingers, [9, 10, 7, 8])
     np.testing.assert_allclose(hand.lower[fingers], 0.0)
     np.testing.assert_allclose(hand.upper[fingers], [3.1416, 2.44, 2.44, 2.44])
@@ -262,8 +295,11 @@ def test_barrett_model_loads_with_11_joints_in_model_order(hand):
     arm = default_lwr_model()
     np.testing.assert_array_equal(hand.lower[:7], arm.lower)
     np.testing.assert_array_equal(hand.upper[:7], arm.upper)
-    from_file = ArmModel.from_urdf_file(bundled_urdf_path("kuka_lwr4_barrett.urdf"), key_points=LWR_BARRETT_KEY_POINTS,
-                                        end_effector="lwr_palm")
+    from_file = ArmModel.from_urdf_file(
+        bundled_urdf_path("kuka_lwr4_barrett.urdf"),
+        key_points=LWR_BARRETT_KEY_POINTS,
+        end_effector="lwr_palm",
+    )
     assert from_file.joint_names == BARRETT_JOINTS
 
 
@@ -271,10 +307,16 @@ def test_barrett_finger_tips_follow_the_finger_joints(rng, hand):
     arm_q = random_configs(rng, hand, 1)[0, :7]
     tips = ("bh_f1_tip", "bh_f2_tip", "bh_f3_tip")
     slots = [hand.key_point_names.index(t) for t in tips]
-    spread, f1, f2, f3 = hand.joint_indices(["bh_spread_joint", "bh_f1_flex_joint", "bh_f2_flex_joint", "bh_f3_flex_joint"])
+    spread, f1, f2, f3 = hand.joint_indices(
+        ["bh_spread_joint", "bh_f1_flex_joint", "bh_f2_flex_joint", "bh_f3_flex_joint"]
+    )
     # At q = 0 the hand frame is the world frame shifted up the vertical column (1.1785 m).
     p0 = hand.key_point_positions(np.zeros(11))
-    np.testing.assert_allclose(p0[slots[0]], [0.025 + DISTAL * np.sin(BEND), 0.0, 1.1785 + 0.09 + PROXIMAL + DISTAL * np.cos(BEND)], atol=1e-12)
+    np.testing.assert_allclose(
+        p0[slots[0]],
+        [0.025 + DISTAL * np.sin(BEND), 0.0, 1.1785 + 0.09 + PROXIMAL + DISTAL * np.cos(BEND)],
+        atol=1e-12,
+    )
     np.testing.assert_allclose(p0[slots[0]], [0.066607, 0.0, 1.378909], atol=1e-6)
     previous = None
     for values in ((0.5, 0.8, 0.8, 0.8), (0.0, 0.0, 0.0, 0.0), (2.0, 1.9, 0.3, 1.2), (3.0, 0.4, 2.2, 2.4)):
@@ -284,7 +326,9 @@ def test_barrett_finger_tips_follow_the_finger_joints(rng, hand):
         pos = hand.key_point_positions(q)
         p_hand, r_hand, _ = hand.frame_pose(q, "lwr_hand")
         local = (pos[slots] - p_hand[0]) @ r_hand[0]  # rows: R^T (x - p)
-        np.testing.assert_allclose(local[0], finger_tip_in_hand("bh_f1_tip", values[1], values[0]), atol=1e-12)
+        np.testing.assert_allclose(
+            local[0], finger_tip_in_hand("bh_f1_tip", values[1], values[0]), atol=1e-12
+        )
         np.testing.assert_allclose(local[1], finger_tip_in_hand("bh_f2_tip", values[2]), atol=1e-12)
         np.testing.assert_allclose(local[2], finger_tip_in_hand("bh_f3_tip", values[3]), atol=1e-12)
         if previous is not None:
@@ -299,7 +343,9 @@ def test_barrett_finger_tips_follow_the_finger_joints(rng, hand):
     before, after = hand.key_point_positions(q), hand.key_point_positions(bent)
     np.testing.assert_array_equal(after[[slots[0], slots[2]]], before[[slots[0], slots[2]]])
     moved = np.linalg.norm(after[slots[1]] - before[slots[1]])
-    radius = np.linalg.norm(finger_tip_in_hand("bh_f2_tip", 0.0) - FINGER_BASES["bh_f2_tip"])  # tip to flex axis
+    radius = np.linalg.norm(
+        finger_tip_in_hand("bh_f2_tip", 0.0) - FINGER_BASES["bh_f2_tip"]
+    )  # tip to flex axis
     assert moved == pytest.approx(2.0 * radius * np.sin(0.3), rel=1e-9)  # chord of a 0.6 rad arc
 
 
@@ -315,11 +361,17 @@ def test_barrett_jacobians_match_finite_differences(rng, hand):
         fd[..., i] = (hand.key_point_positions(q + e) - hand.key_point_positions(q - e)) / (2 * h)
     np.testing.assert_allclose(kin.jacobians, fd, atol=1e-7)
     J = kin.jacobians[0]
-    column = lambda kp, joint: np.linalg.norm(J[hand.key_point_names.index(kp), :, hand.joint_names.index(joint)])  # noqa: E731
+    column = lambda kp, joint: np.linalg.norm(
+        J[hand.key_point_names.index(kp), :, hand.joint_names.index(joint)]
+    )  # noqa: E731
     # A flex column is ω × (tip − axis) with ω ⟂ the finger plane: its norm is the tip's distance
     # from the flex axis, the same in every configuration.
     radius = np.linalg.norm(finger_tip_in_hand("bh_f1_tip", 0.0) - FINGER_BASES["bh_f1_tip"])
-    for tip, joint in (("bh_f1_tip", "bh_f1_flex_joint"), ("bh_f2_tip", "bh_f2_flex_joint"), ("bh_f3_tip", "bh_f3_flex_joint")):
+    for tip, joint in (
+        ("bh_f1_tip", "bh_f1_flex_joint"),
+        ("bh_f2_tip", "bh_f2_flex_joint"),
+        ("bh_f3_tip", "bh_f3_flex_joint"),
+    ):
         assert column(tip, joint) == pytest.approx(radius, rel=1e-9)
     assert column("bh_f1_tip", "bh_spread_joint") > 0.01
     assert column("bh_f2_tip", "bh_spread_joint") == 0.0 and column("bh_f2_tip", "bh_f1_flex_joint") == 0.0
