@@ -15,8 +15,11 @@ DEMO_ARGS ?=
 demo: $(STAMP)
 	$(VENV)/bin/dlmioc_session $(DEMO_ARGS)
 
-# pytest's exit code is make's: failures, errors and "no tests collected" (5) all fail.
+# Lint and format check first (ruff.toml), then pytest; pytest's exit code is make's:
+# failures, errors and "no tests collected" (5) all fail.
 test: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/python -m pytest $(PYTEST_ARGS)
 
 bench: $(STAMP)

@@ -191,8 +191,8 @@ def main(argv: list[str] | None = None) -> int:
     total = sum(f.stat().st_size for f in out.rglob("*") if f.is_file())
     print(
         f"{len(demos)} demos in {out} ({total / 1e6:.2f} MB); θ* noise floor "
-        f"{np.mean([r[3] for r in rows]) * 100:.2f} cm, default θ {np.mean([r[4] for r in rows]) * 100:.2f} cm "
-        "RMS key-point distance"
+        f"{np.mean([r[3] for r in rows]) * 100:.2f} cm, default θ {np.mean([r[4] for r in rows]) * 100:.2f} "
+        "cm RMS key-point distance"
     )
     return 0
 
@@ -212,16 +212,20 @@ def write_teacher(
     lines = [
         "# Sample demonstrations: the virtual teacher",
         "",
-        f"Made by `{command}` (seed {args.seed}; deterministic). See the script's docstring for the procedure.",
+        f"Made by `{command}` (seed {args.seed}; deterministic). See the script's docstring for "
+        "the procedure.",
         f"{len(rows)} bags `demo_0001` … `demo_{len(rows):04d}` ({args.storage}), one demo each: `/scene` "
         "(MarkerArray: one sphere or an empty DELETEALL scene) and `/demos/trajectory` (JointTrajectory), "
         "recorded through `DemoSegmenter` (default options: automatic rest-to-rest) and `DemoBagWriter`.",
         "",
         "## Hidden θ*",
         "",
-        "Over the nodes' default `exposed_parameters`, in that order (raw weight = |θ| × factor; θ = 5 is the",
-        "hand-tuned default). The teacher moves the shoulder (a1, a2) freely and the forearm/wrist reluctantly.",
-        "Planner: bundled LWR 4+ (`urdf_path` empty), default key points and posture, horizon 20, duration 2 s.",
+        "Over the nodes' default `exposed_parameters`, in that order "
+        "(raw weight = |θ| × factor; θ = 5 is the",
+        "hand-tuned default). "
+        "The teacher moves the shoulder (a1, a2) freely and the forearm/wrist reluctantly.",
+        "Planner: bundled LWR 4+ (`urdf_path` empty), default key points and posture, "
+        "horizon 20, duration 2 s.",
         "",
         "| # | θ name | θ* | raw weight |",
         "|---|---|---|---|",
@@ -233,29 +237,37 @@ def write_teacher(
         "",
         "θ vector: `[" + ", ".join(f"{v:g}" for v in theta_star) + "]`",
         "",
-        "Only the direction of θ is identifiable for reaches with hard goal/obstacle constraints (scaling all",
+        "Only the direction of θ is identifiable for reaches with hard goal/obstacle constraints "
+        "(scaling all",
         "weights together barely changes a plan): compare a learned θ̂ after scaling it by ⟨θ̂, θ*⟩ / ⟨θ̂, θ̂⟩.",
-        "Not exactly: the non-exposed weights (accelerations, joint-limit penalty) stay fixed, so a uniformly",
+        "Not exactly: the non-exposed weights (accelerations, joint-limit penalty) stay fixed, "
+        "so a uniformly",
         "scaled θ* can fit these noisy demos marginally better than θ* itself (2 θ*: about 1 mm lower loss).",
         "",
         "## Noise",
         "",
-        f"* teacher: smooth joint-space wobble (Gaussian-filtered white noise, σ = 0.15 s, faded in and out with "
-        f"sin²), scaled to {args.noise * 100:g} cm RMS key-point displacement per motion;",
-        f"* sensor: white joint noise, σ = {args.sensor_noise:g} rad, on every 100 Hz sample (rests included);",
-        "* timing: each plan (21 points, 0.1 s) is interpolated with a clamped cubic spline to 100 Hz; rests of "
-        f"{REST:g} s before and after every motion; between demos a slow repositioning move to the next start "
+        "* teacher: smooth joint-space wobble (Gaussian-filtered white noise, σ = 0.15 s, faded in and out "
+        f"with sin²), scaled to {args.noise * 100:g} cm RMS key-point displacement per motion;",
+        f"* sensor: white joint noise, σ = {args.sensor_noise:g} rad, on every 100 Hz sample "
+        "(rests included);",
+        "* timing: each plan (21 points, 0.1 s) is interpolated with a clamped cubic spline to 100 Hz; "
+        f"rests of {REST:g} s before and after every motion; "
+        "between demos a slow repositioning move to the next start "
         f"(peak {TRANSIT_SPEED:g} rad/s, below `move_speed`, so it is not recorded).",
         "",
         "## Demos",
         "",
-        "Context as a consumer reads it from the bag: q_start = first point, goal = end effector of the last point,",
-        "obstacles = the bagged `/scene`. *Noise floor*: RMS key-point distance (m) between the demo (resampled to",
-        "21 rows along its path) and the plan at θ* of that bagged context: the loss level a perfect θ reaches.",
+        "Context as a consumer reads it from the bag: q_start = first point, "
+        "goal = end effector of the last point,",
+        "obstacles = the bagged `/scene`. *Noise floor*: RMS key-point distance (m) between the "
+        "demo (resampled to",
+        "21 rows along its path) and the plan at θ* of that bagged context: "
+        "the loss level a perfect θ reaches.",
         "",
         "*Default θ*: the same for the planner's default θ (every exposed θ = 5), a reference for learning.",
         "",
-        "| demo key | points | goal (m) | obstacle (centre, radius m) | θ* replan | noise floor (m) | default θ (m) |",
+        "| demo key | points | goal (m) | obstacle (centre, radius m) "
+        "| θ* replan | noise floor (m) | default θ (m) |",
         "|---|---|---|---|---|---|---|",
     ]
     for bag_demo, demo, success, floor, baseline in rows:
@@ -272,10 +284,12 @@ def write_teacher(
     floors, baselines = [r[3] for r in rows], [r[4] for r in rows]
     lines += [
         "",
-        f"Mean noise floor {np.mean(floors):.4f} m (max {np.max(floors):.4f} m); default θ {np.mean(baselines):.4f} m.",
+        f"Mean noise floor {np.mean(floors):.4f} m (max {np.max(floors):.4f} m); "
+        f"default θ {np.mean(baselines):.4f} m.",
         "",
         "Read them with `dlmioc_ros.recording.read_demo_bags('bags/sample')` and",
-        "`msg_adapters.joint_trajectory_demo(bag_demo.message, model, obstacles=marker_array_obstacles(bag_demo.scene))`.",
+        "`msg_adapters.joint_trajectory_demo(bag_demo.message, model, "
+        "obstacles=marker_array_obstacles(bag_demo.scene))`.",
         "",
     ]
     (out / "TEACHER.md").write_text("\n".join(lines))

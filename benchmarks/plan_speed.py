@@ -101,7 +101,8 @@ def make_contexts(
     while len(contexts) < count:
         if attempts >= max_attempts:
             raise RuntimeError(
-                f"drew only {len(contexts)} of {count} contexts in {attempts} attempts (rejected: {dict(rejected)}); "
+                f"drew only {len(contexts)} of {count} contexts in {attempts} attempts "
+                f"(rejected: {dict(rejected)}); "
                 "is the default posture sensible and the arm about a metre long?"
             )
         attempts += 1
@@ -421,31 +422,38 @@ def profile_cold(model: ArmModel, contexts: list[PlanningContext], repeats: int)
 
 def print_profile(p: dict) -> None:
     print(
-        f"\nprofile: {p['solves']} cold T = {p['horizon']} solves ({p['successful_solves']} successful), same contexts, same process"
+        f"\nprofile: {p['solves']} cold T = {p['horizon']} solves ({p['successful_solves']} successful), "
+        "same contexts, same process"
     )
     print(
-        f"  ms per solve, interleaved: plain mean {p['plain_ms_per_solve']:.2f} (median {p['plain_median_ms']:.2f}), "
-        f"instrumented mean {p['instrumented_ms_per_solve']:.2f}, under cProfile mean {p['profiled_ms_per_solve']:.2f} "
+        f"  ms per solve, interleaved: plain mean {p['plain_ms_per_solve']:.2f} "
+        f"(median {p['plain_median_ms']:.2f}), instrumented mean {p['instrumented_ms_per_solve']:.2f}, "
+        f"under cProfile mean {p['profiled_ms_per_solve']:.2f} "
         f"(median {p['profiled_median_ms']:.2f}; {p['profiler_inflation']:.2f}x plain)"
     )
     g, e = p["gn_steps_per_solve"], p["evaluations_per_gn_step"]
     print(
-        f"  GN steps per solve: median {g['median']:g}, mean {g['mean']:.1f} (min {g['min']}, max {g['max']}); "
+        f"  GN steps per solve: median {g['median']:g}, mean {g['mean']:.1f} "
+        f"(min {g['min']}, max {g['max']}); "
         f"outer iterations median {p['outer_iterations_per_solve_median']:g}"
     )
     print(
-        f"  evaluations per GN step: {e['total']:.2f} ({e['with_derivatives']:.2f} with derivatives, {e['values_only']:.2f} values only); "
+        f"  evaluations per GN step: {e['total']:.2f} ({e['with_derivatives']:.2f} with derivatives, "
+        f"{e['values_only']:.2f} values only); "
         f"{p['evaluations_per_solve']:.1f} per solve; {p['ms_per_gn_step']:.2f} ms per GN step"
     )
     k = p["kinematics_configurations_per_solve"]
     c = p["pinocchio_call_seconds"]
     print(
-        f"  kinematics per solve: {k['with_jacobians']:.0f} configurations with Jacobians, {k['positions_only']:.0f} positions only; "
+        f"  kinematics per solve: {k['with_jacobians']:.0f} configurations with Jacobians, "
+        f"{k['positions_only']:.0f} positions only; "
         f"binding call µs: computeJointJacobians {1e6 * c['computeJointJacobians']:.2f}, "
-        f"forwardKinematics {1e6 * c['forwardKinematics']:.2f}, updateFramePlacement {1e6 * c['updateFramePlacement']:.2f}"
+        f"forwardKinematics {1e6 * c['forwardKinematics']:.2f}, "
+        f"updateFramePlacement {1e6 * c['updateFramePlacement']:.2f}"
     )
     print(
-        f"\n  {'block (instrumented pass, inclusive wall time)':<48} {'calls/solve':>11} {'ms/solve':>9} {'share':>7}"
+        f"\n  {'block (instrumented pass, inclusive wall time)':<48} {'calls/solve':>11} "
+        f"{'ms/solve':>9} {'share':>7}"
     )
     for b in p["blocks"]:
         calls = "-" if b["calls_per_solve"] is None else f"{b['calls_per_solve']:.1f}"
@@ -456,13 +464,14 @@ def print_profile(p: dict) -> None:
         ("own", "top_own", "own_share"),
     ):
         print(
-            f"\n  top {len(p[key])} by {title} time under cProfile (shares of the profiled total; ms per solve)"
+            f"\n  top {len(p[key])} by {title} time under cProfile "
+            "(shares of the profiled total; ms per solve)"
         )
         print(f"  {'function':<66} {'calls':>7} {'own ms':>7} {'cum ms':>7} {'share':>7}")
         for row in p[key]:
             print(
-                f"  {row['function'][:66]:<66} {row['calls_per_solve']:>7.1f} {row['own_ms_per_solve']:>7.2f} "
-                f"{row['cumulative_ms_per_solve']:>7.2f} {row[share]:>7.1%}"
+                f"  {row['function'][:66]:<66} {row['calls_per_solve']:>7.1f} "
+                f"{row['own_ms_per_solve']:>7.2f} {row['cumulative_ms_per_solve']:>7.2f} {row[share]:>7.1%}"
             )
     print("  cProfile does not see Pinocchio's Boost.Python calls, numpy ufuncs or array operators:")
     print("  their time is the own time of the Python function that calls them (e.g. kinematics).")
@@ -520,18 +529,19 @@ def main(argv: list[str] | None = None) -> int:
     rng = np.random.default_rng(args.seed)
     contexts, drawn = make_contexts(model, args.contexts, rng)
     print(
-        f"robot {model.model.name}: {model.n_joints} joints, {len(model.key_points)} key points, default posture "
-        f"{posture_source} {np.round(model.default_posture, 2).tolist()}"
+        f"robot {model.model.name}: {model.n_joints} joints, {len(model.key_points)} key points, default "
+        f"posture {posture_source} {np.round(model.default_posture, 2).tolist()}"
     )
     rejected = ", ".join(f"{k} {v}" for k, v in sorted(drawn["rejected"].items())) or "none"
     load_before = os.getloadavg()[0]
     print(
-        f"{drawn['kept']} contexts from {drawn['attempts']} candidates (dropped: {rejected}) x {args.repeats} repeats"
+        f"{drawn['kept']} contexts from {drawn['attempts']} candidates "
+        f"(dropped: {rejected}) x {args.repeats} repeats"
     )
     print("time, GN steps, violation, goal error and clearance: successful solves only; success: all solves")
     header = (
-        f"{'T':>4} {'start':<5} {'median ms':>10} {'p90 ms':>8} {'GN steps':>9} {'success':>8} {'max viol':>9} "
-        f"{'goal err mm':>11} {'min clear m':>11}"
+        f"{'T':>4} {'start':<5} {'median ms':>10} {'p90 ms':>8} {'GN steps':>9} {'success':>8} "
+        f"{'max viol':>9} {'goal err mm':>11} {'min clear m':>11}"
     )
     print(header)
     results = {}
@@ -544,7 +554,8 @@ def main(argv: list[str] | None = None) -> int:
             f = figures[label]
             print(
                 f"{horizon:>4} {label:<5} {_fmt(f['median_ms'], '>10.2f')} {_fmt(f['p90_ms'], '>8.2f')} "
-                f"{_fmt(f['median_gn_steps'], '>9.1f')} {f['success_rate']:>8.0%} {_fmt(f['max_violation'], '>9.1e')} "
+                f"{_fmt(f['median_gn_steps'], '>9.1f')} {f['success_rate']:>8.0%} "
+                f"{_fmt(f['max_violation'], '>9.1e')} "
                 f"{_fmt(f['max_goal_error_mm'], '>11.3f')} {_fmt(f['min_clearance_m'], '>11.3f')}"
             )
         statuses = "; ".join(
@@ -559,7 +570,8 @@ def main(argv: list[str] | None = None) -> int:
         print_profile(profile)
     load = {"before": load_before, "after": os.getloadavg()[0], "cores": len(os.sched_getaffinity(0))}
     print(
-        f"1-minute load average {load['before']:.2f} before, {load['after']:.2f} after, on {load['cores']} cores"
+        f"1-minute load average {load['before']:.2f} before, {load['after']:.2f} after, "
+        f"on {load['cores']} cores"
     )
     if args.json:
         payload = {

@@ -190,7 +190,8 @@ def main(argv: list[str] | None = None) -> int:
                     break
                 if time.monotonic() > deadline:
                     raise RuntimeError(
-                        f"planners {ids} did not come up (usable: {evaluator.live_planners()}); logs in {log_dir}"
+                        f"planners {ids} did not come up (usable: {evaluator.live_planners()}); "
+                        f"logs in {log_dir}"
                     )
                 time.sleep(0.2)
             before = evaluator.stats()["per_planner"]
@@ -218,11 +219,13 @@ def main(argv: list[str] | None = None) -> int:
 
     base = len(jobs) / statistics.median(rows[0]["times"])
     print(
-        f"{len(jobs)} plans per batch ({args.candidates} candidates × {args.contexts} contexts), T = {args.horizon}, "
-        f"median of {args.repeats} batches; {os.cpu_count()} CPUs; tuner executor {args.executor}; planner exit codes {codes}"
+        f"{len(jobs)} plans per batch ({args.candidates} candidates × {args.contexts} contexts), "
+        f"T = {args.horizon}, median of {args.repeats} batches; {os.cpu_count()} CPUs; "
+        f"tuner executor {args.executor}; planner exit codes {codes}"
     )
     print(
-        f"{'configuration':<28} {'batch s':>8} {'plans/s':>8} {'× in-proc':>9}  jobs per planner (all repeats + warm-up)"
+        f"{'configuration':<28} {'batch s':>8} {'plans/s':>8} {'× in-proc':>9}  jobs per planner "
+        "(all repeats + warm-up)"
     )
     for row in rows:
         median = statistics.median(row["times"])

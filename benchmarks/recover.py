@@ -207,7 +207,8 @@ def _fmt(value, spec):
 def print_table(rows: list[dict]) -> None:
     header = (
         f"{'variant':<8}{'seed':>5}{'train':>6}{'test':>5}{'d':>4}{'oracle':>9}{'learned':>9}{'ratio':>7}{'r(mean)':>8}{'random':>8}"
-        f"{'evals@1.1x':>11}{'s@1.1x':>8}{'gens':>6}{'evals':>7}{'fail':>6}{'kp cm':>7}{'θ rms':>7}{'θ0 rms':>7}"
+        f"{'evals@1.1x':>11}{'s@1.1x':>8}{'gens':>6}{'evals':>7}{'fail':>6}"
+        f"{'kp cm':>7}{'θ rms':>7}{'θ0 rms':>7}"
     )
     print(header)
     print("-" * len(header))
@@ -216,7 +217,8 @@ def print_table(rows: list[dict]) -> None:
             f"{r['variant']:<8}{r['seed']:>5}{r['train_demos']:>6}{r['test_demos']:>5}{r['dim']:>4}{r['oracle_test_loss']:>9.4f}"
             f"{r['learned_test_loss']:>9.4f}{r['heldout_ratio']:>7.3f}{r['heldout_ratio_cma_mean']:>8.3f}"
             f"{r['random_heldout_ratio']:>8.2f}"
-            f"{_fmt(r['evaluations_to_1.1x'], 'd'):>11}{_fmt(r['seconds_to_1.1x'], '.1f'):>8}{r['generations']:>6}"
+            f"{_fmt(r['evaluations_to_1.1x'], 'd'):>11}{_fmt(r['seconds_to_1.1x'], '.1f'):>8}"
+            f"{r['generations']:>6}"
             f"{r['evaluations']:>7}{r['failed_plans']:>6}{100 * r['heldout_keypoint_rms_to_oracle_m']:>7.2f}"
             f"{r['parameter_rms_error']:>7.2f}{r['random_start_rms_error']:>7.2f}"
         )
@@ -228,7 +230,8 @@ def print_table(rows: list[dict]) -> None:
                 f"min {min(ratios):.3f}, max {max(ratios):.3f}"
             )
     print(
-        "\nloss columns: held-out mean loss per demo (oracle = θ*, learned = best θ); ratio = learned / oracle;"
+        "\nloss columns: held-out mean loss per demo (oracle = θ*, learned = best θ); "
+        "ratio = learned / oracle;"
     )
     print("r(mean) = the same for the final CMA mean; random = initial random policy / oracle;")
     print(
@@ -236,14 +239,15 @@ def print_table(rows: list[dict]) -> None:
     )
     print("kp cm = RMS key-point distance of learned plans to the noise-free")
     print(
-        "oracle plans on held-out contexts; θ rms = RMS error of the scale-normalized θ (θ0: the random start)."
+        "oracle plans on held-out contexts; θ rms = RMS error of the scale-normalized θ "
+        "(θ0: the random start)."
     )
     for r in rows:
         print(f"\n{r['variant']} (seed {r['seed']}): per-parameter |s·θ̂ − θ*| (s = {r['scale']:.3f})")
         for name in r["theta_star"]:
             print(
-                f"  {name:<28} θ* {r['theta_star'][name]:6.2f}   s·θ̂ {r['theta_learned_normalized'][name]:6.2f}"
-                f"   err {r['parameter_abs_error'][name]:5.2f}"
+                f"  {name:<28} θ* {r['theta_star'][name]:6.2f}   s·θ̂ "
+                f"{r['theta_learned_normalized'][name]:6.2f}   err {r['parameter_abs_error'][name]:5.2f}"
             )
 
 

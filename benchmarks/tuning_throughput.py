@@ -142,7 +142,8 @@ def main(argv: list[str] | None = None) -> int:
                     histories[name] = []  # not reproducible within one configuration: flagged below
                 codes[name].extend(run["exit_codes"])
                 print(
-                    f"round {round_ + 1}: {name:<12} median {statistics.median(walls[name][-args.generations :]):.3f} s/generation",
+                    f"round {round_ + 1}: {name:<12} median "
+                    f"{statistics.median(walls[name][-args.generations :]):.3f} s/generation",
                     flush=True,
                 )
     reference = histories[args.configs[0]]
@@ -150,8 +151,8 @@ def main(argv: list[str] | None = None) -> int:
     medians = {name: statistics.median(values) for name, values in walls.items()}
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(
-        f"\n{bags}: {args.generations} generations × {args.rounds} round(s), seed {args.seed}; {os.cpu_count()} CPUs, "
-        f"load {load:.2f}"
+        f"\n{bags}: {args.generations} generations × {args.rounds} round(s), seed {args.seed}; "
+        f"{os.cpu_count()} CPUs, load {load:.2f}"
     )
     base = [b for b in ("inprocess_1", "inprocess_2") if b in medians]
     print(f"{'configuration':<14} {'s / generation':>15} " + " ".join(f"{'× ' + b:>15}" for b in base))

@@ -206,7 +206,8 @@ def open_tuner(
         for key in added:
             tuner.add_demo(demos[key], key=key)
         log(
-            f"resumed {checkpoint} at generation {tuner.generation} with {len(tuner.demos)} demos ({len(added)} new)"
+            f"resumed {checkpoint} at generation {tuner.generation} with {len(tuner.demos)} demos "
+            f"({len(added)} new)"
         )
         return tuner
     rng = np.random.default_rng(config.seed)

@@ -84,7 +84,8 @@ def _skew(v: np.ndarray) -> np.ndarray:
 def frame_axis_tilt(
     model: ArmModel, q: np.ndarray, *, frame: str, axis: Sequence[float], direction: Sequence[float]
 ) -> np.ndarray:
-    """Angle in degrees between the body ``axis`` of ``frame`` and the world ``direction`` per row of q (T, n)."""
+    """Angle in degrees between the body ``axis`` of ``frame`` and the world ``direction`` per row of q
+    (T, n)."""
     a = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
     n = np.asarray(direction, dtype=float) / np.linalg.norm(direction)
     _, rot, _ = model.frame_pose(np.atleast_2d(np.asarray(q, dtype=float)), frame)

@@ -133,7 +133,8 @@ class Fig2Result:
         return self.loss_ml - self.loss_dlm
 
     def crossing_iteration(self) -> int | None:
-        """First iteration after DLM took the lead (mean ML - DLM > 0) at which the mean difference is <= 0."""
+        """First iteration after DLM took the lead (mean ML - DLM > 0) at which the mean
+        difference is <= 0."""
         mean = self.diff.mean(axis=0)
         ahead = np.flatnonzero(mean > 0)
         if ahead.size == 0:
@@ -263,7 +264,7 @@ def dlm_gradient(w: np.ndarray, loss: ExpertLoss, z: np.ndarray, cfg: Fig2Config
 def run(cfg: Fig2Config, rng: np.random.Generator) -> Fig2Result:
     """All trials at once; every random draw comes from ``rng``."""
     start = time.perf_counter()
-    T, I = cfg.trials, cfg.iterations + 1
+    T, n_iterates = cfg.trials, cfg.iterations + 1
     expert_cov = np.diag([cfg.minor_var, cfg.major_var])
     data = rng.multivariate_normal(np.zeros(2), expert_cov, size=(T, cfg.expert_samples))
     loss = ExpertLoss.from_data(data)
@@ -277,8 +278,8 @@ def run(cfg: Fig2Config, rng: np.random.Generator) -> Fig2Result:
     )
     w0[:, :2] += loss.mean
 
-    w_ml = np.empty((T, I, 3))
-    w_dlm = np.empty((T, I, 3))
+    w_ml = np.empty((T, n_iterates, 3))
+    w_dlm = np.empty((T, n_iterates, 3))
     w_ml[:, 0] = w_dlm[:, 0] = w0
     for t in range(cfg.iterations):
         eta_t = cfg.eta / (t + cfg.c)
@@ -289,10 +290,10 @@ def run(cfg: Fig2Config, rng: np.random.Generator) -> Fig2Result:
     floor = loss.floor(cfg)
 
     def excess(w: np.ndarray) -> np.ndarray:
-        return np.stack([loss.expected(w[:, i], cfg) for i in range(I)], axis=1) - floor[:, None]
+        return np.stack([loss.expected(w[:, i], cfg) for i in range(n_iterates)], axis=1) - floor[:, None]
 
     def kl(w: np.ndarray) -> np.ndarray:
-        return np.stack([kl_from_expert(w[:, i], cfg) for i in range(I)], axis=1)
+        return np.stack([kl_from_expert(w[:, i], cfg) for i in range(n_iterates)], axis=1)
 
     return Fig2Result(
         config=cfg,
@@ -342,8 +343,8 @@ def format_table(result: Fig2Result) -> str:
         else f"K={cfg.policy_samples} policy samples/iteration, ML E_pw term: {cfg.ml_policy_term}"
     )
     lines = [
-        f"Fig. 2 — ML vs DLM, {cfg.trials} trials × {cfg.iterations} iterations, N={cfg.expert_samples} expert "
-        f"samples, η/(t+c) = {cfg.eta:g}/(t+{cfg.c:g}), {sampling}",
+        f"Fig. 2 — ML vs DLM, {cfg.trials} trials × {cfg.iterations} iterations, N={cfg.expert_samples} "
+        f"expert samples, η/(t+c) = {cfg.eta:g}/(t+{cfg.c:g}), {sampling}",
         "",
         "Loss = excess expected loss E_pw[L] − min_w E_pw[L] (mean ± std over trials); "
         "ML − DLM > 0 means DLM is ahead.",
@@ -353,13 +354,15 @@ def format_table(result: Fig2Result) -> str:
     ]
     for r in table_rows(result):
         lines.append(
-            f"| {r['iteration']} | {r['ml_mean']:.4g} ± {r['ml_std']:.3g} | {r['dlm_mean']:.4g} ± {r['dlm_std']:.3g} "
+            f"| {r['iteration']} | {r['ml_mean']:.4g} ± {r['ml_std']:.3g} "
+            f"| {r['dlm_mean']:.4g} ± {r['dlm_std']:.3g} "
             f"| {r['diff_mean']:+.3g} ± {r['diff_std']:.3g} | {r['dlm_ahead_fraction']:.0%} "
             f"| {r['kl_ml_mean']:.3g} | {r['kl_dlm_mean']:.3g} |"
         )
     lines += [
         "",
-        f"Crossing iteration (mean ML − DLM first ≤ 0 after DLM led): {crossing if crossing is not None else 'none'}",
+        "Crossing iteration (mean ML − DLM first ≤ 0 after DLM led): "
+        f"{crossing if crossing is not None else 'none'}",
         f"min_w E_pw[L] (added back gives the raw expected loss): {result.loss_floor.mean():.3f} ± "
         f"{result.loss_floor.std():.3f}; KL = KL(p_expert ‖ p_w) to the true expert (mean).",
     ]

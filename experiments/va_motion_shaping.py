@@ -1,7 +1,7 @@
 """V-A of the paper: motion shaping learned from noisy full joint-state demonstrations.
 
-    python -m experiments.va_motion_shaping                  # 4 styles, 8 + 4 contexts, T = 16, 60 generations
-    python -m experiments.va_motion_shaping --quick          # 2 styles, 4 + 2 contexts, T = 10, 6 generations
+    python -m experiments.va_motion_shaping                # 4 styles, 8 + 4 contexts, T = 16, 60 generations
+    python -m experiments.va_motion_shaping --quick        # 2 styles, 4 + 2 contexts, T = 10, 6 generations
     python -m experiments.va_motion_shaping --seed 3 --styles shoulder forearm --out /tmp/va
 
 Setup (paper, Sec. V-A; the scripted teacher replaces kinesthetic teaching):
@@ -528,11 +528,13 @@ def format_tables(result: VAResult) -> str:
     lines = [
         f"V-A — motion shaping from noisy joint demos: {len(cfg.styles)} styles, {cfg.train} training + "
         f"{cfg.test} held-out contexts, T = {cfg.horizon}, noise {100 * cfg.noise:g} cm RMS key points"
-        f"{'' if cfg.correlation == 0 else f' (correlation {cfg.correlation:g})'}, {cfg.generations} generations, "
-        f"seed {result.seed}",
+        f"{'' if cfg.correlation == 0 else f' (correlation {cfg.correlation:g})'}, {cfg.generations} "
+        f"generations, seed {result.seed}",
         "",
-        "Learned weights θ̃ = |θ| · 5 / mean(|θ| of the 7 joint velocities) (the joint-velocity block averages 5; "
-        "scale = that factor); ratios are scale-free: sh/fa = mean(a1, a2) / mean(a4, a5, a6) (a7 moves no key point, so its weight is not identifiable), "
+        "Learned weights θ̃ = |θ| · 5 / mean(|θ| of the 7 joint velocities) "
+        "(the joint-velocity block averages 5; scale = that factor); "
+        "ratios are scale-free: sh/fa = mean(a1, a2) / mean(a4, a5, a6) "
+        "(a7 moves no key point, so its weight is not identifiable), "
         "task/jv and orient/jv = that weight / mean joint-velocity weight.",
         "",
     ]
@@ -589,7 +591,8 @@ def format_tables(result: VAResult) -> str:
     lines += [markdown_table(["policy \\ demos", *names], rows), ""]
     lines += [
         "Behaviour of the held-out plans (oracle = teacher's noise-free plans): share of joint travel in "
-        "a1 + a2, largest distance (cm) of the end effector from the start-goal line, mean palm tilt from level.",
+        "a1 + a2, largest distance (cm) of the end effector from the start-goal line, "
+        "mean palm tilt from level.",
         "",
     ]
     rows = [

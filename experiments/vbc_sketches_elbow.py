@@ -1,6 +1,7 @@
 """V-B / V-C of the paper: sketched end-effector demos around a cylinder, plus an elbow-height objective.
 
-    python -m experiments.vbc_sketches_elbow              # 2 x 24 sketches, 4 policies, 25 generations each (~10 min, 2 cores)
+    python -m experiments.vbc_sketches_elbow              # 2 x 24 sketches, 4 policies, 25 generations each
+                                                          # (~10 min, 2 cores)
     python -m experiments.vbc_sketches_elbow --quick      # 2 x 9 sketches, few generations (~1 min)
     python -m experiments.vbc_sketches_elbow --seed 3 --generations 30 --elbow-weight 0.5 --out /tmp/vbc
 
@@ -34,8 +35,9 @@ Setup (paper V-B, V-C; choices the paper leaves open are ours):
   (their sketch distance is the floor the 1 cm sketch noise leaves).
 
 Outputs in ``--out`` (default ``results/experiments/vbc``): ``vbc_table.md`` (also printed),
-``vbc_table.csv`` (long form: policy, set, terms), ``vbc_per_demo.csv``, ``vbc_theta.csv`` (learned θ), ``vbc_history.csv``
-(learning curves), ``vbc_fig6.png`` (Fig. 6 layout) and ``vbc_sketches.png`` (Fig. 5-like top views).
+``vbc_table.csv`` (long form: policy, set, terms), ``vbc_per_demo.csv``, ``vbc_theta.csv``
+(learned θ), ``vbc_history.csv`` (learning curves), ``vbc_fig6.png`` (Fig. 6 layout) and
+``vbc_sketches.png`` (Fig. 5-like top views).
 """
 
 from __future__ import annotations
@@ -324,8 +326,9 @@ def run(config: VBCConfig, seed: int, *, log=print) -> VBCResult:
             histories[policy] = result.history
             learn_seconds[policy] = time.perf_counter() - t0
             log(
-                f"policy {policy} (type {kind}{', + elbow' if with_elbow else ''}): train loss {result.loss:.4f} "
-                f"after {result.generations} generations, {result.evaluations} plans, {learn_seconds[policy]:.0f} s"
+                f"policy {policy} (type {kind}{', + elbow' if with_elbow else ''}): "
+                f"train loss {result.loss:.4f} after {result.generations} generations, "
+                f"{result.evaluations} plans, {learn_seconds[policy]:.0f} s"
             )
         for kind in TEACHERS:
             thetas[f"teacher {kind}"] = teacher_theta(space, kind)
@@ -389,12 +392,14 @@ def _example_plans(demo_sets, thetas, space, evaluator) -> dict[str, list]:
 def format_table(result: VBCResult) -> str:
     cfg = result.config
     lines = [
-        f"V-B / V-C — {cfg.demos_per_type} sketches per type ({cfg.demos_per_type - cfg.test_per_type} train / "
-        f"{cfg.test_per_type} test), T = {cfg.horizon}, {cfg.generations} generations per policy, elbow weight "
-        f"{cfg.elbow_weight:g} (height above {cfg.elbow_reference:g} m), run {result.elapsed:.0f} s",
+        f"V-B / V-C — {cfg.demos_per_type} sketches per type "
+        f"({cfg.demos_per_type - cfg.test_per_type} train / {cfg.test_per_type} test), T = {cfg.horizon}, "
+        f"{cfg.generations} generations per policy, elbow weight {cfg.elbow_weight:g} "
+        f"(height above {cfg.elbow_reference:g} m), run {result.elapsed:.0f} s",
         "",
-        "Sketch distance in mm; elbow = mean elbow height above the reference in mm (its loss contribution is "
-        f"{cfg.elbow_weight:g} × that in m); total = sketch + weighted elbow (+ 1.0 per failed plan) in loss units.",
+        "Sketch distance in mm; elbow = mean elbow height above the reference in mm "
+        f"(its loss contribution is {cfg.elbow_weight:g} × that in m); "
+        "total = sketch + weighted elbow (+ 1.0 per failed plan) in loss units.",
         "",
     ]
     header = ["policy"] + [f"{s} sketch / elbow / total" for s in SETS]
@@ -405,7 +410,8 @@ def format_table(result: VBCResult) -> str:
             row = result.table.row(p, s)
             fail = f", {row.failures} failed" if row.failures else ""
             cells.append(
-                f"{1000 * result.sketch(p, s):.1f} / {1000 * result.elbow_height(p, s):.1f} / {row.total:.4f}{fail}"
+                f"{1000 * result.sketch(p, s):.1f} / {1000 * result.elbow_height(p, s):.1f} / "
+                f"{row.total:.4f}{fail}"
             )
         rows.append(cells)
     lines.append(markdown_table(header, rows))
@@ -451,8 +457,8 @@ def format_table(result: VBCResult) -> str:
     lines += [f"- {name}: {'yes' if ok else 'NO'}" for name, ok in result.claims().items()]
     lines += [
         "",
-        f"Teacher I vs teacher II traces on the type I contexts: {100 * result.teacher_distance:.1f} cm apart "
-        "(mean symmetric distance).",
+        f"Teacher I vs teacher II traces on the type I contexts: {100 * result.teacher_distance:.1f} cm "
+        "apart (mean symmetric distance).",
         "Learning time per policy: " + ", ".join(f"{p} {s:.0f} s" for p, s in result.learn_seconds.items()),
     ]
     return "\n".join(lines) + "\n"
@@ -566,8 +572,8 @@ def plot_sketches(path: Path, result: VBCResult) -> None:
             if row == 0 and col == 0:
                 ax.legend(fontsize=7, loc="best")
     fig.suptitle(
-        "Top view (x, y in m): the cylinder (grey), rings every 5 cm from its surface (the metric's weight is "
-        "exp(−s²/2ℓ²), ℓ = 15 cm), the goal (star)",
+        "Top view (x, y in m): the cylinder (grey), rings every 5 cm from its surface (the metric's weight "
+        "is exp(−s²/2ℓ²), ℓ = 15 cm), the goal (star)",
         fontsize=10,
     )
     fig.tight_layout()
@@ -604,7 +610,9 @@ def write_outputs(result: VBCResult, out: Path) -> dict[str, Path]:
             "II-train": "type II train",
             "II-test": "type II test",
         },
-        title=f"V-B/V-C (Fig. 6): loss of each policy on each set (elbow weight {result.config.elbow_weight:g})",
+        title=(
+            f"V-B/V-C (Fig. 6): loss of each policy on each set (elbow weight {result.config.elbow_weight:g})"
+        ),
     )
     if result.sketch_plans:
         plot_sketches(paths["sketches_png"], result)

@@ -1,6 +1,7 @@
 """V-D of the paper: effects of the optimizer settings (search-domain size, BIPOP restarts).
 
-    python -m experiments.vd_optimizer_settings               # V-A "level" task, domains 1/5/10, 4 seeds each + BIPOP
+    python -m experiments.vd_optimizer_settings               # V-A "level" task, domains 1/5/10,
+                                                              # 4 seeds each + BIPOP
     python -m experiments.vd_optimizer_settings --quick       # 2 domains × 2 seeds, tiny task
     python -m experiments.vd_optimizer_settings --task level sketch-I   # two motion problems in one run
     python -m experiments.vd_optimizer_settings --task forearm --seeds 6 --out /tmp/vd
@@ -202,7 +203,8 @@ def task_planner(name: str, config: VDConfig) -> tuple[PlannerSpec, ParameterSpa
 
 
 def make_task(name: str, config: VDConfig, seed: int, evaluator) -> Task:
-    """The task's demos (fixed by ``seed``), planned through ``evaluator`` (built from ``task_planner``'s spec)."""
+    """The task's demos (fixed by ``seed``), planned through ``evaluator`` (built from
+    ``task_planner``'s spec)."""
     spec, space, loss, description = task_planner(name, config)
     model = spec.build_model()
     if name in SKETCH_TASKS:
@@ -443,21 +445,24 @@ def format_tables(results: VDResult | Sequence[VDResult]) -> str:
     results = _as_results(results)
     cfg = results[0].config
     lines = [
-        f"V-D — optimizer settings on {len(results)} task(s) ({cfg.train} training + {cfg.test} held-out demos each, "
-        f"T = {cfg.horizon}), {cfg.seeds} optimizer seeds per setting, CMA stop tolfunrel = {cfg.tolfunrel:g}, "
+        f"V-D — optimizer settings on {len(results)} task(s) "
+        f"({cfg.train} training + {cfg.test} held-out demos each, T = {cfg.horizon}), "
+        f"{cfg.seeds} optimizer seeds per setting, CMA stop tolfunrel = {cfg.tolfunrel:g}, "
         f"task seed {results[0].seed}",
         "",
     ]
     for r in results:
         lines.append(
-            f"- {r.task}: {r.description}, d = {r.dim}, budget {r.budget} plans per run; the teacher's θ* has "
-            f"{fmt(r.oracle_train, 4)} on the training demos, {fmt(r.oracle_test, 4)} held out; convergence "
+            f"- {r.task}: {r.description}, d = {r.dim}, budget {r.budget} plans per run; "
+            f"the teacher's θ* has {fmt(r.oracle_train, 4)} on the training demos, "
+            f"{fmt(r.oracle_test, 4)} held out; convergence "
             f"target {fmt(r.target, 4)}; {r.elapsed:.0f} s wall"
         )
     lines += [
         "",
-        f"Convergence = plans until the best training loss ≤ {cfg.threshold:g} × the best final loss of all runs of the "
-        "task (the target above); runs that never get there count with their total plans. Mean ± std over seeds; "
+        f"Convergence = plans until the best training loss ≤ {cfg.threshold:g} × the best final loss of "
+        "all runs of the task (the target above); "
+        "runs that never get there count with their total plans. Mean ± std over seeds; "
         "θ̃ error = RMS distance of the learned θ from θ*, both normalized to a joint-velocity mean of 5.",
         "",
     ]

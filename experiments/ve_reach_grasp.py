@@ -1,9 +1,11 @@
-"""V-E of the paper: learn a combined reach-and-grasp motion from grasp points only, then recalibrate.
+r"""V-E of the paper: learn a combined reach-and-grasp motion from grasp points only, then recalibrate.
 
-    python -m experiments.ve_reach_grasp              # 2 concepts x 4 objects x 5 placements, 2 x 2 x 70 generations
+    python -m experiments.ve_reach_grasp              # 2 concepts x 4 objects x 5 placements,
+                                                      # 2 x 2 x 70 generations
     python -m experiments.ve_reach_grasp --quick      # 2 concepts x 4 objects x 2 placements, few generations
     python -m experiments.ve_reach_grasp --concept bulge   # one grasp concept only
-    python -m experiments.ve_reach_grasp --concept bulge --surface-scale-factor 0.1 --out results/experiments/ve_bulge_s01
+    python -m experiments.ve_reach_grasp --concept bulge --surface-scale-factor 0.1 \
+        --out results/experiments/ve_bulge_s01
     python -m experiments.ve_reach_grasp --upward 1 --out results/experiments/ve_upward1   # a milder change
 
 Setup (paper V-E; choices the paper leaves open are ours):
@@ -456,8 +458,9 @@ def run_concept(config: VEConfig, seed: int, concept: str = "narrow", *, log=pri
     finally:
         changed.close()
     log(
-        f"recalibrated: train error {1000 * np.mean(errors[('recalibrated', 'train')]['error']):.1f} mm, test "
-        f"{1000 * np.mean(errors[('recalibrated', 'test')]['error']):.1f} mm ({learn_seconds['recalibrated']:.0f} s)"
+        f"recalibrated: train error {1000 * np.mean(errors[('recalibrated', 'train')]['error']):.1f} mm, "
+        f"test {1000 * np.mean(errors[('recalibrated', 'test')]['error']):.1f} mm "
+        f"({learn_seconds['recalibrated']:.0f} s)"
     )
     return VEResult(
         config,
@@ -502,10 +505,11 @@ def format_concept(result: VEResult) -> str:
     lines = [
         f"## Concept {result.concept!r}: {concept.description} (run {result.elapsed:.0f} s)",
         "",
-        "error = distance of the palm at t = T to the demonstrated grasp point (what the loss measures; it includes "
-        f"the demo noise: a plan ending exactly at the teacher's point scores {1000 * result.noise_floor('train'):.1f} "
-        f"(train) / {1000 * result.noise_floor('test'):.1f} (test)); to teacher = distance to the teacher's noise-free "
-        "point, split into height and horizontal parts. Means over demos, mm.",
+        "error = distance of the palm at t = T to the demonstrated grasp point "
+        "(what the loss measures; it includes the demo noise: a plan ending exactly at the teacher's point "
+        f"scores {1000 * result.noise_floor('train'):.1f} (train) / {1000 * result.noise_floor('test'):.1f} "
+        "(test)); to teacher = distance to the teacher's noise-free point, "
+        "split into height and horizontal parts. Means over demos, mm.",
         "",
     ]
     body = [
@@ -557,8 +561,8 @@ def format_table(run_: VERun) -> str:
     header = (
         f"V-E — {len(OBJECTS)} objects × {cfg.train_per_object + cfg.test_per_object} placements "
         f"({cfg.train_per_object} train / {cfg.test_per_object} test per object), T = {cfg.horizon}, "
-        f"{cfg.generations} generations per learning run, demo noise {1000 * cfg.noise:g} mm, upward potential "
-        f"k = {cfg.upward:g}, concepts {', '.join(run_.results)}, grasp_surface_scale factor "
+        f"{cfg.generations} generations per learning run, demo noise {1000 * cfg.noise:g} mm, upward "
+        f"potential k = {cfg.upward:g}, concepts {', '.join(run_.results)}, grasp_surface_scale factor "
         f"{cfg.surface_scale_factor:g}, run {run_.elapsed:.0f} s\n"
     )
     return "\n".join([header, *(format_concept(r) for r in run_.results.values())])

@@ -249,7 +249,8 @@ class DemoBagWriter:
                 raise RecordingError(f"unknown demo bag topic {topic!r}; known: {sorted(_TYPES)}")
             if getattr(msg, "__msgtype__", None) != _TYPES[topic]:
                 raise RecordingError(
-                    f"{topic} needs a rosbags {_TYPES[topic]} (msg_adapters.rosbags_types), got {type(msg).__name__}"
+                    f"{topic} needs a rosbags {_TYPES[topic]} (msg_adapters.rosbags_types), "
+                    f"got {type(msg).__name__}"
                 )
             if isinstance(stamp, bool) or not isinstance(stamp, int) or stamp < 0:
                 raise RecordingError(f"log time of {topic} must be an integer >= 0 ns, got {stamp!r}")
@@ -382,7 +383,8 @@ def find_bags(path: str | os.PathLike[str]) -> tuple[list[tuple[Path, str]], lis
                     continue
                 if unclosed:
                     errors.append(
-                        f"{label}: no metadata.yaml next to {unclosed[0].name} (the writer never closed the bag); skipped"
+                        f"{label}: no metadata.yaml next to {unclosed[0].name} (the writer never closed "
+                        "the bag); skipped"
                     )
                 else:
                     keep.append(name)
@@ -493,9 +495,9 @@ def read_demo_bags(path: str | os.PathLike[str]) -> tuple[list[BagDemo], list[st
 
     Returns:
         ``(demos, errors)``: demos in bag order (bag names sorted), then log-time order within a
-        bag; errors as ``"<bag name>: <reason>"``, one line each, sorted.  A bag with a bag-level problem (corrupt,
-        truncated, unclosed, unreadable, empty) contributes no demos; a bad message inside an
-        otherwise good bag is skipped on its own.  Never raises for bad data.
+        bag; errors as ``"<bag name>: <reason>"``, one line each, sorted.  A bag with a bag-level
+        problem (corrupt, truncated, unclosed, unreadable, empty) contributes no demos; a bad
+        message inside an otherwise good bag is skipped on its own.  Never raises for bad data.
     """
     bags, errors = find_bags(path)
     demos: list[BagDemo] = []

@@ -296,7 +296,8 @@ def _marker_obstacle(marker: Any, where: str, label: str) -> Obstacle:
     if kind == SPHERE:
         if np.ptp(scale) > SPHERE_SCALE_TOLERANCE:
             raise AdapterError(
-                f"{where} ({label}) is an ellipsoid, scale (x, y, z) = {tuple(scale.tolist())}; a SPHERE obstacle needs "
+                f"{where} ({label}) is an ellipsoid, scale (x, y, z) = {tuple(scale.tolist())}; "
+                "a SPHERE obstacle needs "
                 f"equal scales (within {SPHERE_SCALE_TOLERANCE} m); use its bounding sphere instead"
             )
         return Sphere(center=center, radius=float(scale.max()) / 2.0)
@@ -356,8 +357,8 @@ def _marker_grasp_object(marker: Any, where: str, label: str) -> GraspObject:
     kind = _marker_int(marker, "type", where)
     if kind != LINE_STRIP:
         raise AdapterError(
-            f"{where} ({label}) has type {kind} ({_TYPE_NAMES.get(kind, 'unknown')}); a grasp object is a LINE_STRIP (4) "
-            "of its profile"
+            f"{where} ({label}) has type {kind} ({_TYPE_NAMES.get(kind, 'unknown')}); a grasp object is a "
+            "LINE_STRIP (4) of its profile"
         )
     pose = _get(marker, "pose", where)
     base = _xyz(_get(pose, "position", f"{where}.pose"), f"{where}.pose.position")
@@ -574,7 +575,8 @@ def grasp_object_marker(
     color: Sequence[float] = (0.2, 0.6, 0.9, 0.9),
     line_width: float = 0.005,
 ) -> Any:
-    """The LINE_STRIP Marker (namespace :data:`GRASP_OBJECT_NS`) that :func:`marker_array_scene` reads back."""
+    """The LINE_STRIP Marker (namespace :data:`GRASP_OBJECT_NS`) that :func:`marker_array_scene` reads
+    back."""
     if not isinstance(grasp_object, GraspObject):
         raise AdapterError(f"grasp_object must be a GraspObject, got {type(grasp_object).__name__}")
     profile = [

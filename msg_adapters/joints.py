@@ -45,7 +45,8 @@ def _column_index(
     missing = [name for name in wanted if name not in position]
     if missing:
         raise AdapterError(
-            f"{where} lacks joints {missing}; it has {_preview(msg_names)}, the model needs {_preview(wanted)}"
+            f"{where} lacks joints {missing}; it has {_preview(msg_names)}, "
+            f"the model needs {_preview(wanted)}"
         )
     if not allow_extra:
         extra = sorted(set(msg_names) - set(wanted))
@@ -127,7 +128,8 @@ def joint_trajectory_arrays(
         row = _float_vector(_get(point, "positions", where), f"{where}.positions", max_len=MAX_JOINTS)
         if row.shape[0] != n_msg:
             raise AdapterError(
-                f"{where}.positions has shape {row.shape}, expected ({n_msg},) for joint_names {_preview(names)}"
+                f"{where}.positions has shape {row.shape}, expected ({n_msg},) for joint_names "
+                f"{_preview(names)}"
             )
         for field in ("velocities", "accelerations", "effort"):
             size = _float_vector(_get(point, field, where), f"{where}.{field}", max_len=MAX_JOINTS).shape[0]
@@ -198,7 +200,8 @@ def _timing(timing: float | np.ndarray, count: int) -> np.ndarray:
     if np.any(np.diff(times) <= 0):
         k = int(np.argmax(np.diff(times) <= 0)) + 1
         raise AdapterError(
-            f"times must increase strictly: times[{k}] = {float(times[k])!r} ≤ times[{k - 1}] = {float(times[k - 1])!r}"
+            f"times must increase strictly: times[{k}] = {float(times[k])!r} ≤ times[{k - 1}] = "
+            f"{float(times[k - 1])!r}"
         )
     return times
 
@@ -271,7 +274,8 @@ def trajectory_to_joint_trajectory(
     for k in range(1, len(durations)):
         if (durations[k].sec, durations[k].nanosec) <= (durations[k - 1].sec, durations[k - 1].nanosec):
             raise AdapterError(
-                f"times[{k - 1}] = {float(times[k - 1])!r} and times[{k}] = {float(times[k])!r} s round to the same nanosecond"
+                f"times[{k - 1}] = {float(times[k - 1])!r} and times[{k}] = {float(times[k])!r} s round to "
+                "the same nanosecond"
             )
     empty = np.zeros(0, dtype=np.float64)
     points = [

@@ -82,8 +82,8 @@ def multiarray_theta(msg: Any, names: Sequence[str]) -> np.ndarray:
     stride = int(_get(dim, "stride", "Float64MultiArray.layout.dim[0]"))
     if not (size == stride == len(got) == data.shape[0]):
         raise AdapterError(
-            f"Float64MultiArray: data has shape {data.shape}, dim[0] size {size}, stride {stride}, and the label "
-            f"names {len(got)} parameters; all four must agree"
+            f"Float64MultiArray: data has shape {data.shape}, dim[0] size {size}, stride {stride}, and the "
+            f"label names {len(got)} parameters; all four must agree"
         )
     if set(got) != set(wanted):
         missing = [n for n in wanted if n not in set(got)]

@@ -447,7 +447,8 @@ def _warm_fields(warm: WarmStart, n: int, columns: list[int] | None = None) -> l
     eq = np.asarray(warm.eq_multipliers, dtype=np.float64).ravel()
     if ineq.shape[0] != trajectory.shape[0] - 1:
         raise AdapterError(
-            f"WarmStart.ineq_multipliers has {ineq.shape[0]} rows for a trajectory of {trajectory.shape[0]} (needs T and T + 1)"
+            f"WarmStart.ineq_multipliers has {ineq.shape[0]} rows for a trajectory of {trajectory.shape[0]} "
+            "(needs T and T + 1)"
         )
     for where, arr in (
         ("WarmStart.trajectory", trajectory),
@@ -477,11 +478,13 @@ def _read_warm(fields: dict[str, list[_Field]], trajectory: np.ndarray, what: st
     rows = _rows(ineq_field.meta, f"{ineq_field.where} (warm_ineq)", MAX_WARM_ROWS)
     if ineq_field.values.shape[0] % rows or ineq_field.values.shape[0] // rows > MAX_INEQUALITIES:
         raise AdapterError(
-            f"{ineq_field.where} (warm_ineq) has {ineq_field.values.shape[0]} values, not {rows} rows of ≤ {MAX_INEQUALITIES}"
+            f"{ineq_field.where} (warm_ineq) has {ineq_field.values.shape[0]} values, "
+            f"not {rows} rows of ≤ {MAX_INEQUALITIES}"
         )
     if rows != trajectory.shape[0] - 1:
         raise AdapterError(
-            f"{ineq_field.where} (warm_ineq) has {rows} rows for a trajectory of {trajectory.shape[0]} (needs T and T + 1)"
+            f"{ineq_field.where} (warm_ineq) has {rows} rows for a trajectory of {trajectory.shape[0]} "
+            "(needs T and T + 1)"
         )
     penalty = float(fields["warm_penalty"][0].values[0])
     if not penalty > 0:
@@ -680,7 +683,8 @@ def _decode_request_record(record: list[_Field], j_wanted: list[str]) -> PlanReq
     got = _label_names(entry.meta, f"{entry.where} (weights) label", MAX_JOINTS)
     if entry.values.shape[0] != 2 * len(got) + _N_WEIGHT_EXTRA:
         raise AdapterError(
-            f"{entry.where} (weights) has {entry.values.shape[0]} values; {len(got)} joints need {2 * len(got) + _N_WEIGHT_EXTRA}"
+            f"{entry.where} (weights) has {entry.values.shape[0]} values; "
+            f"{len(got)} joints need {2 * len(got) + _N_WEIGHT_EXTRA}"
         )
     m = len(got)
     velocity = _reorder(entry.values[:m], got, j_wanted, f"{entry.where} (weights) label")
@@ -724,7 +728,8 @@ def _decode_request_record(record: list[_Field], j_wanted: list[str]) -> PlanReq
             q_names = _label_names(q_entry.meta, f"{q_entry.where} (q_start) label", MAX_JOINTS)
             if t_entry.values.shape[0] != rows * n:
                 raise AdapterError(
-                    f"{t_entry.where} (warm_trajectory) has {t_entry.values.shape[0]} values for {rows} rows of {n} joints"
+                    f"{t_entry.where} (warm_trajectory) has {t_entry.values.shape[0]} values for {rows} "
+                    f"rows of {n} joints"
                 )
             warm = _read_warm(fields, _joint_matrix(t_entry, q_names, j_wanted), "plan request")
         elif fields["warm_eq"] or fields["warm_ineq"] or fields["warm_penalty"]:
@@ -763,7 +768,8 @@ def _grasp_object(entry: _Field) -> GraspObject:
     m = int(m_value)
     if m != m_value or not 0 <= m <= MAX_PROFILE_SAMPLES:
         raise AdapterError(
-            f"{where} (grasp_object) profile size M must be an integer in [0, {MAX_PROFILE_SAMPLES}], got {m_value!r}"
+            f"{where} (grasp_object) profile size M must be an integer in [0, {MAX_PROFILE_SAMPLES}], "
+            f"got {m_value!r}"
         )
     if values.shape[0] != 9 + 2 * m:
         raise AdapterError(

@@ -53,7 +53,8 @@ def isolated_ros_env(domain_id: int, base: Mapping[str, str] | None = None) -> d
 
 
 def wait_until(predicate: Callable[[], Any], timeout: float, what: str, *, period: float = 0.01) -> Any:
-    """Poll ``predicate`` until it returns something truthy (returned) or ``timeout`` s pass (AssertionError)."""
+    """Poll ``predicate`` until it returns something truthy (returned) or ``timeout`` s pass
+    (AssertionError)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         value = predicate()

@@ -67,6 +67,7 @@ def test_the_check_sees_a_reverse_edge(tmp_path: Path) -> None:
     # The walker must see imports inside functions and TYPE_CHECKING blocks too.
     probe = tmp_path / "probe.py"
     probe.write_text(
-        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import rclpy\n\ndef f():\n    from msg_adapters import x\n"
+        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import rclpy\n\n"
+        "def f():\n    from msg_adapters import x\n"
     )
     assert imported_names(probe) == [(1, "typing"), (3, "rclpy"), (6, "msg_adapters")]

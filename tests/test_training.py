@@ -1,4 +1,5 @@
-"""Training sessions without ROS: bag demos in, a learned θ out (``dlmioc_ros.training``, ``train_from_bags``).
+"""Training sessions without ROS: bag demos in, a learned θ out (``dlmioc_ros.training``,
+``train_from_bags``).
 
 Bags are written at test time (``DemoBagWriter``, both storages) from oracle plans of a hidden θ*
 (``tests/scenarios.py``, the approach of ``bags/make_sample_bags.py``).  Learning is judged on

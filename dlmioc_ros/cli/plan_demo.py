@@ -77,11 +77,13 @@ def main(args: Sequence[str] | None = None) -> int:
     warm = optimizer.solve(context, space.decode(theta_near), warm_start=cold.warm_start)
     print(f"robot: {model.model.name}, {model.n_joints} joints, T = {opts.horizon}, dt = {cold.dt:.3f} s")
     print(
-        f"{'solve':<6} {'status':<16} {'success':<8} {'goal err [mm]':>13} {'violation':>10} {'clearance [m]':>13} {'GN steps':>8} {'time [ms]':>9}"
+        f"{'solve':<6} {'status':<16} {'success':<8} {'goal err [mm]':>13} {'violation':>10} "
+        f"{'clearance [m]':>13} {'GN steps':>8} {'time [ms]':>9}"
     )
     for label, res in (("cold", cold), ("warm", warm)):
         print(
-            f"{label:<6} {res.status:<16} {str(res.success):<8} {1e3 * res.goal_error:>13.3f} {res.max_violation:>10.2e} "
+            f"{label:<6} {res.status:<16} {str(res.success):<8} {1e3 * res.goal_error:>13.3f} "
+            f"{res.max_violation:>10.2e} "
             f"{res.min_clearance:>13.3f} {res.iterations:>8d} {1e3 * res.solve_time:>9.1f}"
         )
     print("term costs (cold): " + ", ".join(f"{k}={v:.4f}" for k, v in cold.term_costs.items() if v))

@@ -257,7 +257,8 @@ def main(args: Sequence[str] | None = None) -> int:
         theta_values = list(answer["theta"].data) if "theta" in answer else []
         print(
             f"planned_trajectory: {summary['points']} points over {summary['duration_s']:.2f} s, "
-            f"end-effector goal error {summary['goal_error_mm']:.2f} mm; planned_path with {summary['path_points']} poses"
+            f"end-effector goal error {summary['goal_error_mm']:.2f} mm; "
+            f"planned_path with {summary['path_points']} poses"
         )
         print(
             "θ in use by the planners: "

@@ -100,13 +100,15 @@ def main(args: Sequence[str] | None = None) -> int:
             log=print,
         )
         print(
-            f"{'gen':>4} {'best':>10} {'median':>10} {'best so far':>12} {'evals':>7} {'failed':>6} {'sigma':>7} {'s':>6}"
+            f"{'gen':>4} {'best':>10} {'median':>10} {'best so far':>12} {'evals':>7} {'failed':>6} "
+            f"{'sigma':>7} {'s':>6}"
         )
 
         def show(record) -> None:
             print(
-                f"{record.generation:>4} {record.best_loss:>10.4g} {record.median_loss:>10.4g} {record.best_so_far:>12.4g} "
-                f"{record.evaluations:>7} {record.failed_plans:>6} {record.sigma:>7.3f} {record.wall_time:>6.2f}"
+                f"{record.generation:>4} {record.best_loss:>10.4g} {record.median_loss:>10.4g} "
+                f"{record.best_so_far:>12.4g} {record.evaluations:>7} {record.failed_plans:>6} "
+                f"{record.sigma:>7.3f} {record.wall_time:>6.2f}"
             )
 
         tuner.run(max_generations=opts.generations, callback=show)

@@ -145,7 +145,8 @@ def _check_limits(model: ArmModel, q: np.ndarray, tolerance: float, owner: str) 
 def _check_context_size(model: ArmModel, context: PlanningContext, owner: str) -> None:
     if context.q_start.shape != (model.n_joints,):
         raise LearningError(
-            f"{owner}.context.q_start has shape {context.q_start.shape}, the model has {model.n_joints} joints"
+            f"{owner}.context.q_start has shape {context.q_start.shape}, "
+            f"the model has {model.n_joints} joints"
         )
 
 

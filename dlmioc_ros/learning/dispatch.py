@@ -572,8 +572,8 @@ class _Batch:
         if self.queue and not usable:
             if opts.fallback == "never":
                 raise LearningError(
-                    f"no usable planner for {len(self.queue)} jobs of batch {self.number} (fallback='never'); "
-                    f"known planners: {owner._describe(now)}"
+                    f"no usable planner for {len(self.queue)} jobs of batch {self.number} "
+                    f"(fallback='never'); known planners: {owner._describe(now)}"
                 )
             to_fallback.extend(self.queue)
             self.queue.clear()

@@ -90,14 +90,14 @@ class TunerOptions:
             plan of the previous generation's CMA mean — the centre the population is drawn
             around — for the same demo; the mean is planned cold in the same batch as the
             candidates (one extra plan per demo and generation), and the best θ is the mean with
-            the lowest cold-start loss.  ``"chained"``: from the previous generation's best candidate's own plan; the
-            best θ is the best candidate.  ``"none"``: every plan starts from q_start.  The planner
-            is non-convex, so a warm-started plan can converge to another local optimum than a
-            cold-started one: chained warm starts let that drift from generation to generation
-            (the tuner then fits plans a cold-started planner never produces on a new context);
-            anchored ones cannot drift.  Judging the mean rather than the luckiest candidate also
-            keeps directions the demos do not determine at the centre of what CMA explored
-            instead of at a random extreme.
+            the lowest cold-start loss.  ``"chained"``: from the previous generation's best
+            candidate's own plan; the best θ is the best candidate.  ``"none"``: every plan starts
+            from q_start.  The planner is non-convex, so a warm-started plan can converge to another
+            local optimum than a cold-started one: chained warm starts let that drift from
+            generation to generation (the tuner then fits plans a cold-started planner never
+            produces on a new context); anchored ones cannot drift.  Judging the mean rather than
+            the luckiest candidate also keeps directions the demos do not determine at the centre of
+            what CMA explored instead of at a random extreme.
         limit_tolerance: how far (rad) demos may exceed the joint limits before being rejected.
         cma_options: extra pycma options (e.g. ``tolfun``); seeding, verbosity and ``popsize`` are
             the tuner's and cannot be overridden here.
@@ -891,6 +891,7 @@ class Tuner:
             raise LearningError(f"checkpoint {path} lacks {err}") from err
         if tuple(tuner.space.joint_names) != tuple(model.joint_names):
             raise LearningError(
-                f"checkpoint {path} was written for joints {list(tuner.space.joint_names)}, the model has {list(model.joint_names)}"
+                f"checkpoint {path} was written for joints {list(tuner.space.joint_names)}, "
+                f"the model has {list(model.joint_names)}"
             )
         return tuner

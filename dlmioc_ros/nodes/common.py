@@ -150,7 +150,8 @@ def declare_model_parameters(node: Node) -> None:
         node,
         "exposed_parameters",
         [],
-        "θ entries the tuner searches, in order; empty = per-joint velocity weights + task/cylinder/posture weights",
+        "θ entries the tuner searches, in order; empty = per-joint velocity weights + "
+        "task/cylinder/posture weights",
         read_only=True,
         constraints="names of the θ registry (README), no repeats",
     )

@@ -182,7 +182,8 @@ def declare_recorder_parameters(node: Node) -> None:
         node,
         "world_frame",
         DEFAULT_FRAME,
-        "frame of the scene markers ('' is read as this frame; other frames are dropped); bagged with each demo",
+        "frame of the scene markers ('' is read as this frame; other frames are dropped); "
+        "bagged with each demo",
         read_only=True,
     )
     for name in _OPTION_NAMES:
@@ -286,8 +287,8 @@ class DemoRecorderNode(Node):
         self.create_service(Trigger, "~/stop_recording", self._on_stop)
         self.create_timer(self.config.status_period, self.publish_status)
         self.get_logger().info(
-            f"recording {len(self.joint_names)} joints {list(self.joint_names)} into {self.config.output_dir} "
-            f"({self.config.storage}, next bag demo_{self.writer.next_index():04d}, "
+            f"recording {len(self.joint_names)} joints {list(self.joint_names)} into "
+            f"{self.config.output_dir} ({self.config.storage}, next bag demo_{self.writer.next_index():04d}, "
             f"auto_segment={self.config.segmenter.auto_segment}, scene frame {self.config.world_frame!r})"
         )
 
@@ -426,8 +427,9 @@ class DemoRecorderNode(Node):
                 return path
             scene = "no scene" if obstacles is None else f"{len(obstacles)} obstacles"
             self.get_logger().info(
-                f"demo {self.demos_saved} saved to {path} (key {demo.key}, {demo.trigger}, {demo.raw_samples} samples "
-                f"-> {demo.positions.shape[0]} points, {demo.duration:.2f} s, {scene})"
+                f"demo {self.demos_saved} saved to {path} (key {demo.key}, {demo.trigger}, "
+                f"{demo.raw_samples} samples -> {demo.positions.shape[0]} points, "
+                f"{demo.duration:.2f} s, {scene})"
             )
             return path
         except Exception as err:  # noqa: BLE001 - never lose a worker error silently
@@ -459,8 +461,8 @@ class DemoRecorderNode(Node):
                     self.get_logger().warning(f"stopping during a manual recording: {result.message}")
             elif state == "moving":
                 self.get_logger().warning(
-                    f"stopping during a motion: the unfinished automatic segment ({samples} samples) never came to rest "
-                    "and is not saved"
+                    f"stopping during a motion: the unfinished automatic segment ({samples} samples) never "
+                    "came to rest and is not saved"
                 )
         if hasattr(self, "_saver"):
             self._saver.shutdown(wait=True)

@@ -90,7 +90,8 @@ def node_tables(name: str, node: Node) -> str:
         if desc.dynamic_typing and param.value in ([], ()):
             kind = "string[]"  # declared empty: rclpy cannot type an empty list
         lines.append(
-            f"| `{pname}` | {kind} | {_value(param.value)} | {span} | {'yes' if desc.read_only else 'no'} | {desc.description} |"
+            f"| `{pname}` | {kind} | {_value(param.value)} | {span} | {'yes' if desc.read_only else 'no'} | "
+            f"{desc.description} |"
         )
     return "\n".join(lines)
 

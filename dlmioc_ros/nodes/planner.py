@@ -125,7 +125,8 @@ _ADD = 0
 def _check_planner_id(value: str) -> str:
     if not isinstance(value, str) or not _PLANNER_ID.match(value):
         raise NodeConfigError(
-            f"parameter planner_id must be a topic-name token (a letter, then ≤ 63 letters, digits or '_'), got {value!r}"
+            "parameter planner_id must be a topic-name token (a letter, then ≤ 63 letters, "
+            f"digits or '_'), got {value!r}"
         )
     return value
 
@@ -250,8 +251,9 @@ class PlannerNode(Node):
         )
         self._worker.start()
         self.get_logger().info(
-            f"planner {self.config.planner_id}: {len(self.joint_names)} joints, T = {self.optimizer.options.horizon}, "
-            f"θ = {list(self.space.names)}; requests on {self.resolve_topic_name('plan_requests/' + self.config.planner_id)}"
+            f"planner {self.config.planner_id}: {len(self.joint_names)} joints, "
+            f"T = {self.optimizer.options.horizon}, θ = {list(self.space.names)}; "
+            f"requests on {self.resolve_topic_name('plan_requests/' + self.config.planner_id)}"
         )
 
     # ------------------------------------------------------------------ parameters
@@ -400,7 +402,8 @@ class PlannerNode(Node):
         q = self._q_latest
         if q is None:
             raise AdapterError(
-                "no valid joint state has been received on joint_states yet; cannot plan from an unknown start"
+                "no valid joint state has been received on joint_states yet; "
+                "cannot plan from an unknown start"
             )
         if not self._scene_ok:
             raise AdapterError(
@@ -486,7 +489,8 @@ class PlannerNode(Node):
                 if self._stop.is_set():  # the node is being destroyed under us
                     return
                 self.get_logger().error(
-                    f"{work.kind} plan {', '.join(r.key for r in work.requests)} crashed: {type(err).__name__}: {err}"
+                    f"{work.kind} plan {', '.join(r.key for r in work.requests)} crashed: "
+                    f"{type(err).__name__}: {err}"
                 )
                 # An evaluation chunk that could not be answered times out at the tuner and is re-sent.
             finally:
@@ -530,7 +534,8 @@ class PlannerNode(Node):
         result = self._solve(work.context, work.weights, None)
         if not result.success or result.trajectory is None:
             self.get_logger().error(
-                f"live plan failed ({result.status}): {result.message}; violation {result.max_violation:.3g}; nothing published"
+                f"live plan failed ({result.status}): {result.message}; "
+                f"violation {result.max_violation:.3g}; nothing published"
             )
             return
         stamp = self.get_clock().now().to_msg()
@@ -548,7 +553,8 @@ class PlannerNode(Node):
         with self._lock:
             self._counts["live_plans"] += 1
         self.get_logger().info(
-            f"live plan: {result.status} in {1e3 * result.solve_time:.1f} ms, {result.trajectory.shape[0]} points"
+            f"live plan: {result.status} in {1e3 * result.solve_time:.1f} ms, "
+            f"{result.trajectory.shape[0]} points"
         )
 
     # ------------------------------------------------------------------ state, read-only

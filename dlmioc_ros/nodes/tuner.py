@@ -312,7 +312,8 @@ class TunerNode(Node):
         )
         self._publish_theta()
         self.get_logger().info(
-            f"tuner ready: d = {self.space.dim} ({', '.join(self.space.names)}), {len(self.tuner.demos)} train demos, "
+            f"tuner ready: d = {self.space.dim} ({', '.join(self.space.names)}), "
+            f"{len(self.tuner.demos)} train demos, "
             f"{len(self.test)} held out, evaluator {cfg.evaluator}, generation {self.tuner.generation}"
         )
         self._thread = threading.Thread(target=self._loop, name="tuner-loop", daemon=True)
@@ -390,7 +391,8 @@ class TunerNode(Node):
         if self._grasp_object is None:
             self._drop(
                 reason,
-                f"the scene has no grasp object (a '{GRASP_OBJECT_NS}' marker): a grasp point needs the object it is on",
+                f"the scene has no grasp object (a '{GRASP_OBJECT_NS}' marker): "
+                "a grasp point needs the object it is on",
             )
             return
         try:
@@ -466,8 +468,8 @@ class TunerNode(Node):
     def _finish(self) -> None:
         result = self.tuner.result()
         self.get_logger().info(
-            f"done: {result.generations} generations, {result.evaluations} plans, {result.failed_plans} failed, "
-            f"best loss {result.loss:.5g}"
+            f"done: {result.generations} generations, {result.evaluations} plans, {result.failed_plans} "
+            f"failed, best loss {result.loss:.5g}"
         )
         if result.theta is not None:
             for name, value in zip(result.names, result.theta):
@@ -558,7 +560,8 @@ class TunerNode(Node):
         self.get_logger().info(
             f"generation {record.generation}: best {record.best_loss:.5g}, median {record.median_loss:.5g}, "
             f"best so far {record.best_so_far:.5g}, {record.evaluations} plans, {record.demos} demos "
-            f"({len(self.tuner.temporary_demos)} temporary), {record.failed_plans} failed, {record.wall_time:.2f} s"
+            f"({len(self.tuner.temporary_demos)} temporary), {record.failed_plans} failed, "
+            f"{record.wall_time:.2f} s"
         )
 
     def _publish_best_plans(self) -> None:

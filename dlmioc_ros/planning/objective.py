@@ -98,7 +98,8 @@ class Problem:
         n = model.n_joints
         if context.q_start.shape != (n,):
             raise PlanningError(
-                f"q_start must have shape ({n},) for joints {list(model.joint_names)}, got {context.q_start.shape}"
+                f"q_start must have shape ({n},) for joints {list(model.joint_names)}, "
+                f"got {context.q_start.shape}"
             )
         if weights.joint_velocity.shape != (n,):
             raise PlanningError(

@@ -175,7 +175,8 @@ class MotionOptimizer:
                 clearance = float(signed_distance(goal.position[None], obstacle)[0][0]) - radius
                 if clearance < self.options.obstacle_margin:
                     return "goal_in_collision", (
-                        f"goal lies {clearance:.3f} m from obstacle {i}, inside the margin of {self.options.obstacle_margin} m"
+                        f"goal lies {clearance:.3f} m from obstacle {i}, "
+                        f"inside the margin of {self.options.obstacle_margin} m"
                     )
         return None
 

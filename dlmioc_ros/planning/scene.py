@@ -224,10 +224,12 @@ class PlanningContext:
         for i, obstacle in enumerate(obstacles):
             if not isinstance(obstacle, (Sphere, Cylinder)):
                 raise PlanningError(
-                    f"PlanningContext.obstacles[{i}] must be a Sphere or Cylinder, got {type(obstacle).__name__}"
+                    f"PlanningContext.obstacles[{i}] must be a Sphere or Cylinder, "
+                    f"got {type(obstacle).__name__}"
                 )
         object.__setattr__(self, "obstacles", obstacles)
         if isinstance(self.goal, JointGoal) and self.goal.positions.shape != self.q_start.shape:
             raise PlanningError(
-                f"JointGoal.positions shape {self.goal.positions.shape} does not match q_start {self.q_start.shape}"
+                f"JointGoal.positions shape {self.goal.positions.shape} does not match q_start "
+                f"{self.q_start.shape}"
             )

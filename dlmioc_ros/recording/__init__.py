@@ -2,8 +2,8 @@
 
 ``segmenter``: :class:`DemoSegmenter` cuts timestamped joint samples into
 :class:`RecordedDemo` objects, explicitly (start/stop) or rest-to-rest.  Demo bags
-(messages on disk) live in the adapter layer, ``msg_adapters.bags``.  The ``demo_recorder`` node (``dlmioc_ros.nodes.demo_recorder``) is a thin shell
-around these.
+(messages on disk) live in the adapter layer, ``msg_adapters.bags``.  The
+``demo_recorder`` node (``dlmioc_ros.nodes.demo_recorder``) is a thin shell around these.
 """
 
 from dlmioc_ros.recording.errors import RecordingError

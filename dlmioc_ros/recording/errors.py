@@ -8,4 +8,5 @@ __all__ = ["RecordingError"]
 
 
 class RecordingError(DlmiocError, ValueError):
-    """Invalid recording input or options: bad segmenter options, a malformed demo, an unusable bag directory."""
+    """Invalid recording input or options: bad segmenter options, a malformed demo, an unusable bag
+    directory."""

@@ -153,11 +153,13 @@ class SegmenterOptions:
             object.__setattr__(self, f.name, value)
         if self.rest_speed >= self.move_speed:
             raise RecordingError(
-                f"SegmenterOptions.rest_speed ({self.rest_speed}) must be below move_speed ({self.move_speed})"
+                f"SegmenterOptions.rest_speed ({self.rest_speed}) must be below move_speed "
+                f"({self.move_speed})"
             )
         if self.post_roll > self.rest_duration:
             raise RecordingError(
-                f"SegmenterOptions.post_roll ({self.post_roll} s) must not exceed rest_duration ({self.rest_duration} s)"
+                f"SegmenterOptions.post_roll ({self.post_roll} s) must not exceed rest_duration "
+                f"({self.rest_duration} s)"
             )
 
 
@@ -197,8 +199,8 @@ class RecordedDemo:
             raise RecordingError(f"RecordedDemo.times must have shape (M,) with M >= 2, got {times.shape}")
         if positions.shape != (times.shape[0], len(names)):
             raise RecordingError(
-                f"RecordedDemo.positions has shape {positions.shape}, expected {(times.shape[0], len(names))} "
-                f"for {times.shape[0]} times and joints {list(names)}"
+                f"RecordedDemo.positions has shape {positions.shape}, expected "
+                f"{(times.shape[0], len(names))} for {times.shape[0]} times and joints {list(names)}"
             )
         if len(set(names)) != len(names) or not names:
             raise RecordingError(f"RecordedDemo.joint_names must be unique and non-empty, got {list(names)}")
@@ -331,7 +333,8 @@ class DemoSegmenter:
         return self._speed
 
     def set_options(self, options: SegmenterOptions) -> None:
-        """Use new settings from the next sample on; switching ``auto_segment`` off drops an automatic segment."""
+        """Use new settings from the next sample on; switching ``auto_segment`` off drops an automatic
+        segment."""
         if not isinstance(options, SegmenterOptions):
             raise RecordingError(f"options must be SegmenterOptions, got {type(options).__name__}")
         self._options = options

@@ -271,7 +271,8 @@ def test_vd_quick_outputs_and_rows(vd_quick: Path) -> None:
     for run in runs:
         assert math.isfinite(float(run["final_loss"])) and float(run["final_loss"]) > 0
         assert int(run["plans_to_convergence"]) <= int(run["plans"])
-    # the sketch task's loss is a sketch distance in metres (1 cm noise: a few cm at this size), not m² key points
+    # the sketch task's loss is a sketch distance in metres (1 cm noise: a few cm at this size), not m²
+    # key points
     sketch_final = [float(r["final_loss"]) for r in runs if r["task"] == "sketch-I"]
     assert all(0.005 < v < 0.2 for v in sketch_final)
     tests = _rows(vd_quick / vd.TESTS_CSV)

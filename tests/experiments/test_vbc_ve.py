@@ -103,9 +103,10 @@ def test_upward_potential_adds_a_linear_term_with_the_right_gradient(arm, rng) -
         Qp, Qm = Q.copy(), Q.copy()
         Qp[-1, j] += h
         Qm[-1, j] -= h
-        diff = lambda P: (
-            upward.evaluate(P, derivatives=False).cost - plain.evaluate(P, derivatives=False).cost
-        )  # noqa: E731
+
+        def diff(P):
+            return upward.evaluate(P, derivatives=False).cost - plain.evaluate(P, derivatives=False).cost
+
         fd[j] = (diff(Qp) - diff(Qm)) / (2 * h)
     np.testing.assert_allclose(
         e1.system.grad[-1] - e0.system.grad[-1], fd, atol=1e-6 * max(1.0, np.abs(fd).max())

@@ -986,5 +986,6 @@ def test_restart_downtime_does_not_stretch_the_liveness_timeout() -> None:
     assert_results_match(jobs, r.run(jobs))
     assert r.log.count("warning", "restarted") == 1
     t_fallback = r.fallback.calls[0][0]
-    # dies (again) at 45.5, last heard at 45: gone after the 5 s floor (regular 1 s heartbeats since the restart)
+    # dies (again) at 45.5, last heard at 45: gone after the 5 s floor (regular 1 s heartbeats since the
+    # restart)
     assert t_fallback == pytest.approx(50.0, abs=0.11)  # actually 45 + 4 × 30 = 165

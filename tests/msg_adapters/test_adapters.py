@@ -100,11 +100,13 @@ ma.points_to_path(np.zeros((2, 3)), "world", t)
 ma.point_to_point_stamped(np.zeros(3), "world", t)
 ma.position_goal_to_pose_stamped(PositionGoal(position=np.zeros(3), orientation=np.eye(3)), "world", t)
 ma.obstacles_to_marker_array(
-    [Sphere(center=np.zeros(3), radius=0.1), Cylinder(center=np.zeros(3), axis=[1, 0, 0], radius=0.1, half_length=0.2)],
+    [Sphere(center=np.zeros(3), radius=0.1), \
+Cylinder(center=np.zeros(3), axis=[1, 0, 0], radius=0.1, half_length=0.2)],
     "world", t)
 ma.scene_to_marker_array(
     [Sphere(center=np.zeros(3), radius=0.1)], "world", t,
-    grasp_object=GraspObject(base=np.zeros(3), axis=[0, 1, 1], height=0.2, profile_heights=[0, 0.1, 0.15, 0.2],
+    grasp_object=GraspObject(base=np.zeros(3), axis=[0, 1, 1], height=0.2, \
+profile_heights=[0, 0.1, 0.15, 0.2],
                              profile_radii=[0.03, 0.04, 0.02, 0.02], center_of_mass_height=0.08))
 ma.theta_to_multiarray(np.ones(2), ["a", "b"], t)
 ma.diagnostics("x", {"a": 1.0}, t, level=2)
@@ -537,7 +539,8 @@ def test_marker_cylinder_reading(types: ma.MessageTypes) -> None:
     [
         (
             {"type": 1},
-            r"markers\[0\] \(ns 'obstacles', id 0\) has unsupported type 1 \(CUBE\); only SPHERE \(2\) and CYLINDER \(3\)",
+            r"markers\[0\] \(ns 'obstacles', id 0\) has unsupported type 1 \(CUBE\); "
+            r"only SPHERE \(2\) and CYLINDER \(3\)",
         ),
         ({"type": 7}, r"unsupported type 7 \(SPHERE_LIST\)"),
         ({"action": 1}, r"has unknown action 1; expected ADD 0, DELETE 2, DELETEALL 3"),
@@ -743,14 +746,16 @@ def _swap_heights(m: Any) -> None:
     [
         (
             lambda m: setattr(m, "type", SPHERE),
-            r"markers\[0\] \(ns 'grasp_object', id 0\) has type 2 \(SPHERE\); a grasp object is a LINE_STRIP \(4\)",
+            r"markers\[0\] \(ns 'grasp_object', id 0\) has type 2 \(SPHERE\); "
+            r"a grasp object is a LINE_STRIP \(4\)",
         ),
         (lambda m: setattr(m, "type", 5), r"has type 5 \(LINE_LIST\); a grasp object is a LINE_STRIP"),
         (lambda m: setattr(m, "points", m.points[:3]), r"markers\[0\].points needs ≥ 4 entries, got 3"),
         (lambda m: setattr(m, "points", []), r"markers\[0\].points needs ≥ 4 entries, got 0"),
         (
             _swap_heights,
-            r"\(ns 'grasp_object', id 0\) is not a valid grasp object: .*profile_heights must increase strictly",
+            r"\(ns 'grasp_object', id 0\) is not a valid grasp object: "
+            r".*profile_heights must increase strictly",
         ),
         (_set_point(2, "z", 0.04), r"profile_heights must increase strictly"),  # repeated height
         (_set_point(0, "z", -0.01), r"profile_heights must increase strictly within \[0, height\]"),
@@ -784,7 +789,8 @@ def _swap_heights(m: Any) -> None:
         ),
         (
             lambda m: setattr(m, "text", "height=0.24;center_of_mass_height=0.3"),
-            r"is not a valid grasp object: GraspObject.center_of_mass_height must lie in \[0, height\], got 0.3",
+            r"is not a valid grasp object: "
+            r"GraspObject.center_of_mass_height must lie in \[0, height\], got 0.3",
         ),
         (
             lambda m: setattr(m, "text", "height=0.2;center_of_mass_height=0.1"),  # profile reaches 0.24 m

@@ -44,8 +44,8 @@ from dlmioc_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS  # noqa: E402
 from dlmioc_ros.nodes.demo_recorder import DemoRecorderNode  # noqa: E402
 from dlmioc_ros.planning import Sphere  # noqa: E402
 from dlmioc_ros.processes import node_command, stop_node_process  # noqa: E402
-from dlmioc_ros.recording import DemoSegmenter, RecordedDemo
-from msg_adapters.bags import read_demo_bags
+from dlmioc_ros.recording import DemoSegmenter, RecordedDemo  # noqa: E402
+from msg_adapters.bags import read_demo_bags  # noqa: E402
 from dlmioc_ros.robot import LWR_DEFAULT_POSTURE, default_lwr_model  # noqa: E402
 from ros_isolation import wait_until  # noqa: E402
 

@@ -3,8 +3,9 @@
 Multi-process tests start ``python -m dlmioc_ros.nodes.<node>`` in the test's isolated ROS domain
 (``ros_env``) and watch them from a helper node in a private ``rclpy`` context of the test process
 (``tuner/progress``, ``theta``, ``planner_heartbeat``); they wait for matching before sending and
-stop every process with SIGTERM, then SIGKILL, asserting exit codes (see ``check_exit``).  In-process tests run a
-``TunerNode`` in a private context with ``parameter_overrides`` and ``evaluator:=inprocess``.
+stop every process with SIGTERM, then SIGKILL, asserting exit codes (see ``check_exit``).
+In-process tests run a ``TunerNode`` in a private context with ``parameter_overrides`` and
+``evaluator:=inprocess``.
 
 Sizes are small (horizon 12, 4-8 demos, λ = 6-8, ≤ 14 generations).  Planners are stateless (a
 request carries the weights, the context and the warm start), so a remote plan equals the
@@ -50,7 +51,7 @@ from dlmioc_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS  # noqa: E402
 from dlmioc_ros.nodes.tuner import TunerNode  # noqa: E402
 from dlmioc_ros.planning import GraspObject, ParameterSpace, PlanningContext, Sphere  # noqa: E402
 from dlmioc_ros.learning import PlanJob  # noqa: E402
-from msg_adapters.bags import DemoBagWriter, read_demo_bags
+from msg_adapters.bags import DemoBagWriter, read_demo_bags  # noqa: E402
 from dlmioc_ros.processes import node_command, stop_node_process  # noqa: E402
 from msg_adapters.bag_demos import load_bag_demos  # noqa: E402
 from ros_isolation import wait_until  # noqa: E402
@@ -522,8 +523,8 @@ def test_two_planners_share_the_load_and_a_killed_one_does_not_stall(
         served = {g: dict(per) for g, per in answered.items()}
     redispatched = log.count("planner planner_2 is gone; re-dispatching")
     print(
-        f"planner_2 killed in generation {killed_after}: {finished:.1f} s for the remaining {len(after)} generations, "
-        f"{redispatched} jobs re-dispatched; results per generation and planner {served}; "
+        f"planner_2 killed in generation {killed_after}: {finished:.1f} s for the remaining {len(after)} "
+        f"generations, {redispatched} jobs re-dispatched; results per generation and planner {served}; "
         f"wall times {[round(float(p['wall_time']), 2) for p in graph.progress]}"
     )
     assert killed_after < generations - 2, "planner_2 was killed too late to show anything"
@@ -717,7 +718,8 @@ def test_a_temporary_demo_pulls_theta_towards_it_and_fades(
     losses = teacher.losses([x0, *during, after], {"B": demo_b})
     start_b, during_b, after_b = losses[0], losses[1:-1], losses[-1]
     print(
-        f"loss on the advice demo: x0 {start_b:.5f}, θ published while active {[round(v, 5) for v in during_b]}, "
+        f"loss on the advice demo: x0 {start_b:.5f}, "
+        f"θ published while active {[round(v, 5) for v in during_b]}, "
         f"after the fade {after_b:.5f}; temporary_demos per generation {temporary}"
     )
     # While active the advice pulls θ towards B, closer than where the permanent demos alone put it ...
@@ -1129,7 +1131,8 @@ def test_grasp_points_on_the_scene_object_train_the_grasp_weights(
         assert int(last["failed_plans"]) == 0
         # the loss is the mean palm-to-grasp-point distance in metres (16 mm at generation 0 here)
         print(
-            f"grasp demos: best loss generation 0 {float(first['best_loss']):.3g} m -> {float(last['best_so_far']):.3g} m"
+            f"grasp demos: best loss generation 0 {float(first['best_loss']):.3g} m -> "
+            f"{float(last['best_so_far']):.3g} m"
         )
         assert float(last["best_so_far"]) < 0.3 * float(first["best_loss"]), (
             first["best_loss"],

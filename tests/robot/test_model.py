@@ -1,4 +1,5 @@
-"""ArmModel: loading, joint data, key-point kinematics and Jacobians against Pinocchio / finite differences."""
+"""ArmModel: loading, joint data, key-point kinematics and Jacobians against Pinocchio / finite
+differences."""
 
 from __future__ import annotations
 
@@ -361,9 +362,10 @@ def test_barrett_jacobians_match_finite_differences(rng, hand):
         fd[..., i] = (hand.key_point_positions(q + e) - hand.key_point_positions(q - e)) / (2 * h)
     np.testing.assert_allclose(kin.jacobians, fd, atol=1e-7)
     J = kin.jacobians[0]
-    column = lambda kp, joint: np.linalg.norm(
-        J[hand.key_point_names.index(kp), :, hand.joint_names.index(joint)]
-    )  # noqa: E731
+
+    def column(kp, joint):
+        return np.linalg.norm(J[hand.key_point_names.index(kp), :, hand.joint_names.index(joint)])
+
     # A flex column is ω × (tip − axis) with ω ⟂ the finger plane: its norm is the tip's distance
     # from the flex axis, the same in every configuration.
     radius = np.linalg.norm(finger_tip_in_hand("bh_f1_tip", 0.0) - FINGER_BASES["bh_f1_tip"])
