@@ -791,8 +791,7 @@ class InProcess:
             raise
 
     def dropped(self) -> dict[str, int]:
-        with self.tuner._lock:
-            return dict(self.tuner.dropped)
+        return self.tuner.dropped  # a copy, taken under the session's lock
 
     def set_parameter(self, name: str, value: Any) -> Any:
         assert self.params.wait_for_services(timeout_sec=10.0)

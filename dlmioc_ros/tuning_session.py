@@ -1,0 +1,307 @@
+"""A live tuning session (ROS-free): the rules the tuner node follows, without the ROS wiring.
+
+Demos arrive at any time (``submit``, thread-safe) and are admitted between generations
+(``admit_queued``); generations run once ``min_demos`` are in and stop after ``max_generations``;
+``finish`` writes the report; ``status_values`` / ``progress_values`` say what is going on.  The
+node (``dlmioc_ros.nodes.tuner``) converts messages to demos, calls these and publishes the results.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import threading
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+from dlmioc_ros.errors import DlmiocError
+from dlmioc_ros.learning import Demonstration, Evaluator, GenerationRecord, LearningError
+from dlmioc_ros.learning.dispatch import DispatchOptions
+from dlmioc_ros.options import OptionError, OptionSpec, check_all
+from dlmioc_ros.planning import ParameterSpace
+from dlmioc_ros.robot import ArmModel
+from dlmioc_ros.training import TrainingConfig, format_table, open_tuner, split_for_session, write_report
+
+__all__ = ["EVALUATORS", "TUNER_NODE_OPTIONS", "SessionConfig", "SessionConfigError", "TuningSession"]
+
+EVALUATORS = ("remote", "inprocess")
+
+TUNER_NODE_OPTIONS: tuple[OptionSpec, ...] = (
+    OptionSpec("bags", [], "bag directories or folders of bags replayed as demos at start", items=str),
+    OptionSpec("output_dir", "", "results folder (result.yaml, history.csv, PNGs); empty = no report"),
+    OptionSpec(
+        "checkpoint",
+        "",
+        "checkpoint file, resumed from if present; empty = <output_dir>/checkpoint.pkl or none",
+    ),
+    OptionSpec(
+        "max_generations", 0, "stop after this many generations in total; 0 = run for ever", 0, 1_000_000
+    ),
+    OptionSpec("min_demos", 1, "start the generations once this many demos are in", 1, 100_000),
+    OptionSpec(
+        "evaluator",
+        "remote",
+        "remote (planner nodes, in-process fallback) or inprocess",
+        choices=EVALUATORS,
+        constraints="remote or inprocess",
+    ),
+    OptionSpec("workers", 1, "processes of the in-process evaluator", 1, 256),
+    OptionSpec(
+        "job_timeout", DispatchOptions.job_timeout, "s before a remote plan is re-dispatched", 0.1, 3600.0
+    ),
+    OptionSpec(
+        "heartbeat_timeout",
+        DispatchOptions.heartbeat_timeout,
+        "s without heartbeat or result after which a planner is "
+        "gone (the floor: a planner whose messages arrive late gets 4x its longest recent gap)",
+        0.1,
+        600.0,
+    ),
+    OptionSpec("planner_wait", 2.0, "s a generation waits for a first planner", 0.0, 600.0),
+    OptionSpec("exit_when_done", False, "shut down after max_generations and the report"),
+    OptionSpec(
+        "world_frame",
+        "world",
+        "frame of sketches, grasp points, scene markers and best paths ('' is read as this frame)",
+    ),
+    OptionSpec("status_period", 1.0, "seconds between tuner/status messages", 0.05, 60.0),
+)
+"""The tuner node's own parameters (the session's learning settings are ``training.TRAINING_OPTIONS``)."""
+
+
+class SessionConfigError(DlmiocError, ValueError):
+    """A session setting is out of range or inconsistent."""
+
+
+@dataclass(frozen=True)
+class SessionConfig:
+    """The tuner node's parameters, validated (meanings in ``TUNER_NODE_OPTIONS``).
+
+    Attributes:
+        training: loss weights, CMA setup, seed, held-out share, advice decay.
+        bags: bag directories (or folders of bags) replayed as permanent demos at start.
+        output_dir: results folder; None = no report.
+        checkpoint: checkpoint file, resumed from when it exists; None = no checkpoints.
+        max_generations, min_demos, evaluator, workers, job_timeout, heartbeat_timeout,
+        planner_wait, exit_when_done, world_frame, status_period: as the options say.
+    """
+
+    training: TrainingConfig
+    bags: tuple[str, ...]
+    output_dir: Path | None
+    checkpoint: Path | None
+    max_generations: int
+    min_demos: int
+    evaluator: str
+    workers: int
+    job_timeout: float
+    heartbeat_timeout: float
+    planner_wait: float
+    exit_when_done: bool
+    world_frame: str = "world"
+    status_period: float = 1.0
+
+    def __post_init__(self) -> None:
+        scalars = {
+            s.name: getattr(self, s.name)
+            for s in TUNER_NODE_OPTIONS
+            if s.name not in ("output_dir", "checkpoint")
+        }
+        try:
+            check_all(TUNER_NODE_OPTIONS, scalars)
+        except OptionError as err:
+            raise SessionConfigError(f"parameter {err}") from err
+        if not self.world_frame.strip():
+            raise SessionConfigError("parameter world_frame must not be empty")
+
+    @classmethod
+    def from_values(cls, values: Mapping[str, Any], training: TrainingConfig) -> "SessionConfig":
+        """From option values by name (``TUNER_NODE_OPTIONS``); empty paths are ``None``; the
+        checkpoint defaults to ``<output_dir>/checkpoint.pkl``."""
+        output = Path(values["output_dir"]).expanduser() if values["output_dir"] else None
+        if values["checkpoint"]:
+            checkpoint: Path | None = Path(values["checkpoint"]).expanduser()
+        else:
+            checkpoint = output / "checkpoint.pkl" if output else None
+        plain = {k: v for k, v in values.items() if k not in ("bags", "output_dir", "checkpoint")}
+        return cls(
+            training=training,
+            bags=tuple(values["bags"] or ()),
+            output_dir=output,
+            checkpoint=checkpoint,
+            **plain,
+        )
+
+
+class TuningSession:
+    """The tuner, its demos and the rules of a live session.
+
+    Args:
+        config: the session settings.
+        model, space: the arm and the θ layout.
+        evaluator: plans the generations (remote planners or in-process).
+        demos: the demos from bags (split into training and held-out ones here).
+        log: where info lines go.
+    """
+
+    def __init__(
+        self,
+        config: SessionConfig,
+        *,
+        model: ArmModel,
+        space: ParameterSpace,
+        evaluator: Evaluator,
+        demos: Mapping[str, Demonstration],
+        log: Callable[[str], None],
+    ) -> None:
+        self.config = config
+        self.evaluator = evaluator
+        self.log = log
+        self.train, self.test = split_for_session(config.training, demos)
+        self.tuner = open_tuner(
+            config.training,
+            model=model,
+            space=space,
+            evaluator=evaluator,
+            demos=self.train,
+            checkpoint=config.checkpoint,
+            log=log,
+        )
+        self._inbox: queue.Queue[tuple[str, str, Demonstration]] = queue.Queue()
+        self._lock = threading.Lock()
+        self._dropped: Counter[str] = Counter()
+        self.done = threading.Event()
+        self.failure = ""  # why the loop died, if it did
+
+    # ------------------------------------------------------------------ inputs (any thread)
+    def submit(self, key: str, demo: Demonstration, *, temporary: bool) -> None:
+        """Queue a demo for the next generation."""
+        self._inbox.put(("temporary" if temporary else "permanent", key, demo))
+
+    def drop(self, reason: str) -> None:
+        """Count an input that was dropped (the caller logs why)."""
+        with self._lock:
+            self._dropped[reason] += 1
+
+    @property
+    def dropped(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self._dropped)
+
+    # ------------------------------------------------------------------ the loop (tuning thread)
+    def admit_queued(self, *, advice_weight: float, advice_half_life: float) -> list[tuple[str, str]]:
+        """Add the queued demos to the tuner; returns ``(kind, problem or '')`` per demo, in order.
+
+        A demo whose key is in use, or that the tuner rejects (wrong joints, out of limits, no
+        loss term for it), is dropped and counted under its kind; nothing already accepted is lost.
+        """
+        outcomes = []
+        while True:
+            try:
+                kind, key, demo = self._inbox.get_nowait()
+            except queue.Empty:
+                return outcomes
+            try:
+                if key in self.tuner.demos:
+                    raise LearningError(f"demo {key} is already in use")
+                if kind == "temporary":
+                    self.tuner.add_temporary_demo(
+                        demo, key=key, weight=advice_weight, half_life=advice_half_life
+                    )
+                else:
+                    self.tuner.add_demo(demo, key=key)
+                outcomes.append((kind, ""))
+                self.log(f"added {kind} demo {key}; {len(self.tuner.demos)} demos in use")
+            except DlmiocError as err:
+                self.drop(kind)
+                outcomes.append((kind, f"{key}: {err}"))
+
+    @property
+    def generations_done(self) -> bool:
+        return bool(self.config.max_generations) and self.tuner.generation >= self.config.max_generations
+
+    @property
+    def enough_demos(self) -> bool:
+        return len(self.tuner.demos) >= self.config.min_demos
+
+    def run_generation(self) -> GenerationRecord:
+        return self.tuner.run_generation()
+
+    def best_changed_in(self, record: GenerationRecord) -> bool:
+        return self.tuner.best is not None and self.tuner.best.generation == record.generation
+
+    def finish(self) -> None:
+        """Log the result and write the report (when ``output_dir`` is set)."""
+        result = self.tuner.result()
+        self.log(
+            f"done: {result.generations} generations, {result.evaluations} plans, {result.failed_plans} "
+            f"failed, best loss {result.loss:.5g}"
+        )
+        if result.theta is not None:
+            for name, value in zip(result.names, result.theta):
+                self.log(f"  θ {name:<32} {value:8.3f}  raw {result.raw_weights[name]:.4g}")
+        if self.config.output_dir is not None:
+            paths, table = write_report(
+                self.tuner,
+                config=self.config.training,
+                test_demos=self.test,
+                evaluator=self.evaluator,
+                output_dir=self.config.output_dir,
+            )
+            if table is not None:
+                for line in format_table(table).splitlines():
+                    self.log(line)
+            for label, path in paths.items():
+                self.log(f"{label}: {path}")
+        self.log("tuning finished")
+
+    # ------------------------------------------------------------------ reports (any thread)
+    def status_values(self) -> dict[str, object]:
+        """The key/values of ``tuner/status``: state, generation, demo counts, best loss, drops."""
+        demos = len(self.tuner.demos)
+        queued = self._inbox.qsize()
+        if self.done.is_set():
+            state = "failed" if self.failure else "finished"
+        elif demos + queued < self.config.min_demos:
+            state = "waiting_for_demos"
+        else:
+            state = "tuning"
+        best = self.tuner.best
+        return {
+            "state": state,
+            "generation": self.tuner.generation,
+            "demos": demos,
+            "min_demos": self.config.min_demos,
+            "queued_demos": queued,
+            "temporary_demos": len(self.tuner.temporary_demos),
+            "best_loss": math.inf if best is None else best.loss,
+            **{f"dropped_{k}": v for k, v in sorted(self.dropped.items())},
+        }
+
+    def progress_values(self, record: GenerationRecord) -> dict[str, object]:
+        """The key/values of ``tuner/progress`` after a generation (evaluator statistics included)."""
+        stats = getattr(self.evaluator, "last_batch", {}) or {}
+        return {
+            "generation": record.generation,
+            "best_loss": record.best_loss,
+            "median_loss": record.median_loss,
+            "best_so_far": record.best_so_far,
+            "evaluations": record.evaluations,
+            "demos": record.demos,
+            "temporary_demos": len(self.tuner.temporary_demos),
+            "failed_plans": record.failed_plans,
+            "sigma": record.sigma,
+            "wall_time": record.wall_time,
+            **{f"dropped_{k}": v for k, v in self.dropped.items()},
+            **{f"remote_{k}": v for k, v in stats.items() if isinstance(v, (int, float, str))},
+        }
+
+    def progress_line(self, record: GenerationRecord) -> str:
+        return (
+            f"generation {record.generation}: best {record.best_loss:.5g}, median {record.median_loss:.5g}, "
+            f"best so far {record.best_so_far:.5g}, {record.evaluations} plans, {record.demos} demos "
+            f"({len(self.tuner.temporary_demos)} temporary), {record.failed_plans} failed, "
+            f"{record.wall_time:.2f} s"
+        )
