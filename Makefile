@@ -15,11 +15,12 @@ DEMO_ARGS ?=
 demo: $(STAMP)
 	$(VENV)/bin/dlmioc_session $(DEMO_ARGS)
 
-# Lint and format check first (ruff.toml), then pytest; pytest's exit code is make's:
-# failures, errors and "no tests collected" (5) all fail.
+# Lint and format check first (ruff.toml), then the type check of the ROS-free core (mypy.ini),
+# then pytest; pytest's exit code is make's: failures, errors and "no tests collected" (5) all fail.
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
 	$(VENV)/bin/python -m pytest $(PYTEST_ARGS)
 
 bench: $(STAMP)
@@ -46,4 +47,4 @@ $(STAMP): requirements.txt setup.py setup.cfg | $(VENV)/bin/python
 	touch $@
 
 clean:
-	rm -rf $(VENV) build install log *.egg-info .pytest_cache
+	rm -rf $(VENV) build install log *.egg-info .pytest_cache .mypy_cache

@@ -11,7 +11,7 @@ import logging
 import math
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Literal, Mapping
 
 import numpy as np
 
@@ -117,7 +117,7 @@ class TrainingConfig:
 
     domain: tuple[float, float] = _default("domain")
     population: int = _default("population")
-    restarts: str = _default("restarts")
+    restarts: Literal["none", "ipop", "bipop"] = _default("restarts")
     seed: int = _default("seed")
     test_fraction: float = _default("test_fraction")
     key_point_weight: float = 1.0

@@ -197,7 +197,7 @@ class TuningSession:
         A demo whose key is in use, or that the tuner rejects (wrong joints, out of limits, no
         loss term for it), is dropped and counted under its kind; nothing already accepted is lost.
         """
-        outcomes = []
+        outcomes: list[tuple[str, str]] = []
         while True:
             try:
                 kind, key, demo = self._inbox.get_nowait()

@@ -15,7 +15,7 @@ import os
 import pickle
 import tempfile
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, cast
 
 from dlmioc_ros.learning.errors import LearningError
 
@@ -79,4 +79,4 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         raise LearningError(
             f"{path} is not a tuner checkpoint of format {CHECKPOINT_FORMAT} (found {found!r})"
         )
-    return payload["state"]
+    return cast(dict[str, Any], payload["state"])

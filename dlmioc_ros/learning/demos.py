@@ -20,7 +20,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Sequence, Union
+from typing import Sequence, Union, cast
 
 import numpy as np
 
@@ -173,7 +173,9 @@ def _smoothed(points: np.ndarray, sigma: float) -> np.ndarray:
     head = head_fit[0] + head_fit[1] * -np.arange(pad, 0, -1, dtype=float)[:, None]
     tail = tail_fit[0] + tail_fit[1] * -np.arange(1, pad + 1, dtype=float)[:, None]
     padded = np.concatenate([head, points, tail])
-    return gaussian_filter1d(padded, sigma, axis=0, mode="nearest")[pad : pad + points.shape[0]]
+    return cast(
+        np.ndarray, gaussian_filter1d(padded, sigma, axis=0, mode="nearest")[pad : pad + points.shape[0]]
+    )
 
 
 def resample_path(points: np.ndarray, rows: int, *, smoothing: float = 0.0) -> np.ndarray:

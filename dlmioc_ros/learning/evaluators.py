@@ -83,14 +83,24 @@ class PlanJob:
 class PlanResultLike(Protocol):
     """What the tuner reads from a plan result (``planning.PlanResult`` satisfies it)."""
 
-    trajectory: np.ndarray | None
-    dt: float
-    success: bool
-    status: str
-    message: str
-    max_violation: float
-    solve_time: float
-    warm_start: WarmStart | None
+    # Read-only members: frozen dataclasses (PlanResult, FailedPlan) satisfy them, and each may
+    # narrow a type (PlanResult.trajectory is never None, FailedPlan.trajectory always is).
+    @property
+    def trajectory(self) -> np.ndarray | None: ...
+    @property
+    def dt(self) -> float: ...
+    @property
+    def success(self) -> bool: ...
+    @property
+    def status(self) -> str: ...
+    @property
+    def message(self) -> str: ...
+    @property
+    def max_violation(self) -> float: ...
+    @property
+    def solve_time(self) -> float: ...
+    @property
+    def warm_start(self) -> WarmStart | None: ...
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 from functools import cached_property
-from typing import Literal, Mapping, Protocol, Sequence, runtime_checkable
+from typing import Literal, Mapping, Protocol, Sequence, cast, runtime_checkable
 
 import numpy as np
 
@@ -144,6 +144,8 @@ class KeyPointImitation:
 
     def value(self, reference: DemoReference, plan: PlanFeatures) -> float:
         _check_rows(reference, plan, self.name)
+        if reference.key_points is None:
+            raise LearningError(f"{self.name}: the demo reference has no key points")
         planned = plan.path_key_points if self.timing == "path" else plan.key_points
         diff = reference.key_points[1:] - planned[1:]
         return float(np.sum(diff * diff))
@@ -154,7 +156,7 @@ def point_polyline_distances(points: np.ndarray, polyline: np.ndarray) -> np.nda
     points = np.asarray(points, dtype=float)
     polyline = np.asarray(polyline, dtype=float)
     if polyline.shape[0] == 1:
-        return np.linalg.norm(points - polyline[0], axis=1)
+        return cast(np.ndarray, np.linalg.norm(points - polyline[0], axis=1))
     a = polyline[:-1]
     d = polyline[1:] - a
     dd = np.einsum("sj,sj->s", d, d)
@@ -163,7 +165,7 @@ def point_polyline_distances(points: np.ndarray, polyline: np.ndarray) -> np.nda
         s = np.where(dd > 0.0, np.einsum("psj,sj->ps", rel, d) / np.where(dd > 0.0, dd, 1.0), 0.0)
     s = np.clip(s, 0.0, 1.0)
     closest = rel - s[:, :, None] * d[None, :, :]
-    return np.sqrt(np.min(np.einsum("psj,psj->ps", closest, closest), axis=1))
+    return cast(np.ndarray, np.sqrt(np.min(np.einsum("psj,psj->ps", closest, closest), axis=1)))
 
 
 def _arc_samples(polyline: np.ndarray, resolution: float, min_samples: int, max_samples: int) -> np.ndarray:
@@ -216,6 +218,8 @@ class SketchImitation:
         return reference.sketch is not None
 
     def value(self, reference: DemoReference, plan: PlanFeatures) -> float:
+        if reference.sketch is None:
+            raise LearningError(f"{self.name}: the demo reference has no sketch")
         return symmetric_path_distance(plan.end_effector, reference.sketch, resolution=self.resolution)
 
 

@@ -14,7 +14,7 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping, Sequence, cast
 
 import numpy as np
 import yaml
@@ -107,10 +107,11 @@ def result_document(result: TunerResult, space: ParameterSpace) -> dict[str, Any
     for row in space.describe():
         entry = dict(row)
         if theta is not None:
-            entry["theta"] = float(theta[row["index"]])
-            entry["raw_weight"] = float(theta[row["index"]] * row["factor"])
+            index = cast(int, row["index"])  # describe(): "index" is an int, "factor" a float
+            entry["theta"] = float(theta[index])
+            entry["raw_weight"] = float(theta[index] * cast(float, row["factor"]))
         parameters.append(entry)
-    return _plain(
+    document: dict[str, Any] = _plain(
         {
             "loss": result.loss,
             "generations": result.generations,
@@ -125,6 +126,7 @@ def result_document(result: TunerResult, space: ParameterSpace) -> dict[str, Any
             "parameters": parameters,
         }
     )
+    return document
 
 
 def plot_learning_curve(path: str | Path, history: Sequence[GenerationRecord], *, title: str = "") -> None:
@@ -144,7 +146,10 @@ def plot_learning_curve(path: str | Path, history: Sequence[GenerationRecord], *
         ax.plot(evals, [r.best_so_far for r in history], color="tab:red", label="best so far (permanent)")
         failed = [(r.evaluations, r.best_loss) for r in history if r.failed_plans]
         if failed:
-            ax.scatter(*zip(*failed), marker="x", color="k", s=18, label="generation with failed plans")
+            failed_evals, failed_losses = zip(*failed)
+            ax.scatter(
+                failed_evals, failed_losses, marker="x", color="k", s=18, label="generation with failed plans"
+            )
         if all(r.best_loss > 0 and r.median_loss > 0 and not r.mean_loss <= 0 for r in history):
             ax.set_yscale("log")
     ax.set_xlabel("plans evaluated")

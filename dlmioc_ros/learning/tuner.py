@@ -28,7 +28,7 @@ import pickle
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Literal, Mapping, Sequence
+from typing import Any, Callable, Literal, Mapping, Sequence, cast
 
 import cma
 import numpy as np
@@ -370,7 +370,8 @@ def evaluate_policies(
     grid: list[list[PlanResultLike]] = []
     for i in range(len(thetas)):
         row = results[i * len(keys) : (i + 1) * len(keys)]
-        per_demo = {key: scores[i * len(keys) + k] for k, key in enumerate(keys)}
+        # Every job has been scored above: no entry of ``scores`` is None any more.
+        per_demo = cast(dict[str, PlanLoss], {key: scores[i * len(keys) + k] for k, key in enumerate(keys)})
         reports.append(LossReport.combine(per_demo, demo_weights))
         grid.append(list(row))
     return reports, grid
@@ -635,6 +636,7 @@ class Tuner:
         return values
 
     def _tell(self, values: Sequence[float]) -> None:
+        assert self.pending is not None  # the callers check for a pending ask()
         self.es.tell(self.pending, list(values))
         self._budget[self._regime] += len(self.pending)
         self.pending = None

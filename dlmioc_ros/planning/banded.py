@@ -129,5 +129,5 @@ class BlockSystem:
             factor = cholesky_banded(banded, lower=True, check_finite=False)
         except (LinAlgError, ValueError):
             return None
-        step = cho_solve_banded((factor, True), -grad.reshape(-1), check_finite=False)
+        step: np.ndarray = cho_solve_banded((factor, True), -grad.reshape(-1), check_finite=False)
         return step.reshape(-1, n)

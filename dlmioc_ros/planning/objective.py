@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from functools import lru_cache
+from typing import cast
 
 import numpy as np
 import pinocchio as pin
@@ -142,7 +143,7 @@ class Problem:
         self.ee_slot = slot(model.end_effector_frame_id)
         self.frames = frames
         # Rotations cost a binding call per step and frame: read them only where a term needs them.
-        rotation_slots = []
+        rotation_slots: list[int] = []
         if weights.orientation > 0:
             rotation_slots.append(self.orientation_slot)
         if (
@@ -150,6 +151,7 @@ class Problem:
             and context.goal.orientation is not None
             and self.goal_slot not in rotation_slots
         ):
+            assert self.goal_slot is not None  # set above for a PositionGoal
             rotation_slots.append(self.goal_slot)
         self.rotation_slots = tuple(rotation_slots)
         self.orientation_axis = np.asarray(options.orientation_axis, dtype=float)
@@ -253,14 +255,21 @@ class Problem:
     def _smoothness_gradient(self, Q: np.ndarray) -> np.ndarray:
         """Gradient H Q of the quadratic joint smoothness terms (their Hessian H is constant)."""
         D = self._smooth_diag  # (T+1, 3, n): D[t, k] = diagonal of block (t, t−k)
-        g = D[:, 0] * Q
+        g: np.ndarray = D[:, 0] * Q
         g[1:] += D[1:, 1] * Q[:-1]
         g[:-1] += D[1:, 1] * Q[1:]
         g[2:] += D[2:, 2] * Q[:-2]
         g[:-2] += D[2:, 2] * Q[2:]
         return g
 
-    def _task_velocity(self, pos, jac, system, terms, rows) -> None:
+    def _task_velocity(
+        self,
+        pos: np.ndarray,
+        jac: np.ndarray | None,
+        system: BlockSystem | None,
+        terms: dict[str, float],
+        rows: np.ndarray,
+    ) -> None:
         """½ Σ_t Σ_k ‖d/dt φ(x_k)‖² dt with φ = ambient coordinates ⊕ weighted cylindrical ones."""
         w, dt = self.weights, self.dt
         X = pos[:, self.task_slots]  # (T+1, K, 3)
@@ -278,6 +287,7 @@ class Problem:
             terms["cylinder_radial"] = terms["cylinder_angular"] = 0.0
             return
         if system is not None and c_amb > 0:
+            assert JX is not None  # derivatives were asked for: jac is set
             res_parts.append((c_amb * dX).reshape(S, K * 3))
             jt_parts.append((c_amb * JX[1:]).reshape(S, K * 3, -1))
             jp_parts.append((-c_amb * JX[:-1]).reshape(S, K * 3, -1))
@@ -305,6 +315,7 @@ class Problem:
                 terms["cylinder_angular"] += float(np.sum(r_ang**2))
                 if system is None:
                     continue
+                assert JX2 is not None  # derivatives were asked for: jac is set
                 hm_t, hm_p = 0.5 * g_m[1:], 0.5 * g_m[:-1]
                 dr_t = c_rad * (hm_t * d_rho[..., None] + m_bar[..., None] * g_rho[1:])
                 dr_p = c_rad * (hm_p * d_rho[..., None] - m_bar[..., None] * g_rho[:-1])
@@ -321,13 +332,21 @@ class Problem:
                 jt_parts.append(_rows_times(np.concatenate([dr_t, da_t], axis=1), JX2[1:]))
                 jp_parts.append(_rows_times(np.concatenate([dr_p, da_p], axis=1), JX2[:-1]))
         if res_parts:
+            assert system is not None  # residuals are only collected with a system
             system.add_residuals(
                 rows,
                 np.concatenate(res_parts, axis=1),
                 [(0, np.concatenate(jt_parts, axis=1)), (-1, np.concatenate(jp_parts, axis=1))],
             )
 
-    def _orientation(self, rot, jac, system, terms, rows) -> None:
+    def _orientation(
+        self,
+        rot: np.ndarray,
+        jac: np.ndarray | None,
+        system: BlockSystem | None,
+        terms: dict[str, float],
+        rows: np.ndarray,
+    ) -> None:
         """½ Σ_t w dt ‖n − R_t a‖²: pull a body axis a towards a world direction n."""
         w = self.weights.orientation
         if w == 0.0:
@@ -340,12 +359,15 @@ class Problem:
         residual = c * (self.orientation_direction - axis_world)
         terms["orientation"] = float(np.sum(residual**2))
         if system is not None:
+            assert jac is not None  # derivatives were asked for: jac is set
             # d(R a) = ω × (R a) = −[R a]× J_ω dq, so ∂r/∂q = c [R a]× J_ω.
             j_omega = jac[1:, self.orientation_slot, 3:]
             j = c * np.cross(axis_world[:, :, None], j_omega, axisa=1, axisb=1, axisc=1)
             system.add_residuals(rows, residual, [(0, j)])
 
-    def _grasp(self, pos, jac, system, terms) -> None:
+    def _grasp(
+        self, pos: np.ndarray, jac: np.ndarray | None, system: BlockSystem | None, terms: dict[str, float]
+    ) -> None:
         """Terminal grasp potential of the palm against the object (paper V-E)."""
         if self.grasp is None:
             terms["grasp"] = 0.0
@@ -382,6 +404,7 @@ class Problem:
         terms["grasp"] = cost + g
         if system is None:
             return
+        assert jac is not None  # derivatives were asked for: jac is set
         J = jac[-1, self.ee_slot, :3]  # (3, n)
         P = np.eye(3) - np.outer(obj.axis, obj.axis)
         jh = P @ J
@@ -389,7 +412,9 @@ class Problem:
         system.grad[-1] += w.grasp_axis * jh.T @ horizontal + g1 * jz
         system.blocks[-1, 0] += w.grasp_axis * jh.T @ jh + max(g2, 0.0) * np.outer(jz, jz)
 
-    def _goal(self, Q, pos, rot, jac) -> tuple[np.ndarray, np.ndarray | None]:
+    def _goal(
+        self, Q: np.ndarray, pos: np.ndarray, rot: np.ndarray, jac: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray | None]:
         goal = self.context.goal
         if goal is None:
             return np.zeros(0), (np.zeros((0, self.n)) if jac is not None else None)
@@ -406,7 +431,9 @@ class Problem:
                 j.append(pin.Jlog3(R_err) @ R.T @ jac[-1, self.goal_slot, 3:])
         return np.concatenate(h), (np.vstack(j) if jac is not None else None)
 
-    def _inequalities(self, Q, pos, jac) -> tuple[np.ndarray, np.ndarray | None]:
+    def _inequalities(
+        self, Q: np.ndarray, pos: np.ndarray, jac: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray | None]:
         """Per step t = 1..T: joint limits (2n) and obstacle clearance per (key point, obstacle)."""
         q = Q[1:]
         parts = [q - self.model.upper, self.model.lower - q]
@@ -460,4 +487,4 @@ def _unit_smoothness_bands(T: int) -> tuple[np.ndarray, np.ndarray]:
 
 def _rows_times(vectors: np.ndarray, jacobians: np.ndarray) -> np.ndarray:
     """(..., 3) row vectors times (..., 3, n) Jacobians -> (..., n); matmul beats einsum here."""
-    return (vectors[..., None, :] @ jacobians)[..., 0, :]
+    return cast(np.ndarray, (vectors[..., None, :] @ jacobians)[..., 0, :])

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 import pinocchio as pin
@@ -221,6 +222,7 @@ class MotionOptimizer:
         q = problem.context.q_start.copy()
         for _ in range(15):
             pos, _, jac = model.kinematics(q, [fid], jacobians=True)
+            assert jac is not None  # asked for with jacobians=True
             err = goal.position - pos[0, 0]
             if float(np.linalg.norm(err)) < 1e-3:
                 break
@@ -253,10 +255,12 @@ class MotionOptimizer:
         ``active`` (T, m_i) overrides which inequality rows count as active (default: the PHR
         active set at ``ev``, where g + λ/μ > 0); the rows' shifted values g + λ/μ enter as given.
         """
+        assert ev.ineq_jac is not None  # ev carries derivatives
         T, n = ev.ineq.shape[0], ev.ineq_jac.shape[-1]
         grad = np.zeros((T + 1, n))
         blocks = np.zeros((T + 1, n, n))
         if ev.eq.size:
+            assert ev.eq_jac is not None  # ev carries derivatives
             grad[-1] += ev.eq_jac.T @ (lam_eq + mu * ev.eq)
             blocks[-1] += mu * ev.eq_jac.T @ ev.eq_jac
         shifted = ev.ineq + lam_in / mu  # (T, m_i)
@@ -269,7 +273,16 @@ class MotionOptimizer:
             blocks[1:] += mu * (Jw.transpose(0, 2, 1) @ J)
         return grad, blocks
 
-    def _model_step(self, ev: Evaluation, lam_eq, lam_in, mu, damping, step, extra_grad) -> np.ndarray:
+    def _model_step(
+        self,
+        ev: Evaluation,
+        lam_eq: np.ndarray,
+        lam_in: np.ndarray,
+        mu: float,
+        damping: float,
+        step: np.ndarray,
+        extra_grad: np.ndarray,
+    ) -> np.ndarray:
         """Refine the Gauss-Newton step on the piecewise-quadratic PHR model of the inequalities.
 
         The plain step models only the rows active at ``ev``; rows it pushes across g + λ/μ = 0
@@ -279,6 +292,7 @@ class MotionOptimizer:
         re-solved until it repeats) find the model's minimizer instead.  Falls back to the plain
         step if a pass fails or the result is no descent direction of the true merit function.
         """
+        assert ev.system is not None  # ev carries derivatives
         shifted = ev.ineq + lam_in / mu
         active = shifted > 0.0
         refined = step
@@ -297,7 +311,15 @@ class MotionOptimizer:
             return step
         return refined
 
-    def _augmented_lagrangian(self, problem: Problem, Q, lam_eq, lam_in, mu, start) -> PlanResult:
+    def _augmented_lagrangian(
+        self,
+        problem: Problem,
+        Q: np.ndarray,
+        lam_eq: np.ndarray,
+        lam_in: np.ndarray,
+        mu: float,
+        start: float,
+    ) -> PlanResult:
         opts = self.options
         total_steps = 0
         damping = 1e-6
@@ -319,6 +341,7 @@ class MotionOptimizer:
             for _ in range(inner_limit):
                 if ev.system is None:
                     ev = problem.evaluate(Q, derivatives=True)
+                assert ev.system is not None  # evaluated with derivatives
                 merit = self._merit(ev, lam_eq, lam_in, mu)
                 extra_grad, extra_blocks = self._constraint_terms(ev, lam_eq, lam_in, mu)
                 step = ev.system.solve(
@@ -385,7 +408,18 @@ class MotionOptimizer:
             prev_violation = violation
         return self._result(problem, Q, ev, status, message, total_steps, outer, start, (lam_eq, lam_in, mu))
 
-    def _result(self, problem, Q, ev, status, message, steps, outer, start, multipliers) -> PlanResult:
+    def _result(
+        self,
+        problem: Problem,
+        Q: np.ndarray,
+        ev: Evaluation | None,
+        status: str,
+        message: str,
+        steps: int,
+        outer: int,
+        start: float,
+        multipliers: tuple[np.ndarray, np.ndarray, float] | None,
+    ) -> PlanResult:
         if ev is None:
             ev = problem.evaluate(Q, derivatives=False)
         goal_error, limit_violation, obstacle_violation = _violations(ev, problem.n)
@@ -446,7 +480,8 @@ def _violations(ev: Evaluation, n: int) -> tuple[float, float, float]:
     """
     goal = float(np.max(np.abs(ev.eq))) if ev.eq.size else 0.0
     limits, obstacles = ev.ineq[:, : 2 * n], ev.ineq[:, 2 * n :]
-    worst = lambda g: max(float(np.max(g)), 0.0) if g.size else 0.0  # noqa: E731 - ≤ 0 means met
+    # ≤ 0 means met; annotated so that mypy types the lambda.
+    worst: Callable[[np.ndarray], float] = lambda g: max(float(np.max(g)), 0.0) if g.size else 0.0  # noqa: E731
     return goal, worst(limits), worst(obstacles)
 
 

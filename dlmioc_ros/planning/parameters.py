@@ -11,7 +11,7 @@ The registry lists every weight the optimizer knows.  A ``ParameterSpace`` expos
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Mapping, Sequence
+from typing import Mapping, Sequence, cast
 
 import numpy as np
 
@@ -272,7 +272,7 @@ class ParameterSpace:
     def encode(self, raw: Mapping[str, float]) -> np.ndarray:
         """θ (non-negative) for raw weights of the exposed names (missing names: their defaults)."""
         values = [raw.get(name, self._raw_defaults[name]) for name in self.names]
-        return np.asarray(values, dtype=float) / self.factors
+        return cast(np.ndarray, np.asarray(values, dtype=float) / self.factors)
 
     def default_theta(self) -> np.ndarray:
         return self.encode({})
