@@ -53,7 +53,6 @@ is not thread-safe) and publishes the answers.  So heartbeats stay on time durin
 
 from __future__ import annotations
 
-import collections
 import math
 import os
 import re
@@ -78,7 +77,8 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 from dlmioc_ros.nodes.errors import NodeConfigError
-from dlmioc_ros.learning.evaluators import FailedPlan, PlanJob, solve_job
+from dlmioc_ros.learning.evaluators import FailedPlan
+from dlmioc_ros.learning.plan_service import PlanService, ServiceBusy
 from dlmioc_ros.nodes.common import (
     LATCHED_QOS,
     RELIABLE_QOS,
@@ -90,7 +90,7 @@ from dlmioc_ros.nodes.common import (
     reject_non_finite,
     run_node,
 )
-from dlmioc_ros.planning import CostWeights, JointGoal, PlanningContext, PlanningError, WarmStart
+from dlmioc_ros.planning import JointGoal, PlanningContext, PlanningError
 from dlmioc_ros.robot import RobotModelError
 from msg_adapters import (
     AdapterError,
@@ -168,36 +168,13 @@ class PlannerNodeConfig:
         )
 
 
-@dataclass(frozen=True)
-class _Work:
-    """One queued plan: ``kind`` is ``"live"`` or ``"eval"`` (then ``key`` is the request key)."""
-
-    kind: str
-    key: str
-    demo: str
-    context: PlanningContext | None
-    weights: CostWeights | None
-    warm_start: WarmStart | None = None
-    requests: tuple[PlanRequest, ...] = ()  # an evaluation chunk: answered with one message
-
-
 class PlannerNode(Node):
     """Plans live goals and tuner evaluation requests with one ``MotionOptimizer``."""
 
     def __init__(self, node_name: str = "planner", **kwargs: Any) -> None:
-        self._lock = threading.Lock()
-        self._wake = threading.Condition(self._lock)
-        self._queue: collections.deque[_Work] = collections.deque()
-        self._pending_jobs = 0  # plans queued or being solved (a chunk counts its jobs)
-        self._busy = False
-        self._stop = threading.Event()
-        self._worker: threading.Thread | None = None
-        self._counts = {
-            "served": 0,
-            "failed": 0,
-            "live_plans": 0,
-            **{f"dropped_{name}": 0 for name in _INPUTS},
-        }
+        self._lock = threading.Lock()  # the drop counters
+        self._dropped = {name: 0 for name in _INPUTS}
+        self.service: PlanService | None = None
         self._q_latest: np.ndarray | None = None
         self._obstacles: tuple = ()
         self._scene_ok = True
@@ -246,10 +223,14 @@ class PlannerNode(Node):
         )
         self._heartbeat_timer = self.create_timer(self.config.heartbeat_period, self._publish_heartbeat)
 
-        self._worker = threading.Thread(
-            target=self._work, name=f"{self.config.planner_id}-solver", daemon=True
+        self.service = PlanService(
+            self.optimizer,
+            max_pending=self.config.max_pending,
+            on_live=self._publish_live,
+            on_chunk=self._answer_chunk,
+            log_error=self.get_logger().error,
+            name=f"{self.config.planner_id}-solver",
         )
-        self._worker.start()
         self.get_logger().info(
             f"planner {self.config.planner_id}: {len(self.joint_names)} joints, "
             f"T = {self.optimizer.options.horizon}, θ = {list(self.space.names)}; "
@@ -323,7 +304,7 @@ class PlannerNode(Node):
     # ------------------------------------------------------------------ bad input
     def _drop(self, what: str, err: Exception, *, throttle: bool = False) -> None:
         with self._lock:
-            self._counts[f"dropped_{what}"] += 1
+            self._dropped[what] += 1
         text = f"dropped {what}: {err}"
         if throttle:  # high-rate inputs: count every one, log at most every 2 s
             self.get_logger().error(text, throttle_duration_sec=2.0)
@@ -412,12 +393,11 @@ class PlannerNode(Node):
         if getattr(goal, "frame", None) is not None:
             self.model.frame_id(goal.frame)
         context = PlanningContext(q_start=q, goal=goal, obstacles=self._obstacles)
-        with self._lock:
-            if self._pending_jobs >= self.config.max_pending:
-                raise AdapterError(f"{self._pending_jobs} plans are pending (max_pending); goal dropped")
-            self._queue.appendleft(_Work("live", "", "", context, self.space.decode(self._theta)))
-            self._pending_jobs += 1
-            self._wake.notify()
+        assert self.service is not None
+        try:
+            self.service.submit_live(context, self.space.decode(self._theta))
+        except ServiceBusy as err:
+            raise AdapterError(f"{err}; goal dropped") from err
 
     def _on_request(self, msg: Float64MultiArray) -> None:
         try:
@@ -440,13 +420,13 @@ class PlannerNode(Node):
                 self._reply_failure(getattr(item, "key", None), "rejected", str(err))
         if not accepted:
             return
-        with self._lock:
-            if self._pending_jobs + len(accepted) <= self.config.max_pending:
-                self._queue.append(_Work("eval", "", "", None, None, requests=tuple(accepted)))
-                self._pending_jobs += len(accepted)
-                self._wake.notify()
-                return
-            self._counts["dropped_request"] += len(accepted)
+        assert self.service is not None
+        try:
+            self.service.submit_chunk(accepted)
+            return
+        except ServiceBusy:
+            with self._lock:
+                self._dropped["request"] += len(accepted)
         self.get_logger().warn(
             f"{len(accepted)} requests: {self.config.max_pending} plans pending, answered busy",
             throttle_duration_sec=2.0,
@@ -466,96 +446,42 @@ class PlannerNode(Node):
             encode_plan_result(failed, key, self.config.planner_id, self.joint_names, self._types)
         )
 
-    # ------------------------------------------------------------------ worker
-    def _work(self) -> None:
-        while not self._stop.is_set():
-            with self._lock:
-                while not self._queue and not self._stop.is_set():
-                    self._wake.wait(timeout=0.5)
-                if self._stop.is_set():
-                    return
-                work = self._queue.popleft()
-                self._busy = True
+    # ------------------------------------------------------------------ answers (service worker thread)
+    def _answer_chunk(self, answers: list[tuple[str, Any]]) -> None:
+        """One result message for an evaluation chunk; a result that cannot be encoded (e.g. a
+        non-finite trajectory) goes out as a failure without its trajectory."""
+        checked = []
+        for key, result in answers:
             try:
-                if work.kind == "live":
-                    try:
-                        self._solve_live(work)
-                    finally:
-                        with self._lock:
-                            self._pending_jobs -= 1
-                else:
-                    self._solve_request(work)
-            except Exception as err:  # noqa: BLE001 - the worker must survive anything
-                if self._stop.is_set():  # the node is being destroyed under us
-                    return
-                self.get_logger().error(
-                    f"{work.kind} plan {', '.join(r.key for r in work.requests)} crashed: "
-                    f"{type(err).__name__}: {err}"
-                )
-                # An evaluation chunk that could not be answered times out at the tuner and is re-sent.
-            finally:
-                with self._lock:
-                    self._busy = False
-
-    def _solve(
-        self, context: PlanningContext, weights: CostWeights, warm_start: WarmStart | None, key: str = ""
-    ) -> Any:
-        job = PlanJob(key, -1, context, np.zeros(0), weights, warm_start)
-        result = solve_job(self.optimizer, job)
-        with self._lock:
-            self._counts["served"] += 1
-            self._counts["failed"] += 0 if result.success else 1
-        return result
-
-    def _solve_request(self, work: _Work) -> None:
-        """Solve a chunk of requests in order and answer them in one message."""
-        answers: list[tuple[str, Any]] = []
-        for request in work.requests:
-            try:
-                result = self._solve(request.context, request.weights, request.warm_start, request.demo_key)
-            except PlanningError as err:
-                result = FailedPlan(status="rejected", message=str(err))
-            except Exception as err:  # noqa: BLE001 - one bad job must not lose the chunk's other answers
-                self.get_logger().error(f"eval plan {request.key} crashed: {type(err).__name__}: {err}")
-                result = FailedPlan(status="exception", message=f"{type(err).__name__}: {err}")
-            finally:
-                with self._lock:
-                    self._pending_jobs -= 1
-            try:  # e.g. a non-finite trajectory: send the failure without it
-                encode_plan_result(result, request.key, self.config.planner_id, self.joint_names, self._types)
+                encode_plan_result(result, key, self.config.planner_id, self.joint_names, self._types)
             except AdapterError as err:
                 result = FailedPlan(status="numerical_failure", message=str(err))
-            answers.append((request.key, result))
+            checked.append((key, result))
         self._pub_results.publish(
-            encode_plan_results(answers, self.config.planner_id, self.joint_names, self._types)
+            encode_plan_results(checked, self.config.planner_id, self.joint_names, self._types)
         )
 
-    def _solve_live(self, work: _Work) -> None:
-        result = self._solve(work.context, work.weights, None)
+    def _publish_live(self, result: Any) -> bool:
+        """Publish a live plan and its path; a failed plan is logged and not published."""
         if not result.success or result.trajectory is None:
             self.get_logger().error(
                 f"live plan failed ({result.status}): {result.message}; "
                 f"violation {result.max_violation:.3g}; nothing published"
             )
-            return
+            return False
         stamp = self.get_clock().now().to_msg()
+        frame, names, types = self.config.world_frame, self.joint_names, self._types
         trajectory = trajectory_to_joint_trajectory(
-            result.trajectory, result.dt, self.joint_names, self._types, frame_id=self.config.world_frame
+            result.trajectory, result.dt, names, types, frame_id=frame
         )
-        path = points_to_path(
-            self.model.end_effector_positions(result.trajectory),
-            self.config.world_frame,
-            self._types,
-            stamp=stamp,
-        )
+        ee = self.model.end_effector_positions(result.trajectory)
         self._pub_trajectory.publish(trajectory)
-        self._pub_path.publish(path)
-        with self._lock:
-            self._counts["live_plans"] += 1
+        self._pub_path.publish(points_to_path(ee, frame, types, stamp=stamp))
         self.get_logger().info(
             f"live plan: {result.status} in {1e3 * result.solve_time:.1f} ms, "
             f"{result.trajectory.shape[0]} points"
         )
+        return True
 
     # ------------------------------------------------------------------ state, read-only
     @property
@@ -587,10 +513,11 @@ class PlannerNode(Node):
     # ------------------------------------------------------------------ heartbeat
     def counts(self) -> dict[str, int]:
         """Counters of the heartbeat (served, failed, dropped, dropped_<input>, pending, live_plans)."""
+        idle = {"served": 0, "failed": 0, "live_plans": 0, "pending": 0}
+        out = self.service.counts() if self.service is not None else idle
         with self._lock:
-            out = dict(self._counts)
-            out["pending"] = self._pending_jobs
-        out["dropped"] = sum(out[f"dropped_{name}"] for name in _INPUTS)
+            out.update({f"dropped_{name}": count for name, count in self._dropped.items()})
+        out["dropped"] = sum(self._dropped.values())
         return out
 
     def _publish_heartbeat(self) -> None:
@@ -613,11 +540,8 @@ class PlannerNode(Node):
 
     # ------------------------------------------------------------------ teardown
     def destroy_node(self) -> None:
-        self._stop.set()
-        with self._lock:
-            self._wake.notify_all()
-        if self._worker is not None and self._worker is not threading.current_thread():
-            self._worker.join(timeout=2.0)
+        if self.service is not None:
+            self.service.close()
         super().destroy_node()
 
 
