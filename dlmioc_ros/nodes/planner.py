@@ -46,9 +46,10 @@ Policy:
   has a key is answered with status ``rejected`` (or ``busy`` when the queue is full), so the
   tuner re-dispatches at once instead of waiting for its time-out.
 
-Threads: executor callbacks only validate and enqueue; one worker thread owns the optimizer (it
-is not thread-safe) and publishes the answers.  So heartbeats stay on time during long solves,
-``pending`` is exact, and live goals jump the queue ahead of evaluation requests.
+Threads: executor callbacks only validate and submit to ``learning.plan_service.PlanService``, whose
+one worker thread owns the optimizer (it is not thread-safe) and hands results back to the
+publishing callbacks.  So heartbeats stay on time during long solves, ``pending`` is exact, and
+live goals jump the queue ahead of evaluation requests.
 """
 
 from __future__ import annotations
