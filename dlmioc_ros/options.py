@@ -53,11 +53,6 @@ class OptionSpec:
     def kind(self) -> type:
         return list if isinstance(self.default, (list, tuple)) else type(self.default)
 
-    @property
-    def constraint_text(self) -> str:
-        """What ``ros2 param describe`` shows as additional constraints."""
-        return self.constraints
-
     def check(self, value: Any) -> Any:
         """``value`` if it is acceptable (numbers finite and in range, choices, lengths), else
         ``OptionError`` naming the option."""

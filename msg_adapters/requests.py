@@ -435,7 +435,7 @@ def _rows(meta: str, where: str, maximum: int) -> int:
     return rows
 
 
-def _warm_fields(warm: WarmStart, n: int, columns: list[int] | None = None) -> list[tuple[str, np.ndarray]]:
+def _warm_fields(warm: WarmStart, n: int) -> list[tuple[str, np.ndarray]]:
     trajectory = np.asarray(warm.trajectory, dtype=np.float64)
     ineq = np.asarray(warm.ineq_multipliers, dtype=np.float64)
     if trajectory.ndim != 2 or trajectory.shape[1] != n or not 1 <= trajectory.shape[0] <= MAX_WARM_ROWS:
@@ -459,8 +459,6 @@ def _warm_fields(warm: WarmStart, n: int, columns: list[int] | None = None) -> l
         _check_finite(arr, where)
     if not float(warm.penalty) > 0:
         raise AdapterError(f"WarmStart.penalty must be > 0, got {warm.penalty!r}")
-    if columns is not None:
-        trajectory = trajectory[:, columns]
     return [
         (f"warm_trajectory:{trajectory.shape[0]}", trajectory.ravel()),
         ("warm_eq", eq),

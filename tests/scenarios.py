@@ -26,6 +26,7 @@ from dlmioc_ros.learning import (
     PlanJob,
     PlannerSpec,
     SerialEvaluator,
+    cross_validate,
     evaluate_policies,
     random_policy,
 )
@@ -34,7 +35,8 @@ from dlmioc_ros.planning import ParameterSpace, PlannerOptions, PlanningContext,
 from dlmioc_ros.recording import RecordedDemo
 from msg_adapters.bags import DemoBagWriter
 from dlmioc_ros.robot import ArmModel
-from dlmioc_ros.training import TrainingConfig, build_loss
+from dlmioc_ros.training import TrainingConfig, build_loss, default_bag_path, split_for_session
+from msg_adapters.bag_demos import load_bag_demos
 
 HORIZON = 12
 DURATION = 2.0
@@ -191,3 +193,25 @@ class Teacher:
     def initial_policy(self, seed: int, domain: tuple[float, float] = (0.0, 10.0)) -> np.ndarray:
         """The tuner's x0 for ``seed`` (its first draw from ``default_rng(seed)``)."""
         return random_policy(self.space, np.random.default_rng(seed), domain)
+
+
+def cold_initial_random_losses(seed: int = 1) -> dict[str, float]:
+    """The bundled sample bags' initial-random policy (``TrainingConfig(seed=seed)``), scored with an
+    in-process cold evaluation: the numbers a session's report must give for it, per demo set."""
+    config = TrainingConfig(seed=seed)
+    optimizer = PlannerSpec.bundled_lwr(PlannerOptions()).build_optimizer()
+    model = optimizer.model
+    demos, errors = load_bag_demos([default_bag_path()], model)
+    assert not errors, errors
+    train, test = split_for_session(config, demos)
+    space = ParameterSpace(model.joint_names)
+    initial = random_policy(space, np.random.default_rng(seed), config.domain)
+    table = cross_validate(
+        {"initial random": initial},
+        {"train": train, "test": test},
+        space=space,
+        loss=build_loss(config, model),
+        model=model,
+        evaluator=SerialEvaluator(optimizer),
+    )
+    return {demo_set: table.row("initial random", demo_set).total for demo_set in ("train", "test")}

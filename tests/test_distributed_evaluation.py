@@ -16,17 +16,14 @@ import subprocess
 import threading
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 
 pytest.importorskip("rclpy")
 
-from dlmioc_ros.learning import PlannerSpec, SerialEvaluator, cross_validate, random_policy  # noqa: E402
-from dlmioc_ros.planning import ParameterSpace, PlannerOptions  # noqa: E402
 from dlmioc_ros.processes import node_command, stop_node_processes  # noqa: E402
-from dlmioc_ros.training import TrainingConfig, build_loss, default_bag_path, split_for_session  # noqa: E402
-from msg_adapters.bag_demos import load_bag_demos  # noqa: E402
+from dlmioc_ros.training import default_bag_path  # noqa: E402
+from scenarios import cold_initial_random_losses  # noqa: E402
 
 GENERATIONS = 5
 SEED = 1
@@ -141,23 +138,7 @@ def test_the_report_scores_what_the_tuner_scored(runs: dict[str, dict]) -> None:
     assert learned_train == pytest.approx(result["loss"], rel=1e-9)
     assert learned_train < table[("initial random", "train")]
     assert table[("learned", "test")] < table[("initial random", "test")]
-    # The initial-random rows equal an in-process cold evaluation of the same θ.
-    config = TrainingConfig(seed=SEED)
-    spec = PlannerSpec.bundled_lwr(PlannerOptions())
-    optimizer = spec.build_optimizer()
-    model = optimizer.model
-    space = ParameterSpace(model.joint_names)
-    demos, errors = load_bag_demos([default_bag_path()], model)
-    assert not errors
-    train, test = split_for_session(config, demos)
-    initial = random_policy(space, np.random.default_rng(SEED), config.domain)
-    cold = cross_validate(
-        {"initial random": initial},
-        {"train": train, "test": test},
-        space=space,
-        loss=build_loss(config, model),
-        model=model,
-        evaluator=SerialEvaluator(optimizer),
-    )
+    # The initial-random rows equal an in-process cold evaluation of that θ (no planner state).
+    cold = cold_initial_random_losses(SEED)
     for demo_set in ("train", "test"):
-        assert table[("initial random", demo_set)] == cold.row("initial random", demo_set).total
+        assert table[("initial random", demo_set)] == cold[demo_set]

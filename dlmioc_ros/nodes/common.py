@@ -108,7 +108,7 @@ def declare_option(node: Node, spec: OptionSpec) -> None:
         read_only=spec.read_only,
         float_range=float_range,
         int_range=int_range,
-        constraints=spec.constraint_text,
+        constraints=spec.constraints,
     )
 
 

@@ -6,17 +6,13 @@ import csv
 import os
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 
 pytest.importorskip("rclpy")
 
 from dlmioc_ros.cli import session  # noqa: E402
-from dlmioc_ros.learning import PlannerSpec, SerialEvaluator, cross_validate, random_policy  # noqa: E402
-from dlmioc_ros.planning import ParameterSpace, PlannerOptions  # noqa: E402
-from dlmioc_ros.training import TrainingConfig, build_loss, default_bag_path, split_for_session  # noqa: E402
-from msg_adapters.bag_demos import load_bag_demos  # noqa: E402
+from scenarios import cold_initial_random_losses  # noqa: E402
 
 
 @pytest.mark.ros
@@ -52,21 +48,8 @@ def test_the_main_job_learns_from_the_sample_bags_and_plans_with_the_learned_the
     assert table[("learned", "train")] < table[("initial random", "train")]
     assert table[("learned", "test")] < table[("initial random", "test")]
     # The initial-random rows equal an in-process cold evaluation of that θ (no planner state).
-    config = TrainingConfig()
-    optimizer = PlannerSpec.bundled_lwr(PlannerOptions()).build_optimizer()
-    model = optimizer.model
-    space = ParameterSpace(model.joint_names)
-    train, test = split_for_session(config, load_bag_demos([default_bag_path()], model)[0])
-    initial = random_policy(space, np.random.default_rng(config.seed), config.domain)
-    cold = cross_validate(
-        {"initial random": initial},
-        {"train": train, "test": test},
-        space=space,
-        loss=build_loss(config, model),
-        model=model,
-        evaluator=SerialEvaluator(optimizer),
-    )
+    cold = cold_initial_random_losses(1)
     for demo_set in ("train", "test"):
-        assert table[("initial random", demo_set)] == cold.row("initial random", demo_set).total
+        assert table[("initial random", demo_set)] == cold[demo_set]
     for name in ("learning_curve.png", "cross_validation.md", "cross_validation.png", "history.csv"):
         assert (output / name).is_file(), name
