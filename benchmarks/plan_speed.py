@@ -43,18 +43,11 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from dlmioc_ros.planning import (  # noqa: E402
-    CostWeights,
-    MotionOptimizer,
-    ParameterSpace,
-    PlannerOptions,
-    PlanningContext,
-    PositionGoal,
-    Sphere,
-)
-from dlmioc_ros.planning.banded import BlockSystem  # noqa: E402
-from dlmioc_ros.planning.objective import Problem  # noqa: E402
-from dlmioc_ros.robot import ArmModel, KeyPoint, RobotModelError, default_lwr_model  # noqa: E402
+from dlmioc_ros import planning
+from dlmioc_ros.cli.plan_demo import arm_model, cold_and_warm
+from dlmioc_ros.planning.banded import BlockSystem
+from dlmioc_ros.planning.objective import Problem
+from dlmioc_ros.robot import ArmModel, RobotModelError
 
 # Statuses of MotionOptimizer's input prechecks: a context that fails one is not a benchmark problem.
 PRECHECK_FAILURES = ("invalid_start", "start_in_collision", "unreachable_goal", "goal_in_collision")
@@ -67,14 +60,14 @@ def make_contexts(
     model: ArmModel,
     count: int,
     rng: np.random.Generator,
-    options: PlannerOptions | None = None,
+    options: planning.PlannerOptions | None = None,
     *,
     start_spread: float = 0.15,
     goal_spread: float = 0.6,
     min_distance: float = 0.3,
     clearance: float = 0.06,
     max_attempts: int | None = None,
-) -> tuple[list[PlanningContext], dict]:
+) -> tuple[list[planning.PlanningContext], dict]:
     """``count`` reach problems with one relevant obstacle each, and how many candidates were dropped.
 
     start: default posture + N(0, start_spread²) per joint; goal: end-effector position of the default
@@ -84,18 +77,18 @@ def make_contexts(
     ``clearance`` from it.  Each candidate then passes the optimizer's prechecks (a one-step probe
     solve with ``options``) or is dropped.
     """
-    options = options or PlannerOptions()
+    options = options or planning.PlannerOptions()
     n = model.n_joints
     margin = np.minimum(0.15, 0.25 * (model.upper - model.lower))  # keep samples off the limits
     lower, upper = model.lower + margin, model.upper - margin
     q_default = np.clip(np.asarray(model.default_posture, dtype=float), lower, upper)
     radii = model.key_point_radii
-    probe = MotionOptimizer(
+    probe = planning.MotionOptimizer(
         model, replace(options, horizon=3, max_outer_iterations=1, max_inner_iterations=1)
     )
     _, _, probe_weights = benchmark_weights(model)  # the prechecks do not depend on the weights
     rejected: Counter = Counter()
-    contexts: list[PlanningContext] = []
+    contexts: list[planning.PlanningContext] = []
     attempts = 0
     max_attempts = max_attempts if max_attempts is not None else 500 * count
     while len(contexts) < count:
@@ -116,7 +109,7 @@ def make_contexts(
         lateral = np.cross(goal - start, [0.0, 0.0, 1.0])
         lateral /= max(np.linalg.norm(lateral), 1e-9)
         center = mid + rng.uniform(-0.05, 0.05) * lateral + [0.0, 0.0, rng.uniform(-0.05, 0.05)]
-        sphere = Sphere(center=center, radius=float(rng.uniform(0.05, 0.09)))
+        sphere = planning.Sphere(center=center, radius=float(rng.uniform(0.05, 0.09)))
         key_points = model.key_point_positions(np.stack([q0, qg]))  # (2, K, 3)
         gaps = np.linalg.norm(key_points - center, axis=2) - sphere.radius - radii
         if gaps[0].min() < clearance:
@@ -125,7 +118,9 @@ def make_contexts(
         if gaps[1].min() < clearance:
             rejected["obstacle_near_goal_posture"] += 1
             continue
-        context = PlanningContext(q_start=q0, goal=PositionGoal(position=goal), obstacles=(sphere,))
+        context = planning.PlanningContext(
+            q_start=q0, goal=planning.PositionGoal(position=goal), obstacles=(sphere,)
+        )
         status = probe.solve(context, probe_weights).status
         if status in PRECHECK_FAILURES:
             rejected[status] += 1
@@ -159,24 +154,26 @@ def _summary(results: list) -> dict:
     }
 
 
-def benchmark_weights(model: ArmModel) -> tuple[ParameterSpace, np.ndarray, CostWeights]:
-    space = ParameterSpace(model.joint_names)
+def benchmark_weights(model: ArmModel) -> tuple[planning.ParameterSpace, np.ndarray, planning.CostWeights]:
+    space = planning.ParameterSpace(model.joint_names)
     theta = np.full(space.dim, 5.0)
     return space, theta, space.decode(theta)
 
 
 def run(
-    model: ArmModel, horizon: int, contexts: list[PlanningContext], repeats: int, rng: np.random.Generator
+    model: ArmModel,
+    horizon: int,
+    contexts: list[planning.PlanningContext],
+    repeats: int,
+    rng: np.random.Generator,
 ) -> dict:
-    optimizer = MotionOptimizer(model, PlannerOptions(horizon=horizon))
+    optimizer = planning.MotionOptimizer(model, planning.PlannerOptions(horizon=horizon))
     space, theta, weights = benchmark_weights(model)
     rows = {"cold": [], "warm": []}
     for context in contexts:
         optimizer.solve(context, weights)  # first touch: caches, allocations
         for _ in range(repeats):
-            cold = optimizer.solve(context, weights)
-            near = space.decode(theta * (1.0 + 0.05 * rng.standard_normal(space.dim)))
-            warm = optimizer.solve(context, near, warm_start=cold.warm_start)
+            cold, warm = cold_and_warm(optimizer, context, space, theta, rng)
             rows["cold"].append(cold)
             rows["warm"].append(warm)
     figures: dict = {label: _summary(results) for label, results in rows.items()}
@@ -231,8 +228,8 @@ class _Instrument:
         )
         self._wrap(ArmModel, "kinematics", lambda a, k: "kinematics")
         self._wrap(BlockSystem, "solve", lambda a, k: "banded GN solve")
-        self._wrap(MotionOptimizer, "_inverse_kinematics", lambda a, k: "IK initial guess")
-        self._wrap(MotionOptimizer, "_precheck", lambda a, k: "prechecks")
+        self._wrap(planning.MotionOptimizer, "_inverse_kinematics", lambda a, k: "IK initial guess")
+        self._wrap(planning.MotionOptimizer, "_precheck", lambda a, k: "prechecks")
         return self
 
     def __exit__(self, *exc) -> None:
@@ -287,9 +284,9 @@ def _label(key: tuple) -> str:
     return f"{rel}:{line}({name})"
 
 
-def profile_cold(model: ArmModel, contexts: list[PlanningContext], repeats: int) -> dict:
+def profile_cold(model: ArmModel, contexts: list[planning.PlanningContext], repeats: int) -> dict:
     """Plain, instrumented and cProfile'd passes over the same cold T = 20 solves."""
-    optimizer = MotionOptimizer(model, PlannerOptions(horizon=PROFILE_HORIZON))
+    optimizer = planning.MotionOptimizer(model, planning.PlannerOptions(horizon=PROFILE_HORIZON))
     _, _, weights = benchmark_weights(model)
 
     def solves() -> list:
@@ -507,25 +504,16 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.contexts < 1 or args.repeats < 1:
         parser.error("--contexts and --repeats must be >= 1")
-    if args.urdf:
-        if not args.end_effector:
-            parser.error("--end-effector is required with --urdf")
-        frames = args.key_points.split(",") if args.key_points else [args.end_effector]
-        try:
-            model = ArmModel.from_urdf_file(
-                args.urdf,
-                key_points=[KeyPoint(f, 0.05) for f in frames],
-                end_effector=args.end_effector,
-                default_posture=args.default_posture,
-            )
-        except (RobotModelError, ValueError) as err:
-            parser.error(str(err))
-        posture_source = "--default-posture" if args.default_posture else "mid-range of the limits"
-    else:
-        if args.default_posture or args.key_points or args.end_effector:
-            parser.error("--default-posture, --key-points and --end-effector need --urdf")
-        model = default_lwr_model()
+    if not args.urdf and (args.default_posture or args.key_points or args.end_effector):
+        parser.error("--default-posture, --key-points and --end-effector need --urdf")
+    try:
+        model = arm_model(args.urdf or None, args.end_effector, args.key_points, args.default_posture)
+    except (RobotModelError, ValueError) as err:
+        parser.error(str(err))
+    if not args.urdf:
         posture_source = "bundled"
+    else:
+        posture_source = "--default-posture" if args.default_posture else "mid-range of the limits"
     rng = np.random.default_rng(args.seed)
     contexts, drawn = make_contexts(model, args.contexts, rng)
     print(

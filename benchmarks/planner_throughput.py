@@ -25,6 +25,7 @@ the rate.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
@@ -43,22 +44,10 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def make_jobs(model, space, contexts: int, candidates: int, seed: int) -> list:
     from dlmioc_ros.learning import PlanJob
-    from dlmioc_ros.planning import PlanningContext, PositionGoal, Sphere
+    from dlmioc_ros.learning.synthetic import random_reach_contexts
 
     rng = np.random.default_rng(seed)
-    found = []
-    while len(found) < contexts:
-        q0 = np.clip(model.default_posture + rng.normal(0.0, 0.15, model.n_joints), model.lower, model.upper)
-        start = model.end_effector_positions(q0[None])[0]
-        goal = start + rng.uniform([-0.3, 0.2, -0.2], [0.0, 0.45, 0.05])
-        center = 0.5 * (start + goal) + np.array([0.0, 0.0, 0.12])
-        if min(np.linalg.norm(goal - center), np.linalg.norm(start - center)) < 0.17:
-            continue
-        found.append(
-            PlanningContext(
-                q_start=q0, goal=PositionGoal(position=goal), obstacles=(Sphere(center=center, radius=0.05),)
-            )
-        )
+    found = random_reach_contexts(model, rng, contexts)  # one sphere beside each straight line
     thetas = [space.default_theta() * (1.0 + 0.2 * rng.standard_normal(space.dim)) for _ in range(candidates)]
     return [
         PlanJob(f"demo_{c}", k, ctx, th, space.decode(th))
@@ -145,35 +134,43 @@ def main(argv: list[str] | None = None) -> int:
     times, reference = timed(serial.evaluate, jobs, args.repeats)
     rows.append({"config": "in-process SerialEvaluator", "planners": 0, "times": times, "split": "-"})
 
-    context = Context()
-    rclpy.init(context=context)
-    node = Node("throughput_tuner", context=context)
-    executor = (
-        MultiThreadedExecutor(num_threads=2, context=context)
-        if args.executor == "multi"
-        else SingleThreadedExecutor(context=context)
-    )
-    executor.add_node(node)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
-    evaluator = RemotePlannerEvaluator(
-        node,
-        spec=spec,
-        joint_names=model.joint_names,
-        fallback=serial,
-        options=DispatchOptions(
-            max_in_flight=args.max_in_flight,
-            max_batch=args.max_batch,
-            heartbeat_timeout=2.0,
-            planner_wait=10.0,
-            fallback="never",
-        ),
-    )
-    log_dir = Path(os.environ.get("TMPDIR", "/tmp")) / f"planner_throughput_{os.getpid()}"
-    log_dir.mkdir(parents=True, exist_ok=True)
     procs: list[subprocess.Popen] = []
     codes: list[int] = []
-    try:
+    # Everything acquired here is released in reverse order even if a step fails: the spinning
+    # executor first, then the evaluator, the node, rclpy and last the planner processes.
+    with contextlib.ExitStack() as stack:
+        stack.callback(lambda: codes.extend(stop_node_processes(procs)))
+        context = Context()
+        rclpy.init(context=context)
+        stack.callback(rclpy.try_shutdown, context=context)
+        node = Node("throughput_tuner", context=context)
+        stack.callback(node.destroy_node)
+        executor = (
+            MultiThreadedExecutor(num_threads=2, context=context)
+            if args.executor == "multi"
+            else SingleThreadedExecutor(context=context)
+        )
+        executor.add_node(node)
+        evaluator = RemotePlannerEvaluator(
+            node,
+            spec=spec,
+            joint_names=model.joint_names,
+            fallback=serial,
+            options=DispatchOptions(
+                max_in_flight=args.max_in_flight,
+                max_batch=args.max_batch,
+                heartbeat_timeout=2.0,
+                planner_wait=10.0,
+                fallback="never",
+            ),
+        )
+        stack.callback(evaluator.close)
+        spinner = threading.Thread(target=executor.spin, daemon=True)
+        spinner.start()
+        stack.callback(spinner.join, timeout=5.0)
+        stack.callback(executor.shutdown, timeout_sec=5.0)
+        log_dir = Path(os.environ.get("TMPDIR", "/tmp")) / f"planner_throughput_{os.getpid()}"
+        log_dir.mkdir(parents=True, exist_ok=True)
         for count in (1, 2):
             ids = [f"bench_{k}" for k in range(count)]
             for pid in ids[len(procs) :]:
@@ -209,13 +206,6 @@ def main(argv: list[str] | None = None) -> int:
                     "split": split,
                 }
             )
-    finally:
-        executor.shutdown(timeout_sec=5.0)
-        spinner.join(timeout=5.0)
-        evaluator.close()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-        codes = stop_node_processes(procs)
 
     base = len(jobs) / statistics.median(rows[0]["times"])
     print(

@@ -1,67 +1,202 @@
-"""Helpers shared by the experiment scripts: evaluators, contexts, scripted teachers, tables.
+"""Helpers shared by the experiment scripts: command line, evaluators, contexts, teachers, tables.
 
 Generic on purpose (no experiment's settings live here): each script keeps its own constants and
 calls these.  Everything random takes an explicit ``np.random.Generator``.
 
-* ``make_evaluator``: a process pool over ``workers`` processes (0: serial, in this process).
-* ``align_frame_axis`` / ``reach_contexts``: free-space reach contexts from a chosen start posture,
-  optionally with every start projected onto a constraint (e.g. "palm level").
+* ``ExperimentCLI`` / ``flag``: every script's command line (``--seed``, ``--out``, ``--quick`` and
+  one option per config field declared with ``flag``), its run and what it prints.
+* ``make_evaluator``: a process pool over ``workers`` processes (0: serial, in this process);
+  ``plan_all``: cold plans of contexts with one θ.
+* ``align_frame_axis`` / ``frame_axis_tilt``: postures with a body axis along a world direction
+  (reach contexts themselves come from ``learning.synthetic.random_reach_contexts``, the one
+  context generator the experiments, the benchmarks and the tests share).
 * ``ScriptedTeacher``: a virtual teacher with a hidden θ* (by name) that plans contexts with it and
   turns the plans into noisy full joint demos (``learning.synthetic.noisy_joint_demo``), like
   ``bags/make_sample_bags.py`` and ``benchmarks/recover.py`` do.
 * ``feasible_contexts``: draw contexts until every given θ plans them successfully.
 * ``normalize_theta`` and ratio helpers: compare θ across runs up to the common scale.
-* ``markdown_table``, ``write_csv``, ``mean_std``, ``fmt``: tables in the format of experiment 1.
+* ``markdown_table``, ``write_csv``, ``history_rows``, ``mean_std``, ``fmt``: the tables of every
+  experiment; ``new_figure`` / ``save_figure`` its figures; ``write_files`` its output folder.
 """
 
 from __future__ import annotations
 
+import argparse
 import csv
+import dataclasses
 import io
 import math
+import types
+import typing
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Generic, Iterable, Literal, Mapping, Sequence, TypeVar, Union
 
 import numpy as np
 
 from dlmioc_ros.learning import (
     Evaluator,
+    GenerationRecord,
     JointTrajectoryDemo,
     PlanJob,
     PlannerSpec,
     PlanResultLike,
     ProcessPoolEvaluator,
     SerialEvaluator,
+    atomic_write_bytes,
     atomic_write_text,
 )
 from dlmioc_ros.learning.synthetic import noisy_joint_demo
-from dlmioc_ros.planning import ParameterSpace, PlanningContext, PositionGoal
+from dlmioc_ros.planning import ParameterSpace, PlanningContext
 from dlmioc_ros.robot import ArmModel
 
+if TYPE_CHECKING:  # matplotlib is imported only by the functions that draw
+    from matplotlib.figure import Figure
+
 __all__ = [
+    "ExperimentCLI",
     "ScriptedTeacher",
     "align_frame_axis",
     "feasible_contexts",
+    "flag",
     "fmt",
     "frame_axis_tilt",
+    "history_rows",
     "make_evaluator",
     "markdown_table",
     "mean_of",
     "mean_std",
+    "new_figure",
     "normalize_theta",
     "plan_all",
-    "reach_contexts",
+    "save_figure",
     "write_csv",
+    "write_files",
 ]
 
 
+Config = TypeVar("Config")  # an experiment's frozen settings dataclass
+Result = TypeVar("Result")
+
+
+# ----------------------------------------------------------------------------- command line
+def _shown(value: Any) -> str:
+    """A config value as typed on the command line."""
+    if isinstance(value, (tuple, list)):
+        return " ".join(_shown(v) for v in value)
+    if isinstance(value, bool):
+        return "on" if value else "off"
+    if isinstance(value, float):
+        return f"{value:g}"
+    return "none" if value is None else str(value)
+
+
+def _argument_kind(hint: Any) -> dict[str, Any]:
+    """``add_argument`` keywords for a config field of type ``hint``."""
+    if typing.get_origin(hint) in (Union, types.UnionType):  # ``int | None``: the flag gives an int
+        hint = next(arg for arg in typing.get_args(hint) if arg is not type(None))
+    if hint is bool:
+        return {"action": argparse.BooleanOptionalAction}
+    if typing.get_origin(hint) is Literal:
+        return {"choices": typing.get_args(hint)}
+    if typing.get_origin(hint) is tuple:  # one or more values; a repeated flag adds to them
+        return {"type": typing.get_args(hint)[0], "nargs": "+", "action": "extend"}
+    return {"type": hint}
+
+
+def flag(default: Any, help: str, *, names: Sequence[str] = ()) -> Any:
+    """A config field the command line can set (``ExperimentCLI``): its default and its ``--help``
+    text, declared once; ``names``: its option strings where they are not ``--field-name``."""
+    return dataclasses.field(default=default, metadata={"help": help, "names": tuple(names)})
+
+
+@dataclass(frozen=True)
+class ExperimentCLI(Generic[Config, Result]):
+    """The command line every experiment shares, and its run.
+
+    ``--seed``, ``--out`` and ``--quick`` (start from ``quick`` instead of ``default``), then one
+    option per config field declared with :func:`flag`, in field order, that replaces the field
+    when given.  An option's type follows the field's annotation (``int | None``: int;
+    ``Literal``: its choices; ``tuple[T, ...]``: one or more T, repeatable, duplicates dropped;
+    ``bool``: ``--x`` / ``--no-x``); its help gets the defaults appended unless it names them
+    itself.  A value the config rejects (``ValueError``) is a usage error (exit 2).
+
+    Attributes:
+        doc: the script's docstring (its first line is the description).
+        default, quick: the full and the ``--quick`` settings (the same dataclass).
+        out: default output folder.
+        run: ``run(config, seed)``, the experiment.
+        write_outputs: ``write_outputs(result, folder)``: the files written, by key.
+        report: the text printed at the end (the Markdown tables).
+        seed_help: help of ``--seed``.
+    """
+
+    doc: str
+    default: Config
+    quick: Config
+    out: Path
+    run: Callable[[Config, int], Result]
+    write_outputs: Callable[[Result, Path], Mapping[str, Path]]
+    report: Callable[[Result], str]
+    seed_help: str = "seed of every random draw"
+
+    def flags(self) -> list[dataclasses.Field[Any]]:
+        """The config fields declared with :func:`flag`."""
+        return [f for f in dataclasses.fields(self.default) if "help" in f.metadata]
+
+    def parser(self) -> argparse.ArgumentParser:
+        parser = argparse.ArgumentParser(description=self.doc.splitlines()[0])
+        parser.add_argument("--seed", type=int, default=0, help=f"{self.seed_help} (default 0)")
+        parser.add_argument("--out", type=Path, default=self.out, help=f"output folder (default {self.out})")
+        changed = [
+            f"{f.name} {_shown(getattr(self.quick, f.name))}"
+            for f in dataclasses.fields(self.default)
+            if getattr(self.quick, f.name) != getattr(self.default, f.name)
+        ]
+        parser.add_argument("--quick", action="store_true", help=f"a small run: {', '.join(changed)}")
+        hints = typing.get_type_hints(type(self.default))
+        for f in self.flags():
+            text = f.metadata["help"]
+            default, quick = getattr(self.default, f.name), getattr(self.quick, f.name)
+            if "(default" not in text:
+                also = "" if quick == default else f"; --quick {_shown(quick)}"
+                text = f"{text} (default {_shown(default)}{also})"
+            option = f.metadata["names"] or ("--" + f.name.replace("_", "-"),)
+            parser.add_argument(
+                *option, dest=f.name, default=None, help=text, **_argument_kind(hints[f.name])
+            )
+        return parser
+
+    def config(self, parser: argparse.ArgumentParser, args: argparse.Namespace) -> Config:
+        """The settings ``args`` ask for: ``quick`` or ``default`` with the given options replaced."""
+        given = {f.name: getattr(args, f.name) for f in self.flags() if getattr(args, f.name) is not None}
+        given = {name: tuple(dict.fromkeys(v)) if isinstance(v, list) else v for name, v in given.items()}
+        try:
+            return dataclasses.replace(self.quick if args.quick else self.default, **given)
+        except ValueError as err:
+            parser.error(str(err))
+
+    def main(self, argv: Sequence[str] | None = None) -> int:
+        """The script's ``main``: parse ``argv``, ``run(config, seed)``, write the outputs into
+        ``--out``, print the report and what was written."""
+        parser = self.parser()
+        args = parser.parse_args(argv)
+        result = self.run(self.config(parser, args), args.seed)
+        paths = self.write_outputs(result, args.out)
+        print(self.report(result))
+        elapsed = getattr(result, "elapsed", None)  # seconds: hundredths for a quick run, else whole
+        timing = "" if elapsed is None else f"run {elapsed:.{2 if elapsed < 10 else 0}f} s; "
+        print(f"{timing}wrote {', '.join(str(p) for p in paths.values())}")
+        return 0
+
+
 # ----------------------------------------------------------------------------- evaluators
-def make_evaluator(spec: PlannerSpec, workers: int) -> Evaluator:
-    """A ``ProcessPoolEvaluator`` with ``workers`` processes, or a ``SerialEvaluator`` for 0."""
+def make_evaluator(spec: PlannerSpec, workers: int, *, in_process_up_to: int = 0) -> Evaluator:
+    """A ``ProcessPoolEvaluator`` with ``workers`` processes, or a ``SerialEvaluator`` (planning in
+    this process) for ``workers <= in_process_up_to`` (V-B/C and V-E read 1 as in-process too)."""
     if workers < 0:
         raise ValueError(f"workers must be >= 0, got {workers}")
-    if workers == 0:
+    if workers <= in_process_up_to:
         return SerialEvaluator(spec.build_optimizer())
     return ProcessPoolEvaluator(spec, workers=workers)
 
@@ -126,50 +261,6 @@ def align_frame_axis(
         q = np.clip(q + np.linalg.solve(lhs, rhs), lower, upper)
     _, rot, _ = model.frame_pose(q, fid)
     return q, float(np.linalg.norm(n - rot[0] @ a))
-
-
-def reach_contexts(
-    model: ArmModel,
-    rng: np.random.Generator,
-    count: int,
-    *,
-    start_posture: Sequence[float] | None = None,
-    start_spread: float = 0.15,
-    goal_spread: float = 0.7,
-    min_distance: float = 0.25,
-    min_goal_x: float = 0.35,
-    min_goal_z: float = 0.15,
-    project_start: Callable[[np.ndarray], np.ndarray] | None = None,
-) -> list[PlanningContext]:
-    """Free-space reaches: start = ``start_posture`` (default q_default) + U(±start_spread),
-    optionally projected by ``project_start``; goal = end-effector position of start_posture +
-    U(±goal_spread), in front of the robot (x ≥ ``min_goal_x``), above ``min_goal_z`` with every
-    key point above 5 cm, and ≥ ``min_distance`` m from the start's end effector."""
-    if count < 1:
-        raise ValueError(f"count must be >= 1, got {count}")
-    base = np.asarray(model.default_posture if start_posture is None else start_posture, dtype=float)
-    lower, upper = model.lower + 0.15, model.upper - 0.15
-    contexts: list[PlanningContext] = []
-    for _ in range(1000 * count):
-        if len(contexts) == count:
-            break
-        q0 = np.clip(base + rng.uniform(-start_spread, start_spread, model.n_joints), lower, upper)
-        if project_start is not None:
-            q0 = np.asarray(project_start(q0), dtype=float)
-        qg = np.clip(base + rng.uniform(-goal_spread, goal_spread, model.n_joints), lower, upper)
-        ee0, eeg = model.end_effector_positions(np.stack([q0, qg]))
-        kp0, kpg = model.key_point_positions(np.stack([q0, qg]))
-        if (
-            eeg[0] < min_goal_x
-            or eeg[2] < min_goal_z
-            or min(kp0[:, 2].min(), kpg[:, 2].min()) < 0.05
-            or np.linalg.norm(eeg - ee0) < min_distance
-        ):
-            continue
-        contexts.append(PlanningContext(q_start=q0, goal=PositionGoal(eeg)))
-    if len(contexts) < count:
-        raise ValueError(f"could only draw {len(contexts)} of {count} contexts; relax the settings")
-    return contexts
 
 
 def feasible_contexts(
@@ -326,3 +417,58 @@ def write_csv(path: str | Path, rows: Sequence[Mapping[str, Any]]) -> None:
     for row in rows:
         writer.writerow({k: row.get(k, "") for k in columns})
     atomic_write_text(path, buffer.getvalue())
+
+
+HISTORY_COLUMNS = ("generation", "evaluations", "best_loss", "median_loss", "mean_loss", "best_so_far")
+
+
+def history_rows(
+    histories: Iterable[tuple[Mapping[str, Any], Sequence[GenerationRecord]]], extra: Sequence[str]
+) -> list[dict[str, Any]]:
+    """One row per generation of every (label, history): the label's columns, ``HISTORY_COLUMNS``,
+    then the ``extra`` fields of ``GenerationRecord``."""
+    columns = (*HISTORY_COLUMNS, *extra)
+    return [
+        {**label, **{name: getattr(record, name) for name in columns}}
+        for label, history in histories
+        for record in history
+    ]
+
+
+# ----------------------------------------------------------------------------- figures and files
+def new_figure(figsize: tuple[float, float], dpi: float | None = None) -> "Figure":
+    """A matplotlib figure on the Agg canvas, outside pyplot (no global state, no GUI backend)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize, dpi=dpi)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def save_figure(fig: "Figure", path: str | Path, *, dpi: float | None = None) -> None:
+    """``fig`` laid out tightly and written as a PNG (at ``dpi``, default the figure's), atomically."""
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi="figure" if dpi is None else dpi)
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+FileContent = Union[str, Sequence[Mapping[str, Any]], Callable[[Path], None]]
+"""What ``write_files`` writes: text as is, rows of dicts as CSV, or a writer called with the path."""
+
+
+def write_files(out: Path, files: Mapping[str, tuple[str, FileContent]]) -> dict[str, Path]:
+    """Write every ``key: (file name, content)`` into ``out`` (created if missing), in order;
+    returns the paths by key."""
+    out.mkdir(parents=True, exist_ok=True)
+    paths: dict[str, Path] = {}
+    for key, (name, content) in files.items():
+        path = paths[key] = out / name
+        if isinstance(content, str):
+            atomic_write_text(path, content)
+        elif callable(content):
+            content(path)
+        else:
+            write_csv(path, content)
+    return paths

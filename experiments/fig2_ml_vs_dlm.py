@@ -46,15 +46,15 @@ as ``E_pw[L]`` leans towards DLM.
 
 from __future__ import annotations
 
-import argparse
-import csv
 import sys
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
+
+from experiments import common
 
 DEFAULT_OUT = Path("results/experiments/fig2")
 PNG_NAME = "fig2_ml_vs_dlm.png"
@@ -67,12 +67,13 @@ CURVES_CSV = "fig2_curves.csv"
 class Fig2Config:
     """One Fig. 2 run; ``trials`` learning problems are run side by side (vectorized)."""
 
-    trials: int = 50
-    iterations: int = 200
+    trials: int = common.flag(50, "learning trials")
+    iterations: int = common.flag(200, "iterations per trial")
     expert_samples: int = 20
     """N: expert data points per trial (the black points of Fig. 2, left)."""
-    policy_samples: int = 100
-    """K: samples of p_w per iteration and method (both Monte-Carlo expectations)."""
+    policy_samples: int = common.flag(
+        100, "K: samples of p_w per iteration and method (both Monte-Carlo expectations)"
+    )
     eta: float = 3.0
     c: float = 10.0
     """Step size eta / (t + c) on the normalized gradient, t = 0, 1, ..."""
@@ -80,9 +81,13 @@ class Fig2Config:
     minor_var: float = 0.3
     start_radius: tuple[float, float] = (2.0, 4.0)
     """Initial mean uniform in this annulus around the expert mean; initial angle uniform in [0, pi)."""
-    ml_policy_term: Literal["sampled", "analytic"] = "sampled"
-    exact_gradients: bool = False
-    """Ablation: closed-form gradients for both methods (no Monte-Carlo noise; ml_policy_term is moot)."""
+    ml_policy_term: Literal["sampled", "analytic"] = common.flag(
+        "sampled", "ML's E_pw[grad C]: Monte-Carlo like DLM (sampled) or its exact value 0 (analytic)"
+    )
+    exact_gradients: bool = common.flag(
+        False,
+        "ablation: closed-form gradients for both methods (no Monte-Carlo noise; ml_policy_term is moot)",
+    )
     report_iterations: tuple[int, ...] = (0, 5, 10, 20, 30, 50, 100, 150, 200)
 
     def __post_init__(self) -> None:
@@ -104,6 +109,9 @@ class Fig2Config:
         """Report iterations that exist in this run, always including the last one."""
         its = sorted({t for t in self.report_iterations if t <= self.iterations} | {self.iterations})
         return tuple(its)
+
+
+QUICK = Fig2Config(trials=8, iterations=60)
 
 
 @dataclass(frozen=True)
@@ -349,17 +357,22 @@ def format_table(result: Fig2Result) -> str:
         "Loss = excess expected loss E_pw[L] − min_w E_pw[L] (mean ± std over trials); "
         "ML − DLM > 0 means DLM is ahead.",
         "",
-        "| iteration | ML loss | DLM loss | ML − DLM | DLM ahead | KL ML | KL DLM |",
-        "|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    for r in table_rows(result):
-        lines.append(
-            f"| {r['iteration']} | {r['ml_mean']:.4g} ± {r['ml_std']:.3g} "
-            f"| {r['dlm_mean']:.4g} ± {r['dlm_std']:.3g} "
-            f"| {r['diff_mean']:+.3g} ± {r['diff_std']:.3g} | {r['dlm_ahead_fraction']:.0%} "
-            f"| {r['kl_ml_mean']:.3g} | {r['kl_dlm_mean']:.3g} |"
-        )
+    header = ["iteration", "ML loss", "DLM loss", "ML − DLM", "DLM ahead", "KL ML", "KL DLM"]
+    rows = [
+        [
+            r["iteration"],
+            f"{r['ml_mean']:.4g} ± {r['ml_std']:.3g}",
+            f"{r['dlm_mean']:.4g} ± {r['dlm_std']:.3g}",
+            f"{r['diff_mean']:+.3g} ± {r['diff_std']:.3g}",
+            f"{r['dlm_ahead_fraction']:.0%}",
+            f"{r['kl_ml_mean']:.3g}",
+            f"{r['kl_dlm_mean']:.3g}",
+        ]
+        for r in table_rows(result)
+    ]
     lines += [
+        common.markdown_table(header, rows, align="r" * len(header)),
         "",
         "Crossing iteration (mean ML − DLM first ≤ 0 after DLM led): "
         f"{crossing if crossing is not None else 'none'}",
@@ -369,50 +382,33 @@ def format_table(result: Fig2Result) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_table_csv(path: Path, result: Fig2Result) -> None:
-    rows = table_rows(result)
+def csv_rows(result: Fig2Result) -> list[dict[str, float | int | str]]:
+    """``table_rows`` with the crossing iteration in every row ('' for none)."""
     crossing = result.crossing_iteration()
-    with path.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=[*rows[0].keys(), "crossing_iteration"])
-        writer.writeheader()
-        for r in rows:
-            writer.writerow({**r, "crossing_iteration": "" if crossing is None else crossing})
+    return [{**r, "crossing_iteration": "" if crossing is None else crossing} for r in table_rows(result)]
 
 
-def write_curves_csv(path: Path, result: Fig2Result) -> None:
+def curve_rows(result: Fig2Result) -> list[dict[str, int | str]]:
     """Per-iteration means/stds (the curves of the middle and right panels)."""
-    with path.open("w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(["iteration", "ml_mean", "ml_std", "dlm_mean", "dlm_std", "diff_mean", "diff_std"])
-        for t in range(result.loss_ml.shape[1]):
-            writer.writerow(
-                [
-                    t,
-                    *(
-                        f"{v:.6g}"
-                        for v in (
-                            result.loss_ml[:, t].mean(),
-                            result.loss_ml[:, t].std(),
-                            result.loss_dlm[:, t].mean(),
-                            result.loss_dlm[:, t].std(),
-                            result.diff[:, t].mean(),
-                            result.diff[:, t].std(),
-                        )
-                    ),
-                ]
-            )
+    curves = {"ml": result.loss_ml, "dlm": result.loss_dlm, "diff": result.diff}
+    return [
+        {"iteration": t}
+        | {
+            f"{name}_{stat}": f"{getattr(c[:, t], stat)():.6g}"
+            for name, c in curves.items()
+            for stat in ("mean", "std")
+        }
+        for t in range(result.loss_ml.shape[1])
+    ]
 
 
 def plot(path: Path, result: Fig2Result, trial: int = 0) -> None:
     """The three panels of Fig. 2 (ML red, DLM blue)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from matplotlib.patches import Ellipse
 
     cfg = result.config
-    fig, (ax_path, ax_loss, ax_diff) = plt.subplots(1, 3, figsize=(16, 4.8))
+    fig = common.new_figure((16, 4.8))
+    ax_path, ax_loss, ax_diff = fig.subplots(1, 3)
 
     # Left: 1-sigma ellipses along both paths for one trial.
     width, height = 2 * np.sqrt(cfg.major_var), 2 * np.sqrt(cfg.minor_var)
@@ -483,68 +479,29 @@ def plot(path: Path, result: Fig2Result, trial: int = 0) -> None:
     ax_diff.legend()
     ax_diff.set_title("loss difference per iteration")
 
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    common.save_figure(fig, path, dpi=110)
 
 
 def write_outputs(result: Fig2Result, out: Path) -> dict[str, Path]:
-    out.mkdir(parents=True, exist_ok=True)
-    paths = {
-        "table_md": out / TABLE_MD,
-        "table_csv": out / TABLE_CSV,
-        "curves_csv": out / CURVES_CSV,
-        "png": out / PNG_NAME,
-    }
-    paths["table_md"].write_text(format_table(result))
-    write_table_csv(paths["table_csv"], result)
-    write_curves_csv(paths["curves_csv"], result)
-    plot(paths["png"], result)
-    return paths
+    return common.write_files(
+        out,
+        {
+            "table_md": (TABLE_MD, format_table(result)),
+            "table_csv": (TABLE_CSV, csv_rows(result)),
+            "curves_csv": (CURVES_CSV, curve_rows(result)),
+            "png": (PNG_NAME, lambda path: plot(path, result)),
+        },
+    )
 
 
-def config_from_args(args: argparse.Namespace) -> Fig2Config:
-    cfg = Fig2Config(trials=8, iterations=60) if args.quick else Fig2Config()
-    overrides = {
-        name: getattr(args, name)
-        for name in ("trials", "iterations", "policy_samples", "ml_policy_term")
-        if getattr(args, name) is not None
-    }
-    if args.exact_gradients:
-        overrides["exact_gradients"] = True
-    return replace(cfg, **overrides)
+def run_seeded(cfg: Fig2Config, seed: int) -> Fig2Result:
+    """``run`` with a generator seeded by ``seed`` (the command line's ``--seed``)."""
+    return run(cfg, np.random.default_rng(seed))
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--trials", type=int, default=None, help="learning trials (default 50, --quick 8)")
-    parser.add_argument(
-        "--iterations", type=int, default=None, help="iterations per trial (default 200, --quick 60)"
-    )
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
-    parser.add_argument("--quick", action="store_true", help="a small run (8 trials x 60 iterations)")
-    parser.add_argument(
-        "--policy-samples", type=int, default=None, help="K samples of p_w per iteration (default 100)"
-    )
-    parser.add_argument(
-        "--ml-policy-term",
-        choices=("sampled", "analytic"),
-        default=None,
-        help="ML's E_pw[grad C]: Monte-Carlo like DLM (default) or its exact value 0",
-    )
-    parser.add_argument(
-        "--exact-gradients",
-        action="store_true",
-        help="ablation: closed-form gradients for both methods instead of Monte-Carlo",
-    )
-    args = parser.parse_args(argv)
-    cfg = config_from_args(args)
-    result = run(cfg, np.random.default_rng(args.seed))
-    paths = write_outputs(result, args.out)
-    print(format_table(result))
-    print(f"run {result.elapsed:.2f} s; wrote {', '.join(str(p) for p in paths.values())}")
-    return 0
+main = common.ExperimentCLI(
+    __doc__, Fig2Config(), QUICK, DEFAULT_OUT, run_seeded, write_outputs, format_table
+).main
 
 
 if __name__ == "__main__":

@@ -17,20 +17,20 @@ Things the package does not offer and these experiments need, kept out of ``dlmi
   the object's axis (evaluated by ``Problem._grasp``, not re-implemented).
 * ``reach_start`` / ``pre_grasp_configuration``: natural start configurations (a plan from the
   default posture; damped-least-squares IK with a horizontal hand).
-* ``plan``: plan a list of contexts with one θ through any evaluator.
 * ``fig6_bars``: grouped, stacked bars in the shape of the paper's Fig. 6.
-* ``markdown_table``: a Markdown table from rows of strings.
+
+Planning a list of contexts, tables and CSV files: ``experiments.common``.
 """
 
 from __future__ import annotations
 
-import io
+import dataclasses
 from dataclasses import dataclass
 from typing import Mapping, Sequence
 
 import numpy as np
 
-from dlmioc_ros.learning import CrossValidationTable, PlanJob, PlannerSpec, atomic_write_bytes
+from dlmioc_ros.learning import CrossValidationTable, PlannerSpec
 from dlmioc_ros.planning import (
     CostWeights,
     MotionOptimizer,
@@ -41,6 +41,7 @@ from dlmioc_ros.planning import (
 )
 from dlmioc_ros.planning.objective import Problem
 from dlmioc_ros.robot import ArmModel
+from experiments import common
 
 __all__ = [
     "ScaledParameterSpace",
@@ -48,8 +49,6 @@ __all__ = [
     "UpwardPotentialOptimizer",
     "fig6_bars",
     "grasp_height_cost",
-    "markdown_table",
-    "plan",
     "pre_grasp_configuration",
     "reach_start",
     "theta_from",
@@ -189,14 +188,9 @@ class UpwardPlannerSpec(PlannerSpec):
 
     @classmethod
     def from_spec(cls, spec: PlannerSpec, upward: float) -> "UpwardPlannerSpec":
-        return cls(
-            urdf_xml=spec.urdf_xml,
-            key_points=spec.key_points,
-            end_effector=spec.end_effector,
-            default_posture=spec.default_posture,
-            options=spec.options,
-            upward=upward,
-        )
+        """``spec`` (every field of it) plus the upward potential."""
+        fields = {f.name: getattr(spec, f.name) for f in dataclasses.fields(PlannerSpec)}
+        return cls(**fields, upward=upward)
 
     def build_optimizer(self) -> MotionOptimizer:
         return UpwardPotentialOptimizer(self.build_model(), self.options, upward=self.upward)
@@ -273,24 +267,7 @@ def pre_grasp_configuration(
     return None
 
 
-# ---------------------------------------------------------------------- planning
-def plan(evaluator, space: ParameterSpace, theta: np.ndarray, contexts: Sequence[PlanningContext]) -> list:
-    """Plan every context with one θ (cold start) through an evaluator; results in order."""
-    theta = np.asarray(theta, dtype=float)
-    weights = space.decode(theta)
-    return evaluator.evaluate([PlanJob(f"c{i}", 0, c, theta, weights) for i, c in enumerate(contexts)])
-
-
 # ---------------------------------------------------------------------- reporting
-def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]], align: str | None = None) -> str:
-    """A Markdown table; ``align`` is one character per column (``l`` or ``r``, default: l then r)."""
-    align = align or "l" + "r" * (len(header) - 1)
-    marks = ["---:" if a == "r" else "---" for a in align]
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(marks) + "|"]
-    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
-    return "\n".join(lines) + "\n"
-
-
 def fig6_bars(
     path,
     table: CrossValidationTable,
@@ -305,11 +282,7 @@ def fig6_bars(
 ) -> None:
     """Fig. 6 layout: per demo set a group of bars, one per policy, imitation (yellow) stacked
     under the elbow term (red; light red for policies not trained on it), failures in black."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(10, 4.2), dpi=110)
-    FigureCanvasAgg(fig)
+    fig = common.new_figure((10, 4.2), dpi=110)
     ax = fig.add_subplot(1, 1, 1)
     width = 0.8 / len(policies)
     ticks, labels = [], []
@@ -345,7 +318,4 @@ def fig6_bars(
     ax.set_title(title, pad=16)
     ax.legend(fontsize=8, loc="upper left")
     ax.grid(True, axis="y", alpha=0.3)
-    fig.tight_layout()
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png")
-    atomic_write_bytes(path, buffer.getvalue())
+    common.save_figure(fig, path)

@@ -38,17 +38,16 @@ multiple of the typical joint-velocity weight.  The claim metrics are scale-free
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
-from dlmioc_ros.learning import (  # noqa: E402
+from dlmioc_ros.learning import (
     CompositeLoss,
     Evaluator,
     GenerationRecord,
@@ -56,25 +55,13 @@ from dlmioc_ros.learning import (  # noqa: E402
     PlannerSpec,
     Tuner,
     TunerOptions,
-    atomic_write_text,
     evaluate_policies,
     imitation_loss,
 )
-from dlmioc_ros.planning import ParameterSpace, PlannerOptions, PlanningContext  # noqa: E402
-from dlmioc_ros.robot import ArmModel  # noqa: E402
-from experiments.common import (  # noqa: E402
-    ScriptedTeacher,
-    align_frame_axis,
-    feasible_contexts,
-    fmt,
-    frame_axis_tilt,
-    make_evaluator,
-    markdown_table,
-    mean_of,
-    normalize_theta,
-    reach_contexts,
-    write_csv,
-)
+from dlmioc_ros.learning.synthetic import random_reach_contexts
+from dlmioc_ros.planning import ParameterSpace, PlannerOptions, PlanningContext
+from dlmioc_ros.robot import ArmModel
+from experiments import common
 
 DEFAULT_OUT = Path("results/experiments/va")
 PNG_NAME = "va_motion_shaping.png"
@@ -136,19 +123,16 @@ STYLE_NAMES = tuple(STYLES)
 class VAConfig:
     """One V-A run (all styles share the contexts; each style has its own demos and tuner)."""
 
-    styles: tuple[str, ...] = STYLE_NAMES
-    train: int = 8
-    test: int = 4
-    horizon: int = 16
+    styles: tuple[str, ...] = common.flag(STYLE_NAMES, f"styles to learn, of {', '.join(STYLES)}")
+    train: int = common.flag(8, "training contexts")
+    test: int = common.flag(4, "held-out contexts")
+    horizon: int = common.flag(16, "planner T")
     duration: float = 2.0
-    noise: float = 0.015
-    """RMS key-point displacement of the demo noise in metres."""
-    correlation: float = 0.0
-    """Noise correlation length as a fraction of the demo (0: white)."""
-    generations: int = 60
-    population: int | None = None
-    """CMA λ; None = Hansen's default (11 for d = 11)."""
-    workers: int = 2
+    noise: float = common.flag(0.015, "RMS key-point displacement of the demo noise in metres")
+    correlation: float = common.flag(0.0, "noise correlation length as a fraction of the demo (0: white)")
+    generations: int = common.flag(60, "CMA generations per style")
+    population: int | None = common.flag(None, "CMA λ (default: Hansen's, 11 for d = 11)")
+    workers: int = common.flag(2, "planner processes, 0 = serial")
 
     def __post_init__(self) -> None:
         unknown = [s for s in self.styles if s not in STYLES]
@@ -175,9 +159,9 @@ def make_space(model: ArmModel) -> ParameterSpace:
     return ParameterSpace(model.joint_names, EXPOSED)
 
 
-def teachers(config: VAConfig) -> dict[str, ScriptedTeacher]:
+def teachers(config: VAConfig) -> dict[str, common.ScriptedTeacher]:
     return {
-        name: ScriptedTeacher(
+        name: common.ScriptedTeacher(
             name,
             STYLES[name][1],
             STYLES[name][0],
@@ -190,7 +174,7 @@ def teachers(config: VAConfig) -> dict[str, ScriptedTeacher]:
 
 def level_posture(model: ArmModel) -> np.ndarray:
     """q_default moved until the palm is level (the start posture of every context)."""
-    q, _ = align_frame_axis(
+    q, _ = common.align_frame_axis(
         model,
         np.asarray(model.default_posture, dtype=float),
         frame=PALM_FRAME,
@@ -206,17 +190,22 @@ def draw_contexts(model: ArmModel, rng: np.random.Generator, count: int) -> list
     base = level_posture(model)
 
     def project(q: np.ndarray) -> np.ndarray:
-        return align_frame_axis(model, q, frame=PALM_FRAME, axis=PALM_NORMAL, direction=LEVEL_DIRECTION)[0]
+        return common.align_frame_axis(
+            model, q, frame=PALM_FRAME, axis=PALM_NORMAL, direction=LEVEL_DIRECTION
+        )[0]
 
-    return reach_contexts(
+    return random_reach_contexts(
         model,
         rng,
         count,
         start_posture=base,
         start_spread=0.15,
         goal_spread=0.7,
-        min_distance=0.25,
         project_start=project,
+        min_distance=0.25,
+        min_goal_x=0.35,
+        check_start_key_points=True,
+        obstacle=False,
     )
 
 
@@ -225,7 +214,7 @@ def draw_contexts(model: ArmModel, rng: np.random.Generator, count: int) -> list
 class StyleData:
     """One style's demos and its teacher's noise-free plans."""
 
-    teacher: ScriptedTeacher
+    teacher: common.ScriptedTeacher
     theta_star: np.ndarray
     train: dict[str, JointTrajectoryDemo]
     test: dict[str, JointTrajectoryDemo]
@@ -240,7 +229,7 @@ def make_task_data(
     tutors = teachers(config)
     thetas = [t.theta_vector(space) for t in tutors.values()]
     count = config.train + config.test
-    contexts, plans = feasible_contexts(
+    contexts, plans = common.feasible_contexts(
         lambda k: draw_contexts(model, rng, k), count, evaluator=evaluator, space=space, thetas=thetas
     )
     data = {}
@@ -311,7 +300,7 @@ def behaviour(model: ArmModel, trajectories: Sequence[np.ndarray | None]) -> dic
         straight.append(float(np.max(np.linalg.norm(ee - ee[0] - s[:, None] * chord, axis=1))))
         tilt.append(
             float(
-                frame_axis_tilt(
+                common.frame_axis_tilt(
                     model, q, frame=PALM_FRAME, axis=PALM_NORMAL, direction=LEVEL_DIRECTION
                 ).mean()
             )
@@ -382,7 +371,7 @@ def run(config: VAConfig, seed: int, *, evaluator: Evaluator | None = None) -> V
     space = make_space(model)
     loss = imitation_loss()
     own = evaluator is None
-    evaluator = make_evaluator(spec, config.workers) if evaluator is None else evaluator
+    evaluator = common.make_evaluator(spec, config.workers) if evaluator is None else evaluator
     try:
         _, data = make_task_data(config, model, space, evaluator, seed)
         styles = {
@@ -427,12 +416,14 @@ def run(config: VAConfig, seed: int, *, evaluator: Evaluator | None = None) -> V
 # ----------------------------------------------------------------------------- claim metrics
 def ratios(theta: np.ndarray, names: Sequence[str]) -> dict[str, float]:
     """Scale-free claim metrics of one θ."""
-    jv = mean_of(theta, names, JOINT_VELOCITY)
-    forearm = mean_of(theta, names, FOREARM)
+    jv = common.mean_of(theta, names, JOINT_VELOCITY)
+    forearm = common.mean_of(theta, names, FOREARM)
     return {
-        "shoulder_over_forearm": mean_of(theta, names, SHOULDER) / forearm if forearm > 0 else math.inf,
-        "task_over_joint": mean_of(theta, names, ("task_velocity",)) / jv if jv > 0 else math.inf,
-        "orientation_over_joint": mean_of(theta, names, ("orientation",)) / jv if jv > 0 else math.inf,
+        "shoulder_over_forearm": common.mean_of(theta, names, SHOULDER) / forearm
+        if forearm > 0
+        else math.inf,
+        "task_over_joint": common.mean_of(theta, names, ("task_velocity",)) / jv if jv > 0 else math.inf,
+        "orientation_over_joint": common.mean_of(theta, names, ("orientation",)) / jv if jv > 0 else math.inf,
     }
 
 
@@ -448,31 +439,20 @@ def claim_checks(result: VAResult) -> list[tuple[str, bool | None, str]]:
                 "favoured joints get lower velocity weights (shoulder/forearm weight ratio: "
                 "shoulder style < 1 < forearm style)",
                 a < 1.0 < b,
-                f"{fmt(a)} vs {fmt(b)}",
+                f"{common.fmt(a)} vs {common.fmt(b)}",
             )
         )
-    if "straight" in s:
-        others = {n: v["task_over_joint"] for n, v in r.items() if n != "straight"}
-        value = r["straight"]["task_over_joint"]
+    for style, ratio, claim in (
+        ("straight", "task_over_joint", "straight style has the highest task/joint velocity ratio"),
+        ("level", "orientation_over_joint", "level-palm style has the highest orientation/joint ratio"),
+    ):
+        if style not in s:
+            continue
+        others = {n: v[ratio] for n, v in r.items() if n != style}
+        value = r[style][ratio]
         holds = all(value > o for o in others.values()) if others else None
-        checks.append(
-            (
-                "straight style has the highest task/joint velocity ratio",
-                holds,
-                f"{fmt(value)} vs " + ", ".join(f"{n} {fmt(v)}" for n, v in others.items()),
-            )
-        )
-    if "level" in s:
-        others = {n: v["orientation_over_joint"] for n, v in r.items() if n != "level"}
-        value = r["level"]["orientation_over_joint"]
-        holds = all(value > o for o in others.values()) if others else None
-        checks.append(
-            (
-                "level-palm style has the highest orientation/joint ratio",
-                holds,
-                f"{fmt(value)} vs " + ", ".join(f"{n} {fmt(v)}" for n, v in others.items()),
-            )
-        )
+        evidence = f"{common.fmt(value)} vs " + ", ".join(f"{n} {common.fmt(v)}" for n, v in others.items())
+        checks.append((claim, holds, evidence))
     return checks
 
 
@@ -481,7 +461,7 @@ def weights_rows(result: VAResult) -> list[dict[str, object]]:
     rows = []
     for name, st in result.styles.items():
         for policy, theta in (("teacher θ*", st.theta_star), ("learned", st.theta_learned)):
-            normalized, scale = normalize_theta(theta, result.names, JOINT_VELOCITY)
+            normalized, scale = common.normalize_theta(theta, result.names, JOINT_VELOCITY)
             row: dict[str, object] = {"style": name, "policy": policy, "scale": scale}
             row.update({SHORT_NAMES[n]: float(v) for n, v in zip(result.names, normalized)})
             row.update(ratios(theta, result.names))
@@ -550,7 +530,7 @@ def format_tables(result: VAResult) -> str:
         ]
         for r in weights_rows(result)
     ]
-    lines += [markdown_table(header, rows, align="ll" + "r" * (len(header) - 2), digits=2), ""]
+    lines += [common.markdown_table(header, rows, align="ll" + "r" * (len(header) - 2), digits=2), ""]
     lines += [
         "Mean loss per demo (Eq. 8, m²) with cold-started plans; oracle = the teacher's θ* (noise floor).",
         "",
@@ -584,11 +564,11 @@ def format_tables(result: VAResult) -> str:
         ]
         for r in loss_rows(result)
     ]
-    lines += [markdown_table(header, rows), ""]
+    lines += [common.markdown_table(header, rows), ""]
     names = list(result.styles)
     lines += ["Held-out loss of each style's learned θ (rows) on each style's held-out demos (columns):", ""]
     rows = [[p, *(result.cross[p][d] for d in names)] for p in names]
-    lines += [markdown_table(["policy \\ demos", *names], rows), ""]
+    lines += [common.markdown_table(["policy \\ demos", *names], rows), ""]
     lines += [
         "Behaviour of the held-out plans (oracle = teacher's noise-free plans): share of joint travel in "
         "a1 + a2, largest distance (cm) of the end effector from the start-goal line, "
@@ -600,7 +580,7 @@ def format_tables(result: VAResult) -> str:
         for r in behaviour_rows(result)
     ]
     lines += [
-        markdown_table(
+        common.markdown_table(
             ["style", "policy", "a1+a2 travel share", "EE off line (cm)", "palm tilt °"], rows, align="llrrr"
         ),
         "",
@@ -613,41 +593,18 @@ def format_tables(result: VAResult) -> str:
     return "\n".join(lines) + "\n"
 
 
-def history_rows(result: VAResult) -> list[dict[str, object]]:
-    return [
-        {
-            "style": name,
-            "generation": r.generation,
-            "evaluations": r.evaluations,
-            "best_loss": r.best_loss,
-            "median_loss": r.median_loss,
-            "mean_loss": r.mean_loss,
-            "best_so_far": r.best_so_far,
-            "sigma": r.sigma,
-            "failed_plans": r.failed_plans,
-        }
-        for name, st in result.styles.items()
-        for r in st.history
-    ]
-
-
 def plot(path: Path, result: VAResult) -> None:
     """Normalized learned vs teacher weights per style, learning curves, held-out losses."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     names = list(result.styles)
     short = [SHORT_NAMES[n] for n in result.names]
-    fig = plt.figure(figsize=(16, 8.5))
+    fig = common.new_figure((16, 8.5))
     grid = fig.add_gridspec(2, max(len(names), 2))
     x = np.arange(len(short))
     for k, name in enumerate(names):
         ax = fig.add_subplot(grid[0, k])
         st = result.styles[name]
-        star, _ = normalize_theta(st.theta_star, result.names, JOINT_VELOCITY)
-        learned, _ = normalize_theta(st.theta_learned, result.names, JOINT_VELOCITY)
+        star, _ = common.normalize_theta(st.theta_star, result.names, JOINT_VELOCITY)
+        learned, _ = common.normalize_theta(st.theta_learned, result.names, JOINT_VELOCITY)
         ax.bar(x - 0.2, star, 0.4, color="0.6", label="teacher θ*")
         ax.bar(x + 0.2, learned, 0.4, color=f"C{k}", label="learned")
         ax.set_xticks(x)
@@ -663,9 +620,7 @@ def plot(path: Path, result: VAResult) -> None:
             [r.evaluations for r in hist], [r.best_so_far / oracle for r in hist], color=f"C{k}", label=name
         )
     ax.axhline(1.0, color="k", lw=0.6)
-    ax.set_xlabel("plans evaluated")
-    ax.set_ylabel("best training loss / oracle")
-    ax.set_title("learning curves")
+    ax.set(xlabel="plans evaluated", ylabel="best training loss / oracle", title="learning curves")
     ax.legend(fontsize=8)
     ax = fig.add_subplot(grid[1, max(1, len(names) // 2) :])
     xs = np.arange(len(names))
@@ -679,88 +634,30 @@ def plot(path: Path, result: VAResult) -> None:
             color=color,
             label={"random": "random x0", "learned": "learned", "oracle": "teacher θ*"}[policy],
         )
-    ax.set_xticks(xs)
-    ax.set_xticklabels(names)
-    ax.set_yscale("log")
-    ax.set_ylabel("held-out loss per demo (m²)")
+    ax.set(xticks=xs, xticklabels=names, yscale="log", ylabel="held-out loss per demo (m²)")
     ax.set_title("held-out loss (cold plans)")
     ax.legend(fontsize=8)
     fig.suptitle(f"V-A motion shaping (seed {result.seed})")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    common.save_figure(fig, path, dpi=100)
 
 
 def write_outputs(result: VAResult, out: Path) -> dict[str, Path]:
-    out.mkdir(parents=True, exist_ok=True)
-    paths = {
-        "table_md": out / TABLE_MD,
-        "weights_csv": out / WEIGHTS_CSV,
-        "losses_csv": out / LOSSES_CSV,
-        "cross_csv": out / CROSS_CSV,
-        "behaviour_csv": out / BEHAVIOUR_CSV,
-        "history_csv": out / HISTORY_CSV,
-        "png": out / PNG_NAME,
-    }
-    atomic_write_text(paths["table_md"], format_tables(result))
-    write_csv(paths["weights_csv"], weights_rows(result))
-    write_csv(paths["losses_csv"], loss_rows(result))
-    write_csv(paths["cross_csv"], [{"policy": p, **row} for p, row in result.cross.items()])
-    write_csv(paths["behaviour_csv"], behaviour_rows(result))
-    write_csv(paths["history_csv"], history_rows(result))
-    plot(paths["png"], result)
-    return paths
+    histories = (({"style": name}, st.history) for name, st in result.styles.items())
+    return common.write_files(
+        out,
+        {
+            "table_md": (TABLE_MD, format_tables(result)),
+            "weights_csv": (WEIGHTS_CSV, weights_rows(result)),
+            "losses_csv": (LOSSES_CSV, loss_rows(result)),
+            "cross_csv": (CROSS_CSV, [{"policy": p, **row} for p, row in result.cross.items()]),
+            "behaviour_csv": (BEHAVIOUR_CSV, behaviour_rows(result)),
+            "history_csv": (HISTORY_CSV, common.history_rows(histories, ("sigma", "failed_plans"))),
+            "png": (PNG_NAME, lambda path: plot(path, result)),
+        },
+    )
 
 
-def config_from_args(args: argparse.Namespace) -> VAConfig:
-    cfg = QUICK if args.quick else VAConfig()
-    overrides = {
-        name: getattr(args, name)
-        for name in (
-            "train",
-            "test",
-            "horizon",
-            "noise",
-            "correlation",
-            "generations",
-            "population",
-            "workers",
-        )
-        if getattr(args, name) is not None
-    }
-    if args.styles:
-        overrides["styles"] = tuple(args.styles)
-    return replace(cfg, **overrides)
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--styles", nargs="+", choices=STYLE_NAMES, default=None, help="default: all four")
-    parser.add_argument("--train", type=int, default=None, help="training contexts (default 8)")
-    parser.add_argument("--test", type=int, default=None, help="held-out contexts (default 4)")
-    parser.add_argument("--horizon", type=int, default=None, help="planner T (default 16)")
-    parser.add_argument(
-        "--noise", type=float, default=None, help="demo noise, RMS key-point metres (default 0.015)"
-    )
-    parser.add_argument(
-        "--correlation", type=float, default=None, help="noise correlation length / demo (default 0)"
-    )
-    parser.add_argument(
-        "--generations", type=int, default=None, help="CMA generations per style (default 60)"
-    )
-    parser.add_argument("--population", type=int, default=None, help="CMA λ (default: Hansen's)")
-    parser.add_argument("--workers", type=int, default=None, help="planner processes (default 2; 0 = serial)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
-    parser.add_argument(
-        "--quick", action="store_true", help="a small run (2 styles, 4 + 2 contexts, T = 10, 6 generations)"
-    )
-    args = parser.parse_args(argv)
-    result = run(config_from_args(args), args.seed)
-    paths = write_outputs(result, args.out)
-    print(format_tables(result))
-    print(f"wrote {', '.join(str(p) for p in paths.values())}")
-    return 0
+main = common.ExperimentCLI(__doc__, VAConfig(), QUICK, DEFAULT_OUT, run, write_outputs, format_tables).main
 
 
 if __name__ == "__main__":

@@ -42,41 +42,33 @@ Outputs in ``--out`` (default ``results/experiments/vbc``): ``vbc_table.md`` (al
 
 from __future__ import annotations
 
-import argparse
-import csv
-import io
 import sys
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Mapping
 
 import numpy as np
 
-from dlmioc_ros.learning import (  # noqa: E402
+from dlmioc_ros.learning import (
     CompositeLoss,
     CrossValidationTable,
     ElbowHeight,
     PlannerSpec,
-    ProcessPoolEvaluator,
-    SerialEvaluator,
     SketchDemo,
     SketchImitation,
     Tuner,
     TunerOptions,
     WeightedTerm,
-    atomic_write_bytes,
-    atomic_write_text,
     CrossValidationRow,
     evaluate_policies,
     random_policy,
     split_demos,
     symmetric_path_distance,
 )
-from dlmioc_ros.learning.synthetic import sketch_demo  # noqa: E402
-from dlmioc_ros.planning import Cylinder, ParameterSpace, PlannerOptions, PlanningContext, PositionGoal  # noqa: E402
-
-from experiments.sketch_helpers import fig6_bars, markdown_table, plan, reach_start, theta_from  # noqa: E402
+from dlmioc_ros.learning.synthetic import sketch_demo
+from dlmioc_ros.planning import Cylinder, ParameterSpace, PlannerOptions, PlanningContext, PositionGoal
+from experiments import common
+from experiments.sketch_helpers import fig6_bars, reach_start, theta_from
 
 DEFAULT_OUT = Path("results/experiments/vbc")
 SETS = ("I-train", "I-test", "II-train", "II-test")
@@ -100,17 +92,17 @@ FAILURE_PENALTY = 1.0
 class VBCConfig:
     """Settings of one run (defaults: the full experiment)."""
 
-    demos_per_type: int = 24
-    test_per_type: int = 8
-    horizon: int = 15
+    demos_per_type: int = common.flag(24, "sketches per motion type")
+    test_per_type: int = common.flag(8, "held-out sketches per type")
+    horizon: int = common.flag(15, "planner horizon T")
     duration: float = 2.0
     sketch_noise: float = 0.01
     sketch_points: tuple[int, int] = (8, 30)
-    elbow_weight: float = 0.5
+    elbow_weight: float = common.flag(0.5, "weight of the elbow term")
     elbow_reference: float = 0.6
-    generations: int = 25
+    generations: int = common.flag(25, "CMA generations per policy")
     population: int | None = None
-    workers: int = 2
+    workers: int = common.flag(2, "planner processes, 1 = in-process")
 
 
 QUICK = VBCConfig(demos_per_type=9, test_per_type=3, horizon=12, generations=6)
@@ -226,7 +218,7 @@ def make_demos(
         context = draw_context(rng, optimizer, free)
         if context is None:
             continue
-        (result,) = plan(evaluator, space, theta, [context])
+        (result,) = common.plan_all(evaluator, space, theta, [context])
         if not result.success:
             continue
         points = int(rng.integers(config.sketch_points[0], config.sketch_points[1] + 1))
@@ -260,8 +252,7 @@ def run(config: VBCConfig, seed: int, *, log=print) -> VBCResult:
     model = spec.build_model()
     optimizer = spec.build_optimizer()
     space = make_space(model)
-    serial = SerialEvaluator(optimizer)
-    evaluator = ProcessPoolEvaluator(spec, workers=config.workers) if config.workers > 1 else serial
+    evaluator = common.make_evaluator(spec, config.workers, in_process_up_to=1)
     root = np.random.default_rng(seed)
     try:
         demo_sets: dict[str, dict[str, SketchDemo]] = {}
@@ -280,7 +271,7 @@ def run(config: VBCConfig, seed: int, *, log=print) -> VBCResult:
             if kind == "I":
                 # How different the styles are: the type II teacher's traces on the type I contexts
                 # vs the type I teacher's (what a perfect type II policy scores there, noise-free).
-                other = plan(
+                other = common.plan_all(
                     evaluator, space, teacher_theta(space, "II"), [d.context for d in demos.values()]
                 )
                 teacher_distance = float(
@@ -382,8 +373,8 @@ def _example_plans(demo_sets, thetas, space, evaluator) -> dict[str, list]:
         out[kind] = [
             chosen,
             [True, True, False],
-            plan(evaluator, space, thetas["A"], contexts),
-            plan(evaluator, space, thetas["C"], contexts),
+            common.plan_all(evaluator, space, thetas["A"], contexts),
+            common.plan_all(evaluator, space, thetas["C"], contexts),
         ]
     return out
 
@@ -414,21 +405,17 @@ def format_table(result: VBCResult) -> str:
                 f"{row.total:.4f}{fail}"
             )
         rows.append(cells)
-    lines.append(markdown_table(header, rows))
     lines += [
+        common.markdown_table(header, rows),
+        "",
         "Median sketch distance over the set's demos, mm (robust to a plan that passes the cylinder on the "
         "other side):",
         "",
     ]
-    lines.append(
-        markdown_table(
-            ["policy", *SETS],
-            [
-                [p, *(f"{1000 * result.median_sketch(p, s):.1f}" for s in SETS)]
-                for p in (*POLICIES, *REFERENCES)
-            ],
-        )
-    )
+    medians = [
+        [p, *(f"{1000 * result.median_sketch(p, s):.1f}" for s in SETS)] for p in (*POLICIES, *REFERENCES)
+    ]
+    lines += [common.markdown_table(["policy", *SETS], medians), ""]
     names = result.space.names
     ratio_rows = []
     for p in (*REFERENCES, *POLICIES):
@@ -447,10 +434,11 @@ def format_table(result: VBCResult) -> str:
     lines += [
         "Learned obstacle metric (θ; teachers: type I radial 10 / angular 0.5, type II 0.5 / 10):",
         "",
-        markdown_table(
+        common.markdown_table(
             ["policy", "cylinder_radial", "cylinder_angular", "radial / angular", "task_velocity", "posture"],
             ratio_rows,
         ),
+        "",
         "Claims:",
         "",
     ]
@@ -464,79 +452,58 @@ def format_table(result: VBCResult) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_theta_csv(path: Path, result: VBCResult) -> None:
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(["policy", *result.space.names])
-    for p in (*REFERENCES, *POLICIES):
-        writer.writerow([p, *np.abs(result.thetas[p]).tolist()])
-    atomic_write_text(path, buffer.getvalue())
+def theta_rows(result: VBCResult) -> list[dict[str, object]]:
+    names = result.space.names
+    return [
+        {"policy": p, **dict(zip(names, np.abs(result.thetas[p]).tolist()))} for p in (*REFERENCES, *POLICIES)
+    ]
 
 
-def write_per_demo_csv(path: Path, result: VBCResult) -> None:
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(["policy", "set", "demo", "sketch_m", "elbow_above_reference_m", "failed"])
-    for (policy, set_name), losses in result.per_demo.items():
-        for key, loss in losses.items():
-            writer.writerow(
-                [
-                    policy,
-                    set_name,
-                    key,
-                    loss.raw.get("sketch", ""),
-                    loss.raw.get("elbow_height", ""),
-                    int(loss.failed),
-                ]
-            )
-    atomic_write_text(path, buffer.getvalue())
+def per_demo_rows(result: VBCResult) -> list[dict[str, object]]:
+    return [
+        {
+            "policy": policy,
+            "set": set_name,
+            "demo": key,
+            "sketch_m": loss.raw.get("sketch", ""),
+            "elbow_above_reference_m": loss.raw.get("elbow_height", ""),
+            "failed": int(loss.failed),
+        }
+        for (policy, set_name), losses in result.per_demo.items()
+        for key, loss in losses.items()
+    ]
 
 
-def write_history_csv(path: Path, result: VBCResult) -> None:
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(
-        [
-            "policy",
-            "generation",
-            "evaluations",
-            "best_loss",
-            "median_loss",
-            "mean_loss",
-            "best_so_far",
-            "failed_plans",
-            "wall_time",
-        ]
+def plot_fig6(path: Path, result: VBCResult) -> None:
+    fig6_bars(
+        path,
+        result.table,
+        sets=SETS,
+        policies=POLICIES,
+        trained_on_elbow=("B", "D"),
+        set_labels={
+            "I-train": "type I train",
+            "I-test": "type I test",
+            "II-train": "type II train",
+            "II-test": "type II test",
+        },
+        title=(
+            f"V-B/V-C (Fig. 6): loss of each policy on each set (elbow weight {result.config.elbow_weight:g})"
+        ),
     )
-    for p, history in result.histories.items():
-        for r in history:
-            writer.writerow(
-                [
-                    p,
-                    r.generation,
-                    r.evaluations,
-                    r.best_loss,
-                    r.median_loss,
-                    r.mean_loss,
-                    r.best_so_far,
-                    r.failed_plans,
-                    r.wall_time,
-                ]
-            )
-    atomic_write_text(path, buffer.getvalue())
 
 
 def plot_sketches(path: Path, result: VBCResult) -> None:
-    """Fig. 5-like top views: sketches (train red, test blue), A's plan (green), C's plan (grey)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    """Fig. 5-like top views: sketches (train red, test blue), A's plan (green), C's plan (grey);
+    nothing without ``result.sketch_plans``."""
+    if not result.sketch_plans:
+        return
     from matplotlib.patches import Circle
 
     from dlmioc_ros.robot import default_lwr_model
 
     model = default_lwr_model()
-    fig = Figure(figsize=(12, 7.5), dpi=100)
-    FigureCanvasAgg(fig)
+    fig = common.new_figure((12, 7.5), dpi=100)
     for row, kind in enumerate(("I", "II")):
         demos, in_train, plans_a, plans_c = result.sketch_plans[kind]
         for col, (demo, is_train, pa, pc) in enumerate(zip(demos, in_train, plans_a, plans_c)):
@@ -576,86 +543,26 @@ def plot_sketches(path: Path, result: VBCResult) -> None:
         "is exp(−s²/2ℓ²), ℓ = 15 cm), the goal (star)",
         fontsize=10,
     )
-    fig.tight_layout()
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png")
-    atomic_write_bytes(path, buffer.getvalue())
+    common.save_figure(fig, path)
 
 
 def write_outputs(result: VBCResult, out: Path) -> dict[str, Path]:
-    out.mkdir(parents=True, exist_ok=True)
-    paths = {
-        "table_md": out / "vbc_table.md",
-        "table_csv": out / "vbc_table.csv",
-        "per_demo_csv": out / "vbc_per_demo.csv",
-        "theta_csv": out / "vbc_theta.csv",
-        "history_csv": out / "vbc_history.csv",
-        "fig6_png": out / "vbc_fig6.png",
-        "sketches_png": out / "vbc_sketches.png",
-    }
-    atomic_write_text(paths["table_md"], format_table(result))
-    result.table.to_csv(paths["table_csv"])
-    write_per_demo_csv(paths["per_demo_csv"], result)
-    write_theta_csv(paths["theta_csv"], result)
-    write_history_csv(paths["history_csv"], result)
-    fig6_bars(
-        paths["fig6_png"],
-        result.table,
-        sets=SETS,
-        policies=POLICIES,
-        trained_on_elbow=("B", "D"),
-        set_labels={
-            "I-train": "type I train",
-            "I-test": "type I test",
-            "II-train": "type II train",
-            "II-test": "type II test",
+    histories = (({"policy": p}, history) for p, history in result.histories.items())
+    return common.write_files(
+        out,
+        {
+            "table_md": ("vbc_table.md", format_table(result)),
+            "table_csv": ("vbc_table.csv", result.table.to_csv),
+            "per_demo_csv": ("vbc_per_demo.csv", per_demo_rows(result)),
+            "theta_csv": ("vbc_theta.csv", theta_rows(result)),
+            "history_csv": ("vbc_history.csv", common.history_rows(histories, ("failed_plans", "wall_time"))),
+            "fig6_png": ("vbc_fig6.png", lambda path: plot_fig6(path, result)),
+            "sketches_png": ("vbc_sketches.png", lambda path: plot_sketches(path, result)),
         },
-        title=(
-            f"V-B/V-C (Fig. 6): loss of each policy on each set (elbow weight {result.config.elbow_weight:g})"
-        ),
     )
-    if result.sketch_plans:
-        plot_sketches(paths["sketches_png"], result)
-    return paths
 
 
-def config_from_args(args: argparse.Namespace) -> VBCConfig:
-    cfg = QUICK if args.quick else VBCConfig()
-    overrides: Mapping[str, object] = {
-        name: getattr(args, name)
-        for name in ("generations", "elbow_weight", "workers", "horizon", "demos_per_type", "test_per_type")
-        if getattr(args, name) is not None
-    }
-    return replace(cfg, **overrides)
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
-    parser.add_argument("--quick", action="store_true", help="a small run (2 x 9 sketches, 6 generations)")
-    parser.add_argument(
-        "--generations", type=int, default=None, help="CMA generations per policy (default 25)"
-    )
-    parser.add_argument(
-        "--elbow-weight", type=float, default=None, help="weight of the elbow term (default 0.5)"
-    )
-    parser.add_argument(
-        "--workers", type=int, default=None, help="planner processes (default 2; 1 = in-process)"
-    )
-    parser.add_argument("--horizon", type=int, default=None, help="planner horizon T (default 15)")
-    parser.add_argument(
-        "--demos-per-type", type=int, default=None, help="sketches per motion type (default 24)"
-    )
-    parser.add_argument(
-        "--test-per-type", type=int, default=None, help="held-out sketches per type (default 8)"
-    )
-    args = parser.parse_args(argv)
-    result = run(config_from_args(args), args.seed)
-    paths = write_outputs(result, args.out)
-    print(format_table(result))
-    print(f"run {result.elapsed:.0f} s; wrote {', '.join(str(p) for p in paths.values())}")
-    return 0
+main = common.ExperimentCLI(__doc__, VBCConfig(), QUICK, DEFAULT_OUT, run, write_outputs, format_table).main
 
 
 if __name__ == "__main__":

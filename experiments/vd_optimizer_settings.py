@@ -43,32 +43,25 @@ Setup (paper, Sec. V-D):
 
 from __future__ import annotations
 
-import argparse
 import itertools
 import math
 import sys
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 from scipy import stats
 
-from dlmioc_ros.learning import (
-    PlannerSpec,
-    Tuner,
-    TunerOptions,
-    atomic_write_text,
-    evaluate_policies,
-    imitation_loss,
-)  # noqa: E402
-from dlmioc_ros.planning import ParameterSpace  # noqa: E402
-from experiments import va_motion_shaping as va  # noqa: E402
-from experiments import vbc_sketches_elbow as vbc  # noqa: E402
-from experiments.common import fmt, make_evaluator, markdown_table, normalize_theta, write_csv  # noqa: E402
+from dlmioc_ros.learning import PlannerSpec, Tuner, TunerOptions, evaluate_policies, imitation_loss
+from dlmioc_ros.planning import ParameterSpace
+from experiments import va_motion_shaping as va
+from experiments import vbc_sketches_elbow as vbc
+from experiments import common
 
 DEFAULT_OUT = Path("results/experiments/vd")
+SEED_HELP = "task seed (contexts and demo noise)"
 PNG_NAME = "vd_optimizer_settings.png"
 TABLE_MD = "vd_table.md"
 TABLE_CSV = "vd_table.csv"
@@ -82,25 +75,29 @@ TASK_NAMES = tuple(va.STYLE_NAMES) + tuple(SKETCH_TASKS)
 
 @dataclass(frozen=True)
 class VDConfig:
-    tasks: tuple[str, ...] = ("level",)
-    """Motion problems, each run on its own: V-A styles and/or V-B sketch tasks (``TASK_NAMES``)."""
-    domains: tuple[float, ...] = (1.0, 5.0, 10.0)
-    """Upper bounds of the domains [0, b]."""
-    seeds: int = 4
-    """Optimizer seeds per domain (and for BIPOP)."""
-    bipop: bool = True
+    tasks: tuple[str, ...] = common.flag(
+        ("level",),
+        f"motion problems, each run on its own, of {', '.join(TASK_NAMES)} (V-A styles, V-B sketch types)",
+        names=("--task", "--tasks"),
+    )
+    domains: tuple[float, ...] = common.flag((1.0, 5.0, 10.0), "upper bounds b of the domains [0, b]")
+    seeds: int = common.flag(4, "optimizer seeds per domain (and for BIPOP)")
+    bipop: bool = common.flag(True, "also BIPOP restarts on [0, bipop_domain], seeds times")
     bipop_domain: float = 10.0
-    train: int = 4
-    test: int = 4
-    horizon: int = 16
+    train: int = common.flag(4, "training demos per task")
+    test: int = common.flag(4, "held-out demos per task")
+    horizon: int = common.flag(16, "planner T")
     noise: float = 0.015
-    generations: int = 60
-    """Budget: this many generations of Hansen's λ (plus anchor plans) per run, in plans."""
-    tolfunrel: float = 0.05
-    threshold: float = 1.1
-    common_seeds: bool = False
-    """Ablation: the same optimizer seeds in every setting (paired runs) instead of independent ones."""
-    workers: int = 2
+    """RMS key-point displacement of the V-A demo noise in metres."""
+    generations: int = common.flag(
+        60, "budget: this many generations of Hansen's λ (plus anchor plans) per run, in plans"
+    )
+    tolfunrel: float = common.flag(0.05, "CMA stop criterion")
+    threshold: float = common.flag(1.1, "convergence = within this × the best final training loss")
+    common_seeds: bool = common.flag(
+        False, "ablation: the same optimizer seeds in every setting (paired runs) instead of independent ones"
+    )
+    workers: int = common.flag(2, "planner processes, 0 = serial")
 
     def __post_init__(self) -> None:
         unknown = [t for t in self.tasks if t not in TASK_NAMES]
@@ -253,7 +250,7 @@ def run_task(name: str, config: VDConfig, seed: int) -> VDResult:
     started = time.perf_counter()
     spec, _, _, _ = task_planner(name, config)
     model = spec.build_model()
-    evaluator = make_evaluator(spec, config.workers)
+    evaluator = common.make_evaluator(spec, config.workers)
     settings = [(b, "none") for b in config.domains] + (
         [(config.bipop_domain, "bipop")] if config.bipop else []
     )
@@ -267,7 +264,7 @@ def run_task(name: str, config: VDConfig, seed: int) -> VDResult:
         (oracle_test,), _ = evaluate_policies(
             [task.theta_star], task.test, space=space, loss=loss, model=model, evaluator=evaluator
         )
-        star, _ = normalize_theta(task.theta_star, space.names, va.JOINT_VELOCITY)
+        star, _ = common.normalize_theta(task.theta_star, space.names, va.JOINT_VELOCITY)
         popsize = 4 + int(3 * math.log(space.dim))
         budget = config.generations * (popsize + 1) * config.train
         for (domain, restarts), k in itertools.product(settings, range(config.seeds)):
@@ -285,7 +282,7 @@ def run_task(name: str, config: VDConfig, seed: int) -> VDResult:
             (test,), _ = evaluate_policies(
                 [result.theta], task.test, space=space, loss=loss, model=model, evaluator=evaluator
             )
-            learned, _ = normalize_theta(result.theta, space.names, va.JOINT_VELOCITY)
+            learned, _ = common.normalize_theta(result.theta, space.names, va.JOINT_VELOCITY)
             # plans when the first CMA run stopped: its last generation (before a restart, or at the end)
             first_run = [r.evaluations for r in result.history if r.restart == 0]
             restarted = any(r.restart > 0 for r in result.history)
@@ -454,9 +451,9 @@ def format_tables(results: VDResult | Sequence[VDResult]) -> str:
     for r in results:
         lines.append(
             f"- {r.task}: {r.description}, d = {r.dim}, budget {r.budget} plans per run; "
-            f"the teacher's θ* has {fmt(r.oracle_train, 4)} on the training demos, "
-            f"{fmt(r.oracle_test, 4)} held out; convergence "
-            f"target {fmt(r.target, 4)}; {r.elapsed:.0f} s wall"
+            f"the teacher's θ* has {common.fmt(r.oracle_train, 4)} on the training demos, "
+            f"{common.fmt(r.oracle_test, 4)} held out; convergence "
+            f"target {common.fmt(r.target, 4)}; {r.elapsed:.0f} s wall"
         )
     lines += [
         "",
@@ -482,15 +479,16 @@ def format_tables(results: VDResult | Sequence[VDResult]) -> str:
         [
             r["task"],
             r["setting"],
-            f"{fmt(r['convergence_mean'])} ± {fmt(r['convergence_std'])}",
+            f"{common.fmt(r['convergence_mean'])} ± {common.fmt(r['convergence_std'])}",
             f"{r['reached']}/{r['runs']}",
             (
-                f"{fmt(r['first_stop_mean'])} ± {fmt(r['first_stop_std'])} ({r['stopped']}/{r['runs']})"
+                f"{common.fmt(r['first_stop_mean'])} ± {common.fmt(r['first_stop_std'])} "
+                f"({r['stopped']}/{r['runs']})"
                 if r["stopped"]
                 else f"never (0/{r['runs']})"
             ),
-            f"{fmt(r['final_mean'], 4)} ± {fmt(r['final_std'], 2)}",
-            f"{fmt(r['test_mean'], 4)} ± {fmt(r['test_std'], 2)}",
+            f"{common.fmt(r['final_mean'], 4)} ± {common.fmt(r['final_std'], 2)}",
+            f"{common.fmt(r['test_mean'], 4)} ± {common.fmt(r['test_std'], 2)}",
             r["theta_error_mean"],
             r["restarts_mean"],
             r["seconds_mean"],
@@ -499,7 +497,7 @@ def format_tables(results: VDResult | Sequence[VDResult]) -> str:
         for r in summary_rows(result)
     ]
     lines += [
-        markdown_table(header, rows, align="ll" + "r" * (len(header) - 2)),
+        common.markdown_table(header, rows, align="ll" + "r" * (len(header) - 2)),
         "",
         "Significance tests per task (p < 0.05 would indicate an effect):",
         "",
@@ -510,7 +508,7 @@ def format_tables(results: VDResult | Sequence[VDResult]) -> str:
         for t in tests(result)
     ]
     lines += [
-        markdown_table(["task", "metric", "test", "groups", "statistic", "p"], rows, align="llllrr"),
+        common.markdown_table(["task", "metric", "test", "groups", "statistic", "p"], rows, align="llllrr"),
         "",
     ]
     lines += [f"run {sum(r.elapsed for r in results):.0f} s wall"]
@@ -543,38 +541,22 @@ def run_rows(result: VDResult) -> list[dict[str, object]]:
 def plot(path: Path, results: VDResult | Sequence[VDResult]) -> None:
     """Fig. 7 layout, one row of panels per task: plans to convergence and final loss per setting
     (mean ± std), plus every run's learning curve."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     results = _as_results(results)
-    fig, axes = plt.subplots(len(results), 2, figsize=(13, 4.6 * len(results)), squeeze=False)
+    fig = common.new_figure((13, 4.6 * len(results)))
+    axes = fig.subplots(len(results), 2, squeeze=False)
     for (ax_bar, ax_curve), result in zip(axes, results):
         rows = summary_rows(result)
         x = np.arange(len(rows))
-        ax_bar.bar(
-            x - 0.2,
-            [r["convergence_mean"] for r in rows],
-            0.4,
-            yerr=[r["convergence_std"] for r in rows],
-            color="tab:green",
-            capsize=3,
-            label="plans to convergence",
-        )
+        ax_loss = ax_bar.twinx()
+        for ax, offset, key, color, label in (
+            (ax_bar, -0.2, "convergence", "tab:green", "plans to convergence"),
+            (ax_loss, 0.2, "final", "tab:blue", "final training loss"),
+        ):
+            means, stds = [r[f"{key}_mean"] for r in rows], [r[f"{key}_std"] for r in rows]
+            ax.bar(x + offset, means, 0.4, yerr=stds, color=color, capsize=3, label=label)
         ax_bar.set_ylabel("plans (function evaluations)", color="tab:green")
         ax_bar.set_xticks(x)
         ax_bar.set_xticklabels([r["setting"] for r in rows])
-        ax_loss = ax_bar.twinx()
-        ax_loss.bar(
-            x + 0.2,
-            [r["final_mean"] for r in rows],
-            0.4,
-            yerr=[r["final_std"] for r in rows],
-            color="tab:blue",
-            capsize=3,
-            label="final training loss",
-        )
         ax_loss.axhline(
             result.oracle_train, color="tab:blue", ls="--", lw=0.8, label="teacher θ* (noise floor)"
         )
@@ -592,103 +574,37 @@ def plot(path: Path, results: VDResult | Sequence[VDResult]) -> None:
             result.target, color="k", lw=0.6, ls=":", label=f"{result.config.threshold:g} × best final"
         )
         ax_curve.axhline(result.oracle_train, color="k", lw=0.6, ls="--", label="teacher θ*")
-        ax_curve.set_yscale("log")
-        ax_curve.set_xlabel("plans evaluated")
-        ax_curve.set_ylabel("best training loss so far")
+        ax_curve.set(yscale="log", xlabel="plans evaluated", ylabel="best training loss so far")
         ax_curve.legend(fontsize=8)
         ax_curve.set_title(f"{result.task}: learning curves (every run)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    common.save_figure(fig, path, dpi=100)
 
 
 def write_outputs(results: VDResult | Sequence[VDResult], out: Path) -> dict[str, Path]:
     results = _as_results(results)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = {
-        "table_md": out / TABLE_MD,
-        "table_csv": out / TABLE_CSV,
-        "runs_csv": out / RUNS_CSV,
-        "tests_csv": out / TESTS_CSV,
-        "curves_csv": out / CURVES_CSV,
-        "png": out / PNG_NAME,
-    }
-    atomic_write_text(paths["table_md"], format_tables(results))
-    write_csv(paths["table_csv"], [row for result in results for row in summary_rows(result)])
-    write_csv(paths["runs_csv"], [row for result in results for row in run_rows(result)])
-    write_csv(paths["tests_csv"], [row for result in results for row in tests(result)])
-    write_csv(
-        paths["curves_csv"],
-        [
-            {"task": result.task, "setting": r.setting, "seed": r.seed, "plans": e, "best_so_far": v}
-            for result in results
-            for r in result.runs
-            for e, v in r.curve
-        ],
+    curves = [
+        {"task": result.task, "setting": r.setting, "seed": r.seed, "plans": e, "best_so_far": v}
+        for result in results
+        for r in result.runs
+        for e, v in r.curve
+    ]
+    return common.write_files(
+        out,
+        {
+            "table_md": (TABLE_MD, format_tables(results)),
+            "table_csv": (TABLE_CSV, [row for result in results for row in summary_rows(result)]),
+            "runs_csv": (RUNS_CSV, [row for result in results for row in run_rows(result)]),
+            "tests_csv": (TESTS_CSV, [row for result in results for row in tests(result)]),
+            "curves_csv": (CURVES_CSV, curves),
+            "png": (PNG_NAME, lambda path: plot(path, results)),
+        },
     )
-    plot(paths["png"], results)
-    return paths
 
 
-def config_from_args(args: argparse.Namespace) -> VDConfig:
-    cfg = QUICK if args.quick else VDConfig()
-    overrides = {
-        name: getattr(args, name)
-        for name in ("seeds", "train", "test", "horizon", "generations", "tolfunrel", "threshold", "workers")
-        if getattr(args, name) is not None
-    }
-    if args.task:
-        overrides["tasks"] = tuple(dict.fromkeys(args.task))
-    if args.domains:
-        overrides["domains"] = tuple(args.domains)
-    if args.no_bipop:
-        overrides["bipop"] = False
-    if args.common_seeds:
-        overrides["common_seeds"] = True
-    return replace(cfg, **overrides)
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument(
-        "--task",
-        "--tasks",
-        choices=TASK_NAMES,
-        nargs="+",
-        default=None,
-        metavar="TASK",
-        help=f"one or more of {', '.join(TASK_NAMES)} (V-A styles, V-B sketch types; default level)",
-    )
-    parser.add_argument(
-        "--domains", type=float, nargs="+", default=None, help="upper bounds b of [0, b] (default 1 5 10)"
-    )
-    parser.add_argument("--seeds", type=int, default=None, help="optimizer seeds per setting (default 4)")
-    parser.add_argument("--no-bipop", action="store_true", help="leave out the BIPOP runs")
-    parser.add_argument(
-        "--common-seeds",
-        action="store_true",
-        help="ablation: the same optimizer seeds in every setting (x0 and samples equal up to scale)",
-    )
-    parser.add_argument("--train", type=int, default=None, help="training demos per task (default 4)")
-    parser.add_argument("--test", type=int, default=None, help="held-out demos per task (default 4)")
-    parser.add_argument("--horizon", type=int, default=None, help="planner T (default 16)")
-    parser.add_argument(
-        "--generations", type=int, default=None, help="budget in generations of Hansen's λ (default 60)"
-    )
-    parser.add_argument("--tolfunrel", type=float, default=None, help="CMA stop criterion (default 0.05)")
-    parser.add_argument(
-        "--threshold", type=float, default=None, help="convergence = within this × best final (1.1)"
-    )
-    parser.add_argument("--workers", type=int, default=None, help="planner processes (default 2; 0 = serial)")
-    parser.add_argument("--seed", type=int, default=0, help="task seed (contexts and demo noise)")
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
-    parser.add_argument("--quick", action="store_true", help="a small run (2 domains x 2 seeds, tiny task)")
-    args = parser.parse_args(argv)
-    results = run(config_from_args(args), args.seed)
-    paths = write_outputs(results, args.out)
-    print(format_tables(results))
-    print(f"wrote {', '.join(str(p) for p in paths.values())}")
-    return 0
+CLI = common.ExperimentCLI(
+    __doc__, VDConfig(), QUICK, DEFAULT_OUT, run, write_outputs, format_tables, SEED_HELP
+)
+main = CLI.main
 
 
 if __name__ == "__main__":

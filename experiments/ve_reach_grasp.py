@@ -66,9 +66,6 @@ concept).
 
 from __future__ import annotations
 
-import argparse
-import csv
-import io
 import sys
 import time
 from dataclasses import dataclass, replace
@@ -76,28 +73,22 @@ from pathlib import Path
 
 import numpy as np
 
-from dlmioc_ros.learning import (  # noqa: E402
+from dlmioc_ros.learning import (
     CompositeLoss,
     GraspPointDemo,
     GraspPointImitation,
     PlannerSpec,
-    ProcessPoolEvaluator,
-    SerialEvaluator,
     Tuner,
     TunerOptions,
     WeightedTerm,
-    atomic_write_bytes,
-    atomic_write_text,
     random_policy,
 )
-from dlmioc_ros.planning import Cylinder, CostWeights, GraspObject, PlannerOptions, PlanningContext  # noqa: E402
-
-from experiments.sketch_helpers import (  # noqa: E402
+from dlmioc_ros.planning import Cylinder, CostWeights, GraspObject, PlannerOptions, PlanningContext
+from experiments import common
+from experiments.sketch_helpers import (
     ScaledParameterSpace,
     UpwardPlannerSpec,
     grasp_height_cost,
-    markdown_table,
-    plan,
     pre_grasp_configuration,
 )
 
@@ -181,14 +172,25 @@ class VEConfig:
 
     train_per_object: int = 3
     test_per_object: int = 2
-    horizon: int = 15
+    horizon: int = common.flag(15, "planner horizon T")
     duration: float = 2.0
-    noise: float = 0.003
-    upward: float = 3.0
-    generations: int = 70
-    workers: int = 2
-    concepts: tuple[str, ...] = tuple(TEACHERS)
-    surface_scale_factor: float = FACTORS["grasp_surface_scale"]
+    noise: float = common.flag(0.003, "grasp-point demo noise in m")
+    upward: float = common.flag(3.0, "slope k of the added upward potential")
+    generations: int = common.flag(70, "CMA generations per learning run")
+    workers: int = common.flag(2, "planner processes, 1 = in-process")
+    concepts: tuple[str, ...] = common.flag(
+        tuple(TEACHERS),
+        f"grasp concepts to learn, of {', '.join(TEACHERS)}, repeatable",
+        names=("--concept",),
+    )
+    surface_scale_factor: float = common.flag(
+        FACTORS["grasp_surface_scale"], "θ factor of grasp_surface_scale (the registry's is 2)"
+    )
+
+    def __post_init__(self) -> None:
+        unknown = [c for c in self.concepts if c not in TEACHERS]
+        if unknown or not self.concepts:
+            raise ValueError(f"unknown grasp concepts {unknown}; known: {list(TEACHERS)}")
 
 
 QUICK = VEConfig(train_per_object=1, test_per_object=1, generations=8)
@@ -383,9 +385,6 @@ def _learn(space, evaluator, model, demos, rng, generations):
 def run(config: VEConfig, seed: int, *, log=print) -> VERun:
     """Every concept of ``config.concepts``, each with the same seed (same placements, noise, random θ)."""
     start = time.perf_counter()
-    unknown = [c for c in config.concepts if c not in TEACHERS]
-    if unknown or not config.concepts:
-        raise ValueError(f"unknown grasp concepts {unknown}; known: {list(TEACHERS)}")
     results = {}
     for concept in config.concepts:
         log(f"concept {concept!r}: {TEACHERS[concept].description}")
@@ -422,18 +421,11 @@ def run_concept(config: VEConfig, seed: int, concept: str = "narrow", *, log=pri
 
     def evaluate(phase: str, theta: np.ndarray, evaluator) -> None:
         for s in SETS:
-            results = plan(evaluator, space, theta, [d.context for d in demos[s].values()])
+            results = common.plan_all(evaluator, space, theta, [d.context for d in demos[s].values()])
             errors[(phase, s)] = grasp_errors(results, demos[s], truth, model)
 
-    def make_evaluator(planner_spec):
-        return (
-            ProcessPoolEvaluator(planner_spec, workers=config.workers)
-            if config.workers > 1
-            else SerialEvaluator(planner_spec.build_optimizer())
-        )
-
     learn_rng, recal_rng = (np.random.default_rng(root.integers(2**63)) for _ in range(2))
-    evaluator = make_evaluator(spec)
+    evaluator = common.make_evaluator(spec, config.workers, in_process_up_to=1)
     try:
         result, learn_seconds["learned"] = _learn(
             space, evaluator, model, demos["train"], learn_rng, config.generations
@@ -447,7 +439,9 @@ def run_concept(config: VEConfig, seed: int, concept: str = "narrow", *, log=pri
         f"learned: train error {1000 * np.mean(errors[('learned', 'train')]['error']):.1f} mm, test "
         f"{1000 * np.mean(errors[('learned', 'test')]['error']):.1f} mm ({learn_seconds['learned']:.0f} s)"
     )
-    changed = make_evaluator(UpwardPlannerSpec.from_spec(spec, config.upward))
+    changed = common.make_evaluator(
+        UpwardPlannerSpec.from_spec(spec, config.upward), config.workers, in_process_up_to=1
+    )
     try:
         evaluate("learned, system changed", thetas["learned"], changed)
         result, learn_seconds["recalibrated"] = _learn(
@@ -525,14 +519,10 @@ def format_concept(result: VEResult) -> str:
         ]
         for r in table_rows(result)
     ]
-    lines.append(
-        markdown_table(
-            ["policy / system", "set", "error", "max error", "to teacher", "height", "horizontal", "failed"],
-            body,
-            align="llrrrrrr",
-        )
-    )
+    header = ["policy / system", "set", "error", "max error", "to teacher", "height", "horizontal", "failed"]
     lines += [
+        common.markdown_table(header, body, align="llrrrrrr"),
+        "",
         "Teacher grasp heights: "
         + ", ".join(
             f"{n} {100 * z:.1f} cm (centre of mass {100 * OBJECTS[n][1]:.0f} cm)"
@@ -547,7 +537,8 @@ def format_concept(result: VEResult) -> str:
     lines += [
         f"Raw grasp weights (|θ| × factor; α = {ALPHA_FACTOR:g} (|θ| − 5)):",
         "",
-        markdown_table(["policy", *result.space.names], theta_rows),
+        common.markdown_table(["policy", *result.space.names], theta_rows),
+        "",
         "Claims:",
         "",
     ]
@@ -568,123 +559,55 @@ def format_table(run_: VERun) -> str:
     return "\n".join([header, *(format_concept(r) for r in run_.results.values())])
 
 
-def _csv_text(header, rows) -> str:
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(header)
-    writer.writerows(rows)
-    return buffer.getvalue()
-
-
-def write_table_csv(path: Path, run_: VERun) -> None:
-    rows = [row for r in run_.results.values() for row in table_rows(r)]
-    atomic_write_text(path, _csv_text(list(rows[0]), [list(r.values()) for r in rows]))
-
-
-def write_per_demo_csv(path: Path, run_: VERun) -> None:
+def per_demo_rows(run_: VERun) -> list[dict[str, object]]:
     rows = []
     for result in run_.results.values():
         for (phase, demo_set), e in result.errors.items():
             for i, (key, demo) in enumerate(result.demos[demo_set].items()):
                 obj = demo.context.grasp_object
                 rows.append(
-                    [
-                        result.concept,
-                        phase,
-                        demo_set,
-                        key,
-                        e["z"][i],
-                        float((result.truth[key] - obj.base) @ obj.axis),
-                        e["error"][i],
-                        e["truth"][i],
-                        int(e["success"][i]),
-                    ]
+                    {
+                        "concept": result.concept,
+                        "phase": phase,
+                        "set": demo_set,
+                        "demo": key,
+                        "palm_height_m": e["z"][i],
+                        "teacher_height_m": float((result.truth[key] - obj.base) @ obj.axis),
+                        "error_m": e["error"][i],
+                        "teacher_point_error_m": e["truth"][i],
+                        "success": int(e["success"][i]),
+                    }
                 )
-    atomic_write_text(
-        path,
-        _csv_text(
-            [
-                "concept",
-                "phase",
-                "set",
-                "demo",
-                "palm_height_m",
-                "teacher_height_m",
-                "error_m",
-                "teacher_point_error_m",
-                "success",
-            ],
-            rows,
-        ),
-    )
+    return rows
 
 
-def write_theta_csv(path: Path, run_: VERun) -> None:
+def theta_rows(run_: VERun) -> list[dict[str, object]]:
     rows = []
-    names = next(iter(run_.results.values())).space.names
     for result in run_.results.values():
+        names = result.space.names
         for p, theta in result.thetas.items():
+            raw = result.space.exposed_raw(theta).tolist()
             rows.append(
-                [result.concept, p, *np.abs(theta).tolist(), *result.space.exposed_raw(theta).tolist()]
+                {
+                    "concept": result.concept,
+                    "policy": p,
+                    **{f"theta:{n}": v for n, v in zip(names, np.abs(theta).tolist())},
+                    **{f"raw:{n}": v for n, v in zip(names, raw)},
+                }
             )
-    atomic_write_text(
-        path,
-        _csv_text(["concept", "policy", *(f"theta:{n}" for n in names), *(f"raw:{n}" for n in names)], rows),
-    )
-
-
-def write_history_csv(path: Path, run_: VERun) -> None:
-    rows = [
-        [
-            result.concept,
-            run_name,
-            r.generation,
-            r.evaluations,
-            r.best_loss,
-            r.median_loss,
-            r.mean_loss,
-            r.best_so_far,
-            r.failed_plans,
-            r.wall_time,
-        ]
-        for result in run_.results.values()
-        for run_name, history in result.histories.items()
-        for r in history
-    ]
-    atomic_write_text(
-        path,
-        _csv_text(
-            [
-                "concept",
-                "run",
-                "generation",
-                "evaluations",
-                "best_loss",
-                "median_loss",
-                "mean_loss",
-                "best_so_far",
-                "failed_plans",
-                "wall_time",
-            ],
-            rows,
-        ),
-    )
+    return rows
 
 
 def plot(path: Path, run_: VERun) -> None:
     """Per concept a row; per object (Fig. 8-like): half profile, teacher / learned / recalibrated
     potentials g(z) (each scaled to [0, 1] over 12-48 cm), centre of mass, teacher height and
     planned heights; last column: error bars."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
     from dlmioc_ros.robot import default_lwr_model
 
     model = default_lwr_model()
     options = PlannerOptions(horizon=run_.config.horizon, collision_key_points=ARM_KEY_POINTS)
     rows, cols = len(run_.results), len(OBJECTS) + 1
-    fig = Figure(figsize=(3.6 * cols, 4.4 * rows), dpi=90)
-    FigureCanvasAgg(fig)
+    fig = common.new_figure((3.6 * cols, 4.4 * rows), dpi=90)
     heights = np.linspace(0.005, HEIGHT - 0.005, 400)
     for row, result in enumerate(run_.results.values()):
         space = result.space
@@ -768,82 +691,29 @@ def plot(path: Path, run_: VERun) -> None:
         ax.set_title(f"mean grasp-point error — {result.concept}", fontsize=10)
         ax.legend(fontsize=7)
         ax.grid(True, axis="y", alpha=0.3)
-    fig.tight_layout()
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png")
-    atomic_write_bytes(path, buffer.getvalue())
+    common.save_figure(fig, path)
 
 
 def write_outputs(run_: VERun, out: Path) -> dict[str, Path]:
-    out.mkdir(parents=True, exist_ok=True)
-    paths = {
-        "table_md": out / "ve_table.md",
-        "table_csv": out / "ve_table.csv",
-        "per_demo_csv": out / "ve_per_demo.csv",
-        "theta_csv": out / "ve_theta.csv",
-        "history_csv": out / "ve_history.csv",
-        "png": out / "ve_grasp.png",
-    }
-    atomic_write_text(paths["table_md"], format_table(run_))
-    write_table_csv(paths["table_csv"], run_)
-    write_per_demo_csv(paths["per_demo_csv"], run_)
-    write_theta_csv(paths["theta_csv"], run_)
-    write_history_csv(paths["history_csv"], run_)
-    plot(paths["png"], run_)
-    return paths
+    histories = (
+        ({"concept": result.concept, "run": run_name}, history)
+        for result in run_.results.values()
+        for run_name, history in result.histories.items()
+    )
+    return common.write_files(
+        out,
+        {
+            "table_md": ("ve_table.md", format_table(run_)),
+            "table_csv": ("ve_table.csv", [row for r in run_.results.values() for row in table_rows(r)]),
+            "per_demo_csv": ("ve_per_demo.csv", per_demo_rows(run_)),
+            "theta_csv": ("ve_theta.csv", theta_rows(run_)),
+            "history_csv": ("ve_history.csv", common.history_rows(histories, ("failed_plans", "wall_time"))),
+            "png": ("ve_grasp.png", lambda path: plot(path, run_)),
+        },
+    )
 
 
-def config_from_args(args: argparse.Namespace) -> VEConfig:
-    cfg = QUICK if args.quick else VEConfig()
-    overrides = {
-        name: getattr(args, name)
-        for name in ("generations", "upward", "noise", "workers", "horizon", "surface_scale_factor")
-        if getattr(args, name) is not None
-    }
-    if args.concept:
-        overrides["concepts"] = tuple(args.concept)
-    return replace(cfg, **overrides)
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
-    parser.add_argument(
-        "--quick", action="store_true", help="a small run (1 + 1 placements per object, 8 generations)"
-    )
-    parser.add_argument(
-        "--generations", type=int, default=None, help="CMA generations per learning run (default 70)"
-    )
-    parser.add_argument(
-        "--upward", type=float, default=None, help="slope k of the added upward potential (default 3.0)"
-    )
-    parser.add_argument(
-        "--noise", type=float, default=None, help="grasp-point demo noise in m (default 0.003)"
-    )
-    parser.add_argument(
-        "--workers", type=int, default=None, help="planner processes (default 2; 1 = in-process)"
-    )
-    parser.add_argument("--horizon", type=int, default=None, help="planner horizon T (default 15)")
-    parser.add_argument(
-        "--concept",
-        action="append",
-        choices=list(TEACHERS),
-        default=None,
-        help="grasp concept to learn (repeatable; default: all of " + ", ".join(TEACHERS) + ")",
-    )
-    parser.add_argument(
-        "--surface-scale-factor",
-        type=float,
-        default=None,
-        help="θ factor of grasp_surface_scale (default 0.01; the registry's is 2)",
-    )
-    args = parser.parse_args(argv)
-    result = run(config_from_args(args), args.seed)
-    paths = write_outputs(result, args.out)
-    print(format_table(result))
-    print(f"run {result.elapsed:.0f} s; wrote {', '.join(str(p) for p in paths.values())}")
-    return 0
+main = common.ExperimentCLI(__doc__, VEConfig(), QUICK, DEFAULT_OUT, run, write_outputs, format_table).main
 
 
 if __name__ == "__main__":

@@ -10,7 +10,8 @@ Modules: ``types`` (namespaces), ``stamps`` (Time/Duration/Header), ``joints`` (
 JointTrajectory), ``geometry`` (Path, PointStamped, PoseStamped goal, MarkerArray obstacles),
 ``params`` (θ as Float64MultiArray), ``diagnostics`` (DiagnosticArray), ``requests`` (the evaluation wire
 protocol: tuner → planner requests and their results, both as labelled Float64MultiArray), ``demos``
-(demo JointTrajectory / Path / PointStamped → learning demos with their context, demo keys), ``errors``.
+(demo JointTrajectory / Path / PointStamped → learning demos with their context, demo keys), ``errors``
+(``AdapterError`` and the demo-bag errors ``BagError``, ``CorruptBagError``, ``BagMessageError``).
 
 ``demos`` needs ``dlmioc_ros.learning`` (cma, matplotlib): its names are exported lazily, so
 ``import msg_adapters`` stays light until one of them is used.
@@ -19,7 +20,17 @@ protocol: tuner → planner requests and their results, both as labelled Float64
 from typing import Any as _Any
 
 from msg_adapters.diagnostics import LEVELS, DiagnosticReading, diagnostic_status, diagnostics
-from msg_adapters.errors import MAX_JOINTS, MAX_MARKERS, MAX_PARAMETERS, MAX_POINTS, MAX_VALUES, AdapterError
+from msg_adapters.errors import (
+    MAX_JOINTS,
+    MAX_MARKERS,
+    MAX_PARAMETERS,
+    MAX_POINTS,
+    MAX_VALUES,
+    AdapterError,
+    BagError,
+    BagMessageError,
+    CorruptBagError,
+)
 from msg_adapters.geometry import (
     GRASP_OBJECT_NS,
     SPHERE_SCALE_TOLERANCE,
@@ -73,6 +84,9 @@ from msg_adapters.types import MessageTypes, rclpy_types, rosbags_types
 
 __all__ = [
     "AdapterError",
+    "BagError",
+    "BagMessageError",
+    "CorruptBagError",
     "DiagnosticReading",
     "GRASP_OBJECT_NS",
     "LEVELS",

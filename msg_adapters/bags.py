@@ -25,9 +25,11 @@ The writer also stores a SHA-256 of every serialized message in the bag's ``cust
 checksums of its own).
 
 :func:`read_demo_bags` reads one bag directory or every bag below a directory (both storages,
-any bag with these topics — ``ros2 bag record`` ones too), and never raises for bad data: each
-corrupt, truncated, unclosed, empty or unreadable bag becomes an error string naming the bag and
-the reason, and is skipped.
+any bag with these topics — ``ros2 bag record`` ones too), and never raises for bad data: a
+corrupt, truncated, unclosed, empty or unreadable bag is a :class:`CorruptBagError` naming the bag
+and the reason, a bad message inside a good bag a :class:`BagMessageError`; it catches them (per
+bag, per message), skips what they name and returns them with the demos.  :func:`find_bags` and
+:func:`read_bag` raise them instead.
 """
 
 from __future__ import annotations
@@ -50,7 +52,7 @@ from rosbags.typesys import Stores, get_typestore
 from dlmioc_ros.planning.scene import Obstacle
 from dlmioc_ros.recording.errors import RecordingError
 from dlmioc_ros.recording.segmenter import RecordedDemo
-from msg_adapters.errors import AdapterError
+from msg_adapters.errors import AdapterError, BagError, BagMessageError, CorruptBagError
 from msg_adapters.geometry import (
     marker_array_obstacles,
     obstacles_to_marker_array,
@@ -73,6 +75,7 @@ __all__ = [
     "DemoBagWriter",
     "demo_to_joint_trajectory",
     "find_bags",
+    "read_bag",
     "read_demo_bags",
     "typestore",
 ]
@@ -341,57 +344,55 @@ def _storage_files(path: Path) -> list[Path]:
     return [p for p in path.iterdir() if p.is_file() and p.suffix in _STORAGE_SUFFIXES]
 
 
-def find_bags(path: str | os.PathLike[str]) -> tuple[list[tuple[Path, str]], list[str]]:
-    """Bag directories at or below ``path`` as ``(directory, bag name)``, plus errors for broken ones.
+def find_bags(path: str | os.PathLike[str]) -> list[tuple[Path, str]]:
+    """Bag directories at or below ``path`` as ``(directory, bag name)``, bag names sorted.
 
-    A directory with ``metadata.yaml`` is a bag (not searched further).  A staging directory of an
-    interrupted writer, or a directory with ``.mcap``/``.db3`` files but no ``metadata.yaml`` (a
-    bag whose writer never closed it), is reported as an error.  Other directories are searched.
+    A directory with ``metadata.yaml`` is a bag (not searched further).  So are, for
+    :func:`read_bag` to report them, the leftovers a writer did not finish: a staging directory of
+    an interrupted writer, a directory with ``.mcap``/``.db3`` files but no ``metadata.yaml`` (a bag
+    whose writer never closed it), and directories that cannot be listed.  Other directories are
+    searched.
+
+    Raises:
+        BagError: ``path`` does not exist, is a file that is not a bag's, or holds no bag.
     """
     root = Path(path).expanduser()
     if not root.exists():
-        return [], [f"{root}: no such file or directory"]
+        raise BagError(str(root), "no such file or directory")
     if root.is_file():
-        if root.suffix in _STORAGE_SUFFIXES or root.name == "metadata.yaml":
-            root = root.parent
-        else:
-            return [], [f"{root}: not a rosbag2 directory or storage file"]
-    bags: list[tuple[Path, str]] = []
-    errors: list[str] = []
+        if root.suffix not in _STORAGE_SUFFIXES and root.name != "metadata.yaml":
+            raise BagError(str(root), "not a rosbag2 directory or storage file")
+        root = root.parent
     if (root / "metadata.yaml").exists():
-        return [(root, root.name)], []
-    for current, dirs, _files in os.walk(
-        root, onerror=lambda err: errors.append(f"{err.filename}: {err.strerror}")
-    ):
+        return [(root, root.name)]
+    bags: list[tuple[Path, str]] = []
+
+    def label(directory: Path) -> str:
+        return directory.relative_to(root).as_posix() if directory != root else str(root)
+
+    def unlisted(err: OSError) -> None:  # os.walk could not list it: read_bag reports it
+        bags.append((Path(err.filename), label(Path(err.filename))))
+
+    for current, dirs, _files in os.walk(root, onerror=unlisted):
         here = Path(current)
-        dirs.sort()
         keep = []
-        for name in dirs:
+        for name in sorted(dirs):
             child = here / name
-            label = child.relative_to(root).as_posix()
-            if name.startswith(PARTIAL_PREFIX):
-                errors.append(
-                    f"{label}: incomplete bag left by an interrupted writer (crash mid-write); skipped"
-                )
-            elif (child / "metadata.yaml").exists():
-                bags.append((child, label))
+            if name.startswith(PARTIAL_PREFIX) or (child / "metadata.yaml").exists():
+                bags.append((child, label(child)))
+                continue
+            try:
+                unclosed = bool(_storage_files(child))
+            except OSError:
+                unclosed = True  # unreadable: read_bag reports it
+            if unclosed:
+                bags.append((child, label(child)))
             else:
-                try:
-                    unclosed = _storage_files(child)
-                except OSError as err:
-                    errors.append(f"{label}: unreadable directory: {err}")
-                    continue
-                if unclosed:
-                    errors.append(
-                        f"{label}: no metadata.yaml next to {unclosed[0].name} (the writer never closed "
-                        "the bag); skipped"
-                    )
-                else:
-                    keep.append(name)
+                keep.append(name)
         dirs[:] = keep
-    if not bags and not errors:
-        errors.append(f"{root}: no rosbag2 directories found")
-    return bags, errors
+    if not bags:
+        raise BagError(str(root), "no rosbag2 directories found")
+    return sorted(bags, key=lambda item: item[1])
 
 
 def _stamp_key(msg: Any) -> str:
@@ -410,42 +411,61 @@ def _topic_role(topic: str) -> str | None:
     return None
 
 
-def _read_bag(bag: Path, name: str) -> tuple[list[BagDemo], list[str]]:
-    """Demos and per-message errors of one bag; raises for bag-level problems."""
+def _demo_key(role: str, msg: Any, name: str, where: str) -> str:
+    """The key of a demo message after checking its contents, or BagMessageError."""
+    try:
+        key = f"{name}/{_stamp_key(msg)}"
+        if role == DEMO_TOPIC:
+            joint_trajectory_arrays(msg, list(msg.joint_names))
+        elif role == SKETCH_TOPIC:
+            path_points(msg)
+        else:
+            point_stamped_array(msg)
+    except (AdapterError, AttributeError, TypeError) as err:  # a malformed message of the right type
+        raise BagMessageError(name, f"{where}: invalid {_KINDS[role]} demo: {err}; skipped") from err
+    return key
+
+
+def _expected_hashes(reader: Any) -> Counter[tuple[str, str]] | None:
+    """``(topic, sha256)`` of every message the writer stored, or None for a bag without them."""
+    custom = {}
+    for sub in reader.readers:
+        storage = getattr(sub, "storage", sub)  # rosbags >= 0.11 wraps the directory reader
+        custom.update(getattr(getattr(storage, "metadata", None), "custom", None) or {})
+    if _HASH_KEY not in custom:
+        return None
+    pairs = [line.split(" ", 1) for line in str(custom[_HASH_KEY]).splitlines() if line.strip()]
+    return Counter((p[0], p[1]) for p in pairs if len(p) == 2)
+
+
+def _read_messages(bag: Path, name: str) -> tuple[list[BagDemo], list[BagMessageError]]:
+    """Demos and skipped messages of one closed bag; CorruptBagError for bag-level problems."""
     demos: list[BagDemo] = []
-    errors: list[str] = []
+    skipped: list[BagMessageError] = []
     keys: Counter[str] = Counter()
     scene: Any = None
     scene_error = ""
     joint_state: Any = None
     with AnyReader([bag], default_typestore=typestore()) as reader:
-        custom = {}
-        for sub in reader.readers:
-            storage = getattr(sub, "storage", sub)  # rosbags >= 0.11 wraps the directory reader
-            custom.update(getattr(getattr(storage, "metadata", None), "custom", None) or {})
-        expected_hashes: Counter[tuple[str, str]] | None = None
-        if _HASH_KEY in custom:
-            pairs = [line.split(" ", 1) for line in str(custom[_HASH_KEY]).splitlines() if line.strip()]
-            expected_hashes = Counter((p[0], p[1]) for p in pairs if len(p) == 2)
+        expected_hashes = _expected_hashes(reader)
         expected_count = reader.message_count
         if expected_count == 0:
-            raise RecordingError("the bag is empty (0 messages)")
+            raise CorruptBagError(name, "the bag is empty (0 messages); skipped")
         count = 0
         for connection, log_time, raw in reader.messages():
             count += 1
-            role = _topic_role(connection.topic)
+            where = f"{connection.topic} at {log_time} ns"
             if expected_hashes is not None:
                 digest = (connection.topic, hashlib.sha256(bytes(raw)).hexdigest())
                 if expected_hashes[digest] <= 0:
-                    raise RecordingError(
-                        f"checksum mismatch on {connection.topic} at {log_time} ns: the data is corrupt"
-                    )
+                    raise CorruptBagError(name, f"checksum mismatch on {where}: the data is corrupt; skipped")
                 expected_hashes[digest] -= 1
+            role = _topic_role(connection.topic)
             if role is None:
                 continue
-            where = f"{name}: {connection.topic} at {log_time} ns"
             if connection.msgtype != _TYPES[role]:
-                errors.append(f"{where}: type {connection.msgtype}, expected {_TYPES[role]}; skipped")
+                reason = f"{where}: type {connection.msgtype}, expected {_TYPES[role]}; skipped"
+                skipped.append(BagMessageError(name, reason))
                 continue
             msg = reader.deserialize(raw, connection.msgtype)
             if role == JOINT_STATES_TOPIC:
@@ -457,21 +477,16 @@ def _read_bag(bag: Path, name: str) -> tuple[list[BagDemo], list[str]]:
                     scene, scene_error = msg, ""
                 except AdapterError as err:
                     scene, scene_error = None, str(err)
-                    errors.append(f"{where}: invalid scene: {err}")
+                    skipped.append(BagMessageError(name, f"{where}: invalid scene: {err}"))
                 continue
             try:
-                key = f"{name}/{_stamp_key(msg)}"
-                if role == DEMO_TOPIC:
-                    joint_trajectory_arrays(msg, list(msg.joint_names))
-                elif role == SKETCH_TOPIC:
-                    path_points(msg)
-                else:
-                    point_stamped_array(msg)
-            except (AdapterError, AttributeError, TypeError) as err:
-                errors.append(f"{where}: invalid {_KINDS[role]} demo: {err}; skipped")
+                key = _demo_key(role, msg, name, where)
+            except BagMessageError as err:
+                skipped.append(err)
                 continue
             if scene_error:
-                errors.append(f"{where}: demo {key} skipped: the scene before it is invalid ({scene_error})")
+                reason = f"{where}: demo {key} skipped: the scene before it is invalid ({scene_error})"
+                skipped.append(BagMessageError(name, reason))
                 continue
             keys[key] += 1
             if keys[key] > 1:
@@ -480,34 +495,66 @@ def _read_bag(bag: Path, name: str) -> tuple[list[BagDemo], list[str]]:
                 BagDemo(key, bag, connection.topic, _KINDS[role], msg, scene, joint_state, int(log_time))
             )
         if count != expected_count:
-            raise RecordingError(
-                f"truncated: metadata.yaml lists {expected_count} messages, the storage holds {count}"
-            )
+            stored = f"metadata.yaml lists {expected_count} messages, the storage holds {count}"
+            raise CorruptBagError(name, f"truncated: {stored}; skipped")
         if expected_hashes is not None and sum(expected_hashes.values()) > 0:
-            raise RecordingError("truncated: messages recorded in the checksums are missing")
-    if not demos and not errors:
-        errors.append(f"{name}: no demonstration messages ({', '.join(_KINDS)} topics)")
-    return demos, errors
+            raise CorruptBagError(name, "truncated: messages recorded in the checksums are missing; skipped")
+    return demos, skipped
 
 
-def read_demo_bags(path: str | os.PathLike[str]) -> tuple[list[BagDemo], list[str]]:
+def read_bag(bag: Path, name: str) -> tuple[list[BagDemo], list[BagMessageError]]:
+    """The demos of one bag directory (as :func:`find_bags` lists it), in log-time order, and the
+    messages skipped in it (wrong type, malformed, after an invalid scene).
+
+    Raises:
+        CorruptBagError: the bag as a whole is unusable (left by an interrupted writer, never
+            closed, unreadable, empty, truncated, a checksum mismatch): none of its demos count.
+        BagError: a readable bag without a single demonstration message.
+    """
+    if bag.name.startswith(PARTIAL_PREFIX):
+        raise CorruptBagError(name, "incomplete bag left by an interrupted writer (crash mid-write); skipped")
+    if not (bag / "metadata.yaml").exists():
+        try:
+            unclosed = _storage_files(bag)
+        except OSError as err:
+            raise CorruptBagError(name, f"unreadable directory: {err}") from err
+        storage = unclosed[0].name if unclosed else "its storage"
+        raise CorruptBagError(
+            name, f"no metadata.yaml next to {storage} (the writer never closed the bag); skipped"
+        )
+    try:
+        demos, skipped = _read_messages(bag, name)
+    except BagError:
+        raise
+    except Exception as err:  # noqa: BLE001 - rosbags, sqlite3, mcap and YAML fail in many ways on a damaged bag
+        raise CorruptBagError(name, f"unreadable ({type(err).__name__}: {err}); skipped") from err
+    if not demos and not skipped:
+        raise BagError(name, f"no demonstration messages ({', '.join(_KINDS)} topics)")
+    return demos, skipped
+
+
+def read_demo_bags(path: str | os.PathLike[str]) -> tuple[list[BagDemo], list[BagError]]:
     """Every demo message in the bag at ``path`` or in all bags below it, plus what went wrong.
 
     Returns:
         ``(demos, errors)``: demos in bag order (bag names sorted), then log-time order within a
-        bag; errors as ``"<bag name>: <reason>"``, one line each, sorted.  A bag with a bag-level
-        problem (corrupt, truncated, unclosed, unreadable, empty) contributes no demos; a bad
-        message inside an otherwise good bag is skipped on its own.  Never raises for bad data.
+        bag; errors sorted by their text: the ``BagError`` of ``path`` itself (no demos at all),
+        one ``CorruptBagError`` / ``BagError`` per bag that contributes no demos, one
+        ``BagMessageError`` per message skipped inside an otherwise good bag.  Never raises for
+        bad data: a damaged bag costs only its own demos.
     """
-    bags, errors = find_bags(path)
+    try:
+        bags = find_bags(path)
+    except BagError as err:
+        return [], [err]
     demos: list[BagDemo] = []
-    for bag, name in sorted(bags, key=lambda item: item[1]):
+    errors: list[BagError] = []
+    for bag, name in bags:
         try:
-            found, problems = _read_bag(bag, name)
-        except Exception as err:  # noqa: BLE001 - any failure of a damaged bag is reported, not raised
-            reason = " ".join(str(err).split())  # one line (YAML errors span several)
-            errors.append(f"{name}: unreadable ({type(err).__name__}: {reason}); skipped")
+            found, skipped = read_bag(bag, name)
+        except BagError as err:
+            errors.append(err)
             continue
         demos.extend(found)
-        errors.extend(problems)
-    return demos, sorted(errors)
+        errors.extend(skipped)
+    return demos, sorted(errors, key=str)

@@ -1,8 +1,12 @@
-"""The one error class of ``msg_adapters`` and the shared validation helpers behind it.
+"""The error classes of ``msg_adapters`` and the shared validation helpers behind them.
 
 Every adapter raises :class:`AdapterError` for bad input; its text names the message field, the
-shape found and, where joints are involved, the offending joint names.  The helpers below are
-private to the package (leading underscore) and build the error text first, then raise.
+shape found and, where joints are involved, the offending joint names.  The demo-bag reader
+raises :class:`BagError` (a bag or a path that cannot be used), :class:`CorruptBagError` (a
+damaged or unfinished bag) and :class:`BagMessageError` (one message of a readable bag), each
+naming the bag; the tolerant reader ``bags.read_demo_bags`` catches them per bag and per message
+and hands them back, so one damaged bag costs only its own demos.  The helpers below are private
+to the package (leading underscore) and build the error text first, then raise.
 """
 
 from __future__ import annotations
@@ -15,7 +19,17 @@ import numpy as np
 
 from dlmioc_ros.errors import DlmiocError
 
-__all__ = ["AdapterError", "MAX_JOINTS", "MAX_MARKERS", "MAX_PARAMETERS", "MAX_POINTS", "MAX_VALUES"]
+__all__ = [
+    "AdapterError",
+    "BagError",
+    "BagMessageError",
+    "CorruptBagError",
+    "MAX_JOINTS",
+    "MAX_MARKERS",
+    "MAX_PARAMETERS",
+    "MAX_POINTS",
+    "MAX_VALUES",
+]
 
 MAX_POINTS = 100_000
 """Largest number of trajectory points / path poses accepted or produced."""
@@ -35,6 +49,33 @@ MAX_VALUES = 1_024
 
 class AdapterError(DlmiocError, ValueError):
     """A ROS message (or the array to put into one) is malformed for the requested conversion."""
+
+
+class BagError(AdapterError):
+    """A demo bag (or a path given to the bag reader) that cannot be used; ``str()`` is one line,
+    ``"<bag>: <reason>"``.
+
+    Attributes:
+        bag: the bag's name (its directory relative to the path given to the reader), or the path.
+        reason: what is wrong, on one line.
+    """
+
+    def __init__(self, bag: str, reason: str) -> None:
+        self.bag = bag
+        self.reason = " ".join(reason.split())  # one line (YAML errors span several)
+        super().__init__(self.bag, self.reason)  # args = (bag, reason), so it pickles
+
+    def __str__(self) -> str:
+        return f"{self.bag}: {self.reason}"
+
+
+class CorruptBagError(BagError):
+    """The bag is damaged or unfinished (truncated, checksum mismatch, never closed, left by an
+    interrupted writer, empty, unreadable): none of its demos can be trusted."""
+
+
+class BagMessageError(BagError):
+    """One message of an otherwise readable bag is unusable; the bag's other demos still count."""
 
 
 def _get(msg: Any, name: str, where: str) -> Any:
@@ -73,12 +114,12 @@ def _float_array(value: Any, where: str, ndim: int) -> np.ndarray:
     return arr
 
 
-def _scalar(value: Any, where: str) -> float:
-    """A finite float, or AdapterError."""
+def _scalar(value: Any, where: str, *, what: str = "a number") -> float:
+    """A finite float, or AdapterError saying that ``where`` must be ``what``."""
     try:
         out = float(value)
     except (TypeError, ValueError) as err:
-        raise AdapterError(f"{where} must be a number, got {value!r}") from err
+        raise AdapterError(f"{where} must be {what}, got {value!r}") from err
     if not np.isfinite(out):
         raise AdapterError(f"{where} must be finite, got {out!r}")
     return out
@@ -137,3 +178,31 @@ def _preview(items: Iterable[str], limit: int = 12) -> str:
     items = list(items)
     head = ", ".join(repr(i) for i in items[:limit])
     return f"[{head}{', …' if len(items) > limit else ''}]"
+
+
+_SEP = ","
+"""Separator of the names in a ``MultiArrayDimension`` label (θ names, joint names of a field)."""
+
+
+def _joinable_names(value: Any, where: str, *, maximum: int) -> list[str]:
+    """Unique names (``_names``) that can be joined into a label: no commas, no surrounding spaces."""
+    names = _names(value, where, maximum=maximum)
+    bad = [n for n in names if _SEP in n or n != n.strip()]
+    if bad:
+        raise AdapterError(f"{where} must not contain commas or surrounding spaces: {bad[:5]}")
+    return names
+
+
+def _reorder(
+    values: np.ndarray, got: Sequence[str], wanted: Sequence[str], where: str, *, what: str = "set"
+) -> np.ndarray:
+    """``values`` (along ``got``) reordered to ``wanted``; AdapterError naming the missing and the
+    unknown names when the label ``where`` names another ``what``."""
+    if set(got) != set(wanted):
+        missing = [n for n in wanted if n not in set(got)]
+        unknown = [n for n in got if n not in set(wanted)]
+        raise AdapterError(
+            f"{where} names another {what}: missing {_preview(missing)}, unknown {_preview(unknown)}"
+        )
+    position = {name: i for i, name in enumerate(got)}
+    return values[[position[name] for name in wanted]]

@@ -504,6 +504,24 @@ def _marker(
     )
 
 
+def _delete_all(
+    namespace: str, frame_id: str, types: MessageTypes, stamp: Any, color: Sequence[float]
+) -> Any:
+    """The DELETEALL marker that clears ``namespace`` before its new markers (RViz)."""
+    header = make_header(frame_id, types, stamp)
+    return _marker(
+        types,
+        header,
+        namespace,
+        0,
+        ARROW,
+        DELETEALL,
+        _pose(types, np.zeros(3)),
+        np.ones(3),
+        _color(types, color),
+    )
+
+
 def obstacles_to_marker_array(
     obstacles: Sequence[Obstacle],
     frame_id: str,
@@ -527,19 +545,7 @@ def obstacles_to_marker_array(
     rgba = _color(types, color)
     markers = []
     if clear_previous:
-        markers.append(
-            _marker(
-                types,
-                make_header(frame_id, types, header.stamp),
-                namespace,
-                0,
-                ARROW,
-                DELETEALL,
-                _pose(types, np.zeros(3)),
-                np.ones(3),
-                _color(types, color),
-            )
-        )
+        markers.append(_delete_all(namespace, frame_id, types, header.stamp, color))
     for i, obstacle in enumerate(obstacles):
         if isinstance(obstacle, Sphere):
             kind, quat = SPHERE, None
@@ -615,19 +621,7 @@ def scene_to_marker_array(
     array = obstacles_to_marker_array(obstacles, frame_id, types, stamp=stamp)
     header = make_header(frame_id, types, stamp)
     markers = list(array.markers)
-    markers.append(
-        _marker(
-            types,
-            make_header(frame_id, types, header.stamp),
-            GRASP_OBJECT_NS,
-            0,
-            ARROW,
-            DELETEALL,
-            _pose(types, np.zeros(3)),
-            np.ones(3),
-            _color(types, (1.0, 1.0, 1.0, 1.0)),
-        )
-    )
+    markers.append(_delete_all(GRASP_OBJECT_NS, frame_id, types, header.stamp, (1.0, 1.0, 1.0, 1.0)))
     if grasp_object is not None:
         markers.append(grasp_object_marker(grasp_object, frame_id, types, stamp=header.stamp))
     return types.MarkerArray(markers=markers)

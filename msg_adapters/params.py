@@ -19,27 +19,19 @@ from msg_adapters.errors import (
     _check_finite,
     _float_vector,
     _get,
-    _names,
     _preview,
+    _SEP,
+    _joinable_names,
+    _reorder,
 )
 from msg_adapters.types import MessageTypes
 
 __all__ = ["multiarray_theta", "theta_to_multiarray"]
 
-_SEP = ","
-
-
-def _parameter_names(names: Sequence[str], where: str) -> list[str]:
-    out = _names(names, where, maximum=MAX_PARAMETERS)
-    bad = [n for n in out if _SEP in n or n != n.strip()]
-    if bad:
-        raise AdapterError(f"{where} must not contain commas or surrounding spaces: {bad[:5]}")
-    return out
-
 
 def theta_to_multiarray(theta: np.ndarray, names: Sequence[str], types: MessageTypes) -> Any:
     """A ``Float64MultiArray`` of (d,) ``theta`` labelled with the d parameter ``names``."""
-    labels = _parameter_names(names, "names")
+    labels = _joinable_names(names, "names", maximum=MAX_PARAMETERS)
     values = _float_vector(theta, "theta", max_len=MAX_PARAMETERS)
     if values.shape != (len(labels),):
         raise AdapterError(
@@ -59,7 +51,7 @@ def multiarray_theta(msg: Any, names: Sequence[str]) -> np.ndarray:
             disagreeing, duplicate labels, a different name set (missing and unknown names are
             listed), or NaN/inf.
     """
-    wanted = _parameter_names(names, "names")
+    wanted = _joinable_names(names, "names", maximum=MAX_PARAMETERS)
     layout = _get(msg, "layout", "Float64MultiArray")
     dims = list(_get(layout, "dim", "Float64MultiArray.layout"))
     if len(dims) != 1:
@@ -74,7 +66,7 @@ def multiarray_theta(msg: Any, names: Sequence[str]) -> np.ndarray:
             "Float64MultiArray.layout.dim[0].label must list the parameter names, got an empty label"
         )
     got = [part.strip() for part in label.split(_SEP)]
-    got = _names(got, "Float64MultiArray.layout.dim[0].label", maximum=MAX_PARAMETERS)
+    got = _joinable_names(got, "Float64MultiArray.layout.dim[0].label", maximum=MAX_PARAMETERS)
     data = _float_vector(
         _get(msg, "data", "Float64MultiArray"), "Float64MultiArray.data", max_len=MAX_PARAMETERS
     )
@@ -85,13 +77,6 @@ def multiarray_theta(msg: Any, names: Sequence[str]) -> np.ndarray:
             f"Float64MultiArray: data has shape {data.shape}, dim[0] size {size}, stride {stride}, and the "
             f"label names {len(got)} parameters; all four must agree"
         )
-    if set(got) != set(wanted):
-        missing = [n for n in wanted if n not in set(got)]
-        unknown = [n for n in got if n not in set(wanted)]
-        raise AdapterError(
-            f"Float64MultiArray label names another parameter set: missing {missing}, unknown {unknown}"
-        )
-    position = {name: i for i, name in enumerate(got)}
-    theta = data[[position[name] for name in wanted]]
+    theta = _reorder(data, got, wanted, "Float64MultiArray label", what="parameter set")
     _check_finite(theta, "Float64MultiArray.data", labels=wanted)
     return theta

@@ -77,7 +77,7 @@ import math
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Callable, TypeVar
 
 import numpy as np
 
@@ -99,8 +99,9 @@ from msg_adapters.errors import (
     _check_finite,
     _float_vector,
     _get,
-    _names,
-    _preview,
+    _SEP,
+    _joinable_names,
+    _reorder,
 )
 from msg_adapters.types import MessageTypes
 
@@ -185,7 +186,6 @@ RESULT_FIELDS: dict[str, int | None] = {
 }
 """Result field name → fixed float count (``None``: depends on names / content)."""
 
-_SEP = ","
 _PLANNER_TOKEN = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,63}$")
 _REQUEST_ONCE = ("request", "demo", "weights", "q_start")
 _REQUEST_AT_MOST_ONCE = (
@@ -227,26 +227,6 @@ def check_request_key(key: Any) -> str:
     """``key`` if it is a valid request key (non-empty, ≤ 256 printable characters, no ';' or '='),
     else AdapterError."""
     return _token(key, "request key")
-
-
-def _name_list(names: Sequence[str], where: str, maximum: int) -> list[str]:
-    out = _names(names, where, maximum=maximum)
-    bad = [n for n in out if _SEP in n or n != n.strip()]
-    if bad:
-        raise AdapterError(f"{where} must not contain commas or surrounding spaces: {bad[:5]}")
-    return out
-
-
-def _reorder(values: np.ndarray, got: list[str], wanted: list[str], where: str) -> np.ndarray:
-    """``values`` (in ``got`` order) reordered to ``wanted``; AdapterError for another name set."""
-    if set(got) != set(wanted):
-        missing = [n for n in wanted if n not in set(got)]
-        unknown = [n for n in got if n not in set(wanted)]
-        raise AdapterError(
-            f"{where} names another set: missing {_preview(missing)}, unknown {_preview(unknown)}"
-        )
-    position = {name: i for i, name in enumerate(got)}
-    return values[[position[name] for name in wanted]]
 
 
 # -- the labelled Float64MultiArray -------------------------------------------------------------
@@ -404,6 +384,36 @@ class RecordError:
     error: AdapterError
 
 
+_Decoded = TypeVar("_Decoded")
+
+
+def _only(decoded: list[_Decoded | RecordError], kind: str) -> _Decoded:
+    """The one record of a one-record message (``kind``: request or result), or its AdapterError."""
+    if len(decoded) != 1:
+        raise AdapterError(f"plan {kind} message holds {len(decoded)} {kind}s, expected 1")
+    if isinstance(decoded[0], RecordError):
+        raise decoded[0].error
+    return decoded[0]
+
+
+def _decode_records(
+    msg: Any, kind: str, known: dict[str, int | None], decode: Callable[[list[_Field]], _Decoded]
+) -> list[_Decoded | RecordError]:
+    """Every record of a ``plan <kind>`` message decoded; one that fails becomes a RecordError
+    with its key and planner id (results only) when they are readable."""
+    what = f"plan {kind}"
+    out: list[_Decoded | RecordError] = []
+    for record in _records(_parse(msg, what, known), kind, what):
+        try:
+            out.append(decode(record))
+        except AdapterError as err:
+            planner = next((e.meta for e in record if e.name == "planner"), "")  # requests have none
+            out.append(
+                RecordError(_record_key(record), planner if _PLANNER_TOKEN.match(planner) else "", err)
+            )
+    return out
+
+
 def _record_key(record: list[_Field]) -> str | None:
     try:
         return check_request_key(record[0].meta)
@@ -416,7 +426,7 @@ def _label_names(meta: str, where: str, maximum: int) -> list[str]:
         raise AdapterError(f"{where} must list the names after ':'")
     cached = _LABEL_CACHE.get((meta, maximum))
     if cached is None:
-        cached = tuple(_name_list([part.strip() for part in meta.split(_SEP)], where, maximum))
+        cached = tuple(_joinable_names([part.strip() for part in meta.split(_SEP)], where, maximum=maximum))
         if len(_LABEL_CACHE) < 256:  # every record of a run repeats the same joint label
             _LABEL_CACHE[(meta, maximum)] = cached
     return list(cached)
@@ -555,7 +565,7 @@ def encode_plan_requests(
 
     A planner answers such a message with one result message holding a record per request.
     """
-    j_names = _name_list(joint_names, "joint_names", MAX_JOINTS)
+    j_names = _joinable_names(joint_names, "joint_names", maximum=MAX_JOINTS)
     if not 1 <= len(requests) <= MAX_RECORDS:
         raise AdapterError(f"a plan request message holds 1..{MAX_RECORDS} requests, got {len(requests)}")
     fields: list[tuple[str, np.ndarray]] = []
@@ -633,12 +643,7 @@ def _request_fields(job: "PlanJob", request_key: str, j_names: list[str]) -> lis
 
 def decode_plan_request(msg: Any, joint_names: Sequence[str]) -> PlanRequest:
     """The :class:`PlanRequest` of a one-request message (see :func:`decode_plan_requests`)."""
-    decoded = decode_plan_requests(msg, joint_names)
-    if len(decoded) != 1:
-        raise AdapterError(f"plan request message holds {len(decoded)} requests, expected 1")
-    if isinstance(decoded[0], RecordError):
-        raise decoded[0].error
-    return decoded[0]
+    return _only(decode_plan_requests(msg, joint_names), "request")
 
 
 def decode_plan_requests(msg: Any, joint_names: Sequence[str]) -> list[PlanRequest | RecordError]:
@@ -649,14 +654,10 @@ def decode_plan_requests(msg: Any, joint_names: Sequence[str]) -> list[PlanReque
         AdapterError: the message as a whole is malformed (layout, sizes, caps, unknown fields,
             no leading ``request`` field).
     """
-    j_wanted = _name_list(joint_names, "joint_names", MAX_JOINTS)
-    out: list[PlanRequest | RecordError] = []
-    for record in _records(_parse(msg, "plan request", REQUEST_FIELDS), "request", "plan request"):
-        try:
-            out.append(_decode_request_record(record, j_wanted))
-        except AdapterError as err:
-            out.append(RecordError(_record_key(record), "", err))
-    return out
+    j_wanted = _joinable_names(joint_names, "joint_names", maximum=MAX_JOINTS)
+    return _decode_records(
+        msg, "request", REQUEST_FIELDS, lambda record: _decode_request_record(record, j_wanted)
+    )
 
 
 def _decode_request_record(record: list[_Field], j_wanted: list[str]) -> PlanRequest:
@@ -840,7 +841,7 @@ def encode_plan_results(
 ) -> Any:
     """One ``Float64MultiArray`` with a ``(request key, result)`` record per solve
     (``planning.PlanResult`` or ``learning.FailedPlan``), back to back."""
-    names = _name_list(joint_names, "joint_names", MAX_JOINTS)
+    names = _joinable_names(joint_names, "joint_names", maximum=MAX_JOINTS)
     if not 1 <= len(results) <= MAX_RECORDS:
         raise AdapterError(f"a plan result message holds 1..{MAX_RECORDS} results, got {len(results)}")
     fields: list[tuple[str, np.ndarray]] = []
@@ -905,12 +906,7 @@ def _result_fields(
 
 def decode_plan_result(msg: Any, joint_names: Sequence[str]) -> RemotePlanResult:
     """The :class:`RemotePlanResult` of a one-result message (see :func:`decode_plan_results`)."""
-    decoded = decode_plan_results(msg, joint_names)
-    if len(decoded) != 1:
-        raise AdapterError(f"plan result message holds {len(decoded)} results, expected 1")
-    if isinstance(decoded[0], RecordError):
-        raise decoded[0].error
-    return decoded[0]
+    return _only(decode_plan_results(msg, joint_names), "result")
 
 
 def decode_plan_results(msg: Any, joint_names: Sequence[str]) -> list[RemotePlanResult | RecordError]:
@@ -920,17 +916,8 @@ def decode_plan_results(msg: Any, joint_names: Sequence[str]) -> list[RemotePlan
     Raises:
         AdapterError: the message as a whole is malformed.
     """
-    wanted = _name_list(joint_names, "joint_names", MAX_JOINTS)
-    out: list[RemotePlanResult | RecordError] = []
-    for record in _records(_parse(msg, "plan result", RESULT_FIELDS), "result", "plan result"):
-        try:
-            out.append(_decode_result_record(record, wanted))
-        except AdapterError as err:
-            planner = next((e.meta for e in record if e.name == "planner"), "")
-            out.append(
-                RecordError(_record_key(record), planner if _PLANNER_TOKEN.match(planner) else "", err)
-            )
-    return out
+    wanted = _joinable_names(joint_names, "joint_names", maximum=MAX_JOINTS)
+    return _decode_records(msg, "result", RESULT_FIELDS, lambda record: _decode_result_record(record, wanted))
 
 
 def _decode_result_record(record: list[_Field], wanted: list[str]) -> RemotePlanResult:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from typing import Any, Union
 
-from msg_adapters.errors import AdapterError, _get
+from msg_adapters.errors import AdapterError, _get, _scalar
 from msg_adapters.types import MessageTypes
 
 __all__ = [
@@ -61,12 +61,7 @@ def duration_to_seconds(duration: Any, *, where: str = "duration") -> float:
 
 
 def _split(seconds: float, where: str, *, allow_negative: bool) -> tuple[int, int]:
-    try:
-        value = float(seconds)
-    except (TypeError, ValueError) as err:
-        raise AdapterError(f"{where} must be a number of seconds, got {seconds!r}") from err
-    if not math.isfinite(value):
-        raise AdapterError(f"{where} must be finite, got {value!r}")
+    value = _scalar(seconds, where, what="a number of seconds")
     if value < 0 and not allow_negative:
         raise AdapterError(f"{where} must be ≥ 0 s, got {value!r}")
     sec = math.floor(value)

@@ -14,16 +14,11 @@ from typing import Sequence
 
 import numpy as np
 
+from dlmioc_ros import planning
 from dlmioc_ros.errors import DlmiocError
-from dlmioc_ros.planning import (
-    MotionOptimizer,
-    ParameterSpace,
-    PlannerOptions,
-    PlanningContext,
-    PositionGoal,
-    Sphere,
-)
 from dlmioc_ros.robot import ArmModel, KeyPoint, RobotModelError, default_lwr_model
+
+__all__ = ["arm_model", "build_parser", "cold_and_warm", "main"]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -41,40 +36,66 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def load_model(args: argparse.Namespace) -> ArmModel:
-    if args.urdf is None:
+def arm_model(
+    urdf: str | None,
+    end_effector: str | None,
+    key_points: str | None,
+    default_posture: Sequence[float] | None = None,
+) -> ArmModel:
+    """The arm of ``--urdf`` / ``--end-effector`` / ``--key-points`` (comma-separated frames, 5 cm
+    spheres; default: the end effector), or the bundled KUKA LWR 4+ without ``urdf``.  Shared with
+    ``benchmarks/plan_speed.py``; RobotModelError for a bad description."""
+    if urdf is None:
         return default_lwr_model()
-    if not args.end_effector:
+    if not end_effector:
         raise RobotModelError("--end-effector is required with --urdf")
-    frames = args.key_points.split(",") if args.key_points else [args.end_effector]
+    frames = key_points.split(",") if key_points else [end_effector]
     return ArmModel.from_urdf_file(
-        args.urdf, key_points=[KeyPoint(f, 0.05) for f in frames], end_effector=args.end_effector
+        urdf,
+        key_points=[KeyPoint(f, 0.05) for f in frames],
+        end_effector=end_effector,
+        default_posture=default_posture,
     )
+
+
+def cold_and_warm(
+    optimizer: planning.MotionOptimizer,
+    context: planning.PlanningContext,
+    space: planning.ParameterSpace,
+    theta: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    change: float = 0.05,
+) -> tuple[planning.PlanResult, planning.PlanResult]:
+    """A cold solve at θ, then the warm re-plan from it after a ~``change`` relative change of θ:
+    what the tuner does with every demo each generation (one ``rng`` draw of θ's size)."""
+    cold = optimizer.solve(context, space.decode(theta))
+    near = theta * (1.0 + change * rng.standard_normal(space.dim))
+    return cold, optimizer.solve(context, space.decode(near), warm_start=cold.warm_start)
 
 
 def main(args: Sequence[str] | None = None) -> int:
     opts = build_parser().parse_args(args)
     try:
-        model = load_model(opts)
+        model = arm_model(opts.urdf, opts.end_effector, opts.key_points)
     except DlmiocError as err:  # RobotModelError, PlanningError, …
         print(f"plan_demo: {err}", file=sys.stderr)
         return 2
     try:
-        optimizer = MotionOptimizer(model, PlannerOptions(horizon=opts.horizon, duration=opts.duration))
-        space = ParameterSpace(model.joint_names)
+        optimizer = planning.MotionOptimizer(
+            model, planning.PlannerOptions(horizon=opts.horizon, duration=opts.duration)
+        )
+        space = planning.ParameterSpace(model.joint_names)
         theta = np.full(space.dim, opts.theta)
         space.decode(theta)  # rejects NaN / inf before any solve
-        goal = PositionGoal(position=opts.goal)
+        goal = planning.PositionGoal(position=opts.goal)
     except DlmiocError as err:
         print(f"plan_demo: {err}", file=sys.stderr)
         return 2
     start = np.clip(model.default_posture, model.lower, model.upper)
-    obstacles = (Sphere(center=[0.6, 0.25, 0.45], radius=0.08),) if opts.urdf is None else ()
-    context = PlanningContext(q_start=start, goal=goal, obstacles=obstacles)
-    cold = optimizer.solve(context, space.decode(theta))
-    rng = np.random.default_rng(opts.seed)
-    theta_near = theta * (1.0 + 0.05 * rng.standard_normal(space.dim))
-    warm = optimizer.solve(context, space.decode(theta_near), warm_start=cold.warm_start)
+    obstacles = (planning.Sphere(center=[0.6, 0.25, 0.45], radius=0.08),) if opts.urdf is None else ()
+    context = planning.PlanningContext(q_start=start, goal=goal, obstacles=obstacles)
+    cold, warm = cold_and_warm(optimizer, context, space, theta, np.random.default_rng(opts.seed))
     print(f"robot: {model.model.name}, {model.n_joints} joints, T = {opts.horizon}, dt = {cold.dt:.3f} s")
     print(
         f"{'solve':<6} {'status':<16} {'success':<8} {'goal err [mm]':>13} {'violation':>10} "

@@ -20,7 +20,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Sequence, Union, cast
+from typing import ClassVar, Self, Sequence, Union, cast
 
 import numpy as np
 
@@ -61,15 +61,22 @@ def _frozen(arr: np.ndarray) -> np.ndarray:
     return arr
 
 
-def _points(value: object, name: str, width: int | None, *, min_rows: int = 2) -> np.ndarray:
-    """A finite (M, width) float array with min_rows <= M <= MAX_DEMO_SAMPLES."""
+def _numeric(value: object, name: str, ndim: int, last: int | None) -> np.ndarray:
+    """A float copy of ``value`` with ``ndim`` (1 or 2) axes, the last one ``last`` long (None: any)."""
     try:
         arr = np.array(value, dtype=float, copy=True)
     except (TypeError, ValueError) as err:
         raise LearningError(f"{name} is not a numeric array: {err}") from err
-    if arr.ndim != 2 or (width is not None and arr.shape[1] != width):
-        want = f"(M, {width})" if width is not None else "(M, n)"
+    if arr.ndim != ndim or (last is not None and arr.shape[-1] != last):
+        size = "n" if last is None else last
+        want = f"(M, {size})" if ndim == 2 else f"({size},)"
         raise LearningError(f"{name} must have shape {want}, got {arr.shape}")
+    return arr
+
+
+def _points(value: object, name: str, width: int | None, *, min_rows: int = 2) -> np.ndarray:
+    """A finite (M, width) float array with min_rows <= M <= MAX_DEMO_SAMPLES."""
+    arr = _numeric(value, name, 2, width)
     if arr.shape[0] < min_rows:
         raise LearningError(f"{name} needs at least {min_rows} points, got {arr.shape[0]}")
     if arr.shape[0] > MAX_DEMO_SAMPLES:
@@ -81,13 +88,7 @@ def _points(value: object, name: str, width: int | None, *, min_rows: int = 2) -
 
 
 def _vector(value: object, name: str, size: int | None) -> np.ndarray:
-    try:
-        arr = np.array(value, dtype=float, copy=True)
-    except (TypeError, ValueError) as err:
-        raise LearningError(f"{name} is not a numeric array: {err}") from err
-    if arr.ndim != 1 or (size is not None and arr.shape[0] != size):
-        want = f"({size},)" if size is not None else "(n,)"
-        raise LearningError(f"{name} must have shape {want}, got {arr.shape}")
+    arr = _numeric(value, name, 1, size)
     if not np.all(np.isfinite(arr)):
         raise LearningError(f"{name} contains NaN or inf: {arr}")
     return _frozen(arr)
@@ -259,8 +260,61 @@ class DemoReference:
                 raise LearningError(f"DemoReference.{name} has {arr.shape[0]} rows, expected {self.rows}")
 
 
+class _Demo:
+    """What every demonstration kind shares: its context is checked when the demo is made and
+    against the model it is fitted to (``conform``); each kind adds its own checks."""
+
+    context: PlanningContext
+
+    def __post_init__(self) -> None:
+        _check_context(self.context, type(self).__name__)
+        self._check()
+
+    def _check(self) -> None:
+        """Check (and store as read-only arrays) the kind's own fields."""
+
+    def conform(self, model: ArmModel, *, limit_tolerance: float = DEFAULT_LIMIT_TOLERANCE) -> Self:
+        """This demo checked against ``model`` (and, for joint-space demos, with its joints in
+        ``model.joint_names`` order)."""
+        _check_context_size(model, self.context, type(self).__name__)
+        return self._conformed(model, limit_tolerance)
+
+    def _conformed(self, model: ArmModel, limit_tolerance: float) -> Self:
+        return self
+
+
 @dataclass(frozen=True)
-class JointTrajectoryDemo:
+class _JointSpaceDemo(_Demo):
+    """Joint values with the joints on their last axis, named by ``joint_names``: checked,
+    reordered to a model's joints and limit-checked alike by both joint-space demo kinds."""
+
+    context: PlanningContext
+    positions: np.ndarray
+    joint_names: tuple[str, ...] | None = None
+    label: str = ""
+
+    _rows: ClassVar[bool]  # positions are (M, n) rows of a path, not one (n,) configuration
+
+    def _check(self) -> None:
+        owner = type(self).__name__
+        where = f"{owner}.positions"
+        positions = (
+            _points(self.positions, where, None) if self._rows else _vector(self.positions, where, None)
+        )
+        object.__setattr__(self, "positions", positions)
+        names = _names(self.joint_names, f"{owner}.joint_names", positions.shape[-1])
+        object.__setattr__(self, "joint_names", names)
+
+    def _conformed(self, model: ArmModel, limit_tolerance: float) -> Self:
+        owner = type(self).__name__
+        columns = _model_columns(model, self.joint_names, self.positions.shape[-1], owner)
+        positions = self.positions[..., columns]
+        _check_limits(model, positions, limit_tolerance, f"{owner}.positions")
+        return dataclasses.replace(self, positions=positions, joint_names=model.joint_names)
+
+
+@dataclass(frozen=True)
+class JointTrajectoryDemo(_JointSpaceDemo):
     """A full joint-space demonstration (e.g. kinesthetic teaching), noisy, any sampling.
 
     Attributes:
@@ -270,27 +324,7 @@ class JointTrajectoryDemo:
         label: free text for reports (e.g. the bag it came from).
     """
 
-    context: PlanningContext
-    positions: np.ndarray
-    joint_names: tuple[str, ...] | None = None
-    label: str = ""
-
-    def __post_init__(self) -> None:
-        _check_context(self.context, "JointTrajectoryDemo")
-        positions = _points(self.positions, "JointTrajectoryDemo.positions", None)
-        object.__setattr__(self, "positions", positions)
-        names = _names(self.joint_names, "JointTrajectoryDemo.joint_names", positions.shape[1])
-        object.__setattr__(self, "joint_names", names)
-
-    def conform(
-        self, model: ArmModel, *, limit_tolerance: float = DEFAULT_LIMIT_TOLERANCE
-    ) -> "JointTrajectoryDemo":
-        """This demo with columns in ``model.joint_names`` order, checked against the model."""
-        columns = _model_columns(model, self.joint_names, self.positions.shape[1], "JointTrajectoryDemo")
-        _check_context_size(model, self.context, "JointTrajectoryDemo")
-        positions = self.positions[:, columns]
-        _check_limits(model, positions, limit_tolerance, "JointTrajectoryDemo.positions")
-        return dataclasses.replace(self, positions=positions, joint_names=model.joint_names)
+    _rows: ClassVar[bool] = True
 
     def reference(self, model: ArmModel, rows: int) -> DemoReference:
         q = joint_path_rows(self.conform(model).positions, rows)
@@ -300,7 +334,7 @@ class JointTrajectoryDemo:
 
 
 @dataclass(frozen=True)
-class SketchDemo:
+class SketchDemo(_Demo):
     """A sketched end-effector path: points in order along the path, no timing.
 
     Attributes:
@@ -313,16 +347,11 @@ class SketchDemo:
     points: np.ndarray
     label: str = ""
 
-    def __post_init__(self) -> None:
-        _check_context(self.context, "SketchDemo")
+    def _check(self) -> None:
         points = _points(self.points, "SketchDemo.points", 3)
         if path_length(points) <= 1e-9:
             raise LearningError("SketchDemo.points has zero length: all points coincide")
         object.__setattr__(self, "points", points)
-
-    def conform(self, model: ArmModel, *, limit_tolerance: float = DEFAULT_LIMIT_TOLERANCE) -> "SketchDemo":
-        _check_context_size(model, self.context, "SketchDemo")
-        return self
 
     def reference(self, model: ArmModel, rows: int) -> DemoReference:
         self.conform(model)
@@ -330,7 +359,7 @@ class SketchDemo:
 
 
 @dataclass(frozen=True)
-class FinalConfigurationDemo:
+class FinalConfigurationDemo(_JointSpaceDemo):
     """Only the demonstrated configuration at t = T (posture and grasp, paper V-E).
 
     Attributes:
@@ -340,26 +369,7 @@ class FinalConfigurationDemo:
         label: free text for reports.
     """
 
-    context: PlanningContext
-    positions: np.ndarray
-    joint_names: tuple[str, ...] | None = None
-    label: str = ""
-
-    def __post_init__(self) -> None:
-        _check_context(self.context, "FinalConfigurationDemo")
-        positions = _vector(self.positions, "FinalConfigurationDemo.positions", None)
-        object.__setattr__(self, "positions", positions)
-        names = _names(self.joint_names, "FinalConfigurationDemo.joint_names", positions.shape[0])
-        object.__setattr__(self, "joint_names", names)
-
-    def conform(
-        self, model: ArmModel, *, limit_tolerance: float = DEFAULT_LIMIT_TOLERANCE
-    ) -> "FinalConfigurationDemo":
-        columns = _model_columns(model, self.joint_names, self.positions.shape[0], "FinalConfigurationDemo")
-        _check_context_size(model, self.context, "FinalConfigurationDemo")
-        positions = self.positions[columns]
-        _check_limits(model, positions, limit_tolerance, "FinalConfigurationDemo.positions")
-        return dataclasses.replace(self, positions=positions, joint_names=model.joint_names)
+    _rows: ClassVar[bool] = False
 
     def reference(self, model: ArmModel, rows: int) -> DemoReference:
         q = self.conform(model).positions
@@ -369,7 +379,7 @@ class FinalConfigurationDemo:
 
 
 @dataclass(frozen=True)
-class GraspPointDemo:
+class GraspPointDemo(_Demo):
     """Only the demonstrated grasp point: where the end effector should be at t = T.
 
     Attributes:
@@ -382,14 +392,10 @@ class GraspPointDemo:
     point: np.ndarray
     label: str = ""
 
-    def __post_init__(self) -> None:
-        _check_context(self.context, "GraspPointDemo")
+    def _check(self) -> None:
         object.__setattr__(self, "point", _vector(self.point, "GraspPointDemo.point", 3))
 
-    def conform(
-        self, model: ArmModel, *, limit_tolerance: float = DEFAULT_LIMIT_TOLERANCE
-    ) -> "GraspPointDemo":
-        _check_context_size(model, self.context, "GraspPointDemo")
+    def _conformed(self, model: ArmModel, limit_tolerance: float) -> Self:
         obj = self.context.grasp_object
         if obj is not None:
             # A point far off the object is a frame or unit mistake, not a grasp.

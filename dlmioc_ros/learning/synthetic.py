@@ -17,7 +17,7 @@ noise a θ can fit, so held-out losses rise with it.
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -60,17 +60,27 @@ def random_reach_contexts(
     rng: np.random.Generator,
     count: int,
     *,
+    start_posture: Sequence[float] | None = None,
     start_spread: float = 0.35,
     goal_spread: float = 0.7,
+    project_start: Callable[[np.ndarray], np.ndarray] | None = None,
+    min_distance: float = 0.25,
+    min_goal_x: float | None = None,
+    min_goal_z: float = 0.15,
+    check_start_key_points: bool = False,
     obstacle: bool = True,
     obstacle_radius: tuple[float, float] = (0.05, 0.08),
     obstacle_offset: tuple[float, float] = (0.03, 0.10),
     clearance: float = 0.06,
-    min_distance: float = 0.25,
 ) -> list[PlanningContext]:
-    """Reaches from a perturbed default posture to the end-effector position of a random posture.
+    """Reaches from a perturbed posture to the end-effector position of another random posture.
 
-    Goals are reachable by construction (forward kinematics of a configuration within limits).
+    Start = ``start_posture`` (default q_default) + U(±start_spread) per joint, optionally moved
+    by ``project_start`` (e.g. onto "palm level"); goal = end-effector position of
+    ``start_posture`` + U(±goal_spread): reachable by construction (forward kinematics of a
+    configuration within limits), above ``min_goal_z`` with every key point of the goal posture
+    above 5 cm, in front of the robot when ``min_goal_x`` is set, and ≥ ``min_distance`` from the
+    start's end effector.
     With ``obstacle`` a sphere sits beside the middle of the straight start→goal line, its surface
     ``obstacle_offset`` metres from the line: close enough that the arm must bend away from it,
     not on the line, where plans would flip between passing above and below (a discontinuity no
@@ -78,16 +88,21 @@ def random_reach_contexts(
     configuration are redrawn.
 
     Args:
-        start_spread: half-width in radians of the uniform start perturbation around q_default.
+        start_posture: centre of the start and goal-posture draws (default: the model's q_default).
+        start_spread: half-width in radians of the uniform start perturbation.
         goal_spread: half-width in radians of the goal-posture perturbation.
+        project_start: maps each drawn start to the start used (no random draws of its own).
+        min_distance: minimum start→goal end-effector distance in metres.
+        min_goal_x: minimum x of the goal in metres (``None``: any).
+        min_goal_z: minimum height of the goal in metres.
+        check_start_key_points: the start's key points must be above 5 cm too.
         obstacle_radius: (min, max) sphere radius in metres.
         obstacle_offset: (min, max) distance in metres of the sphere surface from the line.
         clearance: metres the sphere keeps from every key-point sphere at start and goal.
-        min_distance: minimum start→goal end-effector distance in metres.
     """
     if count < 1:
         raise LearningError(f"count must be >= 1, got {count}")
-    q_default = np.asarray(model.default_posture, dtype=float)
+    base = np.asarray(model.default_posture if start_posture is None else start_posture, dtype=float)
     margin = 0.15  # keep starts and goal postures off the joint limits
     lower, upper = model.lower + margin, model.upper - margin
     radii = model.key_point_radii
@@ -95,11 +110,19 @@ def random_reach_contexts(
     for _ in range(1000 * count):
         if len(contexts) == count:
             break
-        q0 = np.clip(q_default + rng.uniform(-start_spread, start_spread, model.n_joints), lower, upper)
-        qg = np.clip(q_default + rng.uniform(-goal_spread, goal_spread, model.n_joints), lower, upper)
+        q0 = np.clip(base + rng.uniform(-start_spread, start_spread, model.n_joints), lower, upper)
+        if project_start is not None:
+            q0 = np.asarray(project_start(q0), dtype=float)
+        qg = np.clip(base + rng.uniform(-goal_spread, goal_spread, model.n_joints), lower, upper)
         kp0, kpg = model.key_point_positions(np.stack([q0, qg]))
         ee0, eeg = model.end_effector_positions(np.stack([q0, qg]))
-        if np.linalg.norm(eeg - ee0) < min_distance or eeg[2] < 0.15 or kpg[:, 2].min() < 0.05:
+        lowest = min(kp0[:, 2].min(), kpg[:, 2].min()) if check_start_key_points else kpg[:, 2].min()
+        if (
+            np.linalg.norm(eeg - ee0) < min_distance
+            or eeg[2] < min_goal_z
+            or lowest < 0.05
+            or (min_goal_x is not None and eeg[0] < min_goal_x)
+        ):
             continue
         obstacles: tuple[Sphere, ...] = ()
         if obstacle:

@@ -1,10 +1,10 @@
 """Motion optimizer (ROS-free): context types, cost weights / θ encoding, AL + banded Gauss-Newton solver."""
 
-from dlmioc_ros.planning.objective import TERM_NAMES
 from dlmioc_ros.planning.optimizer import MotionOptimizer, PlanResult, WarmStart
 from dlmioc_ros.planning.options import PlannerOptions
 from dlmioc_ros.planning.parameters import (
     DEFAULT_EXPOSED,
+    TERM_NAMES,
     CostWeights,
     ParameterSpace,
     ParameterSpec,

@@ -23,24 +23,11 @@ from scipy.interpolate import CubicSpline
 from dlmioc_ros.planning.banded import BlockSystem
 from dlmioc_ros.planning.geometry import cylindrical_coordinates, obstacle_axis_frame, signed_distance
 from dlmioc_ros.planning.options import PlannerOptions
-from dlmioc_ros.planning.parameters import CostWeights
+from dlmioc_ros.planning.parameters import TERM_NAMES, CostWeights
 from dlmioc_ros.planning.scene import GraspObject, JointGoal, PlanningContext, PlanningError, PositionGoal
 from dlmioc_ros.robot.model import ArmModel
 
 __all__ = ["Problem", "Evaluation", "TERM_NAMES", "GraspProfile"]
-
-TERM_NAMES = (
-    "joint_velocity",
-    "joint_acceleration",
-    "task_velocity",
-    "cylinder_radial",
-    "cylinder_angular",
-    "joint_limit",
-    "posture",
-    "orientation",
-    "terminal_posture",
-    "grasp",
-)
 
 
 @dataclass

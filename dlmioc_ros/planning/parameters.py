@@ -19,6 +19,7 @@ from dlmioc_ros.planning.scene import PlanningError
 
 __all__ = [
     "COST_WEIGHT_SCALARS",
+    "TERM_NAMES",
     "CostWeights",
     "ParameterSpec",
     "ParameterSpace",
@@ -139,23 +140,6 @@ class CostWeights:
         )
 
 
-_SCALAR_FIELDS = (
-    "task_velocity",
-    "cylinder_radial",
-    "cylinder_angular",
-    "joint_limit",
-    "posture",
-    "orientation",
-    "terminal_posture",
-    "grasp_axis",
-    "grasp_center",
-    "grasp_ends",
-    "grasp_surface_scale",
-)
-
-COST_WEIGHT_SCALARS = _SCALAR_FIELDS
-"""The scalar fields of ``CostWeights`` in ``CostWeights.to_vector`` order."""
-
 # (name, meaning, factor, default raw).  Factors: θ = 5 gives the hand-tuned raw weight.
 _SCALAR_SPECS: tuple[tuple[str, str, float, float], ...] = (
     ("task_velocity", "task-space (Euclidean) velocity of the key points", 0.4, 2.0),
@@ -170,6 +154,19 @@ _SCALAR_SPECS: tuple[tuple[str, str, float, float], ...] = (
     ("grasp_ends", "terminal barriers away from the object's top and bottom", 2.0, 10.0),
     ("grasp_surface_scale", "weight of the surface-width grasp cost", 2.0, 0.0),
 )
+_SCALAR_FIELDS = tuple(name for name, _, _, _ in _SCALAR_SPECS)
+
+COST_WEIGHT_SCALARS = _SCALAR_FIELDS
+"""The scalar fields of ``CostWeights`` in ``CostWeights.to_vector`` order."""
+
+TERM_NAMES: tuple[str, ...] = (
+    "joint_velocity",
+    "joint_acceleration",
+    *(name for name in _SCALAR_FIELDS if not name.startswith("grasp_")),
+    "grasp",
+)
+"""The cost terms ``Problem.evaluate`` reports: one per weight of the same name, except that the
+``grasp_*`` weights together shape the one terminal ``grasp`` potential."""
 _SURFACE_FEATURES = ("width", "width_slope", "width_curvature")
 
 

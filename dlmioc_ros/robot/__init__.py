@@ -1,27 +1,6 @@
-"""Robot model: URDF or robot_description -> Pinocchio, key points, whole-trajectory kinematics."""
+"""The arm model (``dlmioc_ros.robot.model``), re-exported: the package is that one module."""
 
-from dlmioc_ros.robot.model import (
-    LWR_BARRETT_KEY_POINTS,
-    LWR_DEFAULT_POSTURE,
-    LWR_KEY_POINTS,
-    ArmModel,
-    KeyPoint,
-    RobotModelError,
-    TrajectoryKinematics,
-    bundled_urdf_path,
-    default_lwr_barrett_model,
-    default_lwr_model,
-)
+from dlmioc_ros.robot import model as _model
+from dlmioc_ros.robot.model import *  # noqa: F403 - model.__all__ is the package's public API
 
-__all__ = [
-    "LWR_BARRETT_KEY_POINTS",
-    "LWR_DEFAULT_POSTURE",
-    "LWR_KEY_POINTS",
-    "ArmModel",
-    "KeyPoint",
-    "RobotModelError",
-    "TrajectoryKinematics",
-    "bundled_urdf_path",
-    "default_lwr_barrett_model",
-    "default_lwr_model",
-]
+__all__ = list(_model.__all__)

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import re
 
+import numpy as np
 import pytest
 
-from dlmioc_ros.cli.plan_demo import main
+from dlmioc_ros.cli.plan_demo import arm_model, cold_and_warm, main
+from dlmioc_ros.planning import MotionOptimizer, ParameterSpace, PlannerOptions, PlanningContext, PositionGoal
 from dlmioc_ros.robot import bundled_urdf_path
 
 HEADER = (
@@ -108,3 +110,19 @@ def test_unreachable_goal_returns_1(capsys):
 def test_bad_planner_arguments_return_2(capsys, args):
     assert main(args) == 2
     assert capsys.readouterr().err.startswith("plan_demo: ")
+
+
+def test_cold_and_warm_replans_from_the_cold_plan_after_a_small_change() -> None:
+    model = arm_model(None, None, None)  # the bundled arm, as plan_speed.py gets it too
+    optimizer = MotionOptimizer(model, PlannerOptions(horizon=10))
+    space = ParameterSpace(model.joint_names)
+    theta = np.full(space.dim, 5.0)
+    context = PlanningContext(
+        q_start=np.asarray(model.default_posture), goal=PositionGoal([0.45, 0.45, 0.35])
+    )
+    cold, warm = cold_and_warm(optimizer, context, space, theta, np.random.default_rng(3))
+    # the same as solving by hand: one θ-sized normal draw, 5 % around θ, warm-started from the cold plan
+    near = theta * (1.0 + 0.05 * np.random.default_rng(3).standard_normal(space.dim))
+    by_hand = optimizer.solve(context, space.decode(near), warm_start=cold.warm_start)
+    assert cold.success and warm.success and warm.iterations < cold.iterations
+    np.testing.assert_array_equal(warm.trajectory, by_hand.trajectory)

@@ -11,6 +11,7 @@ import csv
 import numpy as np
 import pytest
 
+from experiments import common  # noqa: E402
 from experiments import sketch_helpers as helpers  # noqa: E402
 from experiments import vbc_sketches_elbow as vbc  # noqa: E402
 from experiments import ve_reach_grasp as ve  # noqa: E402
@@ -180,7 +181,7 @@ def test_fig6_bars_and_markdown(tmp_path) -> None:
         path, CrossValidationTable(rows), sets=vbc.SETS, policies=vbc.POLICIES, trained_on_elbow=("B",)
     )
     assert path.read_bytes()[:8] == PNG_MAGIC
-    table = helpers.markdown_table(["a", "b"], [["x", "1"]])
+    table = common.markdown_table(["a", "b"], [["x", "1"]])  # the one table writer of the experiments
     assert table.splitlines() == ["| a | b |", "|---|---:|", "| x | 1 |"]
 
 

@@ -8,6 +8,7 @@ Bags are written into ``tmp_path``.
 from __future__ import annotations
 
 import os
+import pickle
 import shutil
 import sqlite3
 import subprocess
@@ -23,15 +24,20 @@ from dlmioc_ros.planning.scene import GraspObject, PositionGoal, Sphere
 from dlmioc_ros.recording import DemoSegmenter, RecordedDemo, RecordingError
 from msg_adapters.bags import (
     DEMO_TOPIC,
+    JOINT_STATES_TOPIC,
     DemoBagWriter,
     demo_to_joint_trajectory,
     find_bags,
+    read_bag,
     read_demo_bags,
     typestore,
 )
 from dlmioc_ros.robot import default_lwr_model
 from msg_adapters import (
     AdapterError,
+    BagError,
+    BagMessageError,
+    CorruptBagError,
     demo_key,
     grasp_demo,
     joint_trajectory_arrays,
@@ -181,9 +187,19 @@ def test_damaged_bags_are_reported_and_skipped(
     assert [r.bag.name for r in read] == ["demo_0001"]
     assert len(errors) == 5, errors
     for bag, error in zip(bags[1:], errors):
-        assert error.startswith(f"{bag.name}: ") and "\n" not in error
-    assert "checksum mismatch" in errors[1] or storage == "mcap"  # mcap may also fail its own CRC
-    assert "no metadata.yaml" in errors[2] and "YAML" in errors[3] and "missing" in errors[4]
+        assert isinstance(error, CorruptBagError) and error.bag == bag.name, error
+        assert str(error) == f"{bag.name}: {error.reason}" and "\n" not in str(error)
+        assert error.reason.endswith("; skipped")
+        # the one-bag reader raises what the tolerant one reports
+        with pytest.raises(CorruptBagError) as raised:
+            read_bag(bag, bag.name)
+        assert str(raised.value) == str(error)
+    assert "checksum mismatch" in errors[1].reason or storage == "mcap"  # mcap may also fail its own CRC
+    assert (
+        "no metadata.yaml" in errors[2].reason
+        and "YAML" in errors[3].reason
+        and "missing" in errors[4].reason
+    )
 
 
 def test_empty_missing_and_bagless_paths(tmp_path: Path) -> None:
@@ -192,12 +208,22 @@ def test_empty_missing_and_bagless_paths(tmp_path: Path) -> None:
     with Writer(tmp_path / "bags" / "empty", version=9) as writer:
         writer.add_connection(DEMO_TOPIC, "trajectory_msgs/msg/JointTrajectory", typestore=typestore())
     read, errors = read_demo_bags(tmp_path / "bags")
-    assert read == [] and len(errors) == 1 and "empty" in errors[0] and errors[0].startswith("empty: ")
-    assert read_demo_bags(tmp_path / "nope") == ([], [f"{tmp_path / 'nope'}: no such file or directory"])
+    assert read == [] and len(errors) == 1 and isinstance(errors[0], CorruptBagError)
+    assert errors[0].bag == "empty" and "empty (0 messages)" in errors[0].reason
+    read, (error,) = read_demo_bags(tmp_path / "nope")
+    assert read == [] and type(error) is BagError
+    assert str(error) == f"{tmp_path / 'nope'}: no such file or directory"
+    with pytest.raises(BagError, match="no such file or directory"):
+        find_bags(tmp_path / "nope")
     (tmp_path / "plain").mkdir()
-    assert read_demo_bags(tmp_path / "plain")[1] == [f"{tmp_path / 'plain'}: no rosbag2 directories found"]
+    (error,) = read_demo_bags(tmp_path / "plain")[1]
+    assert type(error) is BagError and str(error) == f"{tmp_path / 'plain'}: no rosbag2 directories found"
     (tmp_path / "notes.txt").write_text("x")
-    assert "not a rosbag2 directory" in read_demo_bags(tmp_path / "notes.txt")[1][0]
+    (error,) = read_demo_bags(tmp_path / "notes.txt")[1]
+    assert type(error) is BagError and "not a rosbag2 directory" in error.reason
+    # every bag error is an AdapterError (so a DlmiocError and a ValueError) and survives pickling
+    assert isinstance(error, AdapterError) and isinstance(error, ValueError)
+    assert str(pickle.loads(pickle.dumps(error))) == str(error)
 
 
 def test_bad_messages_inside_a_good_bag_are_skipped_alone(tmp_path: Path, rng: np.random.Generator) -> None:
@@ -206,10 +232,21 @@ def test_bad_messages_inside_a_good_bag_are_skipped_alone(tmp_path: Path, rng: n
     bad = demo_to_joint_trajectory(demo, TYPES)
     bad.points[3].positions = np.array([np.nan, 0.0, 0.0])
     bad.header.stamp = TYPES.Time(sec=5, nanosec=7)
-    DemoBagWriter(tmp_path).write_messages([(DEMO_TOPIC, bad, 1), (DEMO_TOPIC, good, 2)])
+    writer = DemoBagWriter(tmp_path)
+    writer.write_messages([(DEMO_TOPIC, bad, 1), (DEMO_TOPIC, good, 2)])
     read, errors = read_demo_bags(tmp_path)
     assert [r.key for r in read] == [f"demo_0001/{demo.key}"]
-    assert len(errors) == 1 and "demo_0001: /demos/trajectory" in errors[0] and "NaN" in errors[0]
+    (error,) = errors
+    assert isinstance(error, BagMessageError) and error.bag == "demo_0001"
+    assert str(error).startswith("demo_0001: /demos/trajectory at 1 ns: invalid trajectory demo")
+    assert "NaN" in error.reason and error.reason.endswith("; skipped")
+    found, skipped = read_bag(tmp_path / "demo_0001", "demo_0001")
+    assert [r.key for r in found] == [r.key for r in read] and [str(e) for e in skipped] == [str(error)]
+    # a readable bag without a single demo message is reported too, but it is not corrupt
+    joint_state = positions_to_joint_state(np.zeros(3), NAMES, TYPES, stamp=1.0)
+    writer.write_messages([(JOINT_STATES_TOPIC, joint_state, 1)])
+    read, (error,) = read_demo_bags(tmp_path / "demo_0002")
+    assert read == [] and type(error) is BagError and "no demonstration messages" in str(error)
 
 
 def test_recorded_with_ros2_bag_style_topics(tmp_path: Path, model) -> None:
@@ -299,8 +336,9 @@ def test_crash_mid_write_loses_only_the_unfinished_demo(
     assert [r.bag for r in read] == done
     for r, k in zip(read, range(3)):
         np.testing.assert_array_equal(joint_trajectory_arrays(r.message, NAMES)[1], demos[k % 2].positions)
-    assert len(errors) == 2 and all("interrupted writer" in e for e in errors)
-    assert sorted(e.split(":")[0] for e in errors) == partial
+    assert len(errors) == 2
+    assert all(isinstance(e, CorruptBagError) and "interrupted writer" in e.reason for e in errors)
+    assert sorted(e.bag for e in errors) == partial
     # a restarted writer does not reuse the numbers of the partial bags
     assert writer.write(demos[0]).name == "demo_0006"
     shutil.rmtree(tmp_path / partial[0])
@@ -310,8 +348,7 @@ def test_crash_mid_write_loses_only_the_unfinished_demo(
 def test_find_bags_does_not_descend_into_bags(tmp_path: Path, rng: np.random.Generator) -> None:
     writer = DemoBagWriter(tmp_path / "a" / "b")
     writer.write(recorded(rng)[0])
-    bags, errors = find_bags(tmp_path)
-    assert errors == [] and [(p.name, name) for p, name in bags] == [("demo_0001", "a/b/demo_0001")]
+    assert [(p.name, name) for p, name in find_bags(tmp_path)] == [("demo_0001", "a/b/demo_0001")]
 
 
 # -- demo adapters -----------------------------------------------------------------------------
