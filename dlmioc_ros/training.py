@@ -15,6 +15,7 @@ from typing import Any, Callable, Literal, Mapping
 
 import numpy as np
 
+from dlmioc_ros.learning.advice import HALF_LIFE_UNITS
 from dlmioc_ros.learning import (
     CompositeLoss,
     CrossValidationTable,
@@ -74,7 +75,8 @@ TRAINING_OPTIONS: tuple[OptionSpec, ...] = (
     OptionSpec(
         "temporary_weight",
         1.0,
-        "weight of a temporary (advice) demo when it arrives",
+        "share of an advice (temporary) demo when it arrives, of all permanent demos together "
+        "(1 = as much as all of them)",
         0.0,
         1e6,
         read_only=False,
@@ -82,10 +84,33 @@ TRAINING_OPTIONS: tuple[OptionSpec, ...] = (
     OptionSpec(
         "temporary_half_life",
         3.0,
-        "generations for a temporary demo's weight to halve",
+        "generations or seconds (temporary_half_life_unit) for an advice demo's share to halve",
         0.01,
         1e6,
         read_only=False,
+    ),
+    OptionSpec(
+        "temporary_half_life_unit",
+        "generations",
+        "what temporary_half_life counts",
+        choices=HALF_LIFE_UNITS,
+        constraints="generations or seconds",
+        read_only=False,
+    ),
+    OptionSpec(
+        "advice_sigma",
+        2.0,
+        "CMA step size of the search an advice starts at the published θ, × σ0 (domain range / 5)",
+        0.01,
+        10.0,
+    ),
+    OptionSpec(
+        "advice_max_regression",
+        3.0,
+        "while advice is active, the published θ's permanent loss stays within this factor of "
+        "the pre-advice loss",
+        1.0,
+        1e6,
     ),
 )
 """The session settings a user sets (tuner node parameters, ``train_from_bags`` flags): declared
@@ -111,8 +136,11 @@ class TrainingConfig:
         elbow_weight: weight of the average-elbow-height objective (paper V-C); 0 = off.
         path_length_weight: weight of the end-effector path-length objective; 0 = off.
         failure_penalty: loss of a failed plan (finite).
-        temporary_weight: weight of a temporary (advice) demo when it arrives.
-        temporary_half_life: generations for that weight to halve.
+        temporary_weight: share of an advice demo when it arrives (of all permanent demos together).
+        temporary_half_life: generations or seconds (``temporary_half_life_unit``) for it to halve.
+        temporary_half_life_unit: ``"generations"`` or ``"seconds"``.
+        advice_sigma: step size of the search an advice starts, × σ0.
+        advice_max_regression: the published θ's permanent-loss limit under advice, × the pre-advice loss.
     """
 
     domain: tuple[float, float] = _default("domain")
@@ -129,6 +157,9 @@ class TrainingConfig:
     failure_penalty: float = _default("failure_penalty")
     temporary_weight: float = _default("temporary_weight")
     temporary_half_life: float = _default("temporary_half_life")
+    temporary_half_life_unit: str = _default("temporary_half_life_unit")
+    advice_sigma: float = _default("advice_sigma")
+    advice_max_regression: float = _default("advice_max_regression")
 
     def __post_init__(self) -> None:
         try:
@@ -155,7 +186,11 @@ class TrainingConfig:
 
     def tuner_options(self) -> TunerOptions:
         return TunerOptions(
-            domain=self.domain, population_size=self.population or None, restarts=self.restarts
+            domain=self.domain,
+            population_size=self.population or None,
+            restarts=self.restarts,
+            advice_sigma=self.advice_sigma,
+            advice_max_regression=self.advice_max_regression,
         )
 
 

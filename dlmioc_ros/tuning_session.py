@@ -14,10 +14,11 @@ import threading
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, cast
 
 from dlmioc_ros.errors import DlmiocError
 from dlmioc_ros.learning import Demonstration, Evaluator, GenerationRecord, LearningError
+from dlmioc_ros.learning.advice import HalfLifeUnit
 from dlmioc_ros.learning.dispatch import DispatchOptions
 from dlmioc_ros.options import OptionError, OptionSpec, check_all
 from dlmioc_ros.planning import ParameterSpace
@@ -191,12 +192,17 @@ class TuningSession:
             return dict(self._dropped)
 
     # ------------------------------------------------------------------ the loop (tuning thread)
-    def admit_queued(self, *, advice_weight: float, advice_half_life: float) -> list[tuple[str, str]]:
+    def admit_queued(
+        self, *, advice_weight: float, advice_half_life: float, advice_unit: str | None = None
+    ) -> list[tuple[str, str]]:
         """Add the queued demos to the tuner; returns ``(kind, problem or '')`` per demo, in order.
 
+        Advice (temporary demos) weighs ``advice_weight`` × the permanent demos' total and halves
+        every ``advice_half_life`` generations or seconds (``advice_unit``, default the config's).
         A demo whose key is in use, or that the tuner rejects (wrong joints, out of limits, no
         loss term for it), is dropped and counted under its kind; nothing already accepted is lost.
         """
+        unit = advice_unit or self.config.training.temporary_half_life_unit
         outcomes: list[tuple[str, str]] = []
         while True:
             try:
@@ -208,12 +214,23 @@ class TuningSession:
                     raise LearningError(f"demo {key} is already in use")
                 if kind == "temporary":
                     self.tuner.add_temporary_demo(
-                        demo, key=key, weight=advice_weight, half_life=advice_half_life
+                        demo,
+                        key=key,
+                        weight=advice_weight,
+                        half_life=advice_half_life,
+                        unit=cast(HalfLifeUnit, unit),
                     )
                 else:
                     self.tuner.add_demo(demo, key=key)
                 outcomes.append((kind, ""))
                 self.log(f"added {kind} demo {key}; {len(self.tuner.demos)} demos in use")
+                if kind == "temporary":
+                    advice = self.tuner.temporary_demos[key]
+                    self.log(
+                        f"advice {key} enters generation {self.tuner.generation}: share {advice_weight:g} of "
+                        f"the permanent demos, halving every {advice_half_life:g} {unit}, dropped after "
+                        f"{advice.remaining(self.tuner.generation, self.tuner.clock()):.3g} {unit}"
+                    )
             except DlmiocError as err:
                 self.drop(kind)
                 outcomes.append((kind, f"{key}: {err}"))
@@ -227,10 +244,32 @@ class TuningSession:
         return len(self.tuner.demos) >= self.config.min_demos
 
     def run_generation(self) -> GenerationRecord:
-        return self.tuner.run_generation()
+        """One generation; logs the advice that faded and the return to the permanent θ."""
+        record = self.tuner.run_generation()
+        for key in record.advice_dropped:
+            self.log(f"advice {key} faded and was dropped after generation {record.generation}")
+        if record.advice_ended:
+            best = self.tuner.best
+            loss = math.inf if best is None else best.loss
+            self.log(
+                f"advice over: θ returns to the best permanent θ (loss {loss:.5g}, found in generation "
+                f"{'-' if best is None else best.generation}); the parked search resumes"
+            )
+        return record
 
     def best_changed_in(self, record: GenerationRecord) -> bool:
-        return self.tuner.best is not None and self.tuner.best.generation == record.generation
+        """Whether the published θ changed in this generation (publish it again)."""
+        return record.best_changed
+
+    def advice_values(self) -> dict[str, object]:
+        """Per active advice demo: share, the published θ's loss and distance (cm) to it, time left."""
+        values: dict[str, object] = {}
+        for state in self.tuner.advice_status():
+            values[f"{state.key}/weight"] = state.weight
+            values[f"{state.key}/loss"] = state.loss
+            values[f"{state.key}/distance_cm"] = 100.0 * state.distance
+            values[f"{state.key}/{state.unit}_left"] = state.remaining
+        return values
 
     def finish(self) -> None:
         """Log the result and write the report (when ``output_dir`` is set)."""
@@ -277,7 +316,9 @@ class TuningSession:
             "queued_demos": queued,
             "temporary_demos": len(self.tuner.temporary_demos),
             "best_loss": math.inf if best is None else best.loss,
+            "published": "advice" if self.tuner.advice_episode is not None else "permanent",
             **{f"dropped_{k}": v for k, v in sorted(self.dropped.items())},
+            **self.advice_values(),
         }
 
     def progress_values(self, record: GenerationRecord) -> dict[str, object]:
@@ -290,18 +331,25 @@ class TuningSession:
             "best_so_far": record.best_so_far,
             "evaluations": record.evaluations,
             "demos": record.demos,
-            "temporary_demos": len(self.tuner.temporary_demos),
+            "temporary_demos": record.advice,
             "failed_plans": record.failed_plans,
             "sigma": record.sigma,
             "wall_time": record.wall_time,
             **{f"dropped_{k}": v for k, v in self.dropped.items()},
             **{f"remote_{k}": v for k, v in stats.items() if isinstance(v, (int, float, str))},
+            **self.advice_values(),
         }
 
     def progress_line(self, record: GenerationRecord) -> str:
-        return (
+        line = (
             f"generation {record.generation}: best {record.best_loss:.5g}, median {record.median_loss:.5g}, "
             f"best so far {record.best_so_far:.5g}, {record.evaluations} plans, {record.demos} demos "
-            f"({len(self.tuner.temporary_demos)} temporary), {record.failed_plans} failed, "
-            f"{record.wall_time:.2f} s"
+            f"({record.advice} temporary), {record.failed_plans} failed, {record.wall_time:.2f} s"
         )
+        for state in self.tuner.advice_status():
+            line += (
+                f"; advice {state.key}: share {state.weight:.3g}, loss {state.loss:.4g}, "
+                f"{100.0 * state.distance:.2f} cm from the published plan, "
+                f"{state.remaining:.3g} {state.unit} left"
+            )
+        return line

@@ -5,6 +5,7 @@ generations are planned by an evaluator (``evaluators``), checkpointed atomicall
 (``checkpoint``) and reported as YAML/JSON, CSV and PNG (``report``).
 """
 
+from dlmioc_ros.learning.advice import AdviceState, TemporaryDemo
 from dlmioc_ros.learning.checkpoint import (
     atomic_write_bytes,
     atomic_write_text,
@@ -66,7 +67,6 @@ from dlmioc_ros.learning.report import (
 from dlmioc_ros.learning.tuner import (
     BestPolicy,
     GenerationRecord,
-    TemporaryDemo,
     Tuner,
     TunerOptions,
     TunerResult,
@@ -74,6 +74,7 @@ from dlmioc_ros.learning.tuner import (
 )
 
 __all__ = [
+    "AdviceState",
     "DEFAULT_FAILURE_PENALTY",
     "DEFAULT_HALF_LIFE",
     "DEFAULT_LIMIT_TOLERANCE",

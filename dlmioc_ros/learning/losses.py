@@ -42,6 +42,7 @@ __all__ = [
     "SketchImitation",
     "WeightedTerm",
     "imitation_loss",
+    "plan_distance",
     "point_polyline_distances",
     "decayed_weight",
     "symmetric_path_distance",
@@ -194,6 +195,26 @@ def symmetric_path_distance(
     a_to_b = float(np.mean(point_polyline_distances(a, np.asarray(path_b, dtype=float))))
     b_to_a = float(np.mean(point_polyline_distances(b, np.asarray(path_a, dtype=float))))
     return 0.5 * (a_to_b + b_to_a)
+
+
+def plan_distance(reference: DemoReference, plan: PlanFeatures) -> float:
+    """How far a plan is from a demo, in metres, for people rather than for the search.
+
+    Trajectory demos: mean distance over rows 1..T and key points of the path-resampled plan's
+    key points to the demo's (the timing-free comparison ``KeyPointImitation`` makes).  Sketches:
+    the symmetric end-effector path distance.  Final configurations: mean final key-point
+    distance.  Grasp points: the final end-effector distance.
+    """
+    if reference.key_points is not None:
+        diff = reference.key_points[1:] - plan.path_key_points[1:]
+        return float(np.mean(np.linalg.norm(diff, axis=-1)))
+    if reference.sketch is not None:
+        return symmetric_path_distance(plan.end_effector, reference.sketch)
+    if reference.final_key_points is not None:
+        return float(np.mean(np.linalg.norm(reference.final_key_points - plan.key_points[-1], axis=-1)))
+    if reference.grasp_point is not None:
+        return float(np.linalg.norm(reference.grasp_point - plan.end_effector[-1]))
+    raise LearningError("plan_distance: the demo reference has nothing to compare a plan with")
 
 
 @dataclass(frozen=True)

@@ -33,6 +33,15 @@ from typing import Any, Callable, Literal, Mapping, Sequence, cast
 import cma
 import numpy as np
 
+from dlmioc_ros.learning.advice import (
+    AdviceCandidate,
+    AdviceEpisode,
+    AdviceState,
+    HalfLifeUnit,
+    TemporaryDemo,
+    advice_states,
+    shares_at,
+)
 from dlmioc_ros.learning.checkpoint import load_checkpoint, save_checkpoint
 from dlmioc_ros.learning.demos import DEFAULT_LIMIT_TOLERANCE, DEMO_TYPES, DemoReference, Demonstration
 from dlmioc_ros.learning.errors import LearningError
@@ -43,8 +52,9 @@ from dlmioc_ros.learning.losses import (
     CompositeLoss,
     LossReport,
     LossTerm,
+    PlanFeatures,
     PlanLoss,
-    decayed_weight,
+    plan_distance,
 )
 from dlmioc_ros.planning import ParameterSpace, WarmStart
 from dlmioc_ros.robot import ArmModel
@@ -53,7 +63,6 @@ __all__ = [
     "BestPolicy",
     "GenerationRecord",
     "ReferenceCache",
-    "TemporaryDemo",
     "Tuner",
     "TunerOptions",
     "TunerResult",
@@ -101,6 +110,10 @@ class TunerOptions:
         limit_tolerance: how far (rad) demos may exceed the joint limits before being rejected.
         cma_options: extra pycma options (e.g. ``tolfun``); seeding, verbosity and ``popsize`` are
             the tuner's and cannot be overridden here.
+        advice_sigma: step size of the CMA run an advice episode starts at the published θ, as a
+            multiple of σ0 (> 0; see ``dlmioc_ros.learning.advice``).
+        advice_max_regression: while advice is active, the published θ's permanent loss stays
+            within this factor of the episode's best permanent loss (>= 1).
     """
 
     domain: tuple[float, float] = (0.0, 10.0)
@@ -110,6 +123,8 @@ class TunerOptions:
     warm_start: Literal["anchored", "chained", "none"] = "anchored"
     limit_tolerance: float = DEFAULT_LIMIT_TOLERANCE
     cma_options: Mapping[str, Any] = field(default_factory=dict)
+    advice_sigma: float = 2.0
+    advice_max_regression: float = 3.0
 
     def __post_init__(self) -> None:
         low, high = (float(v) for v in self.domain)
@@ -138,6 +153,15 @@ class TunerOptions:
             raise LearningError(
                 f"TunerOptions.limit_tolerance must be >= 0 rad, got {self.limit_tolerance!r}"
             )
+        if not (math.isfinite(self.advice_sigma) and self.advice_sigma > 0):
+            raise LearningError(
+                f"TunerOptions.advice_sigma must be finite and > 0, got {self.advice_sigma!r}"
+            )
+        if not (math.isfinite(self.advice_max_regression) and self.advice_max_regression >= 1):
+            raise LearningError(
+                "TunerOptions.advice_max_regression must be finite and >= 1, "
+                f"got {self.advice_max_regression!r}"
+            )
         reserved = sorted(_RESERVED_CMA_OPTIONS.intersection(self.cma_options))
         if reserved:
             raise LearningError(f"TunerOptions.cma_options must not set {reserved}; the tuner sets them")
@@ -149,43 +173,13 @@ class TunerOptions:
 
 
 @dataclass(frozen=True)
-class TemporaryDemo:
-    """Advice: a demo whose weight in the loss decays; removed once below its drop threshold.
-
-    Attributes:
-        weight: weight relative to a permanent demo (1) at ``start_generation`` (> 0).
-        half_life: generations for the weight to halve (> 0).
-        start_generation: generation the demo was added at.
-        drop_fraction: the demo is removed once its weight falls below ``drop_fraction × weight``.
-    """
-
-    weight: float
-    half_life: float
-    start_generation: int
-    drop_fraction: float = DEFAULT_DROP_FRACTION
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.weight) and self.weight > 0):
-            raise LearningError(f"TemporaryDemo.weight must be finite and > 0, got {self.weight!r}")
-        if not (math.isfinite(self.half_life) and self.half_life > 0):
-            raise LearningError(f"TemporaryDemo.half_life must be > 0 generations, got {self.half_life!r}")
-        if not (0.0 < self.drop_fraction < 1.0):
-            raise LearningError(f"TemporaryDemo.drop_fraction must be in (0, 1), got {self.drop_fraction!r}")
-
-    def weight_at(self, generation: int) -> float:
-        return decayed_weight(
-            self.weight, self.half_life, self.start_generation, generation, self.drop_fraction
-        )
-
-
-@dataclass(frozen=True)
 class BestPolicy:
-    """The best policy found since the demo set or the permanent loss last changed.
+    """The published policy: the best one since the demo set or the permanent loss last changed.
 
-    While advice (temporary terms or demos) is active, it is the current generation's policy (the
-    CMA mean when anchored, else the best candidate) whatever its permanent loss, so that a live
-    planner follows where the advice takes the search; afterwards permanent losses are compared
-    again.
+    Without advice, the policy with the lowest permanent loss (the cold-planned CMA mean when
+    anchored, else the best candidate).  While advice is active, the episode's candidate with the
+    lowest combined loss at the current advice weights whose permanent loss stays within
+    ``TunerOptions.advice_max_regression`` of the episode's best (``dlmioc_ros.learning.advice``).
 
     Attributes:
         theta: (d,) |θ| of the best candidate (the cost uses |θ|).
@@ -220,6 +214,11 @@ class GenerationRecord:
         best_so_far: permanent loss of ``Tuner.best`` after this generation.
         best_theta: (d,) |θ| of ``Tuner.best`` after this generation.
         advice: temporary terms and demos active in this generation.
+        best_changed: the published policy (``Tuner.best``) changed in this generation.
+        advice_losses: the published policy's own loss on each active advice demo, by key.
+        advice_dropped: advice demos dropped after this generation (their weight had faded).
+        advice_ended: the last advice faded after this generation; the parked CMA run resumed and
+            the published policy is the best permanent one again.
         evaluations: plans computed so far (cumulative, anchor plans included).
         failed_plans: failed plans in this generation (anchor plans included).
         sigma: CMA step size after the update.
@@ -246,6 +245,10 @@ class GenerationRecord:
     elapsed: float
     terms: Mapping[str, float]
     advice: int = 0
+    best_changed: bool = False
+    advice_losses: Mapping[str, float] = field(default_factory=dict)
+    advice_dropped: tuple[str, ...] = ()
+    advice_ended: bool = False
 
 
 @dataclass(frozen=True)
@@ -378,13 +381,14 @@ def evaluate_policies(
 
 
 def _successful_plans(
-    demos: Mapping[str, Demonstration], results: Sequence[PlanResultLike]
+    keys: Sequence[str], demos: Mapping[str, Demonstration], results: Sequence[PlanResultLike]
 ) -> dict[str, tuple[np.ndarray, float]]:
-    """(trajectory, dt) per demo key of the successful ``results`` (in ``demos`` order), copied:
-    a failed plan may violate constraints and is nothing to show or execute."""
+    """(trajectory, dt) for the demo ``keys`` of the successful ``results`` (in ``demos`` order),
+    copied: a failed plan may violate constraints and is nothing to show or execute."""
+    wanted = set(keys)
     plans = {}
     for key, res in zip(demos, results):
-        if res.success and res.trajectory is not None:
+        if key in wanted and res.success and res.trajectory is not None:
             plans[key] = (np.array(res.trajectory, dtype=float), float(res.dt))
     return plans
 
@@ -402,9 +406,13 @@ class Tuner:
         demos: initial demonstrations (a mapping key → demo, or a sequence: keys are generated).
         checkpoint: file the state is written to after every ask and tell and every demo or term
             change (``None``: no checkpoints).
+        clock: seconds (wall clock) for advice half-lives counted in seconds.
 
     Attributes (read them, change them through the methods):
         demos, temporary_demos, warm_starts, loss, best, history, generation, epoch: the state.
+        permanent_best: the best policy on the permanent loss alone (``best`` equals it except
+            during an advice episode).
+        advice_episode: the episode while advice is active, else ``None``.
         best_plans: per demo key, ``(trajectory (T + 1, n), dt)`` of the successful plan of
             ``best`` in the generation it was found in; a demo whose plan failed there, or added
             since, has none.  Empty while ``best`` is ``None``.
@@ -421,12 +429,13 @@ class Tuner:
         options: TunerOptions | None = None,
         demos: Mapping[str, Demonstration] | Sequence[Demonstration] = (),
         checkpoint: str | Path | None = None,
+        clock: Callable[[], float] = time.time,
     ) -> None:
         if not isinstance(rng, np.random.Generator):
             raise LearningError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
         if not isinstance(loss, CompositeLoss):
             raise LearningError(f"loss must be a CompositeLoss, got {type(loss).__name__}")
-        self._bind(model, evaluator, checkpoint)
+        self._bind(model, evaluator, checkpoint, clock)
         self.space = space
         self.loss = loss
         self.rng = rng
@@ -442,6 +451,10 @@ class Tuner:
         self.epoch = 0
         self.best: BestPolicy | None = None
         self.best_plans: dict[str, tuple[np.ndarray, float]] = {}
+        self.permanent_best: BestPolicy | None = None
+        self.permanent_plans: dict[str, tuple[np.ndarray, float]] = {}
+        self.advice_episode: AdviceEpisode | None = None
+        self.published: AdviceCandidate | None = None  # the episode's published candidate
         self.history: list[GenerationRecord] = []
         self._next_id = 0
         self._restart = 0
@@ -456,16 +469,24 @@ class Tuner:
             self._add_demo(demo, key)
         self.save_checkpoint()  # once for all initial demos
 
-    def _bind(self, model: ArmModel, evaluator: Evaluator, checkpoint: str | Path | None) -> None:
+    def _bind(
+        self,
+        model: ArmModel,
+        evaluator: Evaluator,
+        checkpoint: str | Path | None,
+        clock: Callable[[], float] = time.time,
+    ) -> None:
         self.model = model
+        self.clock = clock
         self.evaluator = evaluator
         self.checkpoint_path = Path(checkpoint) if checkpoint is not None else None
         self._references = ReferenceCache(model)
 
     # ------------------------------------------------------------------ CMA runs
-    def _start_cma(self, popsize: int | None, sigma0: float) -> None:
+    def _start_cma(self, popsize: int | None, sigma0: float, x0: np.ndarray | None = None) -> None:
         low, high = self.options.domain
-        x0 = self.rng.uniform(low, high, self.space.dim)
+        if x0 is None:
+            x0 = self.rng.uniform(low, high, self.space.dim)
         seed = int(self.rng.integers(2**63 - 1))  # derived from our Generator, see module docstring
         opts: dict[str, Any] = {
             "randn": _GeneratorNormal(np.random.default_rng(seed)),
@@ -528,13 +549,18 @@ class Tuner:
         weight: float = 1.0,
         half_life: float = DEFAULT_HALF_LIFE,
         drop_fraction: float = DEFAULT_DROP_FRACTION,
+        unit: HalfLifeUnit = "generations",
     ) -> str:
-        """Advice by example: a demo weighing ``weight`` (a permanent demo weighs 1) now, halving
-        every ``half_life`` generations, removed once below ``drop_fraction × weight``.  It is not
-        part of the permanent loss."""
-        temporary = TemporaryDemo(weight, half_life, self.generation, drop_fraction)
+        """Advice by example: a demo weighing ``weight`` × the permanent demos' total now (1 = as
+        much as all of them), halving every ``half_life`` generations or seconds (``unit``),
+        removed once below ``drop_fraction × weight``.  It is not part of the permanent loss; it
+        enters at the next generation, which starts an advice episode (``learning.advice``)."""
+        temporary = TemporaryDemo(
+            weight, half_life, self.generation, drop_fraction, unit=unit, start_time=float(self.clock())
+        )
         key = self._insert_demo(demo, key)
         self.temporary_demos[key] = temporary
+        self._begin_advice()
         self.save_checkpoint()
         return key
 
@@ -598,6 +624,7 @@ class Tuner:
             drop_fraction=drop_fraction,
             label=label,
         )
+        self._begin_advice()
         self.save_checkpoint()
 
     def remove_term(self, name: str) -> None:
@@ -612,6 +639,70 @@ class Tuner:
         self.epoch += 1
         self.best = None
         self.best_plans = {}
+        self.permanent_best = None
+        self.permanent_plans = {}
+        self.published = None
+        if self.advice_episode is not None:
+            self.advice_episode.forget_epochs_before(self.epoch)
+
+    # ------------------------------------------------------------------ advice episodes
+    @property
+    def advice_active(self) -> bool:
+        return bool(self.temporary_demos) or any(t.temporary for t in self.loss.terms)
+
+    def advice_shares(self, generation: int | None = None) -> dict[str, float]:
+        """Current share of each active advice demo (of the permanent demos' total)."""
+        return shares_at(
+            self.temporary_demos, self.generation if generation is None else generation, self.clock()
+        )
+
+    def advice_status(self) -> list[AdviceState]:
+        """Per active advice demo: its share now, the published θ's loss and distance to it, time left."""
+        return advice_states(
+            self.temporary_demos, self.published, generation=self.generation, now=self.clock()
+        )
+
+    def _begin_advice(self) -> None:
+        """Park the CMA run (first advice only) and search afresh from the published θ.
+
+        The parked run resumes when the advice is gone; a new run started at the published θ
+        with a re-inflated step lets the search move toward the advice at once instead of at
+        the pace of a run that had already converged.  Further advice restarts it again.
+        """
+        if self.advice_episode is None:
+            self.advice_episode = AdviceEpisode(
+                start_generation=self.generation,
+                parked_es=self.es.pickle_dumps(),
+                parked_pending=self.pending,
+                max_regression=self.options.advice_max_regression,
+            )
+            if self.permanent_best is not None:  # the pre-advice θ: the floor of the regression limit
+                self.advice_episode.add(
+                    AdviceCandidate(
+                        self.permanent_best.theta,
+                        self.permanent_best.generation,
+                        self.epoch,
+                        self.permanent_best.loss,
+                        dict(self.permanent_best.per_demo),
+                        dict(self.permanent_best.terms),
+                        plans=dict(self.permanent_plans),
+                    )
+                )
+        start = self.best.theta if self.best is not None else np.abs(np.asarray(self.es.mean, dtype=float))
+        self.pending = None
+        self._start_cma(int(self.es.popsize), self.options.advice_sigma * self.options.sigma0, start.copy())
+
+    def _end_advice(self) -> None:
+        """Resume the parked CMA run; publish the best permanent θ (the pre-advice one, or a better
+        one the episode planned)."""
+        episode = self.advice_episode
+        assert episode is not None  # the caller checks
+        self.es = pickle.loads(episode.parked_es)
+        self.pending = episode.parked_pending
+        self.advice_episode = None
+        self.published = None
+        self.best = self.permanent_best
+        self.best_plans = dict(self.permanent_plans)
 
     # ------------------------------------------------------------------ ask / tell
     def ask(self) -> list[np.ndarray]:
@@ -652,6 +743,9 @@ class Tuner:
     def evaluate(self, theta: np.ndarray, demos: Mapping[str, Demonstration] | None = None) -> LossReport:
         """Loss of one θ on the tuner's demos (or others), with the current warm starts."""
         demos = self.demos if demos is None else demos
+        weights = self._demo_weights(self.generation)
+        demos = {k: d for k, d in demos.items() if k not in self.temporary_demos or k in weights}
+        own = all(self.demos.get(k) is d for k, d in demos.items())  # warm starts are by demo key
         reports, _ = evaluate_policies(
             [np.asarray(theta, dtype=float)],
             demos,
@@ -659,25 +753,30 @@ class Tuner:
             loss=self.loss,
             model=self.model,
             evaluator=self.evaluator,
-            warm_starts=self.warm_starts if demos is self.demos else None,
-            demo_weights={
-                k: t.weight_at(self.generation) for k, t in self.temporary_demos.items() if k in demos
-            },
+            warm_starts=self.warm_starts if own else None,
+            demo_weights={k: w for k, w in weights.items() if k in demos},
             generation=self.generation,
-            references=self._references if demos is self.demos else None,
+            references=self._references if own else None,
         )
         return reports[0]
+
+    def _demo_weights(self, generation: int) -> dict[str, float]:
+        """Weights of the active advice demos in ``LossReport.combine``: share × permanent demos."""
+        permanent = max(1, len(self.demos) - len(self.temporary_demos))
+        return {k: share * permanent for k, share in self.advice_shares(generation).items()}
 
     def run_generation(self) -> GenerationRecord:
         """Ask, plan (population + anchor) × demos in one batch, score, tell, checkpoint."""
         if not self.demos:
             raise LearningError("the tuner has no demonstrations; add_demo() first")
         start = time.perf_counter()
+        # Advice whose half-life counts in seconds may have faded while the tuner waited.
+        faded, ended_before = self._fade_advice()
         candidates = self.ask()
         mode = self.options.warm_start
         generation = self.generation
-        demo_weights = {key: t.weight_at(generation) for key, t in self.temporary_demos.items()}
-        advice = len(demo_weights) + sum(t.temporary for t in self.loss.terms)
+        demo_weights = self._demo_weights(generation)
+        advice = len(self.temporary_demos) + sum(t.temporary for t in self.loss.terms)
         thetas, cold = list(candidates), [False] * len(candidates)
         if mode == "anchored":
             # The centre the population was drawn around, planned cold in the same batch: its plans
@@ -698,6 +797,9 @@ class Tuner:
             references=self._references,
         )
         values = [r.total for r in reports[: len(candidates)]]
+        episode = self.advice_episode
+        if episode is not None:
+            values = episode.constrained(values, [r.permanent for r in reports[: len(candidates)]])
         self._tell(values)
         self.evaluations += len(thetas) * len(self.demos)
         failed = sum(r.failures for r in reports)
@@ -705,32 +807,67 @@ class Tuner:
         i_best = int(np.argmin(values))
         best_report = reports[i_best]
         mean_loss = math.nan
+        policies: list[tuple[np.ndarray, LossReport, Sequence[PlanResultLike]]] = []
         if mode == "anchored":
-            policy, policy_report, policy_results = thetas[-1], reports[-1], results[-1]
-            mean_loss = policy_report.permanent
+            policies.append((thetas[-1], reports[-1], results[-1]))
+            mean_loss = reports[-1].permanent
             self._update_warm_starts(results[-1])
-        else:
-            policy, policy_report, policy_results = np.abs(candidates[i_best]), best_report, results[i_best]
-            if mode == "chained":
-                self._update_warm_starts(results[i_best])
-        if advice or self.best is None or policy_report.permanent < self.best.loss:
-            # While advice is active the permanent losses cannot tell whether it helped; follow
-            # the search so that a live planner shows where the advice takes it.
-            self.best = BestPolicy(
-                policy,
-                policy_report.permanent,
-                generation,
-                dict(policy_report.terms),
-                {key: loss.permanent for key, loss in policy_report.per_demo.items()},
+        elif mode == "none" or episode is None:
+            policies.append((np.abs(candidates[i_best]), best_report, results[i_best]))
+        if mode == "chained":
+            self._update_warm_starts(results[i_best])
+        if episode is not None and mode != "none":
+            # Under advice the search moves fast: its best candidate may be published, and what is
+            # published must be what a cold-started planner makes of it.
+            best_theta = np.abs(candidates[i_best])
+            extra_reports, extra_results = evaluate_policies(
+                [best_theta],
+                self.demos,
+                space=self.space,
+                loss=self.loss,
+                model=self.model,
+                evaluator=self.evaluator,
+                cold=[True],
+                demo_weights=demo_weights,
+                generation=generation,
+                references=self._references,
             )
-            self.best_plans = _successful_plans(self.demos, policy_results)
+            self.evaluations += len(self.demos)
+            failed += extra_reports[0].failures
+            self.failed_plans += extra_reports[0].failures
+            policies.append((best_theta, extra_reports[0], extra_results[0]))
+        previous = self.best
+        permanent_keys = [k for k in self.demos if k not in self.temporary_demos]
+        for policy, policy_report, policy_results in policies:
+            # Every cold plan scores the permanent loss, also under advice: the best of them is what
+            # the robot gets once the advice has faded, never a θ worse than before the advice.
+            if self.permanent_best is None or policy_report.permanent < self.permanent_best.loss:
+                per_demo = {k: policy_report.per_demo[k].permanent for k in permanent_keys}
+                self.permanent_best = BestPolicy(
+                    policy, policy_report.permanent, generation, dict(policy_report.terms), per_demo
+                )
+                self.permanent_plans = _successful_plans(permanent_keys, self.demos, policy_results)
+            if episode is not None:
+                episode.add(self._advice_candidate(policy, policy_report, policy_results, generation))
+        advice_losses: dict[str, float] = {}
+        if episode is not None:
+            self._publish_advice_choice(generation)
+            if self.published is not None:
+                advice_losses = dict(self.published.advice)
+        else:
+            self.best, self.best_plans = self.permanent_best, dict(self.permanent_plans)
+        self.generation += 1
+        dropped, ended = self._fade_advice()
+        dropped, ended = faded + dropped, ended or ended_before
+        assert self.best is not None  # set above from this generation's policy at the latest
+        changed = previous is None or not np.array_equal(previous.theta, self.best.theta)
         wall = time.perf_counter() - start
         self.elapsed += wall
         record = GenerationRecord(
             generation=generation,
             restart=self._restart,
             population=len(candidates),
-            demos=len(self.demos),
+            demos=len(self.demos) + len(dropped) - len(faded),
             epoch=self.epoch,
             best_loss=values[i_best],
             median_loss=float(np.median(values)),
@@ -745,17 +882,70 @@ class Tuner:
             elapsed=self.elapsed,
             terms=dict(best_report.terms),
             advice=advice,
+            best_changed=changed,
+            advice_losses=advice_losses,
+            advice_dropped=tuple(dropped),
+            advice_ended=ended,
         )
         self.history.append(record)
-        self.generation += 1
-        self._fade_advice()
         self.save_checkpoint()
         return record
 
-    def _fade_advice(self) -> None:
+    def _advice_candidate(
+        self, theta: np.ndarray, report: LossReport, results: Sequence[PlanResultLike], generation: int
+    ) -> AdviceCandidate:
+        keys = list(self.demos)
+        permanent_keys = [k for k in keys if k not in self.temporary_demos]
+        rows = int(self.evaluator.horizon) + 1
+        distance: dict[str, float] = {}
+        for key, res in zip(keys, results):
+            if key in self.temporary_demos and res.success and res.trajectory is not None:
+                plan = PlanFeatures(self.model, np.asarray(res.trajectory, dtype=float), res.dt)
+                distance[key] = plan_distance(self._references.get(key, self.demos[key], rows), plan)
+        return AdviceCandidate(
+            theta=np.asarray(theta, dtype=float).copy(),
+            generation=generation,
+            epoch=self.epoch,
+            permanent=report.permanent,
+            per_demo={k: report.per_demo[k].permanent for k in permanent_keys},
+            terms=dict(report.terms),
+            advice={k: report.per_demo[k].permanent for k in self.temporary_demos if k in report.per_demo},
+            distance=distance,
+            term_raw={
+                t.name: report.terms.get(t.name, 0.0) / t.weight_at(generation)
+                for t in self.loss.terms
+                if t.temporary and t.weight_at(generation) > 0.0
+            },
+            plans=_successful_plans(keys, self.demos, results),
+        )
+
+    def _publish_advice_choice(self, generation: int) -> None:
+        """Publish the episode's best candidate on the combined loss at the next generation's shares."""
+        assert self.advice_episode is not None  # the caller checks
+        terms = {t.name: t.weight_at(generation + 1) for t in self.loss.terms if t.temporary}
+        chosen = self.advice_episode.select(
+            self.advice_shares(generation + 1), {k: w for k, w in terms.items() if w > 0.0}
+        )
+        if chosen is None:
+            return
+        self.published = chosen
+        self.best = BestPolicy(
+            chosen.theta, chosen.permanent, chosen.generation, chosen.terms, chosen.per_demo
+        )
+        self.best_plans = {k: v for k, v in chosen.plans.items() if k not in self.temporary_demos}
+
+    def _fade_advice(self) -> tuple[list[str], bool]:
+        """Drop advice that has faded; end the episode when none is left.  Returns (dropped, ended)."""
         self.loss = self.loss.pruned(self.generation)
-        for key in [k for k, t in self.temporary_demos.items() if t.weight_at(self.generation) <= 0.0]:
+        dropped = [
+            k for k, t in self.temporary_demos.items() if t.weight_at(self.generation, self.clock()) <= 0
+        ]
+        for key in dropped:
             self._remove_demo(key)  # the caller checkpoints
+        ended = self.advice_episode is not None and not self.advice_active
+        if ended:
+            self._end_advice()
+        return dropped, ended
 
     def _update_warm_starts(self, results: Sequence[PlanResultLike]) -> None:
         for key, res in zip(self.demos, results):
@@ -831,6 +1021,10 @@ class Tuner:
             "warm_starts": self.warm_starts,
             "best": self.best,
             "best_plans": self.best_plans,
+            "permanent_best": self.permanent_best,
+            "permanent_plans": self.permanent_plans,
+            "advice_episode": self.advice_episode,
+            "published": self.published,
             "history": self.history,
             "generation": self.generation,
             "evaluations": self.evaluations,
@@ -858,11 +1052,12 @@ class Tuner:
         model: ArmModel,
         evaluator: Evaluator,
         checkpoint: str | Path | None = None,
+        clock: Callable[[], float] = time.time,
     ) -> "Tuner":
         """Continue a run from its checkpoint; new checkpoints go to ``checkpoint`` (default: ``path``)."""
         state = load_checkpoint(path)
         tuner = cls.__new__(cls)
-        tuner._bind(model, evaluator, path if checkpoint is None else checkpoint)
+        tuner._bind(model, evaluator, path if checkpoint is None else checkpoint, clock)
         try:
             tuner.es = pickle.loads(state["es"])
             tuner.rng = state["rng"]
@@ -877,6 +1072,11 @@ class Tuner:
             tuner.best = state["best"]
             # Checkpoints written before best plans were kept have none: shown after the next improvement.
             tuner.best_plans = dict(state.get("best_plans", {}))
+            # Checkpoints from before advice episodes: the best θ was the permanent best.
+            tuner.permanent_best = state.get("permanent_best", tuner.best)
+            tuner.permanent_plans = dict(state.get("permanent_plans", tuner.best_plans))
+            tuner.advice_episode = state.get("advice_episode")
+            tuner.published = state.get("published")
             tuner.history = list(state["history"])
             tuner.generation = int(state["generation"])
             tuner.evaluations = int(state["evaluations"])

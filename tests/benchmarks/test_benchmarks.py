@@ -209,3 +209,27 @@ def test_recover_rejects_an_empty_training_set(recover):
     with pytest.raises(SystemExit) as exit_info:
         recover.main(["--train", "0", "--workers", "0"])
     assert exit_info.value.code == 2
+
+
+def test_advice_smallest_run_follows_the_advice_and_returns(tmp_path, capsys):
+    advice = _load("advice")
+    out = tmp_path / "advice.json"
+    argv = ["--horizon", "10", "--converge", "3", "--half-life", "1", "--after", "2"]
+    argv += ["--search-plans", "30", "--max-generations", "30", "--json", str(out)]
+    assert advice.main(argv) in (0, 1)  # 1 = a target missed, which tiny settings may do
+    assert "gap closed" in capsys.readouterr().out
+    payload = json.loads(out.read_text())
+    run = payload["inprocess/seed1"]
+    summary, rows = run["summary"], run["generations"]
+    assert summary["entered_generation"] == 3 and summary["reachable_gap"] > 0
+    active = [r for r in rows if r["advice_active"]]
+    # log2(100) ≈ 6.6 half-lives of 1 generation: active in generations 3..9, then dropped
+    assert [r["generation"] for r in active] == list(range(3, 10))
+    assert summary["faded_after_generation"] == 9
+    # By design: never worse than 3 × the pre-advice loss while active; at the fade the best permanent
+    # θ: the pre-advice one (the same plan) or one the episode found with a lower permanent loss.
+    assert all(r["permanent_ratio"] <= 3.0 for r in active)
+    back = active[-1]
+    assert back["to_original_cm"] == 0.0 or back["permanent_ratio"] < 1.0, back
+    assert summary["permanent_ratio_at_fade"] == back["permanent_ratio"] <= 1.0
+    assert max(r["gap_closed"] for r in active) > 0.0  # the published plan moved toward the advice

@@ -376,38 +376,87 @@ def test_anchored_warm_starts_come_from_cold_plans_of_the_cma_mean_in_one_batch(
     assert record.evaluations == 6 * 3  # no anchor plans
 
 
-def test_a_temporary_demo_steers_the_tuner_and_fades(problem, tmp_path):
-    model, evaluator, space, demos, theta_star = problem
-    # Advice from another policy: a noise-free demo of θ_b on the first context.
-    theta_b = np.array([9.0, 0.5, 9.0, 0.5, 9.0])
-    plan_b = evaluator.evaluate([PlanJob("b", 0, demos[0].context, theta_b, space.decode(theta_b))])[0]
-    advice = JointTrajectoryDemo(demos[0].context, plan_b.trajectory)
+def test_a_temporary_demo_runs_an_advice_episode_that_moves_toward_it_and_returns(problem, tmp_path):
+    model, evaluator, space, demos, _ = problem
     tuner = make_tuner(problem, 5, checkpoint=tmp_path / "t.ckpt")
-    tuner.run(max_generations=2)
-    key = tuner.add_temporary_demo(advice, key="advice", weight=3.0, half_life=1.0, drop_fraction=0.2)
-    assert tuner.best is not None  # advice does not change the permanent objective
-    tuner.save_checkpoint()
+    tuner.run(max_generations=4)
+    # Advice: the published plan of the first context with the elbow raised in mid-motion.
+    published = evaluator.evaluate(
+        [PlanJob("p", 0, demos[0].context, tuner.best.theta, space.decode(tuner.best.theta))]
+    )[0]
+    bump = np.sin(np.linspace(0.0, np.pi, HORIZON + 1))[:, None] * np.array([0, -0.15, 0, 0.25, 0, 0, 0])
+    advice = JointTrajectoryDemo(demos[0].context, published.trajectory + bump)
+    before, parked_mean, epoch = tuner.best, tuner.es.mean.copy(), tuner.epoch
+    key = tuner.add_temporary_demo(advice, key="advice", weight=3.0, half_life=2.0, drop_fraction=0.2)
+    assert tuner.best is before and tuner.advice_episode is not None  # the permanent objective is unchanged
+    # A fresh search from the published θ with a re-inflated step; the converged run is parked.
+    np.testing.assert_array_equal(tuner.es.mean, before.theta)
+    assert tuner.es.sigma == pytest.approx(tuner.options.advice_sigma * tuner.options.sigma0)
     tuner = Tuner.resume(tmp_path / "t.ckpt", model=model, evaluator=evaluator)
-    assert tuner.temporary_demos[key].weight == 3.0 and key in tuner.demos
-    during = tuner.run_generation()
-    assert during.advice == 1 and during.demos == 4
-    # While advice is active the best θ is the current policy (the CMA mean), whatever its loss.
-    assert tuner.best.generation == during.generation
-    assert during.best_so_far == pytest.approx(during.mean_loss)
-    np.testing.assert_array_equal(during.best_theta, tuner.best.theta)
-    report = tuner.evaluate(tuner.best.theta)  # at generation 3: the advice weighs 3 × 2^-1
-    assert tuner.temporary_demos[key].weight_at(tuner.generation) == pytest.approx(1.5)
-    weighted = (
-        sum(report.per_demo[k].total for k in report.per_demo if k != key) + 1.5 * report.per_demo[key].total
-    ) / 4.5
+    assert tuner.temporary_demos[key].weight == 3.0 and tuner.advice_episode is not None
+    own = tuner.evaluate(before.theta, {"advice": advice}).total  # the pre-advice θ on the advice
+
+    records = [tuner.run_generation()]
+    assert records[0].advice == 1 and records[0].demos == 4
+    # Advice weighs a share of the permanent total: 3 × 2^-0.5 at generation 5, i.e. that × 3 demos.
+    report = tuner.evaluate(tuner.best.theta)
+    share = 3.0 * 2**-0.5
+    assert tuner.advice_shares() == {key: pytest.approx(share)}
+    permanent = [report.per_demo[k].total for k in report.per_demo if k != key]
+    weighted = (sum(permanent) + 3 * share * report.per_demo[key].total) / (3 + 3 * share)
     assert report.total == pytest.approx(weighted)
     assert report.permanent == pytest.approx(
         np.mean([report.per_demo[k].permanent for k in report.per_demo if k != key])
     )
-    records = [tuner.run_generation() for _ in range(3)]  # weights 1.5, 0.75 (< 0.2 × 3 at generation 5)
-    assert [r.advice for r in records] == [1, 1, 0]
-    assert key not in tuner.demos and key not in tuner.temporary_demos and len(tuner.demos) == 3
-    assert records[-1].epoch == during.epoch  # the permanent objective never changed
+    while not records[-1].advice_ended:
+        records.append(tuner.run_generation())
+        assert len(records) < 10, "the advice never faded"
+    during = records[:-1]
+    assert [r.advice for r in records] == [1] * len(records)  # active in every generation up to the fade
+    assert records[-1].advice_dropped == ("advice",) and key not in tuner.demos
+    # While active the published θ is closer to the advice than the pre-advice θ was, and never
+    # worse on the permanent demos than advice_max_regression (3) × the pre-advice loss.
+    published_losses = [r.advice_losses[key] for r in during]
+    print(
+        f"advice loss: before {own:.5f}, published {published_losses}; permanent {before.loss:.5f} →",
+        [r.best_so_far for r in during],
+    )
+    assert min(published_losses) < 0.9 * own  # as far as the regression limit lets it go here
+    assert max(r.best_so_far for r in during) <= 3.0 * before.loss
+    # Afterwards: the best permanent θ (the pre-advice one unless the episode planned a better
+    # one), the parked CMA run resumed, the same objective.
+    assert tuner.advice_episode is None and tuner.best is tuner.permanent_best
+    assert tuner.best.loss <= before.loss and records[-1].best_so_far == tuner.best.loss
+    if tuner.best.loss == before.loss:
+        np.testing.assert_array_equal(tuner.best.theta, before.theta)
+    np.testing.assert_array_equal(tuner.es.mean, parked_mean)
+    assert tuner.epoch == epoch
+
+
+def test_advice_with_a_half_life_in_seconds_fades_by_the_clock(problem):
+    model, evaluator, space, demos, _ = problem
+    now = [100.0]
+    tuner = Tuner(
+        space,
+        imitation_loss(),
+        evaluator,
+        model=model,
+        rng=np.random.default_rng(1),
+        options=TunerOptions(population_size=4),
+        demos=demos[1:],
+        clock=lambda: now[0],
+    )
+    tuner.run_generation()
+    key = tuner.add_temporary_demo(demos[0], weight=1.0, half_life=10.0, unit="seconds", drop_fraction=0.25)
+    for _ in range(3):  # generations alone do not fade it
+        assert tuner.run_generation().advice == 1
+    assert tuner.advice_status()[0].remaining == pytest.approx(20.0)
+    now[0] += 15.0
+    assert tuner.advice_shares() == {key: pytest.approx(2**-1.5)}
+    now[0] += 10.0  # 25 s: below a quarter; it fades before the next generation is planned
+    record = tuner.run_generation()
+    assert record.advice == 0 and record.advice_dropped == (key,) and record.advice_ended
+    assert key not in tuner.demos and tuner.advice_episode is None
 
 
 # ---------------------------------------------------------------------- best plans, checkpointed edits
