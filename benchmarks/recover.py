@@ -79,6 +79,8 @@ class Setup:
     warm_start: str = "anchored"
     correlation: float = 0.0
     restarts: str = "none"
+    validation_share: float = 0.25
+    validation_patience: int | None = None
 
 
 def _make_demo(variant, model, context, trajectory, rng, noise, correlation):
@@ -134,7 +136,9 @@ def run_variant(variant: str, setup: Setup, evaluator, model) -> dict:
         evaluator,
         model=model,
         rng=np.random.default_rng([setup.seed, 100 + VARIANTS.index(variant)]),
-        options=TunerOptions(warm_start=setup.warm_start, restarts=setup.restarts),
+        options=TunerOptions(
+            warm_start=setup.warm_start, restarts=setup.restarts, validation_share=setup.validation_share
+        ),
         demos=train,
     )
     x0 = np.abs(np.asarray(tuner.es.mean, dtype=float))  # the random initial policy
@@ -149,7 +153,12 @@ def run_variant(variant: str, setup: Setup, evaluator, model) -> dict:
         return None
 
     started = time.perf_counter()
-    result = tuner.run(max_time=setup.max_time, max_generations=setup.max_generations, callback=watch)
+    result = tuner.run(
+        max_time=setup.max_time,
+        max_generations=setup.max_generations,
+        validation_patience=setup.validation_patience,
+        callback=watch,
+    )
     wall = time.perf_counter() - started
 
     (learned_test, random_test, mean_test), results = losses([result.theta, x0, result.mean], test)
@@ -183,6 +192,7 @@ def run_variant(variant: str, setup: Setup, evaluator, model) -> dict:
         "evaluations_to_1.1x": reached.get("evaluations"),
         "seconds_to_1.1x": reached.get("elapsed"),
         "generations": result.generations,
+        "validation_demos": len(result.validation_demos),
         "evaluations": result.evaluations,
         "failed_plans": result.failed_plans,
         "tuner_seconds": result.elapsed,
@@ -270,6 +280,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--warm-start", choices=("anchored", "chained", "none"), default="anchored")
     parser.add_argument("--restarts", choices=("none", "ipop", "bipop"), default="none")
     parser.add_argument(
+        "--validation-share",
+        type=float,
+        default=0.25,
+        help="share of the training demos that validate θ before it is published (0 = none)",
+    )
+    parser.add_argument(
+        "--validation-patience",
+        type=int,
+        default=None,
+        help="stop once the validated θ has not changed for this many generations",
+    )
+    parser.add_argument(
         "--correlation",
         type=float,
         default=0.0,
@@ -301,6 +323,8 @@ def main(argv: list[str] | None = None) -> int:
             warm_start=args.warm_start,
             correlation=args.correlation,
             restarts=args.restarts,
+            validation_share=args.validation_share,
+            validation_patience=args.validation_patience,
         )
         for seed in args.seed
     ]

@@ -105,6 +105,24 @@ TRAINING_OPTIONS: tuple[OptionSpec, ...] = (
         10.0,
     ),
     OptionSpec(
+        "validation_share",
+        0.25,
+        "share of the permanent demos kept out of the CMA objective to validate θ before it is "
+        "published (every 4th demo by arrival at 0.25); 0 = publish the lowest training loss",
+        0.0,
+        0.5,
+    ),
+    OptionSpec(
+        "validation_min_demos", 8, "validation starts once this many permanent demos are in", 2, 100_000
+    ),
+    OptionSpec(
+        "validation_margin",
+        0.01,
+        "a new θ is published only if its validation loss is below (1 - margin) x the published one's",
+        0.0,
+        0.99,
+    ),
+    OptionSpec(
         "advice_max_regression",
         3.0,
         "while advice is active, the published θ's permanent loss stays within this factor of "
@@ -141,6 +159,8 @@ class TrainingConfig:
         temporary_half_life_unit: ``"generations"`` or ``"seconds"``.
         advice_sigma: step size of the search an advice starts, × σ0.
         advice_max_regression: the published θ's permanent-loss limit under advice, × the pre-advice loss.
+        validation_share, validation_min_demos, validation_margin: the validation gate
+            (``TunerOptions``).
     """
 
     domain: tuple[float, float] = _default("domain")
@@ -160,6 +180,9 @@ class TrainingConfig:
     temporary_half_life_unit: str = _default("temporary_half_life_unit")
     advice_sigma: float = _default("advice_sigma")
     advice_max_regression: float = _default("advice_max_regression")
+    validation_share: float = _default("validation_share")
+    validation_min_demos: int = _default("validation_min_demos")
+    validation_margin: float = _default("validation_margin")
 
     def __post_init__(self) -> None:
         try:
@@ -191,6 +214,9 @@ class TrainingConfig:
             restarts=self.restarts,
             advice_sigma=self.advice_sigma,
             advice_max_regression=self.advice_max_regression,
+            validation_share=self.validation_share,
+            validation_min_demos=self.validation_min_demos,
+            validation_margin=self.validation_margin,
         )
 
 

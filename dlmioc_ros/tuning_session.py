@@ -316,7 +316,11 @@ class TuningSession:
             "queued_demos": queued,
             "temporary_demos": len(self.tuner.temporary_demos),
             "best_loss": math.inf if best is None else best.loss,
-            "published": "advice" if self.tuner.advice_episode is not None else "permanent",
+            "published": "advice" if self.tuner.advice_episode is not None else "validated",
+            "published_reason": "" if best is None else best.reason,
+            "published_training_loss": math.nan if best is None else best.training,
+            "published_validation_loss": math.nan if best is None else best.validation,
+            "validation_demos": len(self.tuner.validation_keys),
             **{f"dropped_{k}": v for k, v in sorted(self.dropped.items())},
             **self.advice_values(),
         }
@@ -346,6 +350,12 @@ class TuningSession:
             f"best so far {record.best_so_far:.5g}, {record.evaluations} plans, {record.demos} demos "
             f"({record.advice} temporary), {record.failed_plans} failed, {record.wall_time:.2f} s"
         )
+        best = self.tuner.best
+        if record.best_changed and best is not None:
+            line += f"; θ published: {best.reason}"
+        best = self.tuner.best
+        if record.best_changed and best is not None:
+            line += f"; θ published: {best.reason}"
         for state in self.tuner.advice_status():
             line += (
                 f"; advice {state.key}: share {state.weight:.3g}, loss {state.loss:.4g}, "

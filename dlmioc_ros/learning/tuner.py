@@ -114,6 +114,11 @@ class TunerOptions:
             multiple of σ0 (> 0; see ``dlmioc_ros.learning.advice``).
         advice_max_regression: while advice is active, the published θ's permanent loss stays
             within this factor of the episode's best permanent loss (>= 1).
+        validation_share: share of the permanent demos kept out of the CMA objective to validate
+            the published θ (every ⌈1/share⌉-th demo by arrival; 0 = no validation).
+        validation_min_demos: validation starts once this many permanent demos are in (>= 2).
+        validation_margin: a policy replaces the published one only if its validation loss is
+            below ``(1 − margin) ×`` the published one's (in [0, 1)).
     """
 
     domain: tuple[float, float] = (0.0, 10.0)
@@ -125,6 +130,9 @@ class TunerOptions:
     cma_options: Mapping[str, Any] = field(default_factory=dict)
     advice_sigma: float = 2.0
     advice_max_regression: float = 3.0
+    validation_share: float = 0.25
+    validation_min_demos: int = 8
+    validation_margin: float = 0.01
 
     def __post_init__(self) -> None:
         low, high = (float(v) for v in self.domain)
@@ -162,6 +170,18 @@ class TunerOptions:
                 "TunerOptions.advice_max_regression must be finite and >= 1, "
                 f"got {self.advice_max_regression!r}"
             )
+        if not (0.0 <= self.validation_share <= 0.5):
+            raise LearningError(
+                f"TunerOptions.validation_share must be in [0, 0.5], got {self.validation_share!r}"
+            )
+        if not (isinstance(self.validation_min_demos, int) and self.validation_min_demos >= 2):
+            raise LearningError(
+                f"TunerOptions.validation_min_demos must be an int >= 2, got {self.validation_min_demos!r}"
+            )
+        if not (0.0 <= self.validation_margin < 1.0):
+            raise LearningError(
+                f"TunerOptions.validation_margin must be in [0, 1), got {self.validation_margin!r}"
+            )
         reserved = sorted(_RESERVED_CMA_OPTIONS.intersection(self.cma_options))
         if reserved:
             raise LearningError(f"TunerOptions.cma_options must not set {reserved}; the tuner sets them")
@@ -174,19 +194,24 @@ class TunerOptions:
 
 @dataclass(frozen=True)
 class BestPolicy:
-    """The published policy: the best one since the demo set or the permanent loss last changed.
+    """A policy planned cold on every permanent demo, with its losses (the published one: ``Tuner.best``).
 
-    Without advice, the policy with the lowest permanent loss (the cold-planned CMA mean when
-    anchored, else the best candidate).  While advice is active, the episode's candidate with the
-    lowest combined loss at the current advice weights whose permanent loss stays within
+    Published, without advice: the *validated* policy — the first of the objective's epoch (the
+    previously published θ, re-scored), replaced only by a policy whose validation loss beats it
+    by ``TunerOptions.validation_margin``; with too few demos for a validation set, the policy with
+    the lowest training loss.  While advice is active: the episode's candidate with the lowest
+    combined loss at the current advice weights whose permanent loss stays within
     ``TunerOptions.advice_max_regression`` of the episode's best (``dlmioc_ros.learning.advice``).
 
     Attributes:
-        theta: (d,) |θ| of the best candidate (the cost uses |θ|).
-        loss: its permanent loss (temporary terms left out, they decay away).
-        generation: generation it was found in.
+        theta: (d,) |θ| (the cost uses |θ|).
+        loss: its permanent loss: the mean over all permanent demos, training and validation.
+        generation: generation it was planned in.
         terms: mean contribution of each term over the demos.
         per_demo: its permanent plan loss on each demo, by demo key.
+        training: mean over the training demos (what CMA minimizes; = ``loss`` without validation).
+        validation: mean over the validation demos (NaN without validation demos).
+        reason: why it is the published policy.
     """
 
     theta: np.ndarray
@@ -194,6 +219,9 @@ class BestPolicy:
     generation: int
     terms: Mapping[str, float]
     per_demo: Mapping[str, float] = field(default_factory=dict)
+    training: float = math.nan
+    validation: float = math.nan
+    reason: str = ""
 
 
 @dataclass(frozen=True)
@@ -218,7 +246,9 @@ class GenerationRecord:
         advice_losses: the published policy's own loss on each active advice demo, by key.
         advice_dropped: advice demos dropped after this generation (their weight had faded).
         advice_ended: the last advice faded after this generation; the parked CMA run resumed and
-            the published policy is the best permanent one again.
+            the published policy is the validated one again.
+        mean_validation: validation loss of the CMA mean (NaN without validation demos or anchor).
+        best_validation: validation loss of the published policy after this generation.
         evaluations: plans computed so far (cumulative, anchor plans included).
         failed_plans: failed plans in this generation (anchor plans included).
         sigma: CMA step size after the update.
@@ -249,6 +279,8 @@ class GenerationRecord:
     advice_losses: Mapping[str, float] = field(default_factory=dict)
     advice_dropped: tuple[str, ...] = ()
     advice_ended: bool = False
+    mean_validation: float = math.nan
+    best_validation: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -272,6 +304,9 @@ class TunerResult:
         terms: the best θ's mean contribution of each loss term (they sum to ``loss`` when no
             advice is active).
         per_demo: the best θ's permanent plan loss on each demo, by demo key.
+        training_loss, validation_loss: its mean loss on the training and the validation demos.
+        validation_demos: the demo keys the validation gate judged on (empty: no gate).
+        reason: why θ is the published one.
     """
 
     theta: np.ndarray | None
@@ -287,6 +322,10 @@ class TunerResult:
     history: tuple[GenerationRecord, ...]
     terms: Mapping[str, float] = field(default_factory=dict)
     per_demo: Mapping[str, float] = field(default_factory=dict)
+    training_loss: float = math.nan
+    validation_loss: float = math.nan
+    validation_demos: tuple[str, ...] = ()
+    reason: str = ""
 
 
 class ReferenceCache:
@@ -321,6 +360,7 @@ def evaluate_policies(
     demo_weights: Mapping[str, float] | None = None,
     generation: int = 0,
     references: ReferenceCache | None = None,
+    subsets: Sequence[Sequence[str] | None] | None = None,
 ) -> tuple[list[LossReport], list[list[PlanResultLike]]]:
     """Plan every θ on every demo's context in one batch and score the plans.
 
@@ -328,9 +368,10 @@ def evaluate_policies(
         warm_starts: per demo key, the warm start of every θ's plan for that demo.
         cold: per θ, True to plan it without warm start.
         demo_weights: weights of temporary demos (``LossReport.combine``).
+        subsets: per θ, the demo keys to plan it on (in ``demos`` order); ``None`` = all.
 
     Returns one ``LossReport`` per θ and the plan results as ``results[i][j]`` for θ i and the
-    j-th demo of ``demos``.
+    j-th demo of its subset (of ``demos`` without subsets).
     """
     if not demos:
         raise LearningError("cannot evaluate policies without demonstrations")
@@ -338,22 +379,32 @@ def evaluate_policies(
     cold = list(cold) if cold is not None else [False] * len(thetas)
     if len(cold) != len(thetas):
         raise LearningError(f"cold has {len(cold)} entries for {len(thetas)} policies")
+    chosen = list(subsets) if subsets is not None else [None] * len(thetas)
+    if len(chosen) != len(thetas):
+        raise LearningError(f"subsets has {len(chosen)} entries for {len(thetas)} policies")
     references = references or ReferenceCache(model)
     rows = int(evaluator.horizon) + 1
-    keys = list(demos)
-    jobs = []
+    keys_of = []
+    for subset in chosen:
+        wanted = set(demos) if subset is None else set(subset)
+        keys = [k for k in demos if k in wanted]
+        if not keys or (subset is not None and len(keys) != len(set(subset))):
+            raise LearningError(f"a policy's demo subset {subset} is empty or not within {list(demos)}")
+        keys_of.append(keys)
+    jobs, job_keys = [], []
     for i, theta in enumerate(thetas):
         theta = np.asarray(theta, dtype=float)
         weights = space.decode(theta)
-        for key in keys:
+        for key in keys_of[i]:
             jobs.append(
                 PlanJob(key, i, demos[key].context, theta, weights, None if cold[i] else warm_starts.get(key))
             )
+            job_keys.append(key)
     scores: list[PlanLoss | None] = [None] * len(jobs)
 
     def score(j: int, res: PlanResultLike) -> None:
         # Called as each plan arrives: scoring overlaps with the plans still being computed.
-        key = keys[j % len(keys)]
+        key = job_keys[j]
         scores[j] = loss.evaluate(
             references.get(key, demos[key], rows),
             model=model,
@@ -371,12 +422,15 @@ def evaluate_policies(
             score(j, res)
     reports: list[LossReport] = []
     grid: list[list[PlanResultLike]] = []
+    start = 0
     for i in range(len(thetas)):
-        row = results[i * len(keys) : (i + 1) * len(keys)]
+        stop = start + len(keys_of[i])
         # Every job has been scored above: no entry of ``scores`` is None any more.
-        per_demo = cast(dict[str, PlanLoss], {key: scores[i * len(keys) + k] for k, key in enumerate(keys)})
-        reports.append(LossReport.combine(per_demo, demo_weights))
-        grid.append(list(row))
+        per_demo = cast(dict[str, PlanLoss], dict(zip(keys_of[i], scores[start:stop])))
+        weights_i = None if demo_weights is None else {k: w for k, w in demo_weights.items() if k in per_demo}
+        reports.append(LossReport.combine(per_demo, weights_i))
+        grid.append(list(results[start:stop]))
+        start = stop
     return reports, grid
 
 
@@ -410,8 +464,9 @@ class Tuner:
 
     Attributes (read them, change them through the methods):
         demos, temporary_demos, warm_starts, loss, best, history, generation, epoch: the state.
-        permanent_best: the best policy on the permanent loss alone (``best`` equals it except
-            during an advice episode).
+        permanent_best: the policy with the lowest training loss (what CMA minimizes).
+        validated: the policy the validation gate lets through (``best`` equals it except during
+            an advice episode; without validation demos it is ``permanent_best``).
         advice_episode: the episode while advice is active, else ``None``.
         best_plans: per demo key, ``(trajectory (T + 1, n), dt)`` of the successful plan of
             ``best`` in the generation it was found in; a demo whose plan failed there, or added
@@ -453,6 +508,12 @@ class Tuner:
         self.best_plans: dict[str, tuple[np.ndarray, float]] = {}
         self.permanent_best: BestPolicy | None = None
         self.permanent_plans: dict[str, tuple[np.ndarray, float]] = {}
+        self.validated: BestPolicy | None = None
+        self.validated_plans: dict[str, tuple[np.ndarray, float]] = {}
+        self.validated_since = 0  # generation the validated θ last changed in
+        self._rescore: np.ndarray | None = None  # the published θ, to re-score after a demo change
+        self._arrival: dict[str, int] = {}  # permanent demo key → arrival index (validation split)
+        self._arrivals = 0
         self.advice_episode: AdviceEpisode | None = None
         self.published: AdviceCandidate | None = None  # the episode's published candidate
         self.history: list[GenerationRecord] = []
@@ -538,8 +599,25 @@ class Tuner:
 
     def _add_demo(self, demo: Demonstration, key: str | None) -> str:
         key = self._insert_demo(demo, key)
+        self._arrival[key] = self._arrivals
+        self._arrivals += 1
         self._objective_changed()
         return key
+
+    @property
+    def validation_keys(self) -> tuple[str, ...]:
+        """The permanent demos the validation gate judges on (none below ``validation_min_demos``)."""
+        share = self.options.validation_share
+        permanent = [k for k in self.demos if k not in self.temporary_demos]
+        if share <= 0.0 or len(permanent) < self.options.validation_min_demos:
+            return ()
+        period = max(2, round(1.0 / share))
+        return tuple(k for k in permanent if self._arrival.get(k, 0) % period == period - 1)
+
+    @property
+    def training_keys(self) -> tuple[str, ...]:
+        validation = set(self.validation_keys)
+        return tuple(k for k in self.demos if k not in self.temporary_demos and k not in validation)
 
     def add_temporary_demo(
         self,
@@ -595,6 +673,7 @@ class Tuner:
         self._references.drop(key)
         self.warm_starts.pop(key, None)
         self.best_plans.pop(key, None)
+        self._arrival.pop(key, None)
         demo = self.demos.pop(key)
         if self.temporary_demos.pop(key, None) is None:  # advice is not part of the permanent loss
             self._objective_changed()
@@ -636,8 +715,14 @@ class Tuner:
 
     def _objective_changed(self) -> None:
         # Losses of different objectives are not comparable: the best θ restarts with the epoch.
+        # The robot keeps the published θ meanwhile: it is re-scored in the next generation and a
+        # new θ must beat it there.
+        if self.best is not None:
+            self._rescore = self.best.theta
         self.epoch += 1
         self.best = None
+        self.validated = None
+        self.validated_plans = {}
         self.best_plans = {}
         self.permanent_best = None
         self.permanent_plans = {}
@@ -676,16 +761,17 @@ class Tuner:
                 parked_pending=self.pending,
                 max_regression=self.options.advice_max_regression,
             )
-            if self.permanent_best is not None:  # the pre-advice θ: the floor of the regression limit
+            before = self.validated or self.permanent_best
+            if before is not None:  # the pre-advice θ: the floor of the regression limit
                 self.advice_episode.add(
                     AdviceCandidate(
-                        self.permanent_best.theta,
-                        self.permanent_best.generation,
+                        before.theta,
+                        before.generation,
                         self.epoch,
-                        self.permanent_best.loss,
-                        dict(self.permanent_best.per_demo),
-                        dict(self.permanent_best.terms),
-                        plans=dict(self.permanent_plans),
+                        before.loss,
+                        dict(before.per_demo),
+                        dict(before.terms),
+                        plans=dict(self.best_plans),
                     )
                 )
         start = self.best.theta if self.best is not None else np.abs(np.asarray(self.es.mean, dtype=float))
@@ -701,8 +787,8 @@ class Tuner:
         self.pending = episode.parked_pending
         self.advice_episode = None
         self.published = None
-        self.best = self.permanent_best
-        self.best_plans = dict(self.permanent_plans)
+        self.best = self.validated  # the gate applies again
+        self.best_plans = dict(self.validated_plans)
 
     # ------------------------------------------------------------------ ask / tell
     def ask(self) -> list[np.ndarray]:
@@ -777,12 +863,25 @@ class Tuner:
         generation = self.generation
         demo_weights = self._demo_weights(generation)
         advice = len(self.temporary_demos) + sum(t.temporary for t in self.loss.terms)
-        thetas, cold = list(candidates), [False] * len(candidates)
+        # Candidates are planned on the training demos (and the advice) only; the policies that
+        # can be published — the CMA mean, a re-scored θ — on every demo, validation included.
+        validation = set(self.validation_keys)
+        fitted = [k for k in self.demos if k not in validation]
+        thetas = list(candidates)
+        cold = [False] * len(candidates)
+        subsets: list[Sequence[str] | None] = [fitted if validation else None] * len(candidates)
+        rescore = self._rescore
+        self._rescore = None
+        if rescore is not None:
+            thetas.append(rescore)
+            cold.append(True)
+            subsets.append(None)
         if mode == "anchored":
             # The centre the population was drawn around, planned cold in the same batch: its plans
             # seed the next generation and its loss is what a cold-started planner gets.
             thetas.append(np.abs(np.asarray(self.es.mean, dtype=float)))
             cold.append(True)
+            subsets.append(None)
         reports, results = evaluate_policies(
             thetas,
             self.demos,
@@ -795,58 +894,60 @@ class Tuner:
             demo_weights=demo_weights,
             generation=generation,
             references=self._references,
+            subsets=subsets,
         )
-        values = [r.total for r in reports[: len(candidates)]]
+        n = len(candidates)
+        values = [r.total for r in reports[:n]]
         episode = self.advice_episode
         if episode is not None:
-            values = episode.constrained(values, [r.permanent for r in reports[: len(candidates)]])
+            values = episode.constrained(values, [r.permanent for r in reports[:n]])
         self._tell(values)
-        self.evaluations += len(thetas) * len(self.demos)
+        self.evaluations += sum(len(row) for row in results)
         failed = sum(r.failures for r in reports)
         self.failed_plans += failed
         i_best = int(np.argmin(values))
         best_report = reports[i_best]
-        mean_loss = math.nan
-        policies: list[tuple[np.ndarray, LossReport, Sequence[PlanResultLike]]] = []
+        mean_loss = mean_validation = math.nan
+        policies: list[tuple[np.ndarray, LossReport, Sequence[PlanResultLike], str]] = []
+        if rescore is not None:
+            policies.append(
+                (rescore, reports[n], results[n], "the published θ, re-scored after the demos changed")
+            )
         if mode == "anchored":
-            policies.append((thetas[-1], reports[-1], results[-1]))
+            policies.append((thetas[-1], reports[-1], results[-1], "CMA mean"))
             mean_loss = reports[-1].permanent
+            if validation:
+                mean_validation = float(np.mean([reports[-1].per_demo[k].permanent for k in validation]))
             self._update_warm_starts(results[-1])
-        elif mode == "none" or episode is None:
-            policies.append((np.abs(candidates[i_best]), best_report, results[i_best]))
         if mode == "chained":
             self._update_warm_starts(results[i_best])
-        if episode is not None and mode != "none":
-            # Under advice the search moves fast: its best candidate may be published, and what is
-            # published must be what a cold-started planner makes of it.
+        if mode != "anchored" or episode is not None:
+            # The best candidate, planned cold on every demo: what is published must be what a
+            # cold-started planner makes of it (under advice the search moves fast and its best
+            # candidate may be published; without an anchor it is the policy).
             best_theta = np.abs(candidates[i_best])
-            extra_reports, extra_results = evaluate_policies(
-                [best_theta],
-                self.demos,
-                space=self.space,
-                loss=self.loss,
-                model=self.model,
-                evaluator=self.evaluator,
-                cold=[True],
-                demo_weights=demo_weights,
-                generation=generation,
-                references=self._references,
-            )
-            self.evaluations += len(self.demos)
-            failed += extra_reports[0].failures
-            self.failed_plans += extra_reports[0].failures
-            policies.append((best_theta, extra_reports[0], extra_results[0]))
-        previous = self.best
-        permanent_keys = [k for k in self.demos if k not in self.temporary_demos]
-        for policy, policy_report, policy_results in policies:
-            # Every cold plan scores the permanent loss, also under advice: the best of them is what
-            # the robot gets once the advice has faded, never a θ worse than before the advice.
-            if self.permanent_best is None or policy_report.permanent < self.permanent_best.loss:
-                per_demo = {k: policy_report.per_demo[k].permanent for k in permanent_keys}
-                self.permanent_best = BestPolicy(
-                    policy, policy_report.permanent, generation, dict(policy_report.terms), per_demo
+            if episode is None and not validation:  # its own plans are on every demo: as they are
+                extra_reports, extra_results = [best_report], [results[i_best]]
+            else:
+                extra_reports, extra_results = evaluate_policies(
+                    [best_theta],
+                    self.demos,
+                    space=self.space,
+                    loss=self.loss,
+                    model=self.model,
+                    evaluator=self.evaluator,
+                    cold=[True],
+                    demo_weights=demo_weights,
+                    generation=generation,
+                    references=self._references,
                 )
-                self.permanent_plans = _successful_plans(permanent_keys, self.demos, policy_results)
+                self.evaluations += len(self.demos)
+                failed += extra_reports[0].failures
+                self.failed_plans += extra_reports[0].failures
+            policies.append((best_theta, extra_reports[0], extra_results[0], "best candidate"))
+        previous = self.best.theta if self.best is not None else rescore
+        for policy, policy_report, policy_results, origin in policies:
+            self._consider(policy, policy_report, policy_results, generation, origin, validation)
             if episode is not None:
                 episode.add(self._advice_candidate(policy, policy_report, policy_results, generation))
         advice_losses: dict[str, float] = {}
@@ -855,12 +956,12 @@ class Tuner:
             if self.published is not None:
                 advice_losses = dict(self.published.advice)
         else:
-            self.best, self.best_plans = self.permanent_best, dict(self.permanent_plans)
+            self.best, self.best_plans = self.validated, dict(self.validated_plans)
         self.generation += 1
         dropped, ended = self._fade_advice()
         dropped, ended = faded + dropped, ended or ended_before
         assert self.best is not None  # set above from this generation's policy at the latest
-        changed = previous is None or not np.array_equal(previous.theta, self.best.theta)
+        changed = previous is None or not np.array_equal(previous, self.best.theta)
         wall = time.perf_counter() - start
         self.elapsed += wall
         record = GenerationRecord(
@@ -886,10 +987,54 @@ class Tuner:
             advice_losses=advice_losses,
             advice_dropped=tuple(dropped),
             advice_ended=ended,
+            mean_validation=mean_validation,
+            best_validation=self.best.validation,
         )
         self.history.append(record)
         self.save_checkpoint()
         return record
+
+    def _consider(
+        self,
+        theta: np.ndarray,
+        report: LossReport,
+        results: Sequence[PlanResultLike],
+        generation: int,
+        origin: str,
+        validation: set[str],
+    ) -> None:
+        """Track a cold-planned policy: the lowest training loss, and the validation gate."""
+        permanent_keys = [k for k in self.demos if k not in self.temporary_demos]
+        per_demo = {k: report.per_demo[k].permanent for k in permanent_keys}
+        training_keys = [k for k in permanent_keys if k not in validation]
+        training = float(np.mean([per_demo[k] for k in training_keys]))
+        held_out = float(np.mean([per_demo[k] for k in validation])) if validation else math.nan
+        plans = _successful_plans(permanent_keys, self.demos, results)
+
+        def policy(reason: str) -> BestPolicy:
+            terms = dict(report.terms)
+            return BestPolicy(
+                theta, report.permanent, generation, terms, per_demo, training, held_out, reason
+            )
+
+        # Every cold plan scores the permanent loss, also under advice: the best of them is what
+        # the robot gets once the advice has faded, never a θ worse than before the advice.
+        if self.permanent_best is None or training < self.permanent_best.training:
+            self.permanent_best, self.permanent_plans = policy(f"{origin}: lowest training loss"), plans
+        if not validation:
+            if self.permanent_best.theta is theta:
+                self.validated, self.validated_plans = self.permanent_best, plans
+                self.validated_since = generation
+            return
+        current = self.validated
+        if current is None:
+            reason = f"{origin}: first policy of the demo set (validation {held_out:.5g})"
+        elif held_out < (1.0 - self.options.validation_margin) * current.validation:
+            reason = f"{origin}: validation {current.validation:.5g} → {held_out:.5g}"
+        else:
+            return
+        self.validated, self.validated_plans = policy(reason), plans
+        self.validated_since = generation
 
     def _advice_candidate(
         self, theta: np.ndarray, report: LossReport, results: Sequence[PlanResultLike], generation: int
@@ -927,10 +1072,23 @@ class Tuner:
             self.advice_shares(generation + 1), {k: w for k, w in terms.items() if w > 0.0}
         )
         if chosen is None:
+            if self.best is None:  # nothing scored on the advice yet: keep the validated θ
+                self.best, self.best_plans = self.validated, dict(self.validated_plans)
             return
         self.published = chosen
+        validation = set(self.validation_keys)
+        training = [v for k, v in chosen.per_demo.items() if k not in validation]
+        held_out = [v for k, v in chosen.per_demo.items() if k in validation]
         self.best = BestPolicy(
-            chosen.theta, chosen.permanent, chosen.generation, chosen.terms, chosen.per_demo
+            chosen.theta,
+            chosen.permanent,
+            chosen.generation,
+            chosen.terms,
+            chosen.per_demo,
+            float(np.mean(training)) if training else math.nan,
+            float(np.mean(held_out)) if held_out else math.nan,
+            f"advice: lowest combined loss within {self.options.advice_max_regression:g}× "
+            "the pre-advice loss",
         )
         self.best_plans = {k: v for k, v in chosen.plans.items() if k not in self.temporary_demos}
 
@@ -959,12 +1117,15 @@ class Tuner:
         max_evaluations: int | None = None,
         max_time: float | None = None,
         target_loss: float | None = None,
+        validation_patience: int | None = None,
         callback: Callable[[GenerationRecord], bool | None] | None = None,
     ) -> TunerResult:
         """Run generations until a budget is spent, the target is met or CMA stops for good.
 
         Budgets count from the start of the tuner (``generation``, ``evaluations``, ``elapsed``),
         so a resumed tuner given the same budgets ends where an uninterrupted one would.
+        ``validation_patience``: stop once the validated θ has not changed for this many
+        generations (only with validation demos and no advice active).
         ``callback(record)`` returning True stops the run.
         """
         while True:
@@ -977,6 +1138,14 @@ class Tuner:
                 stop["max_time"] = max_time
             if target_loss is not None and self.best is not None and self.best.loss <= target_loss:
                 stop["target_loss"] = target_loss
+            if (
+                validation_patience is not None
+                and self.validation_keys
+                and self.advice_episode is None
+                and self.validated is not None
+                and self.generation - self.validated_since > validation_patience
+            ):
+                stop["validation_patience"] = validation_patience
             if self.pending is None and self.es.stop() and not self.can_restart():
                 stop.update({f"cma_{k}": v for k, v in self.es.stop().items()})
             if stop:
@@ -1003,6 +1172,10 @@ class Tuner:
             terms={} if self.best is None else dict(self.best.terms),
             # checkpoints written before per_demo existed unpickle without it
             per_demo={} if self.best is None else dict(getattr(self.best, "per_demo", {})),
+            training_loss=math.nan if self.best is None else getattr(self.best, "training", math.nan),
+            validation_loss=math.nan if self.best is None else getattr(self.best, "validation", math.nan),
+            validation_demos=self.validation_keys,
+            reason="" if self.best is None else getattr(self.best, "reason", ""),
         )
 
     # ------------------------------------------------------------------ checkpoints
@@ -1023,6 +1196,12 @@ class Tuner:
             "best_plans": self.best_plans,
             "permanent_best": self.permanent_best,
             "permanent_plans": self.permanent_plans,
+            "validated": self.validated,
+            "validated_plans": self.validated_plans,
+            "validated_since": self.validated_since,
+            "rescore": self._rescore,
+            "arrival": self._arrival,
+            "arrivals": self._arrivals,
             "advice_episode": self.advice_episode,
             "published": self.published,
             "history": self.history,
@@ -1075,6 +1254,14 @@ class Tuner:
             # Checkpoints from before advice episodes: the best θ was the permanent best.
             tuner.permanent_best = state.get("permanent_best", tuner.best)
             tuner.permanent_plans = dict(state.get("permanent_plans", tuner.best_plans))
+            tuner.validated = state.get("validated", tuner.best)
+            tuner.validated_plans = dict(state.get("validated_plans", tuner.best_plans))
+            tuner.validated_since = int(state.get("validated_since", 0))
+            tuner._rescore = state.get("rescore")
+            # Older checkpoints: arrival = order of the demos (temporary ones have none).
+            permanent = [k for k in tuner.demos if k not in tuner.temporary_demos]
+            tuner._arrival = dict(state.get("arrival", {k: i for i, k in enumerate(permanent)}))
+            tuner._arrivals = int(state.get("arrivals", len(permanent)))
             tuner.advice_episode = state.get("advice_episode")
             tuner.published = state.get("published")
             tuner.history = list(state["history"])

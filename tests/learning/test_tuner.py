@@ -219,7 +219,8 @@ def test_demos_can_be_added_and_removed_between_generations(problem):
     assert removed.positions.shape[1] == 7 and "demo000" not in tuner.warm_starts
     third = tuner.run_generation()
     assert third.demos == 2 and third.generation == 2
-    assert third.evaluations == (6 + 1) * (2 + 3 + 2)
+    # + the published θ re-scored on the changed demo set: a new θ must beat it there
+    assert third.evaluations == (6 + 1) * (2 + 3 + 2) + 3 + 2
     assert key == "demo002" and set(tuner.demos) == {"demo001", "demo002"}
     with pytest.raises(LearningError, match="exists already"):
         tuner.add_demo(demos[0], key="demo001")
@@ -552,3 +553,75 @@ def test_the_result_breaks_the_best_loss_down_by_term_and_demo(problem, tmp_path
     document = yaml.safe_load(write_results(tmp_path, result, problem[2], plot=False)["result"].read_text())
     assert document["per_demo_loss"] == pytest.approx(dict(result.per_demo))
     assert document["loss_terms"] == pytest.approx(dict(result.terms))
+
+
+# ---------------------------------------------------------------------- the validation gate
+@pytest.fixture(scope="module")
+def noisy_problem():
+    """8 demos of θ*: the 2 validation demos (arrivals 3 and 7) clean, the 6 training demos very
+    noisy, so that fitting the training noise can make the validation loss rise."""
+    model = default_lwr_model()
+    evaluator = SerialEvaluator(MotionOptimizer(model, OPTIONS))
+    space = ParameterSpace(model.joint_names, exposed=EXPOSED)
+    rng = np.random.default_rng(8)
+    contexts = random_reach_contexts(model, rng, 8)
+    theta_star = rng.uniform(1.0, 9.0, space.dim)
+    results = evaluator.evaluate([PlanJob("c", 0, c, theta_star, space.decode(theta_star)) for c in contexts])
+    demos = [
+        noisy_joint_demo(model, c, r.trajectory, rng, key_point_noise=0.001 if i % 4 == 3 else 0.06)
+        for i, (c, r) in enumerate(zip(contexts, results))
+    ]
+    return model, evaluator, space, demos, theta_star
+
+
+def test_the_validation_gate_never_publishes_a_worse_validation_loss_except_for_advice(noisy_problem):
+    model, evaluator, space, demos, _ = noisy_problem
+    tuner = Tuner(
+        space,
+        imitation_loss(),
+        evaluator,
+        model=model,
+        rng=np.random.default_rng(2),
+        options=TunerOptions(population_size=6),
+        demos=demos,
+    )
+    assert tuner.validation_keys == ("demo003", "demo007")
+    assert tuner.training_keys == ("demo000", "demo001", "demo002", "demo004", "demo005", "demo006")
+    records = [tuner.run_generation() for _ in range(8)]
+    # Candidates are planned on the 6 training demos, the CMA mean on all 8.
+    assert records[0].evaluations == 6 * 6 + 8
+    published = [r.best_validation for r in records]
+    assert all(b <= a for a, b in zip(published, published[1:])), published
+    # The gate had something to block: a mean whose validation loss was worse than the published one's.
+    blocked = [r for r, p in zip(records[1:], published) if r.mean_validation >= p]
+    assert blocked, [(r.mean_validation, p) for r, p in zip(records[1:], published)]
+    best = tuner.best
+    assert best is tuner.validated and best.validation == published[-1]
+    assert best.training == pytest.approx(np.mean([best.per_demo[k] for k in tuner.training_keys]))
+    assert best.loss == pytest.approx(np.mean(list(best.per_demo.values())))  # all 8 permanent demos
+    result = tuner.result()
+    assert result.validation_demos == ("demo003", "demo007") and result.validation_loss == best.validation
+    assert "validation" in result.reason or "first policy" in result.reason
+
+    # Advice bypasses the gate while active ...
+    plan = evaluator.evaluate([PlanJob("p", 0, demos[0].context, best.theta, space.decode(best.theta))])[0]
+    bump = np.sin(np.linspace(0.0, np.pi, HORIZON + 1))[:, None] * np.array([0, -0.15, 0, 0.25, 0, 0, 0])
+    before = tuner.validated
+    key = tuner.add_temporary_demo(
+        JointTrajectoryDemo(demos[0].context, plan.trajectory + bump), weight=1.0, half_life=1.0
+    )
+    assert tuner.validation_keys == ("demo003", "demo007")  # advice is never a validation demo
+    during = []
+    while True:
+        record = tuner.run_generation()
+        if record.advice_ended:
+            break
+        during.append(record)
+        assert len(during) < 12
+    assert any(r.advice_losses and not np.array_equal(r.best_theta, before.theta) for r in during)
+    # ... and holds again once it has faded: the published θ validates at least as well as before.
+    assert tuner.best is tuner.validated and key not in tuner.demos
+    assert tuner.best.validation <= before.validation
+    at_fade = tuner.best.validation
+    after = [at_fade] + [tuner.run_generation().best_validation for _ in range(3)]
+    assert all(b <= a for a, b in zip(after, after[1:])), after
