@@ -15,10 +15,12 @@ import itertools
 import os
 import time
 import zlib
-from collections.abc import Callable, Mapping
-from typing import Any
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, TypeVar
 
 from dlmioc_ros.processes import isolated_environment
+
+T = TypeVar("T")
 
 MIN_DOMAIN_ID = 1
 MAX_DOMAIN_ID = 100
@@ -62,3 +64,11 @@ def wait_until(predicate: Callable[[], Any], timeout: float, what: str, *, perio
             return value
         time.sleep(period)
     raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def wait_for_message(received: Sequence[T], predicate: Callable[[T], Any], timeout: float, what: str) -> T:
+    """Wait until a message in ``received`` (a list a subscription callback appends to) satisfies
+    ``predicate``; return the newest that does (AssertionError after ``timeout`` s)."""
+    return wait_until(
+        lambda: next((m for m in reversed(list(received)) if predicate(m)), None), timeout, what
+    )

@@ -1,6 +1,7 @@
 """Imports run one way: core ← msg_adapters ← nodes / cli (README, "Layout").
 
-The ROS-free core (robot, planning, learning, recording, training) never imports the adapter layer,
+The ROS-free core (robot, planning, learning, recording, training, the nodes' rules in
+planner_session and live_tuning) never imports the adapter layer,
 the nodes, the command-line tools or rclpy; the adapters never import the nodes or the tools.  The
 test reads every module's import statements (including function-level and TYPE_CHECKING ones) and
 fails on a reverse edge, naming the file and line.
@@ -20,6 +21,8 @@ CORE = [
     "dlmioc_ros/learning",
     "dlmioc_ros/recording",
     "dlmioc_ros/training.py",
+    "dlmioc_ros/planner_session.py",
+    "dlmioc_ros/live_tuning.py",
 ]
 ADAPTERS = ["msg_adapters"]
 LAYERS = {

@@ -5,10 +5,10 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
 
+from dlmioc_ros import processes
 from dlmioc_ros.processes import (
     isolated_environment,
     node_command,
@@ -85,17 +85,87 @@ def test_isolated_environment_confines_discovery_to_this_host() -> None:
             isolated_environment(bad, base)
 
 
+class FakeClock:
+    """``dlmioc_ros.processes``' view of ``time``: it moves only when the code waits."""
+
+    def __init__(self) -> None:
+        self.now = 0.0
+        self.sleeps: list[float] = []
+
+    def monotonic(self) -> float:
+        return self.now
+
+    def sleep(self, seconds: float) -> None:
+        self.sleeps.append(seconds)
+        self.now += seconds
+
+
+class FakeProcess:
+    """A child that exits on its first signal (``clean``) or only on SIGKILL (``stuck``)."""
+
+    def __init__(self, name: str, mode: str, clock: FakeClock, events: list[tuple[str, str, object]]) -> None:
+        self.name, self.mode, self.clock, self.events = name, mode, clock, events
+        self.returncode: int | None = None
+
+    def poll(self) -> int | None:
+        return self.returncode
+
+    def send_signal(self, sig: int) -> None:
+        self.events.append((self.name, "signal", signal.Signals(sig).name))
+        if self.mode == "clean" and sig in (signal.SIGTERM, signal.SIGINT):
+            self.returncode = 0
+
+    def kill(self) -> None:
+        self.events.append((self.name, "signal", "SIGKILL"))
+        self.returncode = -signal.SIGKILL
+
+    def wait(self, timeout: float | None = None) -> int:
+        self.events.append((self.name, "wait", timeout))
+        if self.returncode is None:
+            self.clock.now += timeout or 0.0  # waited it out
+            raise subprocess.TimeoutExpired("fake", timeout or 0.0)
+        return self.returncode
+
+
+@pytest.fixture
+def clock(monkeypatch: pytest.MonkeyPatch) -> FakeClock:
+    fake = FakeClock()
+    monkeypatch.setattr(processes, "time", fake)
+    return fake
+
+
+def test_the_stop_sequence_signals_all_then_shares_one_timeout(clock: FakeClock) -> None:
+    events: list[tuple[str, str, object]] = []
+    stuck, clean = FakeProcess("stuck", "stuck", clock, events), FakeProcess("clean", "clean", clock, events)
+    assert stop_node_processes([stuck, clean], timeout=1.0) == [-signal.SIGKILL, 0]
+    assert events == [
+        ("stuck", "signal", "SIGTERM"),  # every process is signalled before any wait: the stops overlap
+        ("clean", "signal", "SIGTERM"),
+        ("stuck", "wait", 1.0),  # the whole timeout ...
+        ("stuck", "signal", "SIGUSR1"),  # ... then the stack dump, a second for it, and SIGKILL
+        ("stuck", "signal", "SIGKILL"),
+        ("stuck", "wait", 10.0),
+        ("clean", "wait", 0.0),  # one shared timeout: nothing left of it for the next process
+    ]
+    assert clock.sleeps == [1.0]
+
+
+def test_a_clean_stop_sends_the_signal_once(clock: FakeClock) -> None:
+    events: list[tuple[str, str, object]] = []
+    proc = FakeProcess("node", "clean", clock, events)
+    assert stop_node_process(proc, sig=signal.SIGINT, timeout=5.0) == 0
+    # once: a second signal would make run_node skip its clean teardown
+    assert events == [("node", "signal", "SIGINT"), ("node", "wait", 5.0)] and clock.sleeps == []
+
+
 def test_a_node_that_stops_on_the_signal_exits_cleanly() -> None:
     proc = child("clean")
-    started = time.monotonic()
-    assert stop_node_process(proc, timeout=5.0) == 0
-    assert time.monotonic() - started < 2.0
+    assert stop_node_process(proc, timeout=5.0) == 0  # exited on SIGTERM: no stack dump, no SIGKILL
+    assert proc.stdout is not None and proc.stdout.read() == ""
 
 
 def test_a_stuck_node_gets_the_stack_dump_signal_and_then_sigkill() -> None:
     stuck, clean = child("stuck"), child("clean")
-    started = time.monotonic()
     assert stop_node_processes([stuck, clean], timeout=1.0) == [-signal.SIGKILL, 0]
-    assert 1.0 <= time.monotonic() - started < 4.0  # one shared timeout, one second for the dump
     assert stuck.stdout is not None and stuck.stdout.read() == "stack dump requested\n"
     assert stop_node_process(stuck) == -signal.SIGKILL  # already gone: just its code

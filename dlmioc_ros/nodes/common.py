@@ -1,30 +1,44 @@
-"""What every dlmioc_ros node shares: model/planner parameters, QoS profiles, the spin lifecycle.
+"""What every dlmioc_ros node shares: model/planner parameters, QoS profiles, the executor, the lifecycle.
 
 Nodes are thin: parameters -> a frozen config -> core objects; messages -> ``msg_adapters`` -> core.
+
+Threads (the one scheme of every node; README "Threads"): ``run_node`` spins the node in one
+``MultiThreadedExecutor`` of ``NODE_THREADS`` threads.  A node's input callbacks, services and
+parameter callbacks share its default (mutually exclusive) callback group, so the state they
+touch has one writer at a time; work that blocks for long gets a ``MutuallyExclusiveCallbackGroup``
+of its own (the tuner's generations, the recorder's bag writes, the remote evaluator's
+subscriptions), driven by a timer or a guard condition, so inputs, heartbeats and status stay on
+time.  No node starts threads, queues or pools of its own; the one worker outside the executor is
+the ROS-free ``learning.plan_service.PlanService`` of the planner, which owns the optimizer (not
+thread-safe) and a priority queue (live goals first, ``busy`` answers beyond ``max_pending``).
 """
 
 from __future__ import annotations
 
 import faulthandler
 import math
+import os
 import signal
+import sys
 import threading
 from dataclasses import dataclass
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import ParameterException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy_impl
-from rclpy.executors import ExternalShutdownException, Executor, SingleThreadedExecutor
+from rclpy.context import Context
+from rclpy.executors import ExternalShutdownException, Executor, MultiThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
 
 from dlmioc_ros.errors import DlmiocError
 from dlmioc_ros.nodes.errors import NodeConfigError
 from dlmioc_ros.learning import PlannerSpec
-from dlmioc_ros.options import OptionSpec
+from dlmioc_ros.options import OptionError, OptionSpec
 from dlmioc_ros.planning import ParameterSpace, PlannerOptions
 from dlmioc_ros.robot import LWR_DEFAULT_POSTURE, LWR_KEY_POINTS, KeyPoint, bundled_urdf_path
 
@@ -35,10 +49,14 @@ __all__ = [
     "LATCHED_QOS",
     "RELIABLE_QOS",
     "SENSOR_QOS",
+    "NODE_THREADS",
     "ModelConfig",
     "declare",
     "declare_option",
+    "declare_options",
     "declare_model_parameters",
+    "make_executor",
+    "option_checker",
     "read_model_config",
     "reject_non_finite",
     "run_node",
@@ -110,6 +128,30 @@ def declare_option(node: Node, spec: OptionSpec) -> None:
         int_range=int_range,
         constraints=spec.constraints,
     )
+
+
+def declare_options(node: Node, specs: Sequence[OptionSpec]) -> dict[str, Any]:
+    """Declare every spec's parameter and return the values the node starts with, by name."""
+    for spec in specs:
+        declare_option(node, spec)
+    return {spec.name: node.get_parameter(spec.name).value for spec in specs}
+
+
+def option_checker(specs: Sequence[OptionSpec]) -> Callable[[Sequence[Parameter]], SetParametersResult]:
+    """An on-set callback: ``reject_non_finite``, then ``OptionSpec.check`` of each spec's parameter."""
+    by_name = {spec.name: spec for spec in specs}
+
+    def check(params: Sequence[Parameter]) -> SetParametersResult:
+        result = reject_non_finite(params)
+        for param in params if result.successful else ():
+            try:
+                if param.name in by_name:
+                    by_name[param.name].check(param.value)
+            except (OptionError, TypeError, ValueError) as err:
+                return SetParametersResult(successful=False, reason=f"parameter {err}")
+        return result
+
+    return check
 
 
 def declare_model_parameters(node: Node) -> None:
@@ -207,7 +249,7 @@ def read_model_config(node: Node) -> ModelConfig:
     return ModelConfig(spec=spec, exposed=exposed)
 
 
-def reject_non_finite(params: Sequence[rclpy.parameter.Parameter]) -> SetParametersResult:
+def reject_non_finite(params: Sequence[Parameter]) -> SetParametersResult:
     """On-set callback part: reject NaN / inf for double parameters (a range alone lets NaN in)."""
     for param in params:
         value = param.value
@@ -224,12 +266,25 @@ def reject_non_finite(params: Sequence[rclpy.parameter.Parameter]) -> SetParamet
 
 # How long the main thread may sit in one wait before it looks at the stop flag again.
 STOP_POLL_PERIOD = 0.1  # s
+# Executor threads: one may block in a long callback (a generation, a bag write) while the input
+# group, a remote evaluator's subscriptions and the status timer each still get one.
+NODE_THREADS = 4
+
+
+def make_executor(context: Context | None = None) -> MultiThreadedExecutor:
+    """The executor every node runs in (see the module docstring); tests spin nodes in it too."""
+    return MultiThreadedExecutor(num_threads=NODE_THREADS, context=context)
 
 
 def run_node(
     make_node: Callable[[], Node], args: Sequence[str] | None = None, *, executor: Executor | None = None
 ) -> int:
     """Jazzy lifecycle: init, build, spin until Ctrl-C / SIGTERM / shutdown, destroy, try_shutdown.
+
+    The node is spun by ``executor`` (default ``make_executor()``); its ``destroy_node`` ends the
+    long work of its own callback groups (the executor no longer hands out callbacks then).  A
+    node that reports ``abandoned_work`` (a callback that outlived its grace, e.g. an in-process
+    generation of the tuner) ends the process at once instead of waiting for that thread.
 
     SIGINT and SIGTERM are handled here, not by rclpy: rclpy's deferred handler thread now and
     then lost a SIGTERM (about 1 run in 7 of the bag-replay test: the handler was installed, the
@@ -251,7 +306,7 @@ def run_node(
     node: Node | None = None
     try:
         node = make_node()
-        runner = executor or SingleThreadedExecutor()
+        runner = executor or make_executor()
         runner.add_node(node)
         while not stop.is_set() and node.context.ok():
             runner.spin_once(timeout_sec=STOP_POLL_PERIOD)
@@ -273,4 +328,8 @@ def run_node(
         rclpy.try_shutdown()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+    if getattr(node, "abandoned_work", False):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)  # the interpreter would join the executor thread still running that work
     return 0

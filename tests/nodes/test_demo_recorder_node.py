@@ -28,7 +28,6 @@ rclpy = pytest.importorskip("rclpy")
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rcl_interfaces.msg import SetParametersResult  # noqa: E402
 from rclpy.context import Context  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
@@ -40,7 +39,7 @@ from visualization_msgs.msg import MarkerArray  # noqa: E402
 
 import msg_adapters as ma  # noqa: E402
 from dlmioc_ros.learning import DEFAULT_LIMIT_TOLERANCE  # noqa: E402
-from dlmioc_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS  # noqa: E402
+from dlmioc_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS, make_executor  # noqa: E402
 from dlmioc_ros.nodes.demo_recorder import DemoRecorderNode  # noqa: E402
 from dlmioc_ros.planning import Sphere  # noqa: E402
 from dlmioc_ros.processes import node_command, stop_node_process  # noqa: E402
@@ -114,7 +113,7 @@ class Recorder:
         self.start_client = self.node.create_client(Trigger, "demo_recorder/start_recording")
         self.stop_client = self.node.create_client(Trigger, "demo_recorder/stop_recording")
         self.params = AsyncParameterClient(self.node, "demo_recorder")
-        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor = make_executor(self.context)
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self.executor.spin, daemon=True)
         self.thread.start()
@@ -136,6 +135,13 @@ class Recorder:
             )
 
         wait_until(ready, timeout, "the recorder's topics and services")
+        # The helper's view of the matching can run ahead of the recorder's own: samples sent before
+        # the recorder matched the joint_states publisher would be lost.
+        wait_until(
+            lambda: int(self.latest_status().get("joint_state_publishers", 0)) >= 1,
+            timeout,
+            "the recorder to report the matched joint_states publisher",
+        )
 
     def output_log(self) -> str:
         self.log.flush()
@@ -160,6 +166,14 @@ class Recorder:
             next_time += period
             time.sleep(max(0.0, next_time - time.monotonic()))
 
+    def wait_taken(self) -> None:
+        """Until the recorder has taken in every sample sent (so a trigger cuts where the test means)."""
+        wait_until(
+            lambda: self.latest_status().get("samples_accepted") == str(len(self.sent)),
+            10.0,
+            f"the recorder to take in all {len(self.sent)} samples",
+        )
+
     def send_raw(self, msg: JointState) -> None:
         self.stamp_ns += int(1e9 / HZ)
         msg.header.stamp.sec, msg.header.stamp.nanosec = self.stamp_ns // 10**9, self.stamp_ns % 10**9
@@ -167,7 +181,10 @@ class Recorder:
 
     def call(self, client: Any) -> Trigger.Response:
         future = client.call_async(Trigger.Request())
-        wait_until(future.done, 10.0, "a Trigger response")
+        try:
+            wait_until(future.done, 10.0, f"a response of {client.srv_name}")
+        except AssertionError as err:
+            raise AssertionError(f"{err}; recorder log:\n{self.output_log()[-3000:]}") from None
         return future.result()
 
     def set_parameter(self, name: str, value: Any) -> SetParametersResult:
@@ -209,7 +226,8 @@ def recorder_factory(ros_env: dict[str, str], tmp_path: Path) -> Iterator[Callab
 
 
 class InProcess:
-    """A DemoRecorderNode in a private context of the test process, fed by direct callback calls."""
+    """DemoRecorderNodes in a private context of the test process, fed by direct callback calls and
+    spun in a background thread by the nodes' executor (which runs their bag writer and status)."""
 
     def __init__(self, tmp_path: Path) -> None:
         self.tmp_path = tmp_path
@@ -217,6 +235,9 @@ class InProcess:
         rclpy.init(context=self.context)
         self.nodes: list[DemoRecorderNode] = []
         self.stamp_ns = 1_700_000_000 * 10**9
+        self.executor = make_executor(self.context)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
 
     def node(self, name: str = "inprocess", **params: Any) -> DemoRecorderNode:
         overrides = {"output_dir": str(self.tmp_path / name), **FAST, **params}
@@ -224,6 +245,7 @@ class InProcess:
             context=self.context, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()]
         )
         self.nodes.append(node)
+        self.executor.add_node(node)
         return node
 
     def feed(self, node: DemoRecorderNode, positions: list[np.ndarray]) -> list[tuple[int, np.ndarray]]:
@@ -237,6 +259,8 @@ class InProcess:
         return fed
 
     def close(self) -> None:
+        self.executor.shutdown(timeout_sec=5.0)
+        self.thread.join(timeout=5.0)
         for node in self.nodes:
             node.destroy_node()
         rclpy.shutdown(context=self.context)
@@ -257,7 +281,7 @@ def reference_demos(
     node: DemoRecorderNode, samples: list[tuple[int, np.ndarray]]
 ) -> tuple[list[RecordedDemo], DemoSegmenter]:
     """What a plain segmenter with the node's options makes of ``samples``."""
-    segmenter = DemoSegmenter(NAMES, node.segmenter.options)
+    segmenter = DemoSegmenter(NAMES, node.session.segmenter.options)
     demos = [segmenter.feed(ns * 1e-9, q, stamp_ns=ns) for ns, q in samples]
     return [d for d in demos if d is not None], segmenter
 
@@ -320,7 +344,6 @@ def test_streamed_motions_become_bagged_and_published_demos(
     published = rec.get_demos(2)
     check_against_stream(published[0], rec.sent, Q0, q1)
     check_against_stream(published[1], rec.sent, q1, q2)
-    assert rec.demos.empty()
     assert_matches_bags(published, rec.output)
     bagged, _ = read_demo_bags(rec.output)
     assert all(len(ma.marker_array_obstacles(b.scene)) == 1 for b in bagged)
@@ -330,6 +353,7 @@ def test_streamed_motions_become_bagged_and_published_demos(
         return s if s.get("demos_saved") == "2" and int(s.get("dropped/wrong_length", 0)) >= 1 else None
 
     status = wait_until(drops_counted, 10.0, "the status to count the bad joint states")
+    assert rec.demos.empty()  # the two saved demos are the two announced
     assert int(status["dropped/non_finite"]) >= 1 and int(status["dropped/missing_joints"]) >= 1
     assert status["state"] == "idle" and status["write_failures"] == "0"
     log = rec.output_log()
@@ -365,17 +389,19 @@ def test_out_of_limit_joint_states_are_dropped_and_a_long_excursion_aborts_the_s
     move = motion(Q0, q1, 0.8)
     glitch = [with_joint(q, 0, UPPER[0] + 0.06) for q in move[40:43]]
     fed = inprocess.feed(node, rest(Q0, 0.6) + move[:40] + glitch + move[43:] + rest(q1, 0.6))
-    assert node.dropped["out_of_limits"] == 3 and node.segmenter.samples_accepted == len(fed) - 3
+    assert (
+        node.session.dropped["out_of_limits"] == 3 and node.session.segmenter.samples_accepted == len(fed) - 3
+    )
     assert node.status_values()["dropped/out_of_limits"] == 3
     # demo attempt 2: a4 beyond limit + tolerance for > max_gap = 1.0 s: the segment is aborted by
     # the first sample back inside the limits
     q_far = with_joint(q1, 3, UPPER[3] + 0.3)
     fed += inprocess.feed(node, motion(q1, q_far, 0.4) + rest(q_far, 1.2))
-    assert node.segmenter.state == "moving" and node.segmenter.counts["gap"] == 0
+    assert node.session.segmenter.state == "moving" and node.session.segmenter.counts["gap"] == 0
     back = motion(q_far, Q0, 0.6)
     first_inside = next(k for k, q in enumerate(back) if within_limits(q))
     fed += inprocess.feed(node, back[: first_inside + 1])
-    assert node.segmenter.state == "waiting_for_rest" and node.segmenter.counts["gap"] == 1
+    assert node.session.segmenter.state == "waiting_for_rest" and node.session.segmenter.counts["gap"] == 1
     fed += inprocess.feed(node, back[first_inside + 1 :] + rest(Q0, 0.6))
     # demo 2: a clean motion afterwards
     q2 = Q0 + np.array([-0.3, 0.1, 0.2, 0.0, 0.3, 0.0, 0.0])
@@ -384,11 +410,11 @@ def test_out_of_limit_joint_states_are_dropped_and_a_long_excursion_aborts_the_s
     kept = [(ns, q) for ns, q in fed if within_limits(q)]
     dropped = len(fed) - len(kept)
     assert dropped > 3 + 120  # the glitch, the 1.2 s beyond the limit and the motions' outer parts
-    assert node.dropped["out_of_limits"] == dropped
-    assert node.segmenter.samples_accepted == len(kept)
-    assert node.segmenter.counts["gap"] == 1 and node.segmenter.demos_finished == 2
-    assert node.dropped["non_finite"] == node.dropped["missing_joints"] == 0
-    wait_until(lambda: node.demos_saved == 2, 10.0, "both demos to be bagged")
+    assert node.session.dropped["out_of_limits"] == dropped
+    assert node.session.segmenter.samples_accepted == len(kept)
+    assert node.session.segmenter.counts["gap"] == 1 and node.session.segmenter.demos_finished == 2
+    assert node.session.dropped["non_finite"] == node.session.dropped["missing_joints"] == 0
+    wait_until(lambda: node.session.demos_saved == 2, 10.0, "both demos to be bagged")
 
     # the segmenter got exactly the in-limit samples: the same demos as a plain segmenter fed with them
     expected, segmenter = reference_demos(node, kept)
@@ -419,19 +445,19 @@ def test_scenes_outside_world_frame_are_dropped_and_the_previous_scene_kept(inpr
     node._on_scene(mixed)
     status = node.status_values()
     assert status["bad_scenes"] == 2 and status["scene_obstacles"] == 1
-    np.testing.assert_array_equal(node._obstacles[0].center, SPHERE.center)
+    np.testing.assert_array_equal(node.session.obstacles[0].center, SPHERE.center)
     node._on_scene(scene([SPHERE, SPHERE_2], ""))  # '' alone is read as world_frame, as by the planner
-    assert node.status_values()["scene_obstacles"] == 2 and node.bad_scenes == 2
+    assert node.status_values()["scene_obstacles"] == 2 and node.session.bad_scenes == 2
     assert node.config.world_frame == "world"  # the default
 
     # another world frame: the bagged scene is in it
     other = inprocess.node("base", world_frame="base_link")
     other._on_scene(scene([SPHERE, SPHERE_2], "world"))
-    assert other.bad_scenes == 1 and other.status_values()["scene_obstacles"] == "none"
+    assert other.session.bad_scenes == 1 and other.status_values()["scene_obstacles"] == "none"
     other._on_scene(scene([SPHERE_2], "base_link"))
     q1 = Q0 + np.array([0.3, 0.2, 0.0, -0.2, 0.0, 0.1, 0.0])
     inprocess.feed(other, rest(Q0, 0.6) + motion(Q0, q1, 0.6) + rest(q1, 0.6))
-    wait_until(lambda: other.demos_saved == 1, 10.0, "the demo to be bagged")
+    wait_until(lambda: other.session.demos_saved == 1, 10.0, "the demo to be bagged")
     (bagged,), errors = read_demo_bags(other.config.output_dir)
     assert errors == [] and {m.header.frame_id for m in bagged.scene.markers if m.action == 0} == {
         "base_link"
@@ -539,14 +565,17 @@ def test_trigger_services_record_between_start_and_stop(recorder_factory: Callab
     response = rec.call(rec.stop_client)
     assert not response.success and response.message == "not recording"
     rec.send(rest(Q0, 0.3) + motion(Q0, q1, 0.6) + rest(q1, 0.5))  # no auto segmentation: nothing
+    rec.wait_taken()
     assert rec.call(rec.start_client).success
     again = rec.call(rec.start_client)
     assert not again.success and "already recording" in again.message
     rec.send(motion(q1, Q0, 0.6) + rest(Q0, 0.1))
+    rec.wait_taken()
     response = rec.call(rec.stop_client)
     assert response.success and "saved to" in response.message and "demo_0001" in response.message
     (demo,) = rec.get_demos(1)
-    assert rec.demos.empty()
+    wait_until(lambda: rec.latest_status().get("demos_saved") == "1", 10.0, "the status after the demo")
+    assert rec.demos.empty()  # the one saved demo is the one announced
     _, q = ma.joint_trajectory_arrays(demo, NAMES)
     np.testing.assert_allclose(q[0], q1, atol=2e-3)  # from the first sample after start
     np.testing.assert_allclose(q[-1], Q0, atol=1e-9)
@@ -562,13 +591,11 @@ def test_stopping_the_node_saves_a_manual_recording_in_progress(
     rec = recorder_factory(auto_segment=False)
     q1 = Q0 + np.array([0.2, 0.3, 0.0, -0.2, 0.0, 0.1, 0.0])
     rec.send(rest(Q0, 0.2))
+    rec.wait_taken()
     assert rec.call(rec.start_client).success
     rec.send(motion(Q0, q1, 0.6))  # still recording: stop_recording never comes
-    wait_until(
-        lambda: int(rec.latest_status().get("segment_samples", 0)) >= 60,
-        10.0,
-        "the recorder to have the whole motion",
-    )
+    rec.wait_taken()
+    assert rec.latest_status()["segment_samples"] == "60"  # the whole motion
     rec.proc.send_signal(sig)
     assert rec.proc.wait(timeout=15.0) == 0, rec.output_log()
     log = rec.output_log()

@@ -31,7 +31,6 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from nav_msgs.msg import Path as PathMsg  # noqa: E402
 from rclpy.context import Context  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
@@ -41,7 +40,7 @@ from visualization_msgs.msg import MarkerArray  # noqa: E402
 
 import msg_adapters as ma  # noqa: E402
 from dlmioc_ros.learning.evaluators import PlanJob, PlannerSpec, SerialEvaluator, solve_job  # noqa: E402
-from dlmioc_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS  # noqa: E402
+from dlmioc_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, make_executor  # noqa: E402
 from dlmioc_ros.nodes.planner import PlannerNode  # noqa: E402
 from dlmioc_ros.learning.dispatch import DispatchOptions  # noqa: E402
 from dlmioc_ros.nodes.remote_evaluator import RemotePlannerEvaluator  # noqa: E402
@@ -167,7 +166,7 @@ class Graph:
             topic: self.helper.create_publisher(kind, topic, qos.get(topic, RELIABLE_QOS))
             for topic, kind in kinds.items()
         }
-        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor = make_executor(self.context)
         self.executor.add_node(self.planner)
         self.executor.add_node(self.helper)
         self.thread = threading.Thread(target=self.executor.spin, daemon=True)
@@ -189,12 +188,12 @@ class Graph:
         """Wait until the planner's counters reach ``wanted`` (exactly)."""
         try:
             wait_until(
-                lambda: all(self.planner.counts()[k] == v for k, v in wanted.items()),
+                lambda: all(self.planner.session.counts()[k] == v for k, v in wanted.items()),
                 10.0,
                 f"counts {wanted}",
             )
         except AssertionError as err:
-            raise AssertionError(f"{err}; have {self.planner.counts()}") from None
+            raise AssertionError(f"{err}; have {self.planner.session.counts()}") from None
 
     def send_state(self, q: np.ndarray) -> None:
         order = list(reversed(range(len(self.names))))  # message order differs from the model's
@@ -203,7 +202,9 @@ class Graph:
         )
         self.publish("joint_states", msg)
         wait_until(
-            lambda: self.planner.start_state is not None and np.array_equal(self.planner.start_state, q),
+            lambda: (
+                self.planner.session.q_latest is not None and np.array_equal(self.planner.session.q_latest, q)
+            ),
             10.0,
             "the joint state",
         )
@@ -250,7 +251,7 @@ def test_live_goal_pose_gives_trajectory_and_path(graph: Graph) -> None:
     graph.send_goal(GOAL)  # no joint state yet
     graph.counts_reach(dropped_goal=1)
     graph.publish("scene", ma.obstacles_to_marker_array([SPHERE], "world", TYPES))
-    wait_until(lambda: len(graph.planner.obstacles) == 1, 10.0, "the scene")
+    wait_until(lambda: len(graph.planner.session.obstacles) == 1, 10.0, "the scene")
     graph.send_state(START)
     graph.send_goal(GOAL)
     trajectory, path = graph.get("planned_trajectory"), graph.get("planned_path")
@@ -298,7 +299,7 @@ def test_robot_description_parameter_gives_the_default_plan(ros_env: dict[str, s
     xml = bundled_urdf_path().read_text() + "\n<!-- passed as robot_description -->\n"
     g = Graph(robot_description=xml, urdf_path="")
     try:
-        assert g.planner.config.model.spec.urdf_xml == xml
+        assert g.planner.model_config.spec.urdf_xml == xml
         assert g.names == tuple(f"lwr_a{i}_joint" for i in range(1, 8))
         g.send_state(START)
         g.send_goal(GOAL)
@@ -322,8 +323,8 @@ def test_theta_message_changes_the_plan(graph: Graph) -> None:
     theta = np.full(space.dim, 9.0)
     reordered = list(reversed(space.names))  # the label order does not matter, the names do
     graph.publish("theta", ma.theta_to_multiarray(theta, reordered, TYPES))
-    wait_until(lambda: graph.planner.theta_source == "topic", 10.0, "θ to arrive")
-    np.testing.assert_array_equal(graph.planner.theta, theta)
+    wait_until(lambda: graph.planner.session.theta_source == "topic", 10.0, "θ to arrive")
+    np.testing.assert_array_equal(graph.planner.session.theta, theta)
     graph.send_goal(GOAL)
     tuned = ma.joint_trajectory_arrays(graph.get("planned_trajectory"), graph.names)[1]
     assert np.max(np.abs(tuned - default)) > 1e-3
@@ -351,7 +352,7 @@ def test_bad_inputs_are_dropped_and_the_node_keeps_serving(graph: Graph) -> None
     )
     graph.publish("joint_states", JointState(name=names, position=START.tolist()[:6]))
     graph.counts_reach(dropped_joint_states=4)
-    assert graph.planner.start_state is None
+    assert graph.planner.session.q_latest is None
     graph.send_state(START)
 
     graph.publish("theta", ma.theta_to_multiarray(np.ones(2), ["posture", "orientation"], TYPES))
@@ -360,7 +361,7 @@ def test_bad_inputs_are_dropped_and_the_node_keeps_serving(graph: Graph) -> None
     bad_theta.data[0] = math.nan
     graph.publish("theta", bad_theta)
     graph.counts_reach(dropped_theta=2)
-    assert graph.planner.theta_source == "default"
+    assert graph.planner.session.theta_source == "default"
 
     nan_pose = ma.position_goal_to_pose_stamped(PositionGoal(position=GOAL), "world", TYPES)
     nan_pose.pose.position.y = math.nan
@@ -380,7 +381,7 @@ def test_bad_inputs_are_dropped_and_the_node_keeps_serving(graph: Graph) -> None
 
     graph.publish("scene", _marker(1))  # a CUBE is no obstacle type
     graph.counts_reach(dropped_scene=1)
-    assert not graph.planner.scene_ok
+    assert not graph.planner.session.scene_ok
     graph.send_goal(GOAL)  # refused while the scene is invalid
     graph.counts_reach(dropped_goal=6)
 
@@ -411,7 +412,7 @@ def test_bad_inputs_are_dropped_and_the_node_keeps_serving(graph: Graph) -> None
     assert_same_results([answer], [solve_job(graph.reference, job)])
 
     graph.publish("scene", ma.obstacles_to_marker_array([SPHERE], "world", TYPES))
-    wait_until(lambda: graph.planner.scene_ok, 10.0, "a valid scene")
+    wait_until(lambda: graph.planner.session.scene_ok, 10.0, "a valid scene")
     graph.send_goal(GOAL)
     q = ma.joint_trajectory_arrays(graph.get("planned_trajectory"), graph.names)[1]
     np.testing.assert_array_equal(q, reference_plan(graph, space.default_theta()).trajectory)
@@ -629,7 +630,7 @@ def test_remote_evaluator_sends_rejected_jobs_to_the_fallback(graph: Graph) -> N
         with pytest.raises(ValueError, match="unknown frame 'no_such_frame'"):  # as SerialEvaluator raises
             evaluator.evaluate([*good, bad])
         assert evaluator.stats()["rejected"] == 1
-        assert graph.planner.counts()["dropped_request"] == 1
+        assert graph.planner.session.counts()["dropped_request"] == 1
         results = evaluator.evaluate(good)  # the planner is still used
         assert_same_results(results, fallback.evaluate(good))
         assert evaluator.last_batch["per_planner"] == {PLANNER_ID: len(good)}
@@ -651,7 +652,7 @@ def test_remote_evaluator_without_planners_uses_the_fallback(ros_env: dict[str, 
     context = Context()
     rclpy.init(context=context)
     tuner = Node("tuner", context=context)
-    executor = SingleThreadedExecutor(context=context)
+    executor = make_executor(context)
     executor.add_node(tuner)
     thread = threading.Thread(target=executor.spin, daemon=True)
     thread.start()
@@ -753,7 +754,7 @@ class Tuner:
         self.context = Context()
         rclpy.init(context=self.context)
         self.node = Node("tuner", context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor = make_executor(self.context)
         self.executor.add_node(self.node)
         self.optimizer = SPEC.build_optimizer()
         self.space = ParameterSpace(self.optimizer.model.joint_names)

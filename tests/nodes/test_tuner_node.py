@@ -36,7 +36,6 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PointStamped  # noqa: E402
 from nav_msgs.msg import Path as PathMsg  # noqa: E402
 from rclpy.context import Context  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
@@ -47,14 +46,14 @@ from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
 import msg_adapters as ma  # noqa: E402
-from dlmioc_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS  # noqa: E402
+from dlmioc_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS, make_executor  # noqa: E402
 from dlmioc_ros.nodes.tuner import TunerNode  # noqa: E402
 from dlmioc_ros.planning import GraspObject, ParameterSpace, PlanningContext, Sphere  # noqa: E402
 from dlmioc_ros.learning import PlanJob  # noqa: E402
 from msg_adapters.bags import DemoBagWriter, read_demo_bags  # noqa: E402
 from dlmioc_ros.processes import node_command, stop_node_process  # noqa: E402
 from msg_adapters.bag_demos import load_bag_demos  # noqa: E402
-from ros_isolation import wait_until  # noqa: E402
+from ros_isolation import wait_for_message, wait_until  # noqa: E402
 from scenarios import HORIZON, HZ, THETA_B, Teacher  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -122,7 +121,7 @@ class Graph:
                 DiagnosticArray, "planner_heartbeat", self._on_heartbeat, RELIABLE_QOS
             ),
         ]
-        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor = make_executor(self.context)
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self.executor.spin, daemon=True)
         self.thread.start()
@@ -307,6 +306,13 @@ def test_recorded_demos_train_a_policy_that_beats_the_random_start(
     joints = graph.node.create_publisher(
         JointState, "joint_states", QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
     )
+    recorder_status: list[dict[str, str]] = []
+    graph.node.create_subscription(
+        DiagnosticArray,
+        "demo_recorder/status",
+        lambda m: recorder_status.append(ma.diagnostic_status(m, "demo_recorder").values),
+        RELIABLE_QOS,
+    )
     graph.wait_tuner()
     graph.wait_ready(planners=("planner_1",))
 
@@ -316,7 +322,14 @@ def test_recorded_demos_train_a_policy_that_beats_the_random_start(
         return "tuner" in subs and "demo_recorder" in pubs and joints.get_subscription_count() > 0
 
     wait_until(wired, 30.0, "recorder, tuner and the joint_states publisher to match")
-    time.sleep(0.5)  # node-to-node matching lags the helper's view by a moment
+    # The helper's view of the graph can run ahead of the recorder's own matching: wait until the
+    # recorder itself reports its joint_states publisher and its demos/trajectory subscriber (the tuner).
+    wait_for_message(
+        recorder_status,
+        lambda v: int(v.get("joint_state_publishers", 0)) >= 1 and int(v.get("demo_subscribers", 0)) >= 1,
+        30.0,
+        "the recorder to report its matched joint_states publisher and the tuner",
+    )
 
     stamp_ns = 1_700_000_000 * 10**9
     names = list(teacher.model.joint_names)
@@ -455,7 +468,7 @@ def test_two_planners_share_the_load_and_a_killed_one_does_not_stall(
 ) -> None:
     demo_bags(teacher, tmp_path / "bags", 6)
     generations = 6
-    killed: list[tuple[float, int]] = []  # (time, generations completed before planner_2 died)
+    killed: list[int] = []  # generations completed before planner_2 died
     answered: dict[int, dict[str, int]] = {}  # generation in flight -> plan results per planner
     names = teacher.model.joint_names
 
@@ -472,7 +485,7 @@ def test_two_planners_share_the_load_and_a_killed_one_does_not_stall(
         # mid-batch, with more jobs in flight to it
         if done >= 1 and planner == "planner_2" and per.get("planner_1", 0) > 0 and not killed:
             graph.kill("planner_2")
-            killed.append((time.monotonic(), done))
+            killed.append(done)
 
     graph.node.create_subscription(Float64MultiArray, "plan_results", count_and_kill, RELIABLE_QOS)
     # Everything is discovered before the first generation: planners up, then the tuner, which
@@ -508,9 +521,8 @@ def test_two_planners_share_the_load_and_a_killed_one_does_not_stall(
     )
     demo_pub.publish(extra_demo(teacher))
     wait_until(lambda: killed, 60.0, "both planners to serve one generation")
-    killed_time, killed_after = killed[0]
+    killed_after = killed[0]
     assert tuner.wait(timeout=60.0) == 0, graph.log("tuner")[-3000:]  # exit_when_done: it finished and exited
-    finished = time.monotonic() - killed_time
     log = graph.log("tuner")
     assert "tuning finished" in log
     assert graph.procs["planner_2"].wait(timeout=5.0) == -signal.SIGKILL
@@ -523,8 +535,8 @@ def test_two_planners_share_the_load_and_a_killed_one_does_not_stall(
         served = {g: dict(per) for g, per in answered.items()}
     redispatched = log.count("planner planner_2 is gone; re-dispatching")
     print(
-        f"planner_2 killed in generation {killed_after}: {finished:.1f} s for the remaining {len(after)} "
-        f"generations, {redispatched} jobs re-dispatched; results per generation and planner {served}; "
+        f"planner_2 killed in generation {killed_after}, {len(after)} generations from then on, "
+        f"{redispatched} jobs re-dispatched; results per generation and planner {served}; "
         f"wall times {[round(float(p['wall_time']), 2) for p in graph.progress]}"
     )
     assert killed_after < generations - 2, "planner_2 was killed too late to show anything"
@@ -633,19 +645,31 @@ def test_a_signal_stops_a_tuner_waiting_for_planners_promptly(
     graph: Graph, teacher: Teacher, tmp_path: Path, sig: int
 ) -> None:
     demo_bags(teacher, tmp_path / "bags", 4)
+    status: list[dict[str, str]] = []
+    graph.node.create_subscription(
+        DiagnosticArray,
+        "tuner/status",
+        lambda m: status.append(ma.diagnostic_status(m, "tuner").values),
+        LATCHED_QOS,
+    )
     # No planner ever comes: generation 0 sits in the evaluator's 600 s wait for a first planner.
-    proc = graph.start("tuner", "tuner", {**TUNER, "bags": [str(tmp_path / "bags")], "planner_wait": 600.0})
+    params = {**TUNER, "bags": [str(tmp_path / "bags")], "planner_wait": 600.0, "status_period": 0.1}
+    proc = graph.start("tuner", "tuner", params)
     graph.wait_log("tuner", "tuner ready", 60.0)
-    time.sleep(0.5)  # let the tuning thread get into evaluate()
-    sent = time.monotonic()
+    wait_for_message(
+        status,
+        lambda v: v.get("generation_running") == "True",
+        60.0,
+        "the status to show generation 0 running",
+    )
     proc.send_signal(sig)
+    # Prompt: the evaluator is cancelled (the 600 s wait is not waited out, nor the 30 s grace).
     assert proc.wait(timeout=10.0) == 0, graph.log("tuner")[-3000:]
-    took = time.monotonic() - sent
     log = graph.log("tuner")
-    assert "tuning stopped during generation 0" in log, log[-3000:]
+    stopped = [line for line in log.splitlines() if "tuning stopped during generation 0: " in line]
+    assert stopped and "cancelled" in stopped[0], log[-3000:]
     assert "tuning loop stopped" not in log and "Traceback" not in log, log[-3000:]
-    # Prompt: the evaluator was cancelled, not left to its wait (the join would allow 30 s).
-    assert took < 5.0, took
+    assert "did not end within" not in log, log[-3000:]
 
 
 # -- 5. temporary advice -----------------------------------------------------------------------------------
@@ -693,9 +717,12 @@ def test_a_temporary_demo_pulls_theta_towards_it_and_fades(
     )
     graph.wait_tuner()
     wait_until(lambda: advice.get_subscription_count() > 0, 30.0, "the tuner's advice subscription")
+    wait_for_message(
+        status, lambda v: v.get("generation_running") == "True", 30.0, "generation 0 to wait for a planner"
+    )
     advice.publish(msg_b)
     # the advice waits in the tuner's inbox while generation 0 waits for a planner
-    wait_until(lambda: any(v["queued_demos"] == "1" for v in list(status)), 30.0, "the advice to be queued")
+    wait_for_message(status, lambda v: v["queued_demos"] == "1", 30.0, "the advice to be queued")
     graph.planner("planner_1")
     graph.wait_ready(planners=("planner_1",))
     graph.wait_log("tuner", "added temporary demo advice/", 30.0)
@@ -736,7 +763,8 @@ def test_a_temporary_demo_pulls_theta_towards_it_and_fades(
 
 
 class InProcess:
-    """A TunerNode (evaluator inprocess) and a helper node in a private context, spun in a thread."""
+    """A TunerNode (evaluator inprocess) and a helper node in a private context, spun in a thread by
+    the nodes' executor (``run_node``'s)."""
 
     def __init__(self, **overrides: Any) -> None:
         self.context = Context()
@@ -775,7 +803,7 @@ class InProcess:
             t: self.helper.create_publisher(k, t, qos.get(t, RELIABLE_QOS)) for t, k in kinds.items()
         }
         self.params = AsyncParameterClient(self.helper, "tuner")
-        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor = make_executor(self.context)
         self.executor.add_node(self.tuner)
         self.executor.add_node(self.helper)
         self.thread = threading.Thread(target=self.executor.spin, daemon=True)
@@ -791,7 +819,7 @@ class InProcess:
             raise
 
     def dropped(self) -> dict[str, int]:
-        return self.tuner.dropped  # a copy, taken under the session's lock
+        return self.tuner.session.dropped  # a copy, taken under the session's lock
 
     def set_parameter(self, name: str, value: Any) -> Any:
         assert self.params.wait_for_services(timeout_sec=10.0)
@@ -949,12 +977,12 @@ def test_sketches_grasp_points_and_scenes_in_another_frame_are_dropped(
         graph.pubs["joint_states"].publish(
             JointState(name=list(teacher.model.joint_names), position=[float(v) for v in good[0]])
         )
-        wait_until(lambda: graph.tuner._q_current is not None, 10.0, "the joint state")
+        wait_until(lambda: graph.tuner.inputs.q_current is not None, 10.0, "the joint state")
         graph.pubs["scene"].publish(ma.scene_to_marker_array([], "world", TYPES, grasp_object=GRASP_OBJECT))
         wait_until(lambda: graph.dropped() == {"scene": 1}, 10.0, "the scene in 'world' to be dropped")
-        assert graph.tuner._grasp_object is None
+        assert graph.tuner.inputs.grasp_object is None
         graph.pubs["scene"].publish(ma.scene_to_marker_array([], "lab", TYPES, grasp_object=GRASP_OBJECT))
-        wait_until(lambda: graph.tuner._grasp_object is not None, 10.0, "the scene in 'lab'")
+        wait_until(lambda: graph.tuner.inputs.grasp_object is not None, 10.0, "the scene in 'lab'")
 
         def sketch(frame: str, sec: int) -> PathMsg:
             msg = ma.points_to_path(trace, frame, TYPES)
@@ -1000,7 +1028,7 @@ def test_a_corrupt_bag_is_skipped_and_the_others_train(
     storage.write_bytes(storage.read_bytes()[:200])  # truncated
     graph = InProcess(bags=[str(b) for b in bags], test_fraction=0.0, min_demos=4, max_generations=1)
     try:
-        assert graph.tuner.dropped == {"bag": 1}
+        assert graph.tuner.session.dropped == {"bag": 1}
         assert sorted(k.split("/")[0] for k in graph.tuner.tuner.demos) == [
             bags[0].name,
             bags[2].name,
@@ -1099,13 +1127,13 @@ def test_grasp_points_on_the_scene_object_train_the_grasp_weights(
     try:
         # before any scene: the point has no object to be on
         graph.pubs["joint_states"].publish(JointState(name=names, position=[float(v) for v in starts[0]]))
-        wait_until(lambda: graph.tuner._q_current is not None, 10.0, "the joint state")
+        wait_until(lambda: graph.tuner.inputs.q_current is not None, 10.0, "the joint state")
         graph.pubs["demos/grasp"].publish(_point(points[0], 1_700_000_200))
         wait_until(
             lambda: graph.dropped() == {"grasp": 1}, 10.0, "the grasp point without an object to be dropped"
         )
         graph.pubs["scene"].publish(ma.scene_to_marker_array([], "world", TYPES, grasp_object=GRASP_OBJECT))
-        wait_until(lambda: graph.tuner._grasp_object is not None, 10.0, "the scene's grasp object")
+        wait_until(lambda: graph.tuner.inputs.grasp_object is not None, 10.0, "the scene's grasp object")
         # a point half a metre off the object is a frame or unit mistake: refused by the learning core
         graph.pubs["demos/grasp"].publish(_point(GRASP_OBJECT.base + [0.5, 0.0, 0.1], 1_700_000_201))
         wait_until(
@@ -1115,7 +1143,7 @@ def test_grasp_points_on_the_scene_object_train_the_grasp_weights(
         )
         for k, (q, point) in enumerate(zip(starts, points)):
             graph.pubs["joint_states"].publish(JointState(name=names, position=[float(v) for v in q]))
-            wait_until(lambda: np.array_equal(graph.tuner._q_current, q), 10.0, f"joint state {k}")
+            wait_until(lambda: np.array_equal(graph.tuner.inputs.q_current, q), 10.0, f"joint state {k}")
             graph.pubs["demos/grasp"].publish(_point(point, 1_700_000_210 + k))
             # before the next joint state: the executor may take joint_states before demos/grasp
             wait_until(lambda: len(graph.tuner.tuner.demos) == k + 1, 10.0, f"grasp demo {k} to be taken")
@@ -1186,7 +1214,7 @@ def test_grasp_points_replay_from_bags_with_their_scene_and_start(
         exposed_parameters=GRASP_EXPOSED,
     )
     try:
-        assert graph.tuner.dropped == {"bag": 1}
+        assert graph.tuner.session.dropped == {"bag": 1}
         demos = graph.tuner.tuner.demos
         assert sorted(demos) == ["demo_0001/1700000300.000000000", "demo_0002/1700000301.000000000"], sorted(
             demos
