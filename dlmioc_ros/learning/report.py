@@ -1,4 +1,5 @@
-"""Reports: results (YAML / JSON), history (CSV), learning curve (PNG), cross-validation tables.
+"""Reports: results (YAML / JSON), history (CSV), learning curve (PNG), cross-validation tables,
+the sensitivity report (YAML, PNG; ``dlmioc_ros.learning.sensitivity``).
 
 The cross-validation table has the shape of the paper's Fig. 6: the loss of each policy (learned
 ones and an initial random one) on each demo set (training and test), split into per-term
@@ -24,6 +25,7 @@ from dlmioc_ros.learning.demos import Demonstration
 from dlmioc_ros.learning.errors import LearningError
 from dlmioc_ros.learning.evaluators import Evaluator
 from dlmioc_ros.learning.losses import CompositeLoss
+from dlmioc_ros.learning.sensitivity import SensitivityReport
 from dlmioc_ros.learning.tuner import GenerationRecord, TunerResult, evaluate_policies
 from dlmioc_ros.planning import ParameterSpace
 from dlmioc_ros.robot import ArmModel
@@ -35,11 +37,13 @@ __all__ = [
     "history_rows",
     "plot_cross_validation",
     "plot_learning_curve",
+    "plot_sensitivity",
     "random_policy",
     "result_document",
     "split_demos",
     "write_history_csv",
     "write_results",
+    "write_sensitivity",
 ]
 
 _HISTORY_COLUMNS = (
@@ -377,3 +381,102 @@ def plot_cross_validation(path: str | Path, table: CrossValidationTable, *, titl
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png")
     atomic_write_bytes(path, buffer.getvalue())
+
+
+# ---------------------------------------------------------------------- sensitivity
+_CLASS_COLORS = {"determined": "tab:green", "weak": "tab:orange", "free": "tab:red"}
+
+
+def plot_sensitivity(path: str | Path, report: SensitivityReport, *, title: str = "") -> None:
+    """Horizontal bars: relative loss increase of a one-unit change of each entry, log scale.
+
+    One bar per θ entry (coloured by class) and a grey one for the overall scale; the dashed lines
+    are the class thresholds; a curvature <= 0 is drawn at the left edge and labelled "<= 0".
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Patch
+
+    rows = [*report.entries, report.scale]
+    values = [e.one_unit for e in rows]
+    positive = [v for v in values if math.isfinite(v) and v > 0]
+    floor = min([report.free_threshold / 10.0, *positive]) / 3.0
+    fig = Figure(figsize=(8, 1.2 + 0.32 * len(rows)), dpi=100)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    y = np.arange(len(rows))[::-1]
+    for yi, entry, value in zip(y, rows, values):
+        is_scale = entry is report.scale
+        shown = value if math.isfinite(value) and value > 0 else floor
+        ax.barh(
+            yi,
+            shown - floor,
+            left=floor,
+            color="0.6" if is_scale else _CLASS_COLORS[entry.classification],
+            hatch="//" if is_scale else None,
+        )
+        if not math.isfinite(value) or value <= 0:
+            note = "<= 0" if math.isfinite(value) else "failed plans"
+        else:
+            note = f"{100.0 * value:.2g} %" if value < 0.1 else f"{100.0 * value:.0f} %"
+        size = f"‖θ‖ {entry.value:.2f}" if is_scale else f"|θ| {entry.value:.2f}"
+        ax.text(
+            shown * 1.15,
+            yi,
+            f"{note}  ({size}, ± {entry.uncertainty:.2g})",
+            va="center",
+            fontsize=7,
+        )
+    ax.set_xscale("log")
+    ax.set_xlim(floor, max([*positive, report.determined_threshold]) * 30.0)
+    ax.set_yticks(y)
+    ax.set_yticklabels([e.name for e in rows], fontsize=8)
+    for threshold, label in ((report.free_threshold, "free"), (report.determined_threshold, "determined")):
+        ax.axvline(threshold, color="k", linestyle="--", linewidth=0.8)
+        ax.text(threshold, 1.01, label, transform=ax.get_xaxis_transform(), ha="center", fontsize=7)
+    handles = [Patch(color=c, label=k) for k, c in _CLASS_COLORS.items()]
+    handles.append(Patch(facecolor="0.6", hatch="//", label="overall scale"))
+    ax.legend(handles=handles, loc="lower right", fontsize=7)
+    ax.set_xlabel(
+        "relative loss increase of a one-unit change "
+        f"(½ curvature / loss; 0.1 = 10 %; step h = {report.step:g})"
+    )
+    scale = "the overall scale is free" if report.scale.classification == "free" else "see the scale's bar"
+    ax.set_title(title or f"sensitivity of the loss to each θ entry ({scale})", pad=14)
+    ax.grid(True, axis="x", alpha=0.3)
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png")
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+def write_sensitivity(
+    output_dir: str | Path,
+    report: SensitivityReport,
+    *,
+    result_file: str | None = "result.yaml",
+    plot: bool = True,
+) -> dict[str, Path]:
+    """Write ``sensitivity.yaml`` and ``sensitivity.png`` into ``output_dir``; add the report as the
+    ``sensitivity`` section of ``result_file`` (YAML or JSON by its suffix) when that file exists
+    (``write_results`` wrote it).  Returns the paths written, by label."""
+    directory = Path(output_dir)
+    directory.mkdir(parents=True, exist_ok=True)
+    document = _plain(report.to_dict())
+    paths = {"sensitivity": directory / "sensitivity.yaml"}
+    atomic_write_text(paths["sensitivity"], yaml.safe_dump(document, sort_keys=False, allow_unicode=True))
+    if plot:
+        paths["sensitivity_plot"] = directory / "sensitivity.png"
+        plot_sensitivity(paths["sensitivity_plot"], report)
+    if result_file is not None and (directory / result_file).is_file():
+        target = directory / result_file
+        if target.suffix == ".json":
+            merged = json.loads(target.read_text())
+            merged["sensitivity"] = document
+            atomic_write_text(target, json.dumps(merged, indent=2) + "\n")
+        else:
+            merged = yaml.safe_load(target.read_text()) or {}
+            merged["sensitivity"] = document
+            atomic_write_text(target, yaml.safe_dump(merged, sort_keys=False, allow_unicode=True))
+        paths["result"] = target
+    return paths
