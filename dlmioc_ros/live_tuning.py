@@ -144,7 +144,14 @@ class TuningLoop:
         self.stopping = threading.Event()
         self.generation_running = False
 
-    def step(self, *, advice_weight: float, advice_half_life: float, report: Callable[[Step], Any]) -> Step:
+    def step(
+        self,
+        *,
+        advice_weight: float,
+        advice_half_life: float,
+        report: Callable[[Step], Any],
+        advice_unit: str | None = None,
+    ) -> Step:
         """Admit, then finish, wait or run one generation (see the module docstring); ``report``
         publishes what the step did before ``stop`` can return."""
         session = self.session
@@ -153,7 +160,7 @@ class TuningLoop:
                 return Step()
             try:
                 admitted = session.admit_queued(
-                    advice_weight=advice_weight, advice_half_life=advice_half_life
+                    advice_weight=advice_weight, advice_half_life=advice_half_life, advice_unit=advice_unit
                 )
                 problems = [(kind, problem) for kind, problem in admitted if problem]
                 if session.generations_done:

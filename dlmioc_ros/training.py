@@ -32,8 +32,10 @@ from dlmioc_ros.learning import (
     imitation_loss,
     plot_cross_validation,
     random_policy,
+    sensitivity_report,
     split_demos,
     write_results,
+    write_sensitivity,
 )
 from dlmioc_ros.options import OptionError, OptionSpec, check_all
 from dlmioc_ros.planning import ParameterSpace
@@ -293,10 +295,24 @@ def write_report(
     test_demos: Mapping[str, Demonstration],
     evaluator: Evaluator,
     output_dir: Path,
+    sensitivity: bool = True,
 ) -> tuple[dict[str, Path], CrossValidationTable | None]:
     """Results (YAML, CSV, learning curve) and the held-out table of learned vs random policy."""
     result = tuner.result()
     paths = write_results(output_dir, result, tuner.space)
+    if sensitivity and result.theta is not None:
+        # over every permanent demo, training and validation: the demos result.yaml's loss is over
+        permanent = {k: d for k, d in tuner.demos.items() if k not in tuner.temporary_demos}
+        report = sensitivity_report(
+            result.theta,
+            permanent,
+            space=tuner.space,
+            loss=tuner.loss,
+            model=tuner.model,
+            evaluator=evaluator,
+            generation=tuner.generation,
+        )
+        paths.update(write_sensitivity(output_dir, report))
     table = None
     if result.theta is not None and test_demos:
         initial = random_policy(tuner.space, np.random.default_rng(config.seed), config.domain)

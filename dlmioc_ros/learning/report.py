@@ -118,6 +118,13 @@ def result_document(result: TunerResult, space: ParameterSpace) -> dict[str, Any
     document: dict[str, Any] = _plain(
         {
             "loss": result.loss,
+            # which θ this is and why (the validation gate, or advice still active at the end)
+            "published": {
+                "reason": result.reason,
+                "training_loss": result.training_loss,
+                "validation_loss": None if math.isnan(result.validation_loss) else result.validation_loss,
+                "validation_demos": list(result.validation_demos),
+            },
             "generations": result.generations,
             "evaluations": result.evaluations,
             "failed_plans": result.failed_plans,

@@ -177,9 +177,10 @@ class TunerNode(Node):
 
     # ------------------------------------------------------------------ the loop (tuning group)
     def _step(self) -> None:
-        weight = float(self.get_parameter("temporary_weight").value)
-        half_life = float(self.get_parameter("temporary_half_life").value)
-        self.loop.step(advice_weight=weight, advice_half_life=half_life, report=self._report)
+        names = ("advice_weight", "temporary_weight"), ("advice_half_life", "temporary_half_life")
+        advice = {arg: float(self.get_parameter(name).value) for arg, name in names}
+        unit = str(self.get_parameter("temporary_half_life_unit").value)
+        self.loop.step(**advice, advice_unit=unit, report=self._report)
 
     def _report(self, step: Step) -> None:
         for kind, problem in step.problems:
