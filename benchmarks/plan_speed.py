@@ -177,6 +177,14 @@ def run(
             rows["cold"].append(cold)
             rows["warm"].append(warm)
     figures: dict = {label: _summary(results) for label, results in rows.items()}
+    # Clearance along the motion (10 sub-steps per interval, joint-space interpolation), untimed.
+    for label, results in rows.items():
+        between = [
+            optimizer.make_problem(contexts[i], weights).interval_clearance(r.trajectory, substeps=10)
+            for i, r in zip(np.repeat(np.arange(len(contexts)), repeats), results)
+            if r.success
+        ]
+        figures[label]["min_clearance_between_m"] = min(between) if between else None
     cold_ms, warm_ms = figures["cold"]["median_ms"], figures["warm"]["median_ms"]
     figures["warm_speedup"] = cold_ms / warm_ms if cold_ms and warm_ms else None
     return figures
@@ -202,11 +210,12 @@ class _Instrument:
         @functools.wraps(original)
         def wrapper(*args, **kwargs):
             key = label(args, kwargs)
-            if key.startswith("kinematics"):
+            if key == "pinocchio":  # the per-configuration path (few configurations, other joints)
                 q = np.asarray(args[1])
                 rows = 1 if q.ndim == 1 else q.shape[0]
                 instrument.kinematics_rows[bool(kwargs.get("jacobians"))] += rows
                 instrument.kinematics_frame_updates += rows * len(args[2])
+            if key.startswith("kinematics"):
                 if any(k.startswith("evaluate") for k in instrument._inside):
                     key += " (in evaluate)"
             instrument._inside.append(key)
@@ -227,6 +236,7 @@ class _Instrument:
             lambda a, k: "evaluate with derivatives" if k.get("derivatives") else "evaluate, values only",
         )
         self._wrap(ArmModel, "kinematics", lambda a, k: "kinematics")
+        self._wrap(ArmModel, "kinematics_reference", lambda a, k: "pinocchio")
         self._wrap(BlockSystem, "solve", lambda a, k: "banded GN solve")
         self._wrap(planning.MotionOptimizer, "_inverse_kinematics", lambda a, k: "IK initial guess")
         self._wrap(planning.MotionOptimizer, "_precheck", lambda a, k: "prechecks")
@@ -527,9 +537,10 @@ def main(argv: list[str] | None = None) -> int:
         f"(dropped: {rejected}) x {args.repeats} repeats"
     )
     print("time, GN steps, violation, goal error and clearance: successful solves only; success: all solves")
+    print("min clear: at the waypoints; between: along the motion, 10 sub-steps per interval")
     header = (
         f"{'T':>4} {'start':<5} {'median ms':>10} {'p90 ms':>8} {'GN steps':>9} {'success':>8} "
-        f"{'max viol':>9} {'goal err mm':>11} {'min clear m':>11}"
+        f"{'max viol':>9} {'goal err mm':>11} {'min clear m':>11} {'between m':>9}"
     )
     print(header)
     results = {}
@@ -544,7 +555,8 @@ def main(argv: list[str] | None = None) -> int:
                 f"{horizon:>4} {label:<5} {_fmt(f['median_ms'], '>10.2f')} {_fmt(f['p90_ms'], '>8.2f')} "
                 f"{_fmt(f['median_gn_steps'], '>9.1f')} {f['success_rate']:>8.0%} "
                 f"{_fmt(f['max_violation'], '>9.1e')} "
-                f"{_fmt(f['max_goal_error_mm'], '>11.3f')} {_fmt(f['min_clearance_m'], '>11.3f')}"
+                f"{_fmt(f['max_goal_error_mm'], '>11.3f')} {_fmt(f['min_clearance_m'], '>11.4f')} "
+                f"{_fmt(f['min_clearance_between_m'], '>9.4f')}"
             )
         statuses = "; ".join(
             f"{label} " + ", ".join(f"{k} {v}" for k, v in sorted(figures[label]["status_counts"].items()))

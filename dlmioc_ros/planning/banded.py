@@ -47,6 +47,13 @@ class BandedIndex:
         t = np.arange(n_steps)[:, None]
         self._diag_src = diag[:, rows, cols].reshape(-1)
         self._diag_dst = ((rows - cols)[None, :] * dim + t * n + cols[None, :]).reshape(-1)
+        # The blocks (t, t−1), t = 1..T−1, from a (T, n, n) array whose row 0 is ignored: entry
+        # (t, i, j) sits at row t n + i, column (t − 1) n + j, i.e. band row n + i − j.
+        sub = np.arange(n_steps * n * n).reshape(n_steps, n, n)
+        row_i, col_j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+        steps = np.arange(1, n_steps)[:, None, None]
+        self._sub_src = sub[1:].reshape(-1)
+        self._sub_dst = ((n + row_i - col_j)[None] * dim + (steps - 1) * n + col_j[None]).reshape(-1)
 
     def to_banded(self, blocks: np.ndarray) -> np.ndarray:
         """(T, 3, n, n) lower blocks -> (3n, T n) lower banded storage."""
@@ -57,6 +64,10 @@ class BandedIndex:
     def add_diagonal_blocks(self, banded: np.ndarray, blocks: np.ndarray) -> None:
         """Add (T, n, n) symmetric diagonal blocks to lower banded storage in place."""
         banded.flat[self._diag_dst] += blocks.reshape(-1)[self._diag_src]
+
+    def add_subdiagonal_blocks(self, banded: np.ndarray, blocks: np.ndarray) -> None:
+        """Add (T, n, n) blocks (t, t−1) to lower banded storage in place (row 0: no block, ignored)."""
+        banded.flat[self._sub_dst] += blocks.reshape(-1)[self._sub_src]
 
 
 class BlockSystem:
@@ -103,13 +114,15 @@ class BlockSystem:
         *,
         extra_grad: np.ndarray | None = None,
         extra_diagonal_blocks: np.ndarray | None = None,
+        extra_subdiagonal_blocks: np.ndarray | None = None,
     ) -> np.ndarray | None:
         """Newton step −H⁻¹ g over q_1..q_T with Levenberg damping; ``None`` if H is not PD.
 
         ``blocks`` must not be written directly between solves (``add_*`` reset the cache).
 
         ``extra_grad`` (T+1, n) and ``extra_diagonal_blocks`` (T+1, n, n) are added for this solve
-        only (the augmented-Lagrangian terms, which change with the multipliers).
+        only (the augmented-Lagrangian terms, which change with the multipliers), and so are
+        ``extra_subdiagonal_blocks`` (T+1, n, n), the blocks (t, t−1) (constraints between steps).
         """
         # Row 0 is the fixed q_0; blocks coupling to it fall outside BandedIndex (t − k < 0).
         # The damped objective part is assembled once per (index, damping) and reused: the
@@ -121,9 +134,12 @@ class BlockSystem:
             self._banded = cached = (index, damping, banded)
         banded = cached[2]
         grad = self.grad[1:] if extra_grad is None else self.grad[1:] + extra_grad[1:]
-        if extra_diagonal_blocks is not None:
+        if extra_diagonal_blocks is not None or extra_subdiagonal_blocks is not None:
             banded = banded.copy()
+        if extra_diagonal_blocks is not None:
             index.add_diagonal_blocks(banded, extra_diagonal_blocks[1:])
+        if extra_subdiagonal_blocks is not None:
+            index.add_subdiagonal_blocks(banded, extra_subdiagonal_blocks[1:])
         n = self.grad.shape[-1]
         try:
             factor = cholesky_banded(banded, lower=True, check_finite=False)

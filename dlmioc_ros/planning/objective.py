@@ -41,6 +41,8 @@ class Evaluation:
         system: gradient / GN Hessian of the objective (None without derivatives).
         eq_jac: (m_e, n) ∂eq/∂q_T.
         ineq_jac: (T, m_i, n) ∂ineq_t/∂q_t.
+        ineq_jac_prev: (T, m_c, n) ∂ineq_t/∂q_{t−1} of the last m_c columns of ``ineq`` (the
+            constraints between q_{t−1} and q_t; ``Problem.n_interval``); None without derivatives.
     """
 
     terms: dict[str, float]
@@ -49,6 +51,7 @@ class Evaluation:
     system: BlockSystem | None = None
     eq_jac: np.ndarray | None = None
     ineq_jac: np.ndarray | None = None
+    ineq_jac_prev: np.ndarray | None = None
 
     @property
     def cost(self) -> float:
@@ -164,7 +167,17 @@ class Problem:
                 else 3 + (3 if context.goal.orientation is not None else 0)
             )
         )
-        self.n_ineq = 2 * n + len(self.collision_slots) * len(self.obstacles)
+        n_pairs = len(self.collision_slots) * len(self.obstacles)
+        # Interval constraints: the obstacle rows again at configurations between q_{t−1} and q_t
+        # (joint-space interpolation at s = j / (S + 1)), so the margin holds along the motion.
+        samples = options.interval_samples if n_pairs else 0
+        self.interval_fractions = np.arange(1, samples + 1) / (samples + 1)
+        self.n_interval = samples * n_pairs
+        self.n_ineq = 2 * n + n_pairs + self.n_interval
+        self.cost_scale = 1.0
+        """``evaluate`` multiplies every cost term and its derivatives by this (the optimizer sets
+        1 / ``CostWeights.overall_scale()``: its iterations then do not depend on the overall scale of
+        the weights); constraints are not scaled."""
 
     def start_clearance(self) -> float:
         """Smallest key-point clearance (m) at q_0; negative means the start penetrates an obstacle."""
@@ -182,9 +195,16 @@ class Problem:
     # ------------------------------------------------------------------ evaluation
     def evaluate(self, Q: np.ndarray, *, derivatives: bool) -> Evaluation:
         T, n, dt, w = self.T, self.n, self.dt, self.weights
+        configurations = Q
+        if self.n_interval:
+            frac = self.interval_fractions[:, None, None]
+            between = (1.0 - frac) * Q[None, :-1] + frac * Q[None, 1:]  # (S, T, n)
+            configurations = np.concatenate([Q, between.reshape(-1, n)])
         pos, rot, jac = self.model.kinematics(
-            Q, self.frames, jacobians=derivatives, rotations=self.rotation_slots
+            configurations, self.frames, jacobians=derivatives, rotations=self.rotation_slots
         )
+        sub_pos, sub_jac = pos[T + 1 :], None if jac is None else jac[T + 1 :]
+        pos, rot, jac = pos[: T + 1], rot[: T + 1], None if jac is None else jac[: T + 1]
         system = BlockSystem(T, n, blocks=self._smooth_blocks.copy()) if derivatives else None
         terms: dict[str, float] = {}
         rows = np.arange(1, T + 1)
@@ -235,9 +255,22 @@ class Problem:
         self._orientation(rot, jac, system, terms, rows)
         self._grasp(pos, jac, system, terms)
 
+        if self.cost_scale != 1.0:
+            terms = {name: value * self.cost_scale for name, value in terms.items()}
+            if system is not None:
+                system.grad *= self.cost_scale
+                system.blocks *= self.cost_scale
         eq, eq_jac = self._goal(Q, pos, rot, jac)
-        ineq, ineq_jac = self._inequalities(Q, pos, jac)
-        return Evaluation(terms=terms, eq=eq, ineq=ineq, system=system, eq_jac=eq_jac, ineq_jac=ineq_jac)
+        ineq, ineq_jac, ineq_jac_prev = self._inequalities(Q, pos, jac, sub_pos, sub_jac)
+        return Evaluation(
+            terms=terms,
+            eq=eq,
+            ineq=ineq,
+            system=system,
+            eq_jac=eq_jac,
+            ineq_jac=ineq_jac,
+            ineq_jac_prev=ineq_jac_prev,
+        )
 
     def _smoothness_gradient(self, Q: np.ndarray) -> np.ndarray:
         """Gradient H Q of the quadratic joint smoothness terms (their Hessian H is constant)."""
@@ -419,24 +452,65 @@ class Problem:
         return np.concatenate(h), (np.vstack(j) if jac is not None else None)
 
     def _inequalities(
-        self, Q: np.ndarray, pos: np.ndarray, jac: np.ndarray | None
-    ) -> tuple[np.ndarray, np.ndarray | None]:
-        """Per step t = 1..T: joint limits (2n) and obstacle clearance per (key point, obstacle)."""
+        self,
+        Q: np.ndarray,
+        pos: np.ndarray,
+        jac: np.ndarray | None,
+        sub_pos: np.ndarray,
+        sub_jac: np.ndarray | None,
+    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """Per step t = 1..T: joint limits (2n), obstacle clearance per (key point, obstacle) at q_t,
+        then (``n_interval`` columns) the same per interval sample between q_{t−1} and q_t.
+
+        Returns the values, ∂/∂q_t of every column and ∂/∂q_{t−1} of the interval columns.
+        """
         q = Q[1:]
+        T = self.T
         parts = [q - self.model.upper, self.model.lower - q]
-        jparts = []
+        jparts: list[np.ndarray] = []
+        prev_parts: list[np.ndarray] = []
         if jac is not None:
             jparts = [self._limit_jacobian]
         if self.obstacles and self.collision_slots.size:
-            X = pos[1:, self.collision_slots]  # (T, K, 3)
+            S, K = self.interval_fractions.size, self.collision_slots.size
+            # Waypoints t = 1..T and interval samples (S, T) in one array per obstacle.
+            X = np.concatenate([pos[1:, self.collision_slots], sub_pos[:, self.collision_slots]])
+            JX = None
+            if jac is not None:
+                assert sub_jac is not None  # evaluated with derivatives
+                JX = np.concatenate([jac[1:, self.collision_slots, :3], sub_jac[:, self.collision_slots, :3]])
             margin = self.options.obstacle_margin + self.collision_radii
+            interval_values, interval_jac = [], []
             for obstacle in self.obstacles:
-                s, g_s = signed_distance(X, obstacle)
-                parts.append(margin - s)
-                if jac is not None:
-                    jparts.append(-_rows_times(g_s, jac[1:, self.collision_slots, :3]))
+                dist, g_s = signed_distance(X, obstacle)  # ((1 + S) T, K)
+                values = margin - dist
+                parts.append(values[:T])
+                if S:
+                    interval_values.append(values[T:].reshape(S, T, K).transpose(1, 0, 2).reshape(T, S * K))
+                if JX is not None:
+                    dg = -_rows_times(g_s, JX)  # ((1 + S) T, K, n) ∂/∂ of the sampled configuration
+                    jparts.append(dg[:T])
+                    if S:
+                        interval_jac.append(dg[T:].reshape(S, T, K, -1).transpose(1, 0, 2, 3))
+            if S:
+                parts.extend(interval_values)
+                if JX is not None:
+                    # q(s) = (1 − s) q_{t−1} + s q_t: the chain rule splits each row's Jacobian.
+                    frac = self.interval_fractions[None, :, None, None]
+                    for dg_sub in interval_jac:  # (T, S, K, n)
+                        jparts.append((frac * dg_sub).reshape(T, S * K, -1))
+                        prev_parts.append(((1.0 - frac) * dg_sub).reshape(T, S * K, -1))
         ineq = np.concatenate(parts, axis=1)
-        return ineq, (np.concatenate(jparts, axis=1) if jac is not None else None)
+        if jac is None:
+            return ineq, None, None
+        prev = np.concatenate(prev_parts, axis=1) if prev_parts else None
+        return ineq, np.concatenate(jparts, axis=1), prev
+
+    def interval_clearance(self, Q: np.ndarray, substeps: int = 10) -> float:
+        """Smallest clearance (m) along the joint-space interpolation of Q, ``substeps`` per interval."""
+        frac = np.arange(substeps + 1)[:, None, None] / substeps
+        dense = ((1.0 - frac) * Q[None, :-1] + frac * Q[None, 1:]).reshape(-1, self.n)
+        return self.obstacle_clearance(dense)
 
     def obstacle_clearance(self, Q: np.ndarray) -> float:
         """Smallest (surface distance − key-point radius) over all steps, key points and obstacles."""

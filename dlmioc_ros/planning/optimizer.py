@@ -118,6 +118,8 @@ class MotionOptimizer:
         """
         start = time.perf_counter()
         problem = self.make_problem(context, weights)
+        if self.options.normalize_weights:
+            problem.cost_scale = 1.0 / weights.overall_scale()
         failure = self._precheck(problem)
         if failure is not None:
             status, message = failure
@@ -249,8 +251,9 @@ class MotionOptimizer:
         lam_in: np.ndarray,
         mu: float,
         active: np.ndarray | None = None,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Gradient (T+1, n) and diagonal Hessian blocks (T+1, n, n) of the AL constraint terms.
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Gradient (T+1, n), diagonal Hessian blocks (T+1, n, n) and, with interval constraints,
+        sub-diagonal blocks (t, t−1) (T+1, n, n) of the AL constraint terms.
 
         ``active`` (T, m_i) overrides which inequality rows count as active (default: the PHR
         active set at ``ev``, where g + λ/μ > 0); the rows' shifted values g + λ/μ enter as given.
@@ -259,6 +262,7 @@ class MotionOptimizer:
         T, n = ev.ineq.shape[0], ev.ineq_jac.shape[-1]
         grad = np.zeros((T + 1, n))
         blocks = np.zeros((T + 1, n, n))
+        sub = None
         if ev.eq.size:
             assert ev.eq_jac is not None  # ev carries derivatives
             grad[-1] += ev.eq_jac.T @ (lam_eq + mu * ev.eq)
@@ -268,10 +272,29 @@ class MotionOptimizer:
             active = shifted > 0.0
         if np.any(active):
             J = ev.ineq_jac  # (T, m_i, n); only active rows contribute
-            grad[1:] += mu * (np.where(active, shifted, 0.0)[:, None, :] @ J)[:, 0]
+            weighted = np.where(active, shifted, 0.0)
+            grad[1:] += mu * (weighted[:, None, :] @ J)[:, 0]
             Jw = J * active[:, :, None]
             blocks[1:] += mu * (Jw.transpose(0, 2, 1) @ J)
-        return grad, blocks
+            P = ev.ineq_jac_prev  # (T, m_c, n) of the last m_c columns: they also move q_{t−1}
+            if P is not None and P.shape[1]:
+                m_c = P.shape[1]
+                grad[:-1] += mu * (weighted[:, None, -m_c:] @ P)[:, 0]
+                Pw = P * active[:, -m_c:, None]
+                blocks[:-1] += mu * (Pw.transpose(0, 2, 1) @ P)
+                sub = np.zeros((T + 1, n, n))
+                sub[1:] = mu * (Jw[:, -m_c:].transpose(0, 2, 1) @ P)
+        return grad, blocks, sub
+
+    def _predicted(self, ev: Evaluation, shifted: np.ndarray, step: np.ndarray) -> np.ndarray:
+        """Linearized g + λ/μ after ``step`` (T, n) over q_1..q_T."""
+        assert ev.ineq_jac is not None  # ev carries derivatives
+        predicted: np.ndarray = shifted + (ev.ineq_jac @ step[:, :, None])[..., 0]
+        P = ev.ineq_jac_prev
+        if P is not None and P.shape[1]:
+            previous = np.concatenate([np.zeros((1, step.shape[1])), step[:-1]])  # q_0 stays put
+            predicted[:, -P.shape[1] :] += (P @ previous[:, :, None])[..., 0]
+        return predicted
 
     def _model_step(
         self,
@@ -297,13 +320,18 @@ class MotionOptimizer:
         active = shifted > 0.0
         refined = step
         for _ in range(_MODEL_PASSES):
-            predicted = shifted + (ev.ineq_jac @ refined[:, :, None])[..., 0]
-            new_active = predicted > 0.0
+            new_active = self._predicted(ev, shifted, refined) > 0.0
             if np.array_equal(new_active, active):
                 break
             active = new_active
-            grad, blocks = self._constraint_terms(ev, lam_eq, lam_in, mu, active)
-            candidate = ev.system.solve(self._index, damping, extra_grad=grad, extra_diagonal_blocks=blocks)
+            grad, blocks, sub = self._constraint_terms(ev, lam_eq, lam_in, mu, active)
+            candidate = ev.system.solve(
+                self._index,
+                damping,
+                extra_grad=grad,
+                extra_diagonal_blocks=blocks,
+                extra_subdiagonal_blocks=sub,
+            )
             if candidate is None:
                 return step
             refined = candidate
@@ -343,9 +371,13 @@ class MotionOptimizer:
                     ev = problem.evaluate(Q, derivatives=True)
                 assert ev.system is not None  # evaluated with derivatives
                 merit = self._merit(ev, lam_eq, lam_in, mu)
-                extra_grad, extra_blocks = self._constraint_terms(ev, lam_eq, lam_in, mu)
+                extra_grad, extra_blocks, extra_sub = self._constraint_terms(ev, lam_eq, lam_in, mu)
                 step = ev.system.solve(
-                    self._index, damping, extra_grad=extra_grad, extra_diagonal_blocks=extra_blocks
+                    self._index,
+                    damping,
+                    extra_grad=extra_grad,
+                    extra_diagonal_blocks=extra_blocks,
+                    extra_subdiagonal_blocks=extra_sub,
                 )
                 while step is None:
                     damping = max(damping * 10.0, 1e-6)
@@ -362,7 +394,11 @@ class MotionOptimizer:
                             (lam_eq, lam_in, mu),
                         )
                     step = ev.system.solve(
-                        self._index, damping, extra_grad=extra_grad, extra_diagonal_blocks=extra_blocks
+                        self._index,
+                        damping,
+                        extra_grad=extra_grad,
+                        extra_diagonal_blocks=extra_blocks,
+                        extra_subdiagonal_blocks=extra_sub,
                     )
                 if ev.ineq.size:
                     step = self._model_step(ev, lam_eq, lam_in, mu, damping, step, extra_grad)
@@ -443,8 +479,8 @@ class MotionOptimizer:
             success=bool(success),
             status=status,
             message=message,
-            cost=ev.cost,
-            term_costs=dict(ev.terms),
+            cost=ev.cost / problem.cost_scale,
+            term_costs={name: value / problem.cost_scale for name, value in ev.terms.items()},
             goal_error=goal_error,
             joint_limit_violation=limit_violation,
             obstacle_violation=obstacle_violation,

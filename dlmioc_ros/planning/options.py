@@ -19,6 +19,9 @@ class PlannerOptions:
         duration: motion duration in seconds; the time step is duration / horizon.
         joint_limit_margin: ε in radians of the joint-limit proximity penalty.
         obstacle_margin: clearance in metres key-point spheres keep from obstacle surfaces.
+        interval_samples: configurations between consecutive waypoints (joint-space interpolation
+            at s = j / (S + 1)) where the obstacle constraints hold too, so that the margin is kept
+            along the motion and not only at the waypoints; 0 = waypoints only.
         obstacle_influence: length scale ℓ in metres of the cylindrical metric's proximity weight.
         task_key_points: key-point frames in the task-space velocity term (None: all).
         collision_key_points: key-point frames kept away from obstacles (None: all).
@@ -27,6 +30,9 @@ class PlannerOptions:
         orientation_direction: (3,) world direction the axis is pulled towards.
         grasp_end_length: decay length in metres of the grasp barriers at an object's top and bottom.
         grasp_surface_length: width in metres of the Gaussian window of the surface-width grasp cost.
+        normalize_weights: divide the objective by ``CostWeights.overall_scale()`` inside the
+            solver: the plan does not depend on the overall scale of the weights, and so the
+            iterations (and the solve time) do not either.
         max_outer_iterations: augmented-Lagrangian multiplier updates at most.
         max_inner_iterations: Gauss-Newton steps per outer iteration at most.
         constraint_tolerance: violation (m / rad) at which the outer loop stops.
@@ -44,6 +50,7 @@ class PlannerOptions:
     duration: float = 2.0
     joint_limit_margin: float = 0.1
     obstacle_margin: float = 0.02
+    interval_samples: int = 1
     obstacle_influence: float = 0.15
     task_key_points: tuple[str, ...] | None = None
     collision_key_points: tuple[str, ...] | None = None
@@ -52,6 +59,7 @@ class PlannerOptions:
     orientation_direction: tuple[float, float, float] = (1.0, 0.0, 0.0)
     grasp_end_length: float = 0.03
     grasp_surface_length: float = 0.1
+    normalize_weights: bool = True
     max_outer_iterations: int = 30
     max_inner_iterations: int = 4
     constraint_tolerance: float = 1e-4
@@ -98,6 +106,14 @@ class PlannerOptions:
             if len(vec) != 3 or not math.isfinite(norm) or norm < 1e-9:
                 raise PlanningError(f"PlannerOptions.{name} must be a non-zero 3-vector, got {vec!r}")
             object.__setattr__(self, name, tuple(v / norm for v in vec))
+        if not (isinstance(self.interval_samples, int) and 0 <= self.interval_samples <= 20):
+            raise PlanningError(
+                f"PlannerOptions.interval_samples must be an int in [0, 20], got {self.interval_samples!r}"
+            )
+        if not isinstance(self.normalize_weights, bool):
+            raise PlanningError(
+                f"PlannerOptions.normalize_weights must be a bool, got {self.normalize_weights!r}"
+            )
         if self.initialization not in ("ik", "constant"):
             raise PlanningError(
                 f"PlannerOptions.initialization must be 'ik' or 'constant', got {self.initialization!r}"

@@ -120,6 +120,34 @@ class CostWeights:
         scalars = np.array([getattr(self, name) for name in _SCALAR_FIELDS], dtype=float)
         return np.concatenate([self.joint_velocity, self.joint_acceleration, scalars, self.grasp_surface])
 
+    def overall_scale(self) -> float:
+        """A positive scale σ with σ(s·w) = s·σ(w) and σ = 1 at the hand-tuned weights (θ = 5).
+
+        The mean of w_i / (5 factor_i) over the weights that scale the objective linearly (all but
+        the α of ``grasp_surface``, which enters an exponential).  The optimizer divides the
+        objective by σ, so its iterations do not depend on the overall scale of θ, which the
+        plan does not depend on either.  1 when every weight is zero.
+        """
+        n = self.joint_velocity.shape[0]
+        ratios = np.concatenate(
+            [
+                self.joint_velocity / _JOINT_FACTORS["joint_velocity"],
+                self.joint_acceleration / _JOINT_FACTORS["joint_acceleration"],
+                [getattr(self, name) / _SCALAR_FACTORS[name] for name in _SCALAR_FIELDS],
+            ]
+        )
+        sigma = float(np.sum(ratios)) / (5.0 * (2 * n + len(_SCALAR_FIELDS)))
+        return sigma if sigma > 0.0 else 1.0
+
+    def scaled(self, factor: float) -> "CostWeights":
+        """Every linear weight times ``factor`` (> 0); ``grasp_surface`` (α) unchanged."""
+        return CostWeights(
+            joint_velocity=self.joint_velocity * factor,
+            joint_acceleration=self.joint_acceleration * factor,
+            grasp_surface=self.grasp_surface.copy(),
+            **{name: float(getattr(self, name)) * factor for name in _SCALAR_FIELDS},
+        )
+
     @classmethod
     def from_vector(cls, values: np.ndarray) -> "CostWeights":
         """The inverse of ``to_vector``; PlanningError for a length that is not 2n + 14."""
@@ -155,6 +183,8 @@ _SCALAR_SPECS: tuple[tuple[str, str, float, float], ...] = (
     ("grasp_surface_scale", "weight of the surface-width grasp cost", 2.0, 0.0),
 )
 _SCALAR_FIELDS = tuple(name for name, _, _, _ in _SCALAR_SPECS)
+_SCALAR_FACTORS = {name: factor for name, _, factor, _ in _SCALAR_SPECS}
+_JOINT_FACTORS = {"joint_velocity": 0.2, "joint_acceleration": 0.002}
 
 COST_WEIGHT_SCALARS = _SCALAR_FIELDS
 """The scalar fields of ``CostWeights`` in ``CostWeights.to_vector`` order."""
@@ -174,10 +204,22 @@ def parameter_registry(joint_names: Sequence[str]) -> tuple[ParameterSpec, ...]:
     """Every θ entry the optimizer understands, for an arm with these joints."""
     specs: list[ParameterSpec] = []
     for joint in joint_names:
-        specs.append(ParameterSpec(f"joint_velocity/{joint}", f"velocity penalty of {joint}", 0.2, 1.0))
+        specs.append(
+            ParameterSpec(
+                f"joint_velocity/{joint}",
+                f"velocity penalty of {joint}",
+                _JOINT_FACTORS["joint_velocity"],
+                1.0,
+            )
+        )
     for joint in joint_names:
         specs.append(
-            ParameterSpec(f"joint_acceleration/{joint}", f"acceleration penalty of {joint}", 0.002, 0.01)
+            ParameterSpec(
+                f"joint_acceleration/{joint}",
+                f"acceleration penalty of {joint}",
+                _JOINT_FACTORS["joint_acceleration"],
+                0.01,
+            )
         )
     for name, meaning, factor, default in _SCALAR_SPECS:
         specs.append(ParameterSpec(name, meaning, factor, default))

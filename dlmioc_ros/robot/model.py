@@ -109,6 +109,7 @@ class ArmModel:
         self.model = model
         self.data = model.createData()  # created once; every call below reuses it
         self._mask_cache: dict[tuple[int, ...], np.ndarray] = {}
+        self._batch = _BatchKinematics.build(model)  # None: a joint type it does not handle
         self.joint_names: tuple[str, ...] = tuple(model.names[1:])
         self.n_joints: int = model.nq
         lower = np.array(model.lowerPositionLimit, dtype=float)
@@ -240,13 +241,28 @@ class ArmModel:
         """Poses of several frames at once: the planner's hot path.
 
         Returns positions (T, F, 3), rotations (T, R, 3, 3) of the frames ``frames[i]`` for i in
-        ``rotations`` (each binding call counts here), and, if asked, Jacobians
-        (T, F, 6, n) in LOCAL_WORLD_ALIGNED (rows 0-2 linear, 3-5 angular, world axes).
+        ``rotations``, and, if asked, Jacobians (T, F, 6, n) in LOCAL_WORLD_ALIGNED (rows 0-2
+        linear, 3-5 angular, world axes).
+
+        Chains of revolute / prismatic joints (every arm this package loads) go through a batch
+        forward kinematics in numpy that composes each joint's transform for all T configurations
+        at once: a Python loop over configurations and frames costs far more than the arithmetic
+        once there are a few dozen key points.  Other joint types use ``kinematics_reference``
+        (Pinocchio per configuration); tests hold the two to 1e-12.
+        """
+        traj = self._as_trajectory(q)
+        if self._batch is None or traj.shape[0] < _BATCH_MIN_CONFIGURATIONS:
+            return self.kinematics_reference(traj, frames, jacobians=jacobians, rotations=rotations)
+        return self._batch.kinematics(traj, frames, jacobians=jacobians, rotations=rotations)
+
+    def kinematics_reference(
+        self, q: np.ndarray, frames: Sequence[int], *, jacobians: bool, rotations: Sequence[int] = ()
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """``kinematics`` through Pinocchio, one configuration at a time (the reference).
 
         Per configuration one Pinocchio pass computes the joint Jacobians in the WORLD frame;
         the frame Jacobians follow in numpy for all T at once (v_p = v_O + ω × p, masked by each
-        frame's supporting joints) — reading F frame Jacobians one by one through the Python
-        bindings costs several times more than the kinematics itself.
+        frame's supporting joints).
         """
         traj = self._as_trajectory(q)
         model, data = self.model, self.data
@@ -299,6 +315,176 @@ class ArmModel:
     @property
     def end_effector_frame_id(self) -> int:
         return self._ee_id
+
+
+# Pinocchio joint types the batch kinematics handles, with their fixed local axes (None: read it).
+_REVOLUTE_AXES: dict[str, tuple[float, float, float] | None] = {
+    "JointModelRX": (1.0, 0.0, 0.0),
+    "JointModelRY": (0.0, 1.0, 0.0),
+    "JointModelRZ": (0.0, 0.0, 1.0),
+    "JointModelRevoluteUnaligned": None,
+}
+_PRISMATIC_AXES: dict[str, tuple[float, float, float] | None] = {
+    "JointModelPX": (1.0, 0.0, 0.0),
+    "JointModelPY": (0.0, 1.0, 0.0),
+    "JointModelPZ": (0.0, 0.0, 1.0),
+    "JointModelPrismaticUnaligned": None,
+}
+
+
+# Below this many configurations Pinocchio's per-configuration pass is faster than the batch (the
+# batch pays a fixed numpy overhead per joint).
+_BATCH_MIN_CONFIGURATIONS = 4
+
+
+class _BatchKinematics:
+    """Forward kinematics and frame Jacobians of a tree of 1-DoF joints for N configurations at once.
+
+    Joint j's world pose is its parent's composed with its fixed placement and its motion
+    (rotation about / translation along a local axis), for all N configurations in one numpy
+    operation per joint.  Frame Jacobian columns: revolute ω_j × (p − o_j) and ω_j; prismatic a_j.
+    """
+
+    def __init__(
+        self,
+        parents: list[int],
+        rotations: np.ndarray,
+        translations: np.ndarray,
+        axes: np.ndarray,
+        revolute: np.ndarray,
+        idx_v: np.ndarray,
+        frame_joint: np.ndarray,
+        frame_rotation: np.ndarray,
+        frame_translation: np.ndarray,
+        support: np.ndarray,
+    ) -> None:
+        self.parents = parents  # (J,) parent joint of joint j (joint 0 = universe)
+        self.rotations, self.translations = rotations, translations  # joint placements in the parent
+        self.axes, self.revolute, self.idx_v = axes, revolute, idx_v  # (J, 3), (J,), (J,)
+        self.frame_joint = frame_joint  # (nframes,) parent joint of every frame
+        self.frame_rotation, self.frame_translation = frame_rotation, frame_translation
+        self.support = support  # (J, n) 1 where velocity index i moves joint j
+        self._cache: dict[tuple[int, ...], np.ndarray] = {}
+        # Local transform of joint j as 4×4: A_j + x_j B_j + y_j C_j with (x, y) = (cos q, sin q)
+        # for a revolute joint (a rotation by θ about a is aaᵀ + cos θ (I − aaᵀ) + sin θ [a]x) and
+        # (q, 0) for a prismatic one; all placements folded in, so one product per joint remains.
+        n_j = len(parents)
+        self._A = np.zeros((n_j - 1, 4, 4))
+        self._B = np.zeros((n_j - 1, 4, 4))
+        self._C = np.zeros((n_j - 1, 4, 4))
+        for j in range(1, n_j):
+            place = np.eye(4)
+            place[:3, :3], place[:3, 3] = rotations[j], translations[j]
+            a = axes[j]
+            outer = np.outer(a, a)
+            A, B, C = np.eye(4), np.zeros((4, 4)), np.zeros((4, 4))
+            if revolute[j]:
+                A[:3, :3] = outer
+                B[:3, :3] = np.eye(3) - outer
+                C[:3, :3] = [[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]]
+            else:
+                B[:3, 3] = a
+            self._A[j - 1], self._B[j - 1], self._C[j - 1] = place @ A, place @ B, place @ C
+        self._q_of_joint = idx_v[1:]
+        self._revolute_joints = revolute[1:]
+        n_v = support.shape[1]
+        self._order = np.zeros(n_v, dtype=int)  # joint of every velocity index
+        self._order[idx_v[1:]] = np.arange(1, n_j)
+        self._rev = revolute[self._order]  # (n,) bool
+        self._axes_v = axes[self._order]  # (n, 3) local axes in velocity order
+        frame_placements = np.zeros((len(frame_joint), 4, 4))
+        frame_placements[:, :3, :3], frame_placements[:, :3, 3] = frame_rotation, frame_translation
+        frame_placements[:, 3, 3] = 1.0
+        self._frame_placements = frame_placements
+
+    @classmethod
+    def build(cls, model: pin.Model) -> "_BatchKinematics | None":
+        n_j = model.njoints
+        rotations = np.zeros((n_j, 3, 3))
+        translations = np.zeros((n_j, 3))
+        axes = np.zeros((n_j, 3))
+        revolute = np.zeros(n_j, dtype=bool)
+        idx_v = np.zeros(n_j, dtype=int)
+        support = np.zeros((n_j, model.nv))
+        rotations[0] = np.eye(3)
+        for j in range(1, n_j):
+            joint = model.joints[j]
+            kind = joint.shortname()
+            if kind in _REVOLUTE_AXES:
+                axis = _REVOLUTE_AXES[kind]
+                revolute[j] = True
+            elif kind in _PRISMATIC_AXES:
+                axis = _PRISMATIC_AXES[kind]
+            else:
+                return None
+            axes[j] = np.asarray(joint.extract().axis if axis is None else axis, dtype=float)
+            placement = model.jointPlacements[j]
+            rotations[j] = placement.rotation
+            translations[j] = placement.translation
+            idx_v[j] = joint.idx_v
+            for k in model.supports[j]:
+                if k > 0:
+                    support[j, model.joints[k].idx_v] = 1.0
+        frames = model.frames
+        return cls(
+            parents=[int(p) for p in model.parents],
+            rotations=rotations,
+            translations=translations,
+            axes=axes,
+            revolute=revolute,
+            idx_v=idx_v,
+            frame_joint=np.array([f.parentJoint for f in frames], dtype=int),
+            frame_rotation=np.array([f.placement.rotation for f in frames]),
+            frame_translation=np.array([f.placement.translation for f in frames]),
+            support=support,
+        )
+
+    def kinematics(
+        self, q: np.ndarray, frames: Sequence[int], *, jacobians: bool, rotations: Sequence[int]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        n_t, n_v = q.shape
+        qj = q[:, self._q_of_joint]  # (N, J − 1) joint coordinate of every joint
+        x = np.where(self._revolute_joints, np.cos(qj), qj)
+        y = np.where(self._revolute_joints, np.sin(qj), 0.0)
+        local = self._A + x[:, :, None, None] * self._B + y[:, :, None, None] * self._C  # (N, J−1, 4, 4)
+        world = np.empty((len(self.parents), n_t, 4, 4))
+        world[0] = np.eye(4)
+        for j in range(1, len(self.parents)):
+            np.matmul(world[self.parents[j]], local[:, j - 1], out=world[j])
+        fids = np.asarray(frames, dtype=int)
+        parent_world = world[self.frame_joint[fids], :, :3]  # (F, N, 3, 4)
+        # Positions need only the placement's homogeneous translation column; rotations where asked.
+        pos = (parent_world @ self._frame_placements[fids][:, None, :, 3:])[..., 0].transpose(1, 0, 2)
+        rot = np.empty((n_t, len(rotations), 3, 3))
+        for r, f in enumerate(rotations):
+            rot[:, r] = parent_world[f, :, :, :3] @ self._frame_placements[fids[f], :3, :3]
+        if not jacobians:
+            return pos, rot, None
+        key = tuple(frames)
+        mask = self._cache.get(key)
+        if mask is None:
+            mask = self._cache[key] = self.support[self.frame_joint[fids]][None, :, None, :]  # (1, F, 1, n)
+        # Frame Jacobian columns: revolute (ω × (p − o), ω), prismatic (a, 0), world axes; the
+        # support mask goes on ω first, so every product below is already masked.
+        joints = world[self._order]  # (n, N, 4, 4) in velocity order
+        axis_w = (joints[:, :, :3, :3] @ self._axes_v[:, None, :, None])[..., 0]  # (n, N, 3)
+        origin = joints[:, :, :3, 3].transpose(1, 2, 0)  # (N, 3, n) joint origins
+        jac = np.empty((n_t, len(fids), 6, n_v))
+        omega = jac[:, :, 3:]
+        np.multiply((axis_w * self._rev[:, None, None]).transpose(1, 2, 0)[:, None], mask, out=omega)
+        wx, wy, wz = omega[:, :, 0], omega[:, :, 1], omega[:, :, 2]  # (N, F, n)
+        lx = pos[..., 0, None] - origin[:, None, 0]  # (N, F, n) lever p − o
+        ly = pos[..., 1, None] - origin[:, None, 1]
+        lz = pos[..., 2, None] - origin[:, None, 2]
+        tmp = np.empty_like(lx)
+        for row, (a, b, c, d) in enumerate(((wy, lz, wz, ly), (wz, lx, wx, lz), (wx, ly, wy, lx))):
+            np.multiply(a, b, out=jac[:, :, row])
+            np.multiply(c, d, out=tmp)
+            jac[:, :, row] -= tmp
+        if not self._rev.all():  # prismatic columns: linear part a
+            slide = (axis_w * ~self._rev[:, None, None]).transpose(1, 2, 0)[:, None]  # (N, 1, 3, n)
+            jac[:, :, :3] += slide * mask
+        return pos, rot, jac
 
 
 def _lock_joints(model: pin.Model, locked: Mapping[str, float]) -> pin.Model:

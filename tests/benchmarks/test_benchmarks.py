@@ -11,6 +11,7 @@ import math
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 BENCHMARKS = Path(__file__).resolve().parents[2] / "benchmarks"
@@ -140,6 +141,62 @@ def test_plan_speed_rejects_a_default_posture_of_the_wrong_length(plan_speed):
             ["--urdf", str(bundled_urdf_path()), "--end-effector", "lwr_palm", "--default-posture", "0", "1"]
         )
     assert exit_info.value.code == 2
+
+
+@pytest.fixture(scope="module")
+def vs_komo():
+    return _load("vs_komo")
+
+
+def test_vs_komo_planner_side_runs_without_komo_and_checks_its_solutions(vs_komo, tmp_path, capsys):
+    out = tmp_path / "vs_komo.json"
+    argv = ["--horizons", "20", "--contexts", "2", "--rounds", "1", "--scales", "0.1", "1", "--no-komo"]
+    assert vs_komo.main([*argv, "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "KOMO unavailable (--no-komo)" in text and "cold solve at overall weight scales" in text
+    payload = json.loads(out.read_text())
+    assert payload["benchmark"] == "vs_komo" and payload["komo"] is False
+    t20 = payload["results"]["T20"]
+    assert t20["komo"]["count"] == 0 and t20["planner_cold"]["count"] == 2
+    for key in ("planner_cold", "planner_warm"):
+        assert t20[key]["feasible"] == 2  # by the benchmark's own FK
+        assert t20[key]["min_clearance_substeps_mm"] >= 1e3 * vs_komo.MARGIN - 0.5
+    scales = payload["results"]["weight_scales"]
+    assert scales["identical_gn_steps"] and scales["max_plan_difference_rad"] < 1e-8
+
+
+def test_vs_komo_own_kinematics_match_the_planners_panda(vs_komo, rng):
+    model = vs_komo.panda_model()
+    assert len(model.key_points) == 28
+    Q = rng.uniform(model.lower, model.upper, size=(5, 7))
+    poses = vs_komo.link_poses(Q)
+    tip = poses[:, 7] @ np.array([*vs_komo._GRIPPER, 1.0])
+    np.testing.assert_allclose(tip[:, :3], model.end_effector_positions(Q), atol=1e-12)
+    # Every capsule lies inside the union of its covering key-point spheres (sampled on its surface).
+    centres = model.key_point_positions(Q)
+    for name, link, centre, axis, length, radius, _ in vs_komo.CAPSULES:
+        idx = [i for i, kp in enumerate(model.key_point_names) if kp.startswith(f"kp_{name}_")]
+        R, p = poses[:, link, :3, :3], poses[:, link, :3, 3]
+        a = np.asarray(axis)
+        normal = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+        normal /= np.linalg.norm(normal)
+        for s in np.linspace(-length / 2, length / 2, 9):
+            surface = (R @ (np.asarray(centre) + s * a + radius * normal)) + p  # (N, 3)
+            gap = np.linalg.norm(centres[:, idx] - surface[:, None], axis=2) - model.key_point_radii[idx]
+            assert np.all(gap.min(axis=1) <= 1e-9)  # midway between two centres it is exactly on the surface
+
+
+def test_vs_komo_against_komo_when_installed(vs_komo, tmp_path):
+    if not vs_komo.komo_available():
+        pytest.skip("the optional 'robotic' package (KOMO) is not installed")
+    out = tmp_path / "vs_komo.json"
+    argv = ["--horizons", "20", "--contexts", "1", "--rounds", "2", "--scales", "--json", str(out)]
+    assert vs_komo.main(argv) == 0
+    payload = json.loads(out.read_text())
+    assert payload["komo"] is True and payload["geometry_error_m"] < 1e-6
+    t20 = payload["results"]["T20"]
+    assert t20["komo"]["count"] == 2 and len(t20["per_round"]) == 2
+    assert t20["cold_ratio_median"] > 0
 
 
 def test_recover_has_the_three_variants(recover):

@@ -74,6 +74,13 @@ def key_point_clearance(arm, trajectory, obstacle) -> float:
     return float(np.min(key_point_clearances(arm, trajectory, obstacle)))
 
 
+def constrained_configurations(trajectory, samples: int = 1) -> np.ndarray:
+    """q_1..q_T and the interval samples between them: where the obstacle constraints hold."""
+    Q = np.asarray(trajectory)
+    between = [(1 - s) * Q[:-1] + s * Q[1:] for s in np.arange(1, samples + 1) / (samples + 1)]
+    return np.concatenate([Q[1:], *between])
+
+
 def key_point_clearances(arm, trajectory, obstacle) -> np.ndarray:
     """(K,) smallest clearance of each key-point sphere to ``obstacle`` over the trajectory."""
     X = arm.key_point_positions(trajectory)
@@ -120,9 +127,11 @@ def test_position_goal_around_an_obstacle(arm, optimizer, options, weights, obst
     # The avoidance is tight: some key point rides on the margin (the constraint is active).
     assert res.min_clearance < options.obstacle_margin + 1e-3
     # Separate violations: none for the limits, at most the tolerance for the obstacle (how far a
-    # key point dips into the margin on q_1..q_T; q_0 is well clear), max_violation the worst.
+    # key point dips into the margin on q_1..q_T and between them; q_0 is well clear), max_violation
+    # the worst.
     assert res.joint_limit_violation == 0.0
-    dip = options.obstacle_margin - key_point_clearance(arm, res.trajectory[1:], obstacle)
+    sampled = constrained_configurations(res.trajectory, options.interval_samples)
+    dip = options.obstacle_margin - key_point_clearance(arm, sampled, obstacle)
     assert res.obstacle_violation == pytest.approx(max(dip, 0.0), abs=1e-12)
     assert 0.0 <= res.obstacle_violation <= options.success_tolerance
     assert res.max_violation == max(res.goal_error, res.joint_limit_violation, res.obstacle_violation)
@@ -331,8 +340,10 @@ def test_stopped_plan_reports_each_violation_separately(arm, weights):
         PlanningContext(q_start=Q_START, goal=PositionGoal(position=GOAL), obstacles=(SPHERE,)), weights
     )
     assert res.status == "iteration_limit" and not res.success
-    dip = opts.obstacle_margin - key_point_clearance(arm, res.trajectory[1:], SPHERE)
-    assert dip > 0.03
+    dip = opts.obstacle_margin - key_point_clearance(
+        arm, constrained_configurations(res.trajectory, opts.interval_samples), SPHERE
+    )
+    assert dip > 0.02
     assert res.obstacle_violation == pytest.approx(dip, abs=1e-12)
     assert res.joint_limit_violation == 0.0 and limit_excess(arm, res.trajectory) == 0.0
     assert res.goal_error < res.obstacle_violation  # the obstacle, not the goal, is the worst
@@ -523,8 +534,10 @@ def test_model_step_sees_obstacle_rows_the_plain_step_would_activate(arm, weight
     )
     Q, lam_eq, lam_in, _ = optimizer._initial_state(problem, None)
     ev = problem.evaluate(Q, derivatives=True)
-    grad, blocks = optimizer._constraint_terms(ev, lam_eq, lam_in, mu)
-    plain = ev.system.solve(optimizer._index, 1e-6, extra_grad=grad, extra_diagonal_blocks=blocks)
+    grad, blocks, sub = optimizer._constraint_terms(ev, lam_eq, lam_in, mu)
+    plain = ev.system.solve(
+        optimizer._index, 1e-6, extra_grad=grad, extra_diagonal_blocks=blocks, extra_subdiagonal_blocks=sub
+    )
     refined = optimizer._model_step(ev, lam_eq, lam_in, mu, 1e-6, plain, grad)
     assert refined is not plain
 
@@ -538,3 +551,107 @@ def test_model_step_sees_obstacle_rows_the_plain_step_would_activate(arm, weight
     assert merit_after(refined) < min(merit, merit_after(plain))
     if mu > 1e4:
         assert merit_after(plain) > merit  # the plain full step would be rejected
+
+
+# ---------------------------------------------------------------------------- weight scale, clearance
+def test_plan_and_iterations_do_not_depend_on_the_overall_weight_scale(arm, optimizer, weights):
+    context = PlanningContext(q_start=Q_START, goal=PositionGoal(position=GOAL), obstacles=(SPHERE,))
+    reference = optimizer.solve(context, weights)
+    assert reference.success
+    for scale in (0.01, 0.1, 10.0):
+        res = optimizer.solve(context, weights.scaled(scale))
+        assert res.success and res.status == reference.status
+        # The solver sees the same normalized problem: same steps, same plan (to rounding).
+        assert res.iterations == reference.iterations
+        assert res.outer_iterations == reference.outer_iterations
+        np.testing.assert_allclose(res.trajectory, reference.trajectory, rtol=0, atol=1e-9)
+        # Costs are reported in the caller's units.
+        assert res.cost == pytest.approx(scale * reference.cost, rel=1e-9)
+        warm = optimizer.solve(context, weights.scaled(scale), warm_start=res.warm_start)
+        assert warm.success
+
+
+def test_overall_scale_is_homogeneous_and_one_at_theta_five(arm, weights):
+    linear = [s.name for s in parameter_registry(arm.joint_names) if not s.name.startswith("grasp_surface/")]
+    all_five = ParameterSpace(arm.joint_names, exposed=linear).decode(np.full(len(linear), 5.0))
+    assert all_five.overall_scale() == pytest.approx(1.0, rel=1e-12)
+    assert weights.scaled(7.0).overall_scale() == pytest.approx(7.0 * weights.overall_scale(), rel=1e-12)
+    zero = CostWeights(joint_velocity=np.zeros(7), joint_acceleration=np.zeros(7))
+    assert zero.overall_scale() == 1.0
+    np.testing.assert_array_equal(weights.scaled(3.0).grasp_surface, weights.grasp_surface)  # α: a shape
+
+
+def test_without_normalization_the_plan_is_the_same_but_iterations_may_differ(arm, weights):
+    plain = MotionOptimizer(arm, PlannerOptions(horizon=T, normalize_weights=False))
+    context = PlanningContext(q_start=Q_START, goal=PositionGoal(position=GOAL), obstacles=(SPHERE,))
+    a, b = plain.solve(context, weights), plain.solve(context, weights.scaled(10.0))
+    assert a.success and b.success
+    np.testing.assert_allclose(a.trajectory, b.trajectory, atol=5e-3)  # the same optimum, by another path
+
+
+def _plan_speed():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "plan_speed.py"
+    spec = importlib.util.spec_from_file_location("benchmark_plan_speed_clearance", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("horizon", [20, 50])
+def test_clearance_holds_between_waypoints_in_plan_speeds_contexts(arm, horizon):
+    plan_speed = _plan_speed()
+    contexts, _ = plan_speed.make_contexts(arm, 12, np.random.default_rng(7))  # plan_speed's defaults
+    options = PlannerOptions(horizon=horizon)
+    optimizer = MotionOptimizer(arm, options)
+    _, _, weights = plan_speed.benchmark_weights(arm)
+    for context in contexts:
+        res = optimizer.solve(context, weights)
+        assert res.success, res.message
+        dense = optimizer.make_problem(context, weights).interval_clearance(res.trajectory, substeps=10)
+        assert dense >= options.obstacle_margin - 5e-4
+
+
+def test_interval_samples_keep_the_margin_where_waypoints_alone_do_not(arm, weights):
+    # The first of plan_speed's contexts where waypoint-only constraints cut a corner.
+    plan_speed = _plan_speed()
+    contexts, _ = plan_speed.make_contexts(arm, 12, np.random.default_rng(7))
+    dips = {}
+    for samples in (0, 1):
+        options = PlannerOptions(horizon=T, interval_samples=samples)
+        optimizer = MotionOptimizer(arm, options)
+        worst = np.inf
+        for context in contexts:
+            res = optimizer.solve(context, weights)
+            assert res.success
+            worst = min(worst, optimizer.make_problem(context, weights).interval_clearance(res.trajectory))
+        dips[samples] = options.obstacle_margin - worst
+    assert dips[0] > 5e-4  # at the waypoints only, some key point cuts into the margin between them
+    assert dips[1] <= 5e-4
+
+
+def test_new_options_are_validated_and_part_of_the_fingerprint():
+    from dlmioc_ros.learning.evaluators import PlannerSpec
+    from dlmioc_ros.robot import bundled_urdf_path, LWR_KEY_POINTS
+
+    for bad in ({"interval_samples": -1}, {"interval_samples": 1.5}, {"normalize_weights": 1}):
+        with pytest.raises(PlanningError):
+            PlannerOptions(**bad)
+    fingerprints = set()
+    for options in (
+        PlannerOptions(),
+        PlannerOptions(interval_samples=0),
+        PlannerOptions(normalize_weights=False),
+    ):
+        spec = PlannerSpec(
+            urdf_xml=bundled_urdf_path().read_text(),
+            key_points=LWR_KEY_POINTS,
+            end_effector="lwr_palm",
+            default_posture=LWR_DEFAULT_POSTURE,
+            options=options,
+        )
+        fingerprints.add(spec.fingerprint())
+    assert len(fingerprints) == 3

@@ -391,26 +391,60 @@ def test_inequality_jacobians_match_finite_differences(arm, trajectory):
     Q = trajectory
     problem = make_problem(arm, Q, CostWeights(**all_weights()))
     ev = problem.evaluate(Q, derivatives=True)
-    m_i = 2 * N + len(arm.key_point_names) * 2
+    pairs = len(arm.key_point_names) * 2
+    m_c = OPTIONS.interval_samples * pairs  # rows between q_{t-1} and q_t
+    assert m_c > 0 and problem.n_interval == m_c
+    m_i = 2 * N + pairs + m_c
     assert ev.ineq.shape == (T, m_i) and ev.ineq_jac.shape == (T, m_i, N)
-    assert np.any(ev.ineq[:, 2 * N :] > 0)  # some key points inside the margin: constraint violated
-    # ineq[t] depends on Q[t+1] only, so perturbing a joint at every step at once is a valid FD.
-    fd = np.zeros_like(ev.ineq_jac)
-    for i in range(N):
-        plus, minus = Q.copy(), Q.copy()
-        plus[1:, i] += H_FD
-        minus[1:, i] -= H_FD
-        fd[:, :, i] = (
-            problem.evaluate(plus, derivatives=False).ineq - problem.evaluate(minus, derivatives=False).ineq
-        ) / (2 * H_FD)
-    np.testing.assert_allclose(ev.ineq_jac, fd, rtol=RTOL, atol=RTOL * np.abs(fd).max())
+    assert ev.ineq_jac_prev.shape == (T, m_c, N)
+    assert np.any(ev.ineq[:, 2 * N : 2 * N + pairs] > 0)  # key points inside the margin: violated
+    # Perturbing every other step at once is a valid FD: row t then sees the move of q_t (through
+    # ineq_jac) or of q_{t-1} (through ineq_jac_prev, interval rows only), never both.
+    for parity in (0, 1):
+        steps = np.arange(1 + parity, T + 1, 2)  # perturbed q_t
+        fd = np.zeros_like(ev.ineq_jac)
+        for i in range(N):
+            plus, minus = Q.copy(), Q.copy()
+            plus[steps, i] += H_FD
+            minus[steps, i] -= H_FD
+            fd[:, :, i] = (
+                problem.evaluate(plus, derivatives=False).ineq
+                - problem.evaluate(minus, derivatives=False).ineq
+            ) / (2 * H_FD)
+        analytic = np.zeros_like(ev.ineq_jac)
+        analytic[steps - 1] = ev.ineq_jac[steps - 1]
+        after = steps[steps < T]  # row of step t + 1 sees q_t as its q_{t-1}
+        analytic[after, -m_c:] += ev.ineq_jac_prev[after]
+        np.testing.assert_allclose(analytic, fd, rtol=RTOL, atol=RTOL * np.abs(fd).max())
     np.testing.assert_allclose(ev.ineq[:, :N], Q[1:] - arm.upper, atol=1e-14)
     np.testing.assert_allclose(ev.ineq[:, N : 2 * N], arm.lower - Q[1:], atol=1e-14)
-    # Locality: moving q_5 changes row 4 only.
+    # Locality: moving q_5 changes row 4 and, through its interval rows, row 5.
     moved = Q.copy()
     moved[5] += 0.05
-    changed = np.any(problem.evaluate(moved, derivatives=False).ineq != ev.ineq, axis=1)
-    np.testing.assert_array_equal(np.flatnonzero(changed), [4])
+    changed = problem.evaluate(moved, derivatives=False).ineq != ev.ineq
+    np.testing.assert_array_equal(np.flatnonzero(np.any(changed, axis=1)), [4, 5])
+    np.testing.assert_array_equal(np.flatnonzero(np.any(changed[:, : m_i - m_c], axis=1)), [4])
+
+
+def test_interval_rows_are_the_clearance_at_the_interpolated_configurations(arm, trajectory):
+    from dlmioc_ros.planning.geometry import signed_distance
+
+    Q = trajectory
+    problem = make_problem(arm, Q, CostWeights(**all_weights()))
+    ev = problem.evaluate(Q, derivatives=False)
+    S, K = OPTIONS.interval_samples, len(arm.key_point_names)
+    between = [(1 - s) * Q[:-1] + s * Q[1:] for s in np.arange(1, S + 1) / (S + 1)]
+    X = arm.key_point_positions(np.concatenate(between)).reshape(S, T, K, 3)
+    expected = [
+        (OPTIONS.obstacle_margin + arm.key_point_radii - signed_distance(X, o)[0]).transpose(1, 0, 2)
+        for o in (SPHERE, CYLINDER)
+    ]
+    np.testing.assert_allclose(
+        ev.ineq[:, -S * K * 2 :], np.concatenate(expected, axis=1).reshape(T, -1), atol=1e-14
+    )
+    dense = problem.interval_clearance(Q, substeps=10)
+    assert dense <= problem.obstacle_clearance(Q)
+    assert dense <= float(np.min(-ev.ineq[:, 2 * N :]) + OPTIONS.obstacle_margin) + 1e-12
 
 
 # ---------------------------------------------------------------------------- banded solver

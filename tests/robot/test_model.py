@@ -390,3 +390,69 @@ def test_barrett_jacobians_match_finite_differences(rng, hand):
         np.testing.assert_allclose(jac[0, 3:, i], pin.log3(r_plus[0] @ r_minus[0].T) / (2 * h), atol=1e-7)
     np.testing.assert_array_equal(jac[0, :, 7:], 0.0)
     assert np.abs(J).max() > 0.3
+
+
+# ---------------------------------------------------------------------------- batch kinematics
+# A test arm with what the bundled ones lack: a prismatic joint, tilted revolute axes, a branch.
+_MIXED_URDF = """<robot name="mixed">
+  <link name="base"/><link name="l1"/><link name="l2"/><link name="l3"/><link name="tip"/><link name="side"/>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/>
+    <origin xyz="0.1 0 0.3" rpy="0.2 -0.1 0.4"/><axis xyz="0.3 0.5 0.8"/>
+    <limit lower="-2" upper="2" effort="1" velocity="1"/></joint>
+  <joint name="j2" type="prismatic"><parent link="l1"/><child link="l2"/>
+    <origin xyz="0 0.2 0.1" rpy="0 0.5 0"/><axis xyz="1 1 0"/>
+    <limit lower="-0.3" upper="0.3" effort="1" velocity="1"/></joint>
+  <joint name="j3" type="revolute"><parent link="l2"/><child link="l3"/>
+    <origin xyz="0.3 0 0" rpy="-0.3 0 0.2"/><axis xyz="0 1 0"/>
+    <limit lower="-2" upper="2" effort="1" velocity="1"/></joint>
+  <joint name="j4" type="prismatic"><parent link="l3"/><child link="tip"/>
+    <origin xyz="0 0 0.2"/><axis xyz="0 0 1"/><limit lower="0" upper="0.1" effort="1" velocity="1"/></joint>
+  <joint name="j5" type="revolute"><parent link="l2"/><child link="side"/>
+    <origin xyz="0 0.1 0"/><axis xyz="1 0 0"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+</robot>"""
+
+
+def _komo_panda() -> ArmModel:
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "vs_komo.py"
+    spec = importlib.util.spec_from_file_location("benchmark_vs_komo_model", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.panda_model()
+
+
+@pytest.mark.parametrize(
+    "build",
+    [
+        default_lwr_model,
+        default_lwr_barrett_model,
+        _komo_panda,
+        lambda: ArmModel.from_urdf_string(
+            _MIXED_URDF, key_points=[KeyPoint("tip", 0.02), KeyPoint("side", 0.02)], end_effector="tip"
+        ),
+    ],
+    ids=["lwr", "lwr_barrett", "panda_vs_komo", "mixed_prismatic_branch"],
+)
+def test_batch_kinematics_matches_pinocchio_to_1e12(build, rng):
+    model = build()
+    assert model._batch is not None  # every bundled and test robot takes the batch path
+    frames = list(range(model.model.nframes))  # every frame, fixed ones included
+    rotations = tuple(range(0, len(frames), 3))
+    for count in (4, 37):  # the batch path (>= _BATCH_MIN_CONFIGURATIONS)
+        Q = random_configs(rng, model, count, shrink=1.0)
+        batch = model.kinematics(Q, frames, jacobians=True, rotations=rotations)
+        reference = model.kinematics_reference(Q, frames, jacobians=True, rotations=rotations)
+        for ours, theirs in zip(batch, reference):
+            np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-12)
+        positions = model.kinematics(Q, frames, jacobians=False)
+        np.testing.assert_allclose(positions[0], reference[0], rtol=0, atol=1e-12)
+        assert positions[2] is None
+    # Against Pinocchio's own frame Jacobian (LOCAL_WORLD_ALIGNED), not only our reference path.
+    q = Q[0]
+    pin.computeJointJacobians(model.model, model.data, q)
+    pin.updateFramePlacements(model.model, model.data)
+    for f, fid in enumerate(frames):
+        J = pin.getFrameJacobian(model.model, model.data, fid, pin.LOCAL_WORLD_ALIGNED)
+        np.testing.assert_allclose(batch[2][0, f], J, rtol=0, atol=1e-12)
