@@ -115,7 +115,12 @@ TRAINING_OPTIONS: tuple[OptionSpec, ...] = (
         0.5,
     ),
     OptionSpec(
-        "validation_min_demos", 8, "validation starts once this many permanent demos are in", 2, 100_000
+        "validation_min_demos",
+        16,
+        "validation starts once this many permanent demos are in (below, holding demos out costs "
+        "more generalization than the gate wins)",
+        2,
+        100_000,
     ),
     OptionSpec(
         "validation_margin",

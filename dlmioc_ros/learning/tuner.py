@@ -131,7 +131,7 @@ class TunerOptions:
     advice_sigma: float = 2.0
     advice_max_regression: float = 3.0
     validation_share: float = 0.25
-    validation_min_demos: int = 8
+    validation_min_demos: int = 16
     validation_margin: float = 0.01
 
     def __post_init__(self) -> None:

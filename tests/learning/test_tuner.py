@@ -582,7 +582,7 @@ def test_the_validation_gate_never_publishes_a_worse_validation_loss_except_for_
         evaluator,
         model=model,
         rng=np.random.default_rng(2),
-        options=TunerOptions(population_size=6),
+        options=TunerOptions(population_size=6, validation_min_demos=8),
         demos=demos,
     )
     assert tuner.validation_keys == ("demo003", "demo007")

@@ -677,9 +677,12 @@ def test_a_signal_stops_a_tuner_waiting_for_planners_promptly(
 
 @pytest.mark.ros
 @pytest.mark.slow
-def test_a_temporary_demo_pulls_theta_towards_it_and_fades(
+def test_advice_moves_the_published_plan_toward_it_within_bounds_and_returns(
     graph: Graph, teacher: Teacher, tmp_path: Path
 ) -> None:
+    """Issue 10 through the nodes, small: a tuner that has converged for 6 generations gets advice;
+    within 5 generations the published θ closes most of the advice's reachable gap, its permanent
+    loss stays ≤ 3× the pre-advice one, and after the fade it is the permanent best again."""
     demo_bags(teacher, tmp_path / "bags", 5)  # style A: permanent
     rng = np.random.default_rng(11)
     (context,), (plan,) = teacher.contexts(rng, 1, teacher.theta(THETA_B), obstacle=False)
@@ -688,13 +691,27 @@ def test_a_temporary_demo_pulls_theta_towards_it_and_fades(
         np.asarray(plan.trajectory), plan.dt, teacher.model.joint_names, TYPES
     )
     msg_b.header.stamp = TYPES.Time(sec=1_750_000_000, nanosec=0)
+    key = "advice/1750000000.000000000"
     advice = graph.node.create_publisher(JointTrajectory, "demos/temporary/trajectory", RELIABLE_QOS)
-    generations = 14  # advice weight × 2^-g from generation 1, dropped below 1 % after 7 generations
+    params = {
+        **TUNER,
+        "bags": [str(tmp_path / "bags")],
+        "checkpoint": str(tmp_path / "tuner.ckpt"),
+        "test_fraction": 0.0,
+        "status_period": 0.2,
+    }  # advice with the defaults: share 1 of the permanent demos, half-life 3 generations
+    # 1. Converge in-process for 6 generations.
+    first = graph.start("tuner", "tuner", {**params, "evaluator": "inprocess", "max_generations": 6})
+    graph.wait_log("tuner", "tuning finished", 120.0)
+    assert graph.stop("tuner") == 0
+    wait_until(lambda: len(graph.progress) == 6, 10.0, "the first 6 progress messages")
+    assert first.returncode == 0
+    with graph.lock:
+        before = graph.thetas[-1][0]  # the pre-advice θ
 
-    # temporary_weight 30 against 5 permanent demos: the advice dominates at first, then fades.
-    # Generation 0 waits for a first planner (planner_wait); the advice published meanwhile is
-    # taken at the start of generation 1 whatever the machine's load (and as remote plans equal
-    # in-process ones the run is then deterministic).
+    # 2. Resume with planner nodes: generation 6 waits for a first planner (planner_wait), the advice
+    # published meanwhile enters generation 7 whatever the machine's load (and as remote plans equal
+    # in-process ones the run is then deterministic). Dropped below 1 % after 20 generations.
     status: list[dict[str, str]] = []
     graph.node.create_subscription(
         DiagnosticArray,
@@ -702,61 +719,46 @@ def test_a_temporary_demo_pulls_theta_towards_it_and_fades(
         lambda m: status.append(ma.diagnostic_status(m, "tuner").values),
         LATCHED_QOS,
     )
-    graph.start(
-        "tuner",
-        "tuner",
-        {
-            **TUNER,
-            "bags": [str(tmp_path / "bags")],
-            "max_generations": generations,
-            "test_fraction": 0.0,
-            "temporary_half_life": 1.0,
-            "temporary_weight": 30.0,
-            "status_period": 0.2,
-        },
-    )
+    generations = 31
+    graph.start("tuner", "tuner", {**params, "max_generations": generations})
     graph.wait_tuner()
     wait_until(lambda: advice.get_subscription_count() > 0, 30.0, "the tuner's advice subscription")
     wait_for_message(
-        status, lambda v: v.get("generation_running") == "True", 30.0, "generation 0 to wait for a planner"
+        status,
+        lambda v: v.get("generation_running") == "True" and v["generation"] == "6",
+        30.0,
+        "generation 6 to wait for a planner",
     )
     advice.publish(msg_b)
-    # the advice waits in the tuner's inbox while generation 0 waits for a planner
     wait_for_message(status, lambda v: v["queued_demos"] == "1", 30.0, "the advice to be queued")
     graph.planner("planner_1")
     graph.wait_ready(planners=("planner_1",))
-    graph.wait_log("tuner", "added temporary demo advice/", 30.0)
+    graph.wait_log("tuner", f"advice {key} enters generation 7", 30.0)
     graph.wait_log("tuner", "tuning finished", 120.0)
     wait_until(lambda: len(graph.progress) == generations, 10.0, "every progress message")
+    log = graph.log("tuner")
+    assert f"advice {key} faded and was dropped after generation 26" in log, log[-3000:]
+    assert "advice over: θ returns to the best permanent θ" in log, log[-3000:]
 
     temporary = graph.progress_values("temporary_demos")
-    assert temporary[:2] == ["0", "1"], temporary
-    assert "0" in temporary[1:], f"the advice never faded: {temporary}"
-    off = 1 + temporary[1:].index("0")
-    assert set(temporary[1:off]) == {"1"} and set(temporary[off:]) == {"0"}, temporary
+    assert temporary == ["0"] * 7 + ["1"] * 20 + ["0"] * 4, temporary
+    permanent = [float(v) for v in graph.progress_values("best_so_far")]
+    # per advice, the progress carries its share, the published θ's loss and distance, time left
+    shares = [float(v) for v in graph.progress_values(f"{key}/weight")[7:26]]
+    assert shares == pytest.approx([2 ** (-g / 3) for g in range(1, 20)])  # after generations 7..25
+    assert all(float(v) > 0 for v in graph.progress_values(f"{key}/distance_cm")[7:26])
     with graph.lock:
-        during = [
-            theta for theta, seen in graph.thetas if 1 < seen <= off
-        ]  # published after progress 1 .. off - 1
-        after = graph.thetas[-1][0]
-        assert graph.thetas[-1][1] > off, "no θ was published after the advice faded"
-    assert during, f"no θ was published while the advice was active (generations 1..{off - 1})"
-    x0 = teacher.initial_policy(SEED)
-    losses = teacher.losses([x0, *during, after], {"B": demo_b})
-    start_b, during_b, after_b = losses[0], losses[1:-1], losses[-1]
-    print(
-        f"loss on the advice demo: x0 {start_b:.5f}, "
-        f"θ published while active {[round(v, 5) for v in during_b]}, "
-        f"after the fade {after_b:.5f}; temporary_demos per generation {temporary}"
-    )
-    # While active the advice pulls θ towards B, closer than where the permanent demos alone put it ...
-    assert min(during_b) < 0.7 * after_b and min(during_b) < 0.7 * start_b
-    # ... and once it has faded, θ goes back to the permanent (style A) demos: better on fresh
-    # style-A reaches than at the advice's pull and than the random start.
-    style_a = held_out(teacher)
-    a_start, a_during, a_after = teacher.losses([x0, during[int(np.argmin(during_b))], after], style_a)
-    print(f"on style A: x0 {a_start:.5f}, at the advice's pull {a_during:.5f}, after the fade {a_after:.5f}")
-    assert a_after < a_during and a_after < a_start
+        published = list(graph.thetas)  # (θ, progress messages seen when it arrived)
+    during = [theta for theta, seen in published if 7 < seen <= 12]  # after generations 7..11
+    assert during, "no θ was published while the advice was active"
+    l_star, l_before, *l_during = teacher.losses([teacher.theta(THETA_B), before, *during], {"B": demo_b})
+    closed = [(l_before - v) / (l_before - l_star) for v in l_during]
+    print(f"advice loss: before {l_before:.5f}, reachable {l_star:.5f}, gap closed {closed}")
+    print(f"published permanent loss per generation: {permanent}")
+    assert max(closed) >= 0.6  # within 5 generations of entering
+    assert max(permanent[7:27]) <= 3.0 * permanent[6]  # never 3× worse on the permanent demos
+    # After the fade: the best permanent θ, never worse than before the advice.
+    assert permanent[26] <= permanent[6] and permanent[-1] <= permanent[26]
 
 
 # -- 6. bad input, in-process -------------------------------------------------------------------------------
