@@ -81,6 +81,8 @@ class Setup:
     restarts: str = "none"
     validation_share: float = 0.25
     validation_patience: int | None = None
+    prior_weight: float = 0.0
+    validation_min_demos: int = 16
 
 
 def _make_demo(variant, model, context, trajectory, rng, noise, correlation):
@@ -137,7 +139,11 @@ def run_variant(variant: str, setup: Setup, evaluator, model) -> dict:
         model=model,
         rng=np.random.default_rng([setup.seed, 100 + VARIANTS.index(variant)]),
         options=TunerOptions(
-            warm_start=setup.warm_start, restarts=setup.restarts, validation_share=setup.validation_share
+            warm_start=setup.warm_start,
+            restarts=setup.restarts,
+            validation_share=setup.validation_share,
+            validation_min_demos=setup.validation_min_demos,
+            prior_weight=setup.prior_weight,
         ),
         demos=train,
     )
@@ -286,6 +292,12 @@ def main(argv: list[str] | None = None) -> int:
         help="share of the training demos that validate θ before it is published (0 = none)",
     )
     parser.add_argument(
+        "--validation-min-demos", type=int, default=16, help="validation starts at this many demos"
+    )
+    parser.add_argument(
+        "--prior-weight", type=float, default=0.0, help="weak prior toward the default θ (0 = none)"
+    )
+    parser.add_argument(
         "--validation-patience",
         type=int,
         default=None,
@@ -325,6 +337,8 @@ def main(argv: list[str] | None = None) -> int:
             restarts=args.restarts,
             validation_share=args.validation_share,
             validation_patience=args.validation_patience,
+            validation_min_demos=args.validation_min_demos,
+            prior_weight=args.prior_weight,
         )
         for seed in args.seed
     ]

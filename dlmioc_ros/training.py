@@ -130,6 +130,13 @@ TRAINING_OPTIONS: tuple[OptionSpec, ...] = (
         0.99,
     ),
     OptionSpec(
+        "prior_weight",
+        0.0,
+        "weight of a weak prior toward the default θ (5 per entry) in what CMA minimizes; 0 = none",
+        0.0,
+        1e6,
+    ),
+    OptionSpec(
         "advice_max_regression",
         3.0,
         "while advice is active, the published θ's permanent loss stays within this factor of "
@@ -168,6 +175,7 @@ class TrainingConfig:
         advice_max_regression: the published θ's permanent-loss limit under advice, × the pre-advice loss.
         validation_share, validation_min_demos, validation_margin: the validation gate
             (``TunerOptions``).
+        prior_weight: the weak prior toward the default θ (``TunerOptions.prior_weight``).
     """
 
     domain: tuple[float, float] = _default("domain")
@@ -190,6 +198,7 @@ class TrainingConfig:
     validation_share: float = _default("validation_share")
     validation_min_demos: int = _default("validation_min_demos")
     validation_margin: float = _default("validation_margin")
+    prior_weight: float = _default("prior_weight")
 
     def __post_init__(self) -> None:
         try:
@@ -224,6 +233,7 @@ class TrainingConfig:
             validation_share=self.validation_share,
             validation_min_demos=self.validation_min_demos,
             validation_margin=self.validation_margin,
+            prior_weight=self.prior_weight,
         )
 
 

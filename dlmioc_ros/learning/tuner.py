@@ -119,6 +119,11 @@ class TunerOptions:
         validation_min_demos: validation starts once this many permanent demos are in (>= 2).
         validation_margin: a policy replaces the published one only if its validation loss is
             below ``(1 − margin) ×`` the published one's (in [0, 1)).
+        prior_weight: weight of a weak prior toward the registry's default θ,
+            ``prior_weight × mean_i ((|θ_i| − default_i) / (high − low))²``, added to the training
+            loss CMA minimizes and the best θ is chosen by (>= 0; 0 = none).  It settles entries
+            the demos do not determine (and the free overall scale) instead of leaving them wherever
+            the training noise pulls them.
     """
 
     domain: tuple[float, float] = (0.0, 10.0)
@@ -133,6 +138,7 @@ class TunerOptions:
     validation_share: float = 0.25
     validation_min_demos: int = 16
     validation_margin: float = 0.01
+    prior_weight: float = 0.0
 
     def __post_init__(self) -> None:
         low, high = (float(v) for v in self.domain)
@@ -181,6 +187,10 @@ class TunerOptions:
         if not (0.0 <= self.validation_margin < 1.0):
             raise LearningError(
                 f"TunerOptions.validation_margin must be in [0, 1), got {self.validation_margin!r}"
+            )
+        if not (math.isfinite(self.prior_weight) and self.prior_weight >= 0):
+            raise LearningError(
+                f"TunerOptions.prior_weight must be finite and >= 0, got {self.prior_weight!r}"
             )
         reserved = sorted(_RESERVED_CMA_OPTIONS.intersection(self.cma_options))
         if reserved:
@@ -897,7 +907,7 @@ class Tuner:
             subsets=subsets,
         )
         n = len(candidates)
-        values = [r.total for r in reports[:n]]
+        values = [r.total + self.prior(c) for r, c in zip(reports[:n], candidates)]
         episode = self.advice_episode
         if episode is not None:
             values = episode.constrained(values, [r.permanent for r in reports[:n]])
@@ -1019,7 +1029,10 @@ class Tuner:
 
         # Every cold plan scores the permanent loss, also under advice: the best of them is what
         # the robot gets once the advice has faded, never a θ worse than before the advice.
-        if self.permanent_best is None or training < self.permanent_best.training:
+        prior = self.prior(theta)
+        if self.permanent_best is None or training + prior < self.permanent_best.training + self.prior(
+            self.permanent_best.theta
+        ):
             self.permanent_best, self.permanent_plans = policy(f"{origin}: lowest training loss"), plans
         if not validation:
             if self.permanent_best.theta is theta:
@@ -1035,6 +1048,15 @@ class Tuner:
             return
         self.validated, self.validated_plans = policy(reason), plans
         self.validated_since = generation
+
+    def prior(self, theta: np.ndarray) -> float:
+        """The weak prior toward the registry's default θ (``TunerOptions.prior_weight``)."""
+        weight = getattr(self.options, "prior_weight", 0.0)  # options pickled before the prior: none
+        if weight == 0.0:
+            return 0.0
+        low, high = self.options.domain
+        offset = (np.abs(np.asarray(theta, dtype=float)) - self.space.default_theta()) / (high - low)
+        return float(weight * np.mean(offset * offset))
 
     def _advice_candidate(
         self, theta: np.ndarray, report: LossReport, results: Sequence[PlanResultLike], generation: int

@@ -625,3 +625,31 @@ def test_the_validation_gate_never_publishes_a_worse_validation_loss_except_for_
     at_fade = tuner.best.validation
     after = [at_fade] + [tuner.run_generation().best_validation for _ in range(3)]
     assert all(b <= a for a, b in zip(after, after[1:])), after
+
+
+def test_a_weak_prior_pulls_theta_toward_the_registry_defaults(problem):
+    model, evaluator, space, demos, _ = problem
+
+    def run(prior_weight: float) -> Tuner:
+        tuner = Tuner(
+            space,
+            imitation_loss(),
+            evaluator,
+            model=model,
+            rng=np.random.default_rng(3),
+            options=TunerOptions(population_size=6, prior_weight=prior_weight),
+            demos=demos,
+        )
+        tuner.run(max_generations=6)
+        return tuner
+
+    plain, pulled = run(0.0), run(10.0)
+    default = space.default_theta()
+    assert plain.prior(plain.best.theta) == 0.0
+    offset = (np.abs(pulled.best.theta) - default) / 10.0
+    assert pulled.prior(pulled.best.theta) == pytest.approx(10.0 * np.mean(offset**2))
+    # the prior is part of what CMA minimizes: the search ends nearer the defaults ...
+    assert np.linalg.norm(pulled.best.theta - default) < 0.5 * np.linalg.norm(plain.best.theta - default)
+    # ... and the loss it reports stays the plain imitation loss of that θ
+    assert pulled.best.training == pytest.approx(np.mean(list(pulled.best.per_demo.values())))
+    assert pulled.best.loss == pulled.best.training  # 3 demos: no validation set
