@@ -7,9 +7,27 @@ Two ways it is used:
   where ``ros2 run dlmioc_ros <name>`` finds them.
 """
 
+from pathlib import Path
+
 from setuptools import find_packages, setup
 
 PACKAGE_NAME = "dlmioc_ros"
+HERE = Path(__file__).resolve().parent
+
+
+def _share_files(folder: str, patterns: tuple[str, ...], dest: str) -> list[tuple[str, list[str]]]:
+    """``data_files`` entries installing ``folder`` (relative to this file) as share/dlmioc_ros/``dest``,
+    one entry per directory (colcon and pip both install data_files under their prefix)."""
+    by_dir: dict[str, list[str]] = {}
+    for pattern in patterns:
+        for path in sorted((HERE / folder).rglob(pattern)):
+            if path.is_file():
+                rel = path.relative_to(HERE)
+                sub = path.parent.relative_to(HERE / folder).as_posix()
+                target = f"share/{PACKAGE_NAME}/{dest}" + ("" if sub == "." else f"/{sub}")
+                by_dir.setdefault(target, []).append(rel.as_posix())
+    return sorted(by_dir.items())
+
 
 # One entry per executable: ``name -> 'module:function'``. To add a node, add a line here
 # (e.g. ``'planner': 'dlmioc_ros.nodes.planner:main'``); tests/test_package_build.py reads
@@ -43,10 +61,14 @@ setup(
     ),
     # Bundled robot models, read with importlib.resources.files('dlmioc_ros') / 'robots'.
     # Given relative to the top package so it works whether or not robots/ has __init__.py.
-    package_data={PACKAGE_NAME: ["robots/*.urdf"]},
+    package_data={PACKAGE_NAME: ["robots/*.urdf", "robots/*.yaml"]},
+    # The sample bags and the robot files under <prefix>/share/dlmioc_ros (found by
+    # dlmioc_ros.resources through ament_index or sys.prefix after a colcon or wheel install).
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE_NAME}"]),
         (f"share/{PACKAGE_NAME}", ["package.xml"]),
+        *_share_files("bags/sample", ("*.mcap", "*.db3", "*.yaml", "*.md"), "bags/sample"),
+        *_share_files(f"{PACKAGE_NAME}/robots", ("*.urdf", "*.yaml"), "robots"),
     ],
     install_requires=INSTALL_REQUIRES,
     python_requires=">=3.10",

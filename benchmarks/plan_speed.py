@@ -495,6 +495,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--contexts", type=int, default=12)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--seed", type=int, default=7)
+    parser.add_argument("--robot", type=Path, help="robot file (README 'Your robot'), instead of --urdf")
     parser.add_argument("--urdf", help="any URDF (default: bundled KUKA LWR 4+)")
     parser.add_argument("--end-effector", help="end-effector frame of --urdf")
     parser.add_argument("--key-points", help="comma-separated key-point frames of --urdf (radius 0.05 m)")
@@ -517,10 +518,14 @@ def main(argv: list[str] | None = None) -> int:
     if not args.urdf and (args.default_posture or args.key_points or args.end_effector):
         parser.error("--default-posture, --key-points and --end-effector need --urdf")
     try:
-        model = arm_model(args.urdf or None, args.end_effector, args.key_points, args.default_posture)
+        model = arm_model(
+            args.urdf or None, args.end_effector, args.key_points, args.default_posture, robot=args.robot
+        )
     except (RobotModelError, ValueError) as err:
         parser.error(str(err))
-    if not args.urdf:
+    if args.robot:
+        posture_source = f"of {args.robot}"
+    elif not args.urdf:
         posture_source = "bundled"
     else:
         posture_source = "--default-posture" if args.default_posture else "mid-range of the limits"
@@ -585,6 +590,7 @@ def main(argv: list[str] | None = None) -> int:
                 "repeats": args.repeats,
                 "seed": args.seed,
                 "urdf": args.urdf,
+                "robot": str(args.robot) if args.robot else None,
                 "default_posture": model.default_posture.tolist(),
                 "medians_over": "successful solves",
             },

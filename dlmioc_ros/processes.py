@@ -49,11 +49,15 @@ def node_command(
     *,
     node_name: str | None = None,
     python: str = sys.executable,
+    params_file: str | os.PathLike[str] | None = None,
 ) -> list[str]:
-    """The command line of node ``module`` (``planner``, ``tuner``, ``demo_recorder``) with parameters."""
+    """The command line of node ``module`` (``planner``, ``tuner``, ``demo_recorder``) with parameters
+    (``params_file``: a ROS params file such as a robot file, read first; ``params`` win over it)."""
     cmd = [python, "-m", f"dlmioc_ros.nodes.{module}", "--ros-args"]
     if node_name:
         cmd += ["-r", f"__node:={node_name}"]
+    if params_file is not None:
+        cmd += ["--params-file", os.fspath(params_file)]
     for name, value in (params or {}).items():
         cmd += ["-p", f"{name}:={ros_arg_value(value)}"]
     return cmd

@@ -1,6 +1,6 @@
 """plan_demo: plan one reach with the bundled (or any) arm and print what the optimizer did.
 
-    plan_demo [--urdf PATH --end-effector FRAME --key-points F1,F2,...] [--horizon T] [--theta 5]
+    plan_demo [--robot robot.yaml | --urdf PATH --end-effector FRAME --key-points F1,F2,...] [--horizon T]
 
 Without arguments: the bundled KUKA LWR 4+ reaches around a sphere with every exposed weight at
 θ = 5, then re-plans warm-started after a 5 % change of θ (what the tuner does thousands of times).
@@ -10,19 +10,25 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
 from dlmioc_ros import planning
 from dlmioc_ros.errors import DlmiocError
-from dlmioc_ros.robot import ArmModel, KeyPoint, RobotModelError, default_lwr_model
+from dlmioc_ros.cli.robot_file import add_robot_argument, robot_spec
+from dlmioc_ros.learning import PlannerSpec
+from dlmioc_ros.planning import PlannerOptions
+from dlmioc_ros.robot import ArmModel, RobotModelError, default_lwr_model
+from dlmioc_ros.robot.config import RobotConfig
 
 __all__ = ["arm_model", "build_parser", "cold_and_warm", "main"]
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="plan_demo", description=__doc__.split("\n\n")[0])
+    add_robot_argument(parser)
     parser.add_argument("--urdf", help="URDF file (default: the bundled KUKA LWR 4+)")
     parser.add_argument("--end-effector", help="end-effector frame of --urdf")
     parser.add_argument(
@@ -41,21 +47,33 @@ def arm_model(
     end_effector: str | None,
     key_points: str | None,
     default_posture: Sequence[float] | None = None,
+    *,
+    robot: Path | None = None,
 ) -> ArmModel:
-    """The arm of ``--urdf`` / ``--end-effector`` / ``--key-points`` (comma-separated frames, 5 cm
-    spheres; default: the end effector), or the bundled KUKA LWR 4+ without ``urdf``.  Shared with
+    """The arm of a robot file (``--robot``, README "Your robot"), of ``--urdf`` /
+    ``--end-effector`` / ``--key-points`` (comma-separated frames, 5 cm spheres; default: the end
+    effector; posture default mid-range), or the bundled KUKA LWR 4+.  Either way only the planned
+    joints move (the chain to the end effector; fingers and other joints are held).  Shared with
     ``benchmarks/plan_speed.py``; RobotModelError for a bad description."""
+    if robot is not None:
+        if urdf is not None or end_effector or key_points or default_posture:
+            raise RobotModelError("--robot replaces --urdf, --end-effector, --key-points, --default-posture")
+        return robot_spec(robot)[0].build_model()
     if urdf is None:
         return default_lwr_model()
     if not end_effector:
         raise RobotModelError("--end-effector is required with --urdf")
     frames = key_points.split(",") if key_points else [end_effector]
-    return ArmModel.from_urdf_file(
-        urdf,
-        key_points=[KeyPoint(f, 0.05) for f in frames],
-        end_effector=end_effector,
-        default_posture=default_posture,
-    )
+    values = {
+        "urdf_path": urdf,
+        "end_effector": end_effector,
+        "key_points": frames,
+        "key_point_radii": [0.05] * len(frames),
+        "default_posture": list(default_posture or []),
+    }
+    return PlannerSpec.from_robot(
+        RobotConfig.from_values(values, source=urdf), PlannerOptions()
+    ).build_model()
 
 
 def cold_and_warm(
@@ -77,7 +95,7 @@ def cold_and_warm(
 def main(args: Sequence[str] | None = None) -> int:
     opts = build_parser().parse_args(args)
     try:
-        model = arm_model(opts.urdf, opts.end_effector, opts.key_points)
+        model = arm_model(opts.urdf, opts.end_effector, opts.key_points, robot=opts.robot)
     except DlmiocError as err:  # RobotModelError, PlanningError, …
         print(f"plan_demo: {err}", file=sys.stderr)
         return 2
@@ -93,7 +111,8 @@ def main(args: Sequence[str] | None = None) -> int:
         print(f"plan_demo: {err}", file=sys.stderr)
         return 2
     start = np.clip(model.default_posture, model.lower, model.upper)
-    obstacles = (planning.Sphere(center=[0.6, 0.25, 0.45], radius=0.08),) if opts.urdf is None else ()
+    bundled = opts.urdf is None and opts.robot is None
+    obstacles = (planning.Sphere(center=[0.6, 0.25, 0.45], radius=0.08),) if bundled else ()
     context = planning.PlanningContext(q_start=start, goal=goal, obstacles=obstacles)
     cold, warm = cold_and_warm(optimizer, context, space, theta, np.random.default_rng(opts.seed))
     print(f"robot: {model.model.name}, {model.n_joints} joints, T = {opts.horizon}, dt = {cold.dt:.3f} s")

@@ -1,6 +1,7 @@
 """dlmioc_session: the main job — planner nodes + a tuner replaying bags, then one live plan request.
 
-    dlmioc_session [--bags DIR] [--planners 2] [--generations 25] [--output DIR] [--domain-id N]
+    dlmioc_session [--bags DIR] [--robot robot.yaml] [--planners 2] [--generations 25] [--output DIR]
+                   [--domain-id N]
 
 1. Starts ``--planners`` planner nodes and a tuner node (the real entry points, as processes) in an
    isolated ROS domain on this machine (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``).
@@ -29,6 +30,8 @@ from typing import Sequence
 import numpy as np
 import yaml
 
+from dlmioc_ros.cli.robot_file import robot_spec
+from dlmioc_ros.errors import DlmiocError
 from dlmioc_ros.processes import DISCOVERY_RANGES, isolated_environment, node_command, stop_node_processes
 from dlmioc_ros.training import default_bag_path
 
@@ -99,7 +102,7 @@ class SessionClient:
             self._rclpy.spin_once(self.node, timeout_sec=0.2)
         return self.status["state"]
 
-    def live_plan_request(self, *, timeout: float) -> dict[str, object]:
+    def live_plan_request(self, *, timeout: float, robot: Path | None = None) -> dict[str, object]:
         """Publish a start joint state and a goal pose; wait for the planner's trajectory and θ."""
         rclpy, node = self._rclpy, self.node
         from geometry_msgs.msg import PoseStamped
@@ -108,11 +111,11 @@ class SessionClient:
         from std_msgs.msg import Float64MultiArray
         from trajectory_msgs.msg import JointTrajectory
 
+        from dlmioc_ros.cli.robot_file import robot_spec
         from dlmioc_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS
-        from dlmioc_ros.robot import default_lwr_model
         from msg_adapters import joint_trajectory_arrays, path_points, positions_to_joint_state, rclpy_types
 
-        model = default_lwr_model()
+        model = robot_spec(robot)[0].build_model()
         types = rclpy_types()
         got: dict[str, object] = {}
         node.create_subscription(
@@ -170,6 +173,12 @@ def main(args: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--bags", type=Path, default=None, help="bag directory or folder of bags (default: bundled sample)"
     )
+    parser.add_argument(
+        "--robot",
+        type=Path,
+        default=None,
+        help="robot file every node reads (--params-file; README 'Your robot'); default: the bundled LWR",
+    )
     parser.add_argument("--planners", type=int, default=2, help="planner node processes")
     parser.add_argument("--generations", type=int, default=25)
     parser.add_argument("--seed", type=int, default=1)
@@ -191,7 +200,14 @@ def main(args: Sequence[str] | None = None) -> int:
         "--static-peers", nargs="*", default=(), help="ROS_STATIC_PEERS: hosts of remote planners"
     )
     opts = parser.parse_args(args)
-    bags = opts.bags or default_bag_path()
+    try:
+        bags = opts.bags or default_bag_path()
+        robot = opts.robot.resolve() if opts.robot else None
+        if robot is not None:
+            robot_spec(robot)  # a bad robot file fails here, not in every node
+    except DlmiocError as err:
+        print(f"dlmioc_session: {err}", file=sys.stderr)
+        return 2
     output = opts.output or Path("results") / f"session-{datetime.now():%Y%m%d-%H%M%S}"
     output = output.resolve()
     domain = (
@@ -214,7 +230,11 @@ def main(args: Sequence[str] | None = None) -> int:
             name = f"planner_{i}"
             # one live answer, not one per planner
             cmd = node_command(
-                "planner", {"planner_id": name, "live_requests": i == 1}, node_name=name, python=python
+                "planner",
+                {"planner_id": name, "live_requests": i == 1},
+                node_name=name,
+                python=python,
+                params_file=robot,
             )
             proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
             procs.append((name, proc))
@@ -231,6 +251,7 @@ def main(args: Sequence[str] | None = None) -> int:
                 "planner_wait": 20.0,
             },
             python=python,
+            params_file=robot,
         )
         tuner = subprocess.Popen(
             tuner_cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
@@ -248,7 +269,7 @@ def main(args: Sequence[str] | None = None) -> int:
             print(f"dlmioc_session: the tuner {why}", file=sys.stderr)
             return 1
         print("\n--- live plan request with the learned θ ---", flush=True)
-        answer = client.live_plan_request(timeout=30.0)
+        answer = client.live_plan_request(timeout=30.0, robot=robot)
         if "summary" not in answer:
             print("dlmioc_session: no planned_trajectory came back from the planners", file=sys.stderr)
             return 1

@@ -1,6 +1,6 @@
 """train_from_bags: learn θ offline from rosbag2 demonstrations, no ROS graph or planner node needed.
 
-    train_from_bags [BAG_OR_DIR ...] [--output DIR] [--generations N] [--workers W] [--seed S]
+    train_from_bags [BAG_OR_DIR ...] [--robot robot.yaml] [--output DIR] [--generations N] [--workers W]
 
 Reads every demo in the bags (mcap or sqlite3; default: the bundled ``bags/sample``), holds out a
 test share, runs the CMA-ES tuner with an in-process evaluator (a process pool over the cores),
@@ -17,8 +17,8 @@ from pathlib import Path
 from typing import Sequence
 
 from dlmioc_ros.errors import DlmiocError
-from dlmioc_ros.learning import PlannerSpec, ProcessPoolEvaluator, SerialEvaluator
-from dlmioc_ros.planning import PlannerOptions
+from dlmioc_ros.cli.robot_file import add_robot_argument, robot_spec
+from dlmioc_ros.learning import ProcessPoolEvaluator, SerialEvaluator
 from dlmioc_ros.planning import ParameterSpace
 from msg_adapters.bag_demos import load_bag_demos
 from dlmioc_ros.options import add_arguments, values_from_arguments
@@ -47,8 +47,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--workers", type=int, default=os.cpu_count() or 1, help="planner processes (1 = in this process)"
     )
-    parser.add_argument("--horizon", type=int, default=20)
-    parser.add_argument("--duration", type=float, default=2.0)
+    parser.add_argument("--horizon", type=int, help="optimized steps T (default: the robot file's, or 20)")
+    parser.add_argument("--duration", type=float, help="duration in s (default: the robot file's, or 2)")
+    add_robot_argument(parser)
     parser.add_argument(
         "--world-frame",
         default="world",
@@ -57,7 +58,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--exposed",
         nargs="+",
-        help="θ entries to search (default: joint velocity weights + task/cylinder/posture)",
+        help="θ entries to search (default: the robot file's exposed_parameters, else the planned "
+        "joints' velocity weights + task/cylinder/posture)",
     )
     add_arguments(parser, TRAINING_OPTIONS)  # the tuner node's session parameters, as flags
     return parser
@@ -68,13 +70,17 @@ def main(args: Sequence[str] | None = None) -> int:
     try:
         values = values_from_arguments(opts, TRAINING_OPTIONS)
         config = TrainingConfig(**{**values, "domain": tuple(values["domain"])})
-        spec = PlannerSpec.bundled_lwr(PlannerOptions(horizon=opts.horizon, duration=opts.duration))
+        spec, robot = robot_spec(opts.robot, horizon=opts.horizon, duration=opts.duration)
         model = spec.build_model()
-        space = ParameterSpace(model.joint_names, opts.exposed)
+        space = ParameterSpace(model.joint_names, opts.exposed or robot.exposed)
     except DlmiocError as err:
         print(f"train_from_bags: {err}", file=sys.stderr)
         return 2
-    bags = opts.bags or [default_bag_path()]
+    try:
+        bags = opts.bags or [default_bag_path()]
+    except DlmiocError as err:
+        print(f"train_from_bags: {err}", file=sys.stderr)
+        return 2
     demos, errors = load_bag_demos(bags, model, world_frame=opts.world_frame)
     for error in errors:
         print(f"skipped: {error}", file=sys.stderr)

@@ -41,6 +41,7 @@ from dlmioc_ros.planning import (
     WarmStart,
 )
 from dlmioc_ros.robot import LWR_DEFAULT_POSTURE, LWR_KEY_POINTS, ArmModel, KeyPoint, bundled_urdf_path
+from dlmioc_ros.robot.config import ResolvedRobot, RobotConfig, build_arm
 
 __all__ = [
     "Evaluator",
@@ -168,6 +169,8 @@ class PlannerSpec:
         end_effector: end-effector frame name.
         default_posture: (n,) q_default in radians, model joint order, or ``None``.
         options: planner options (horizon, duration, ...).
+        held_joints: ``(joint, position)`` of the joints held fixed (``robot.joints``); the
+            model is reduced to the others.  Empty: every joint of the description is planned.
     """
 
     urdf_xml: str
@@ -175,6 +178,7 @@ class PlannerSpec:
     end_effector: str
     default_posture: tuple[float, ...] | None
     options: PlannerOptions
+    held_joints: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
         if not self.urdf_xml.strip():
@@ -186,6 +190,20 @@ class PlannerSpec:
             raise LearningError(
                 f"PlannerSpec.options must be PlannerOptions, got {type(self.options).__name__}"
             )
+        object.__setattr__(self, "held_joints", tuple((str(n), float(v)) for n, v in self.held_joints))
+
+    @classmethod
+    def from_robot(cls, robot: RobotConfig | ResolvedRobot, options: PlannerOptions) -> "PlannerSpec":
+        """The planner of a robot configuration (``robot.config``): planned joints only."""
+        resolved = robot.resolve() if isinstance(robot, RobotConfig) else robot
+        return cls(
+            urdf_xml=resolved.urdf_xml,
+            key_points=resolved.key_points,
+            end_effector=resolved.end_effector,
+            default_posture=resolved.default_posture,
+            options=options,
+            held_joints=resolved.joints.held,
+        )
 
     @classmethod
     def bundled_lwr(cls, options: PlannerOptions) -> "PlannerSpec":
@@ -201,10 +219,27 @@ class PlannerSpec:
     def fingerprint(self) -> str:
         """A short hash of everything besides the request that a plan depends on (URDF, key points,
         end effector, posture, options): planners with equal fingerprints give equal plans."""
-        text = repr((self.urdf_xml, self.key_points, self.end_effector, self.default_posture, self.options))
+        fields: tuple[object, ...] = (
+            self.urdf_xml,
+            self.key_points,
+            self.end_effector,
+            self.default_posture,
+            self.options,
+        )
+        if self.held_joints:  # absent from the text without held joints: the hashes stay as they were
+            fields += (self.held_joints,)
+        text = repr(fields)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     def build_model(self) -> ArmModel:
+        if self.held_joints:
+            return build_arm(
+                self.urdf_xml,
+                self.held_joints,
+                key_points=self.key_points,
+                end_effector=self.end_effector,
+                default_posture=self.default_posture,
+            )
         return ArmModel.from_urdf_string(
             self.urdf_xml,
             key_points=self.key_points,

@@ -40,7 +40,8 @@ from dlmioc_ros.nodes.errors import NodeConfigError
 from dlmioc_ros.learning import PlannerSpec
 from dlmioc_ros.options import OptionError, OptionSpec
 from dlmioc_ros.planning import ParameterSpace, PlannerOptions
-from dlmioc_ros.robot import LWR_DEFAULT_POSTURE, LWR_KEY_POINTS, KeyPoint, bundled_urdf_path
+from dlmioc_ros.robot import LWR_DEFAULT_POSTURE, LWR_KEY_POINTS, RobotModelError
+from dlmioc_ros.robot.config import ROBOT_PARAMETERS, RobotConfig
 
 # The C layer's error, through rclpy's implementation module (no private import).
 RCLError = _rclpy_impl.RCLError
@@ -50,6 +51,7 @@ __all__ = [
     "RELIABLE_QOS",
     "SENSOR_QOS",
     "NODE_THREADS",
+    "EMPTY_DOUBLE_LISTS",
     "ModelConfig",
     "declare",
     "declare_option",
@@ -85,6 +87,7 @@ def declare(
     float_range: tuple[float, float] | None = None,
     int_range: tuple[int, int] | None = None,
     constraints: str = "",
+    dynamic: bool = False,
 ) -> None:
     """Declare one parameter with a full ``ParameterDescriptor``.
 
@@ -92,7 +95,10 @@ def declare(
     allowed values of a choice or the shape of an array, which the numeric ranges cannot say.
     """
     descriptor = ParameterDescriptor(
-        description=description, read_only=read_only, additional_constraints=constraints
+        description=description,
+        read_only=read_only,
+        additional_constraints=constraints,
+        dynamic_typing=dynamic,
     )
     if float_range is not None:
         descriptor.floating_point_range = [
@@ -103,7 +109,8 @@ def declare(
             IntegerRange(from_value=int(int_range[0]), to_value=int(int_range[1]), step=0)
         ]
     if isinstance(default, (list, tuple)) and not default:
-        # rclpy types an empty list as BYTE_ARRAY and would reject a string-array override.
+        # rclpy types an empty list as BYTE_ARRAY and would reject a string-array override; an
+        # empty override (``-p name:=[]``) of a dynamically typed parameter reads as None.
         descriptor.dynamic_typing = True
     node.declare_parameter(name, default, descriptor)
 
@@ -155,7 +162,12 @@ def option_checker(specs: Sequence[OptionSpec]) -> Callable[[Sequence[Parameter]
 
 
 def declare_model_parameters(node: Node) -> None:
-    """Robot model, key points, planner horizon and the θ layout (read-only: fixed at start)."""
+    """Robot model, key points, planner horizon and the θ layout (read-only: fixed at start).
+
+    The robot ones (``robot.config.ROBOT_PARAMETERS``) are what a robot file sets
+    (``--ros-args --params-file robot.yaml``, README "Your robot"); their lists are dynamically
+    typed, so an empty override (``-p default_posture:=[]``) means "the default for this robot".
+    """
     declare(
         node,
         "robot_description",
@@ -163,8 +175,38 @@ def declare_model_parameters(node: Node) -> None:
         "URDF XML of the arm (robot_state_publisher convention); wins over urdf_path",
         read_only=True,
     )
-    declare(node, "urdf_path", "", "URDF file of the arm; empty = the bundled KUKA LWR 4+", read_only=True)
+    declare(
+        node,
+        "urdf_path",
+        "",
+        "URDF file of the arm (a path or package://<pkg>/<path>); empty = the bundled KUKA LWR 4+",
+        read_only=True,
+    )
     declare(node, "end_effector", "lwr_palm", "end-effector frame (goal and sketch frame)", read_only=True)
+    declare(
+        node,
+        "planned_joints",
+        [],
+        "joints a plan moves; empty = the movable joints from the root to end_effector",
+        read_only=True,
+        constraints="movable joints of the URDF, no mimic joints",
+    )
+    declare(
+        node,
+        "held_joints",
+        [],
+        "joints not planned held at held_positions (the others: mid-range; a mimic joint follows its leader)",
+        read_only=True,
+        constraints="movable joints of the URDF, not planned",
+    )
+    declare(
+        node,
+        "held_positions",
+        [],
+        "position in rad or m of each held_joints entry",
+        read_only=True,
+        constraints="one per held joint, within its limits",
+    )
     declare(
         node,
         "key_points",
@@ -172,22 +214,26 @@ def declare_model_parameters(node: Node) -> None:
         "key-point frames for costs, losses and obstacle checks",
         read_only=True,
         constraints="frames of the URDF",
+        dynamic=True,
     )
     declare(
         node,
         "key_point_radii",
         [kp.radius for kp in LWR_KEY_POINTS],
-        "collision radius in m of each key point",
+        "collision radius in m of each key point; empty = 0.05 each (the LWR's for its frames)",
         read_only=True,
-        constraints="one per key point, >= 0",
+        constraints="one per key point, >= 0, or empty",
+        dynamic=True,
     )
     declare(
         node,
         "default_posture",
         list(LWR_DEFAULT_POSTURE),
-        "q_default in rad, model joint order; empty = mid-range",
+        "q_default in rad of the planned joints, model order; empty = mid-range (the default "
+        "applies to the LWR's joints only, mid-range elsewhere)",
         read_only=True,
-        constraints="one per joint, or empty",
+        constraints="one per planned joint, within the limits, or empty",
+        dynamic=True,
     )
     declare(node, "horizon", 20, "optimized steps T per plan", read_only=True, int_range=(3, 1000))
     declare(node, "duration", 2.0, "motion duration in s", read_only=True, float_range=(0.1, 120.0))
@@ -195,11 +241,15 @@ def declare_model_parameters(node: Node) -> None:
         node,
         "exposed_parameters",
         [],
-        "θ entries the tuner searches, in order; empty = per-joint velocity weights + "
+        "θ entries the tuner searches, in order; empty = per-planned-joint velocity weights + "
         "task/cylinder/posture weights",
         read_only=True,
         constraints="names of the θ registry (README), no repeats",
     )
+
+
+EMPTY_DOUBLE_LISTS = ("held_positions",)
+"""Parameters declared as an empty list of numbers (rclpy cannot type an empty list)."""
 
 
 @dataclass(frozen=True)
@@ -207,7 +257,8 @@ class ModelConfig:
     """The model/planner part of a node's parameters, validated.
 
     Attributes:
-        spec: picklable planner specification (URDF XML, key points, end effector, options).
+        spec: picklable planner specification (URDF XML, key points, end effector, held joints,
+            options).
         exposed: θ entry names in order.
     """
 
@@ -220,33 +271,20 @@ class ModelConfig:
 
 
 def read_model_config(node: Node) -> ModelConfig:
-    """Read the parameters of ``declare_model_parameters``; raises ValueError naming the bad one."""
-    get = lambda name: node.get_parameter(name).value  # noqa: E731 - tiny local accessor
-    xml = get("robot_description") or ""
-    path = get("urdf_path") or ""
-    if not xml.strip():
-        try:
-            xml = open(path).read() if path else bundled_urdf_path().read_text()
-        except OSError as err:
-            raise NodeConfigError(f"parameter urdf_path: cannot read {path!r}: {err}") from err
-    frames = list(get("key_points") or [])
-    radii = list(get("key_point_radii") or [])
-    if not frames:
-        raise NodeConfigError("parameter key_points must name at least one frame")
-    if len(radii) != len(frames):
-        raise NodeConfigError(
-            f"parameter key_point_radii has {len(radii)} entries for {len(frames)} key_points"
+    """Read the parameters of ``declare_model_parameters``; raises NodeConfigError naming the bad one."""
+    values = {name: node.get_parameter(name).value for name in ROBOT_PARAMETERS}
+    try:
+        robot = RobotConfig.from_values(values)
+        spec = PlannerSpec.from_robot(
+            robot,
+            PlannerOptions(
+                horizon=int(node.get_parameter("horizon").value),
+                duration=float(node.get_parameter("duration").value),
+            ),
         )
-    posture = list(get("default_posture") or [])
-    spec = PlannerSpec(
-        urdf_xml=xml,
-        key_points=tuple(KeyPoint(f, float(r)) for f, r in zip(frames, radii)),
-        end_effector=str(get("end_effector")),
-        default_posture=tuple(posture) if posture else None,
-        options=PlannerOptions(horizon=int(get("horizon")), duration=float(get("duration"))),
-    )
-    exposed = tuple(get("exposed_parameters") or []) or None
-    return ModelConfig(spec=spec, exposed=exposed)
+    except RobotModelError as err:
+        raise NodeConfigError(str(err)) from err
+    return ModelConfig(spec=spec, exposed=robot.exposed)
 
 
 def reject_non_finite(params: Sequence[Parameter]) -> SetParametersResult:

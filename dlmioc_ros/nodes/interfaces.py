@@ -16,6 +16,8 @@ import rclpy.parameter
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
+from dlmioc_ros.nodes.common import EMPTY_DOUBLE_LISTS
+
 __all__ = ["node_tables", "all_node_tables", "NODE_FACTORIES"]
 
 
@@ -88,7 +90,8 @@ def node_tables(name: str, node: Node) -> str:
             span = desc.additional_constraints.replace("|", "\\|")
         kind = param.type_.name.lower().replace("_array", "[]")
         if desc.dynamic_typing and param.value in ([], ()):
-            kind = "string[]"  # declared empty: rclpy cannot type an empty list
+            # declared empty: rclpy cannot type an empty list
+            kind = "double[]" if pname in EMPTY_DOUBLE_LISTS else "string[]"
         lines.append(
             f"| `{pname}` | {kind} | {_value(param.value)} | {span} | {'yes' if desc.read_only else 'no'} | "
             f"{desc.description} |"
