@@ -14,8 +14,10 @@ from pathlib import Path
 from typing import Any, Callable, Literal, Mapping
 
 import numpy as np
+import yaml
 
 from dlmioc_ros.learning.advice import HALF_LIFE_UNITS
+from dlmioc_ros.learning.outliers import DEFAULT_THRESHOLD, OUTLIER_POLICIES, OutlierReport, find_outliers
 from dlmioc_ros.learning import (
     CompositeLoss,
     CrossValidationTable,
@@ -40,6 +42,7 @@ from dlmioc_ros.learning import (
 from dlmioc_ros.options import OptionError, OptionSpec, check_all
 from dlmioc_ros.planning import ParameterSpace
 from dlmioc_ros.robot import ArmModel
+from dlmioc_ros.resources import ResourceError, sample_bags_path
 
 __all__ = [
     "TRAINING_OPTIONS",
@@ -48,6 +51,7 @@ __all__ = [
     "default_bag_path",
     "format_table",
     "open_tuner",
+    "outlier_report",
     "split_for_session",
     "write_report",
 ]
@@ -144,6 +148,21 @@ TRAINING_OPTIONS: tuple[OptionSpec, ...] = (
         1.0,
         1e6,
     ),
+    OptionSpec(
+        "outlier_policy",
+        "keep",
+        "what happens to a demo whose loss under the published θ is an outlier (robust z-score above "
+        "outlier_threshold): keep = flag it in tuner/status and result.yaml and warn; drop = also remove it",
+        choices=OUTLIER_POLICIES,
+        constraints=" or ".join(OUTLIER_POLICIES),
+    ),
+    OptionSpec(
+        "outlier_threshold",
+        DEFAULT_THRESHOLD,
+        "robust z-score (median / MAD of the per-demo losses) above which a demo is an outlier",
+        0.1,
+        1e6,
+    ),
 )
 """The session settings a user sets (tuner node parameters, ``train_from_bags`` flags): declared
 here once; ``TrainingConfig`` takes its defaults from them and validates with them."""
@@ -176,6 +195,7 @@ class TrainingConfig:
         validation_share, validation_min_demos, validation_margin: the validation gate
             (``TunerOptions``).
         prior_weight: the weak prior toward the default θ (``TunerOptions.prior_weight``).
+        outlier_policy, outlier_threshold: outlier demos (``learning.outliers``).
     """
 
     domain: tuple[float, float] = _default("domain")
@@ -199,6 +219,8 @@ class TrainingConfig:
     validation_min_demos: int = _default("validation_min_demos")
     validation_margin: float = _default("validation_margin")
     prior_weight: float = _default("prior_weight")
+    outlier_policy: str = _default("outlier_policy")
+    outlier_threshold: float = _default("outlier_threshold")
 
     def __post_init__(self) -> None:
         try:
@@ -238,11 +260,12 @@ class TrainingConfig:
 
 
 def default_bag_path() -> Path:
-    """The bundled sample demonstrations (``bags/sample`` of the source tree)."""
-    path = Path(__file__).resolve().parent.parent / "bags" / "sample"
-    if not path.is_dir():
-        raise LearningError(f"no bundled sample bags at {path}; pass bag paths explicitly")
-    return path
+    """The bundled sample demonstrations (``bags/sample``: the source tree's, else the installed
+    ``share/dlmioc_ros/bags/sample``; ``dlmioc_ros.resources``)."""
+    try:
+        return sample_bags_path()
+    except ResourceError as err:
+        raise LearningError(f"{err}; pass bag paths explicitly") from err
 
 
 def build_loss(config: TrainingConfig, model: ArmModel) -> CompositeLoss:
@@ -303,6 +326,14 @@ def open_tuner(
     return tuner
 
 
+def outlier_report(tuner: Tuner, threshold: float) -> OutlierReport:
+    """The outliers among the permanent demos under the published θ (``Tuner.best.per_demo``)."""
+    best = tuner.best
+    per_demo = {} if best is None else dict(getattr(best, "per_demo", {}) or {})
+    losses = {k: v for k, v in per_demo.items() if k in tuner.demos and k not in tuner.temporary_demos}
+    return find_outliers(losses, threshold=threshold)
+
+
 def write_report(
     tuner: Tuner,
     *,
@@ -328,6 +359,14 @@ def write_report(
             generation=tuner.generation,
         )
         paths.update(write_sensitivity(output_dir, report))
+    result_yaml = output_dir / "result.yaml"
+    if result_yaml.is_file():  # the outliers under the published θ, flagged (learning.outliers)
+        document = yaml.safe_load(result_yaml.read_text()) or {}
+        document["outliers"] = {
+            "policy": config.outlier_policy,
+            **outlier_report(tuner, config.outlier_threshold).to_dict(),
+        }
+        atomic_write_text(result_yaml, yaml.safe_dump(document, sort_keys=False, allow_unicode=True))
     table = None
     if result.theta is not None and test_demos:
         initial = random_policy(tuner.space, np.random.default_rng(config.seed), config.domain)

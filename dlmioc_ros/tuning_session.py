@@ -20,10 +20,19 @@ from dlmioc_ros.errors import DlmiocError
 from dlmioc_ros.learning import Demonstration, Evaluator, GenerationRecord, LearningError
 from dlmioc_ros.learning.advice import HalfLifeUnit
 from dlmioc_ros.learning.dispatch import DispatchOptions
+from dlmioc_ros.learning.outliers import OutlierReport, find_outliers
+from dlmioc_ros.learning.plausibility import DISCONTINUITY
 from dlmioc_ros.options import OptionError, OptionSpec, check_all
 from dlmioc_ros.planning import ParameterSpace
 from dlmioc_ros.robot import ArmModel
-from dlmioc_ros.training import TrainingConfig, format_table, open_tuner, split_for_session, write_report
+from dlmioc_ros.training import (
+    TrainingConfig,
+    format_table,
+    open_tuner,
+    outlier_report,
+    split_for_session,
+    write_report,
+)
 
 __all__ = ["EVALUATORS", "TUNER_NODE_OPTIONS", "SessionConfig", "SessionConfigError", "TuningSession"]
 
@@ -145,6 +154,7 @@ class TuningSession:
         evaluator: plans the generations (remote planners or in-process).
         demos: the demos from bags (split into training and held-out ones here).
         log: where info lines go.
+        warn: where warnings go (an outlier demo); default ``log``.
     """
 
     def __init__(
@@ -156,10 +166,14 @@ class TuningSession:
         evaluator: Evaluator,
         demos: Mapping[str, Demonstration],
         log: Callable[[str], None],
+        warn: Callable[[str], None] | None = None,
     ) -> None:
         self.config = config
         self.evaluator = evaluator
         self.log = log
+        self.warn = warn or log
+        self.outliers: OutlierReport = find_outliers({})  # under the published θ, after each generation
+        self._warned_outliers: set[str] = set()
         self.train, self.test = split_for_session(config.training, demos)
         self.tuner = open_tuner(
             config.training,
@@ -181,10 +195,13 @@ class TuningSession:
         """Queue a demo for the next generation."""
         self._inbox.put(("temporary" if temporary else "permanent", key, demo))
 
-    def drop(self, reason: str) -> None:
-        """Count an input that was dropped (the caller logs why)."""
+    def drop(self, reason: str, error: object = None) -> None:
+        """Count an input that was dropped (the caller logs why); a demo rejected for a
+        discontinuity (``learning.plausibility``, ``error`` says so) also counts as ``discontinuity``."""
         with self._lock:
             self._dropped[reason] += 1
+            if error is not None and f"{DISCONTINUITY}:" in str(error):
+                self._dropped[DISCONTINUITY] += 1
 
     @property
     def dropped(self) -> dict[str, int]:
@@ -246,6 +263,7 @@ class TuningSession:
     def run_generation(self) -> GenerationRecord:
         """One generation; logs the advice that faded and the return to the permanent θ."""
         record = self.tuner.run_generation()
+        self.judge_outliers()
         for key in record.advice_dropped:
             self.log(f"advice {key} faded and was dropped after generation {record.generation}")
         if record.advice_ended:
@@ -256,6 +274,21 @@ class TuningSession:
                 f"{'-' if best is None else best.generation}); the parked search resumes"
             )
         return record
+
+    def judge_outliers(self) -> OutlierReport:
+        """Flag the permanent demos whose loss under the published θ is an outlier
+        (``learning.outliers``); warn once per demo; ``outlier_policy`` drop removes them."""
+        training = self.config.training
+        report = self.outliers = outlier_report(self.tuner, training.outlier_threshold)
+        for key in report.flagged:
+            if key not in self._warned_outliers:
+                self._warned_outliers.add(key)
+                action = "removed from the demos" if training.outlier_policy == "drop" else "kept"
+                self.warn(f"{report.describe(key)}; outlier_policy {training.outlier_policy}: {action}")
+            if training.outlier_policy == "drop" and key in self.tuner.demos:
+                self.tuner.remove_demo(key)
+                self.drop("outlier")
+        return report
 
     def best_changed_in(self, record: GenerationRecord) -> bool:
         """Whether the published θ changed in this generation (publish it again)."""
@@ -321,6 +354,9 @@ class TuningSession:
             "published_training_loss": math.nan if best is None else best.training,
             "published_validation_loss": math.nan if best is None else best.validation,
             "validation_demos": len(self.tuner.validation_keys),
+            "outlier_policy": self.config.training.outlier_policy,
+            "outliers": ",".join(self.outliers.flagged),
+            **{f"outlier/{k}/z_score": self.outliers.scores[k] for k in self.outliers.flagged},
             **{f"dropped_{k}": v for k, v in sorted(self.dropped.items())},
             **self.advice_values(),
         }

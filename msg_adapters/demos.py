@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from dlmioc_ros.learning.demos import DEFAULT_LIMIT_TOLERANCE, GraspPointDemo, JointTrajectoryDemo, SketchDemo
+from dlmioc_ros.learning.plausibility import DEFAULT_VELOCITY_MARGIN, check_plausible
 from dlmioc_ros.planning.scene import GraspObject, Obstacle, PlanningContext, PositionGoal
 from dlmioc_ros.robot import ArmModel
 from msg_adapters.errors import AdapterError, _check_finite, _float_vector, _get
@@ -71,6 +72,7 @@ def joint_trajectory_demo(
     obstacles: Sequence[Obstacle] = (),
     label: str = "",
     limit_tolerance: float = DEFAULT_LIMIT_TOLERANCE,
+    velocity_margin: float | None = DEFAULT_VELOCITY_MARGIN,
 ) -> JointTrajectoryDemo:
     """A ``JointTrajectoryDemo`` from a demo ``trajectory_msgs/JointTrajectory``.
 
@@ -82,6 +84,9 @@ def joint_trajectory_demo(
         obstacles: the scene of the demo (``marker_array_obstacles(scene)``).
         label: report label; default the demo key.
         limit_tolerance: how far (rad) samples may lie outside the joint limits.
+        velocity_margin: a step between points (by ``time_from_start``) faster than this × the
+            joint's URDF velocity limit is a discontinuity and the demo is rejected
+            (``learning.plausibility``); None: no check.
 
     Returns:
         The demo, positions in model joint order, context (q_start = first point, goal =
@@ -89,15 +94,19 @@ def joint_trajectory_demo(
 
     Raises:
         AdapterError: malformed message (names, NaN, timing).
-        LearningError: fewer than 2 points, or samples outside the joint limits.
+        LearningError: fewer than 2 points, or samples outside the joint limits;
+            ``DiscontinuityError`` for a step above the velocity limit.
     """
-    _, positions = joint_trajectory_arrays(msg, model.joint_names, allow_extra=True)
+    times, positions = joint_trajectory_arrays(msg, model.joint_names, allow_extra=True)
     goal = PositionGoal(model.end_effector_positions(positions[-1])[0])
     context = PlanningContext(q_start=positions[0], goal=goal, obstacles=_obstacles(obstacles))
     demo = JointTrajectoryDemo(
         context=context, positions=positions, joint_names=model.joint_names, label=label or demo_key(msg)
     )
-    return demo.conform(model, limit_tolerance=limit_tolerance)
+    demo = demo.conform(model, limit_tolerance=limit_tolerance)
+    if velocity_margin is not None:
+        check_plausible(times, positions, model.velocity_limit, model.joint_names, margin=velocity_margin)
+    return demo
 
 
 def sketch_demo(

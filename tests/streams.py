@@ -44,6 +44,11 @@ class Stream:
         self.q_now = q1
         return self
 
+    def jump(self, q) -> "Stream":
+        """The next sample is at ``q``: a discontinuity, as when the driver was paused meanwhile."""
+        self.q_now = np.asarray(q, dtype=float)
+        return self
+
     def gap(self, seconds: float) -> "Stream":
         self.t_next += seconds
         return self

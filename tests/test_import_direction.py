@@ -23,6 +23,7 @@ CORE = [
     "dlmioc_ros/training.py",
     "dlmioc_ros/planner_session.py",
     "dlmioc_ros/live_tuning.py",
+    "dlmioc_ros/resources.py",
 ]
 ADAPTERS = ["msg_adapters"]
 LAYERS = {

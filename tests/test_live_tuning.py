@@ -35,8 +35,10 @@ class Session:
         self.finished = False
         self.run: Callable[[], Any] = lambda: SimpleNamespace(generation=self.tuner.generation)
 
-    def admit_queued(self, *, advice_weight: float, advice_half_life: float) -> list[tuple[str, str]]:
-        self.advice = (advice_weight, advice_half_life)
+    def admit_queued(
+        self, *, advice_weight: float, advice_half_life: float, advice_unit: str | None = None
+    ) -> list[tuple[str, str]]:
+        self.advice = (advice_weight, advice_half_life, advice_unit)
         out, self.queued = self.queued, []
         self.demos += sum(1 for _, problem in out if not problem)
         return out
@@ -70,7 +72,9 @@ class Loop:
         self.loop = TuningLoop(session, log=self.lines.append, fatal=self.fatal.append)  # type: ignore[arg-type]
 
     def step(self) -> Step:
-        return self.loop.step(advice_weight=2.0, advice_half_life=3.0, report=self.reports.append)
+        return self.loop.step(
+            advice_weight=2.0, advice_half_life=3.0, advice_unit="seconds", report=self.reports.append
+        )
 
 
 def test_a_step_waits_for_demos_then_runs_one_generation_and_reports_it() -> None:
@@ -78,7 +82,11 @@ def test_a_step_waits_for_demos_then_runs_one_generation_and_reports_it() -> Non
     loop = Loop(session)
     session.queued = [("permanent", ""), ("permanent", "topic/a: already in use")]
     waiting = loop.step()
-    assert waiting == Step([("permanent", "topic/a: already in use")]) and session.advice == (2.0, 3.0)
+    assert waiting == Step([("permanent", "topic/a: already in use")]) and session.advice == (
+        2.0,
+        3.0,
+        "seconds",
+    )
     session.queued = [("temporary", "")]
     running: list[bool] = []
 

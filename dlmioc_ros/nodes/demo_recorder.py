@@ -96,6 +96,7 @@ class DemoRecorderNode(Node):
             ),
             announce=lambda demo: self.demo_pub.publish(demo_to_joint_trajectory(demo, self._types)),
             log=self.get_logger(),
+            velocity_limit=model.velocity_limit,
         )
         self._bag_writer = self.create_guard_condition(
             self.session.save_pending, callback_group=MutuallyExclusiveCallbackGroup()

@@ -94,7 +94,7 @@ class TunerNode(Node):
         )
         log = self.get_logger()
         kw = {"model": self.model, "space": self.space, "evaluator": self.evaluator, "log": log.info}
-        self.session = TuningSession(cfg, demos=demos, **kw)
+        self.session = TuningSession(cfg, demos=demos, warn=log.warning, **kw)
         self.tuner, self.done = self.session.tuner, self.session.done  # done: set when the loop ended
         for error in errors:
             self._drop("bag", error)
@@ -137,7 +137,7 @@ class TunerNode(Node):
 
     # ------------------------------------------------------------------ inputs (default group)
     def _drop(self, reason: str, error: str) -> None:
-        self.session.drop(reason)
+        self.session.drop(reason, error)
         self.get_logger().error(f"dropped {reason}: {error}")
 
     def _on_scene(self, msg: MarkerArray) -> None:

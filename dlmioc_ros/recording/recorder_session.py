@@ -16,7 +16,11 @@ the results to a :class:`RecorderSession`:
   bag, then announced, in order (:meth:`RecorderSession.save_pending`); a demo whose bag failed is
   not announced.  Stopping the session saves a manual recording still running; an automatic
   segment still moving never came to rest and is dropped with a warning.
-* Warnings about one kind of bad input go out at most every ``WARN_PERIOD`` seconds.
+* A joint-state step faster than ``velocity_margin`` × the URDF velocity limit is a discontinuity
+  (``learning.plausibility``): it ends the segment and is counted (``dropped/discontinuities``).
+* Warnings about one kind of bad input go out at most every ``WARN_PERIOD`` seconds; the
+  segmenter's ``no_rest`` / ``long_motion`` warnings (the arm has not come to rest, or has seemingly
+  been moving, for ``STUCK_WARNING`` s) once each.
 
 The session is thread-safe: the node's input callbacks, its bag writer and its teardown may call
 it from different threads.
@@ -66,15 +70,22 @@ WARN_PERIOD = 2.0
 
 _SEGMENTER_TEXT = {
     "auto_segment": "cut demos rest-to-rest automatically (the Trigger services always work)",
-    "move_speed": "filtered joint speed (rad/s, norm over joints) above which a motion starts",
-    "rest_speed": "joint speed (rad/s) below which the arm rests; must be < move_speed",
-    "rest_duration": "seconds below rest_speed that end a motion",
+    "move_speed": "lowest move threshold: filtered joint speed (rad/s, norm over joints) above which a "
+    "motion starts; scales with the calibrated rest threshold",
+    "rest_speed": "lowest rest threshold: joint speed (rad/s) below which the arm rests; "
+    "must be < move_speed",
+    "rest_duration": "seconds below the rest threshold that end a motion",
     "min_duration": "shortest accepted motion in s (leaving rest -> coming to rest)",
     "min_path": "shortest accepted joint-space path length in rad",
     "max_gap": "longest time in s between joint states; a longer gap aborts the demo",
     "pre_roll": "seconds of rest kept before a motion",
     "post_roll": "seconds of rest kept after a motion (<= rest_duration)",
     "filter_time_constant": "time constant in s of the joint-velocity low-pass (0: none)",
+    "noise_factor": "rest threshold = this x the estimated noise floor of the joint speed at rest, "
+    "within [rest_speed, max_rest_speed] (0: fixed rest_speed / move_speed)",
+    "max_rest_speed": "highest calibrated rest threshold in rad/s",
+    "velocity_margin": "a joint-state step faster than this x the URDF velocity limit is a "
+    "discontinuity: it ends the segment and is counted",
     "max_samples": "most joint states in one demo; longer demos are aborted",
     "max_points": "most points of a published/bagged demo (resampled along its joint-space path)",
 }
@@ -207,6 +218,8 @@ class RecorderSession:
         announce: publishes a demo whose bag was written.
         log: where info, warnings and errors go.
         clock: monotonic seconds, for throttling warnings.
+        velocity_limit: (n,) URDF velocity limits in rad/s (``ArmModel.velocity_limit``) for the
+            discontinuity check; None: no check.
     """
 
     def __init__(
@@ -220,11 +233,12 @@ class RecorderSession:
         announce: Callable[[RecordedDemo], None],
         log: Log,
         clock: Callable[[], float] = time.monotonic,
+        velocity_limit: np.ndarray | None = None,
     ) -> None:
         self.joint_names = tuple(joint_names)
         self.lower, self.upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
         self.config = config
-        self.segmenter = DemoSegmenter(self.joint_names, config.segmenter)
+        self.segmenter = DemoSegmenter(self.joint_names, config.segmenter, velocity_limit=velocity_limit)
         self._write, self._announce, self.log, self._clock = write, announce, log, clock
         self._lock = threading.RLock()  # segmenter, counters, scene, queue
         self._save_lock = threading.Lock()  # one bag at a time, in order
@@ -416,6 +430,7 @@ class RecorderSession:
         """The key/values of ``demo_recorder/status``."""
         with self._lock:
             seg = self.segmenter
+            limits, floor = seg.thresholds, seg.noise_floor
             values: dict[str, object] = {
                 "state": seg.state,
                 "recording": seg.recording,
@@ -428,12 +443,19 @@ class RecorderSession:
                 "samples_accepted": seg.samples_accepted,
                 "segment_samples": seg.segment_samples,
                 "joint_speed": seg.speed,
+                "noise_floor": math.nan if floor is None else floor,
+                "rest_threshold": limits.rest,
+                "move_threshold": limits.move,
+                "warnings": ",".join(seg.warnings),
                 "scene_obstacles": "none" if self.obstacles is None else len(self.obstacles),
                 "bad_scenes": self.bad_scenes,
                 "write_failures": self.write_failures,
             }
             values.update({f"dropped/{reason}": count for reason, count in sorted(self.dropped.items())})
-            values.update({f"segmenter/{key}": count for key, count in sorted(seg.counts.items())})
+            values["dropped/discontinuities"] = seg.counts["discontinuities"]
+            values.update(
+                {f"segmenter/{key}": n for key, n in sorted(seg.counts.items()) if key != "discontinuities"}
+            )
         return values
 
     def status_level(self) -> tuple[int, str]:

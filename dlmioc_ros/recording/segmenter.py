@@ -10,10 +10,14 @@ Two ways a demo is cut:
   services) record every sample fed in between;
 * automatically (``auto_segment``), rest to rest: the joint speed is the norm of the
   finite-difference velocity after a first-order low-pass filter (time constant
-  ``filter_time_constant``).  A motion starts when the speed exceeds ``move_speed`` while the arm
-  was at rest; it ends once the speed has stayed below ``rest_speed`` for ``rest_duration``
-  seconds.  The demo spans from ``pre_roll`` seconds before the arm left rest (the last sample
-  below ``rest_speed`` before the trigger) to ``post_roll`` seconds after it came to rest, so
+  ``filter_time_constant``).  A motion starts when the speed exceeds the move threshold while the
+  arm was at rest; it ends once the speed has stayed below the rest threshold for ``rest_duration``
+  seconds.  The thresholds calibrate themselves (``recording.noise``): the rest threshold is
+  ``noise_factor`` × the stream's noise floor (a robust running estimate over its still phases),
+  kept within [``rest_speed``, ``max_rest_speed``]; the move threshold keeps the configured ratio
+  ``move_speed / rest_speed`` to it (``noise_factor`` 0: the fixed ``rest_speed`` / ``move_speed``).
+  The demo spans from ``pre_roll`` seconds before the arm left rest (the last sample
+  below the rest threshold before the trigger) to ``post_roll`` seconds after it came to rest, so
   it starts and ends at rest.  Segments whose motion (leaving rest → coming to rest, without the
   rolls) is shorter than ``min_duration`` or whose joint-space path length is below ``min_path``
   are rejected and counted.  A demo can only start after the arm has been at rest for
@@ -23,7 +27,17 @@ Two ways a demo is cut:
 Bad input never raises: a sample with NaN/inf, or whose time does not increase, is dropped and
 counted; a gap longer than ``max_gap`` seconds between accepted samples aborts the segment in
 progress (the filter restarts); time jumping back by more than ``max_gap`` is taken as a clock
-reset and handled like a gap; a segment longer than ``max_samples`` samples is aborted.  Every
+reset and handled like a gap; a segment longer than ``max_samples`` samples is aborted.
+
+A step between two samples faster than ``velocity_margin`` × the joint's URDF velocity limit
+(``learning.plausibility``; only with ``velocity_limit``) is a discontinuity, not a motion: it
+ends the segment in progress — an automatic one that had come to rest (for ``post_roll``, or
+``rest_duration`` if shorter) before the jump is still a demo, anything else is aborted — and a
+fresh search for rest starts at the sample after the jump (counted as ``discontinuities``).
+
+When the arm has seemingly been moving for ``STUCK_WARNING`` seconds (far longer than a demo lasts),
+or has not come to rest for that long, the segmenter warns once per kind (events ``long_motion``
+and ``no_rest``), naming the measured speeds, the thresholds and the parameters to change.  Every
 drop, abort and rejection is counted in :attr:`DemoSegmenter.counts` and described in
 :meth:`DemoSegmenter.pop_events`.
 
@@ -41,12 +55,21 @@ from typing import NamedTuple, Sequence
 import numpy as np
 
 from dlmioc_ros.learning.demos import MAX_DEMO_SAMPLES, path_length, resample_path
+from dlmioc_ros.learning.plausibility import (
+    DEFAULT_VELOCITY_MARGIN,
+    Discontinuity,
+    step_limits,
+    velocity_bounds,
+)
 from dlmioc_ros.recording.errors import RecordingError
+from dlmioc_ros.recording.noise import WINDOW, NoiseFloor, Thresholds, thresholds
 
 __all__ = [
     "COUNTERS",
     "OPTION_RANGES",
     "STATES",
+    "STUCK_WARNING",
+    "WARNINGS",
     "DemoSegmenter",
     "RecordedDemo",
     "SegmentEvent",
@@ -65,6 +88,9 @@ OPTION_RANGES: dict[str, tuple[float, float]] = {
     "pre_roll": (0.0, 10.0),
     "post_roll": (0.0, 60.0),
     "filter_time_constant": (0.0, 10.0),
+    "noise_factor": (0.0, 100.0),
+    "max_rest_speed": (1e-5, 100.0),
+    "velocity_margin": (1.0, 1000.0),
     "max_samples": (2, MAX_DEMO_SAMPLES),
     "max_points": (2, MAX_DEMO_SAMPLES),
 }
@@ -84,10 +110,18 @@ COUNTERS = (
     "too_short",
     "too_little_motion",
     "too_few_samples",
+    "discontinuities",
 )
 """Keys of :attr:`DemoSegmenter.counts`: dropped samples (``non_finite``, ``time_not_increasing``),
-aborted segments (``gap``, ``clock_reset``, ``too_many_samples``) and rejected segments
-(``too_short``, ``too_little_motion``, ``too_few_samples``)."""
+aborted segments (``gap``, ``clock_reset``, ``too_many_samples``), rejected segments
+(``too_short``, ``too_little_motion``, ``too_few_samples``) and implausible steps
+(``discontinuities``)."""
+
+WARNINGS = ("no_rest", "long_motion")
+"""One-time warning events: the arm has not come to rest, or has seemingly been moving, for
+``STUCK_WARNING`` seconds."""
+STUCK_WARNING = 30.0
+"""s without rest (waiting for it, or in a motion) after which the segmenter warns once."""
 
 # Samples kept before a trigger to find where the arm left rest: pre_roll plus this (s).
 _ONSET_LOOKBACK = 2.0
@@ -99,8 +133,10 @@ class SegmenterOptions:
 
     Attributes:
         auto_segment: cut demos rest-to-rest automatically (``start``/``stop`` always work).
-        move_speed: filtered joint speed (rad/s, norm over the joints) above which a motion starts.
-        rest_speed: speed (rad/s) below which the arm counts as resting; < ``move_speed``.
+        move_speed: filtered joint speed (rad/s, norm over the joints) above which a motion starts
+            (the lowest move threshold: it scales with the calibrated rest threshold).
+        rest_speed: speed (rad/s) below which the arm counts as resting; < ``move_speed``
+            (the lowest rest threshold).
         rest_duration: seconds below ``rest_speed`` that end a motion (and arm the trigger).
         min_duration: shortest accepted motion in seconds (leaving rest → coming to rest).
         min_path: shortest accepted joint-space path length of a segment in rad.
@@ -108,6 +144,9 @@ class SegmenterOptions:
         pre_roll: seconds of rest kept before the motion.
         post_roll: seconds of rest kept after the motion; ≤ ``rest_duration``.
         filter_time_constant: time constant in seconds of the velocity low-pass (0: none).
+        noise_factor: rest threshold = this × the estimated noise floor (0: fixed thresholds).
+        max_rest_speed: highest calibrated rest threshold in rad/s (below ``rest_speed``: fixed).
+        velocity_margin: a step faster than this × the joint's velocity limit is a discontinuity.
         max_samples: most samples in one segment; longer segments are aborted.
         max_points: most points of a finished demo (resampled along its path if longer).
     """
@@ -122,6 +161,9 @@ class SegmenterOptions:
     pre_roll: float = 0.2
     post_roll: float = 0.2
     filter_time_constant: float = 0.05
+    noise_factor: float = 3.0
+    max_rest_speed: float = 0.3
+    velocity_margin: float = DEFAULT_VELOCITY_MARGIN
     max_samples: int = 60_000
     max_points: int = 300
 
@@ -283,14 +325,36 @@ def resample_demo(times: np.ndarray, positions: np.ndarray, max_points: int) -> 
 class DemoSegmenter:
     """Rest-to-rest and start/stop segmentation of joint samples (see the module docstring).
 
+    Args:
+        joint_names: the n joints, in sample order.
+        options: segmentation settings.
+        velocity_limit: (n,) URDF velocity limits in rad/s (``ArmModel.velocity_limit``) for the
+            discontinuity check; None: no check.
+
     Not thread-safe: feed it from one thread (a node's callbacks on one executor).
     """
 
-    def __init__(self, joint_names: Sequence[str], options: SegmenterOptions | None = None) -> None:
+    def __init__(
+        self,
+        joint_names: Sequence[str],
+        options: SegmenterOptions | None = None,
+        *,
+        velocity_limit: Sequence[float] | np.ndarray | None = None,
+    ) -> None:
         names = tuple(str(n) for n in joint_names)
         if not names or len(set(names)) != len(names):
             raise RecordingError(f"joint_names must be unique and non-empty, got {list(names)}")
         self.joint_names = names
+        self._bounds: np.ndarray | None = None
+        if velocity_limit is not None:
+            self._bounds = velocity_bounds(velocity_limit)
+            if self._bounds.shape != (len(names),):
+                raise RecordingError(
+                    f"velocity_limit has {self._bounds.shape[0]} entries for {len(names)} joints"
+                )
+        self._noise = NoiseFloor()
+        self._warned: list[str] = []
+        self._waiting_since: float | None = None
         self._options = options or SegmenterOptions()
         if not isinstance(self._options, SegmenterOptions):
             raise RecordingError(f"options must be SegmenterOptions, got {type(options).__name__}")
@@ -331,6 +395,28 @@ class DemoSegmenter:
     def speed(self) -> float:
         """Current filtered joint speed in rad/s (0 before the first sample / after a reset)."""
         return self._speed
+
+    @property
+    def noise_floor(self) -> float | None:
+        """Estimated noise floor of the filtered speed in rad/s (None until a first window is in)."""
+        return self._noise.floor
+
+    @property
+    def thresholds(self) -> Thresholds:
+        """The rest and move thresholds in use (rad/s), calibrated on the noise floor."""
+        opts = self._options
+        return thresholds(
+            self._noise.floor,
+            rest_speed=opts.rest_speed,
+            move_speed=opts.move_speed,
+            max_rest_speed=opts.max_rest_speed,
+            noise_factor=opts.noise_factor,
+        )
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """The one-time warnings given so far (of :data:`WARNINGS`), in order."""
+        return tuple(self._warned)
 
     def set_options(self, options: SegmenterOptions) -> None:
         """Use new settings from the next sample on; switching ``auto_segment`` off drops an automatic
@@ -389,10 +475,23 @@ class DemoSegmenter:
             elif dt > opts.max_gap:
                 self._abort("gap", f"gap of {dt:.3f} s between samples (max_gap {opts.max_gap} s)")
                 self._reset_motion()
+        cut: RecordedDemo | None = None
+        if self._bounds is not None and self._last_t is not None and self._last_q is not None:
+            dt = t - self._last_t
+            steps = np.abs(q_arr - self._last_q)
+            excess = steps - step_limits(dt, self._bounds, opts.velocity_margin)
+            if np.any(excess > 0.0):
+                k = int(np.argmax(excess))
+                jump = Discontinuity(0, k, float(steps[k]), dt, float(self._bounds[k]), opts.velocity_margin)
+                cut = self._discontinuity(t, jump)
+                self._reset_motion()
         self.samples_accepted += 1
         self._update_speed(t, q_arr)
+        self._noise.add(t, self._speed)
         ns = int(round(t * 1e9)) if stamp_ns is None else int(stamp_ns)
-        return self._step((t, ns), q_arr)
+        demo = self._step((t, ns), q_arr)
+        self._check_stuck(t)
+        return cut if cut is not None else demo
 
     def start(self) -> TriggerResult:
         """Start a manual recording with the next sample (an automatic segment in progress is dropped)."""
@@ -437,6 +536,7 @@ class DemoSegmenter:
 
     # ------------------------------------------------------------------ internals
     def _reset_motion(self) -> None:
+        self._noise.restart_window()
         self._last_t: float | None = None
         self._last_q: np.ndarray | None = None
         self._velocity = np.zeros(len(self.joint_names))
@@ -456,7 +556,8 @@ class DemoSegmenter:
     def _step(self, stamp: tuple[float, int], q: np.ndarray) -> RecordedDemo | None:
         opts = self._options
         t = stamp[0]
-        resting = self._speed <= opts.rest_speed
+        limits = self.thresholds
+        resting = self._speed <= limits.rest
         if self._state in ("moving", "manual"):
             self._seg_t.append(stamp)
             self._seg_q.append(q)
@@ -479,7 +580,7 @@ class DemoSegmenter:
             if at_rest:
                 self._state = "idle"
             return None
-        if opts.auto_segment and self._speed > opts.move_speed:  # idle and the arm starts moving
+        if opts.auto_segment and self._speed > limits.move:  # idle and the arm starts moving
             self._begin_auto()
         return None
 
@@ -492,8 +593,9 @@ class DemoSegmenter:
     def _begin_auto(self) -> None:
         history = list(self._history)
         onset_index = 0
+        rest = self.thresholds.rest
         for k in range(len(history) - 2, -1, -1):
-            if history[k][2] <= self._options.rest_speed:
+            if history[k][2] <= rest:
                 onset_index = k
                 break
         self._onset = history[onset_index][0][0]
@@ -517,6 +619,60 @@ class DemoSegmenter:
         if problem:
             return None
         return self._demo(times, positions, start_ns, "auto")
+
+    def _discontinuity(self, t: float, jump: Discontinuity) -> RecordedDemo | None:
+        """End the segment at an implausible step (the module docstring says how); counted."""
+        opts = self._options
+        text = f"{jump.describe(self.joint_names)} at t={t:.3f}"
+        rested = (
+            self._rest_since is not None
+            and self._last_t is not None
+            and self._last_t - self._rest_since >= min(opts.post_roll, opts.rest_duration)
+        )
+        if self._state == "moving" and rested:
+            self._count(
+                "discontinuities",
+                f"{text}: the automatic segment before it had come to rest and ends there; "
+                "searching for rest again",
+            )
+            demo = self._finish_auto()
+            self._history.clear()
+            self._clear_segment("waiting_for_rest")
+            return demo
+        self._abort("discontinuities", f"{text} (a jump, not a motion); searching for rest again")
+        return None
+
+    def _check_stuck(self, t: float) -> None:
+        """Warn once when the arm has not come to rest, or has been moving, for ``STUCK_WARNING`` s."""
+        if self._state == "waiting_for_rest":
+            if self._waiting_since is None:
+                self._waiting_since = t
+            kind, since = "no_rest", self._waiting_since
+        else:
+            self._waiting_since = None
+            if self._state != "moving":
+                return
+            kind, since = "long_motion", self._onset
+        if kind in self._warned or t - since < STUCK_WARNING:
+            return
+        self._warned.append(kind)
+        opts, limits, floor = self._options, self.thresholds, self._noise.floor
+        seen = self._noise.summary(t - STUCK_WARNING)
+        what = (
+            "has not come to rest"
+            if kind == "no_rest"
+            else "has seemingly been moving, far longer than a demo lasts,"
+        )
+        floor_text = "not yet estimated" if floor is None else f"{floor:.3g} rad/s"
+        self._event(
+            kind,
+            f"the arm {what} for {t - since:.0f} s: over the last {STUCK_WARNING:.0f} s its filtered joint "
+            f"speed was {seen.median:.3g} rad/s (median of {WINDOW:g} s windows, lowest {seen.lowest:.3g}), "
+            f"the rest threshold is {limits.rest:.3g} rad/s for {opts.rest_duration:g} s (noise floor "
+            f"{floor_text}, noise_factor {opts.noise_factor:g}, bounds rest_speed {opts.rest_speed:g} .. "
+            f"max_rest_speed {opts.max_rest_speed:g}). If the arm is still, its sensor noise is above the "
+            "threshold: raise max_rest_speed (or rest_speed); no demo is cut until it comes to rest",
+        )
 
     def _take_segment(self, cut: int) -> tuple[np.ndarray, np.ndarray, int]:
         """Times, positions and first stamp (ns) of the first ``cut`` segment samples; the rest
