@@ -38,7 +38,7 @@ from dlmioc_ros.errors import DlmiocError
 from dlmioc_ros.learning.evaluators import PlanResultLike
 from dlmioc_ros.learning.plan_service import PlanService, ServiceBusy
 from dlmioc_ros.options import OptionError, OptionSpec, check_all
-from dlmioc_ros.planning import JointGoal, MotionOptimizer, ParameterSpace, PlanningContext
+from dlmioc_ros.planning import JointGoal, MotionOptimizer, ParameterSpace, PlanningContext, theta_id
 from dlmioc_ros.robot import ArmModel
 
 __all__ = [
@@ -172,7 +172,7 @@ class PlannerSession:
         config: PlannerConfig,
         *,
         fingerprint: str,
-        on_live: Callable[[PlanResultLike], bool],
+        on_live: Callable[[PlanResultLike, str], bool],
         on_chunk: Callable[[list[tuple[str, PlanResultLike]]], None],
         log_error: Callable[[str], None],
     ) -> None:
@@ -243,6 +243,11 @@ class PlannerSession:
         self.space.decode(theta)  # raises on a θ the space refuses
         self.theta, self.theta_source = np.array(theta, dtype=float), "topic"
 
+    @property
+    def theta_id(self) -> str:
+        """Short id of the θ live goals are planned with (the tuner logs the same id)."""
+        return theta_id(self.theta)
+
     def joint_goal(self, positions: np.ndarray) -> JointGoal:
         self._check_limits(positions, 0.0, "goal_joints position")
         return JointGoal(positions=positions)
@@ -270,7 +275,7 @@ class PlannerSession:
         """Queue a live goal with the current θ ahead of every request; ``PlannerInputError`` if refused."""
         context = self.live_context(goal)
         try:
-            self.service.submit_live(context, self.space.decode(self.theta))
+            self.service.submit_live(context, self.space.decode(self.theta), tag=self.theta_id)
         except ServiceBusy as err:
             raise PlannerInputError(f"{err}; goal dropped") from err
 
@@ -323,7 +328,12 @@ class PlannerSession:
         return out
 
     def heartbeat_values(self) -> dict[str, object]:
-        return {**self.counts(), **self.static_values, "theta_source": self.theta_source}
+        return {
+            **self.counts(),
+            **self.static_values,
+            "theta_source": self.theta_source,
+            "theta_id": self.theta_id,
+        }
 
     def heartbeat_level(self) -> tuple[int, str]:
         """Diagnostic level and message: a warning while live planning is off."""

@@ -49,7 +49,7 @@ class Planner:
             self.space,
             self.config,
             fingerprint=SPEC.fingerprint(),
-            on_live=lambda result: True,
+            on_live=lambda result, tag: True,
             on_chunk=self._on_chunk,
             log_error=lambda text: None,
         )

@@ -33,6 +33,7 @@ import yaml
 from dlmioc_ros.cli.robot_file import robot_spec
 from dlmioc_ros.errors import DlmiocError
 from dlmioc_ros.processes import DISCOVERY_RANGES, isolated_environment, node_command, stop_node_processes
+from dlmioc_ros.planning import theta_id
 from dlmioc_ros.training import default_bag_path
 
 
@@ -160,6 +161,7 @@ class SessionClient:
                 "duration_s": float(times[-1]),
                 "goal_error_mm": float(1e3 * np.linalg.norm(end - goal)),
                 "path_points": int(len(path_points(got["path"]))) if "path" in got else 0,
+                "theta_id": str(got["trajectory"].header.frame_id).removeprefix("theta/"),
             }
         return got
 
@@ -289,8 +291,9 @@ def main(args: Sequence[str] | None = None) -> int:
         same = bool(learned) and all(
             abs(learned.get(n, math.inf) - v) < 1e-9 for n, v in zip(theta_label.split(","), theta_values)
         )
+        same = same and summary["theta_id"] == theta_id(np.asarray(theta_values, dtype=float))
         print(
-            "that θ is the learned one in result.yaml"
+            f"that θ (id {summary['theta_id']}, stamped on the plan) is the learned one in result.yaml"
             if same
             else "WARNING: the planners' θ differs from result.yaml"
         )

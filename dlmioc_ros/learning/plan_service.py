@@ -52,6 +52,7 @@ class EvaluationRequest(Protocol):
 class _Live:
     context: PlanningContext
     weights: CostWeights
+    tag: str = ""  # which θ the weights come from: handed back with the result
 
 
 class PlanService:
@@ -60,8 +61,8 @@ class PlanService:
     Args:
         optimizer: the planner.
         max_pending: plans queued or being solved, at most.
-        on_live: called with a live goal's result; returns True when the plan went out (counted
-            in ``live_plans``).
+        on_live: called with a live goal's result and its tag; returns True when the plan went out
+            (counted in ``live_plans``).
         on_chunk: called with ``[(request key, result), ...]`` for each evaluation chunk.
         log_error: where crashes of a job or a callback are reported.
         name: the worker thread's name.
@@ -72,7 +73,7 @@ class PlanService:
         optimizer: MotionOptimizer,
         *,
         max_pending: int,
-        on_live: Callable[[PlanResultLike], bool],
+        on_live: Callable[[PlanResultLike, str], bool],
         on_chunk: Callable[[list[tuple[str, PlanResultLike]]], None],
         log_error: Callable[[str], None],
         name: str = "plan-service",
@@ -90,9 +91,11 @@ class PlanService:
         self._worker.start()
 
     # ------------------------------------------------------------------ submit (any thread)
-    def submit_live(self, context: PlanningContext, weights: CostWeights) -> None:
-        """Queue a live goal ahead of every evaluation chunk; ``ServiceBusy`` when full."""
-        self._submit(_Live(context, weights), 1, front=True)
+    def submit_live(self, context: PlanningContext, weights: CostWeights, *, tag: str = "") -> None:
+        """Queue a live goal ahead of every evaluation chunk; ``ServiceBusy`` when full.  The weights
+        are fixed here: a θ that arrives while the goal waits or is solved is used by the next goal
+        only, never switched in mid-solve.  ``tag`` (e.g. the θ id) is handed to ``on_live``."""
+        self._submit(_Live(context, weights, tag), 1, front=True)
 
     def submit_chunk(self, requests: Sequence[EvaluationRequest]) -> None:
         """Queue an evaluation chunk (answered by one ``on_chunk`` call); ``ServiceBusy`` when full."""
@@ -152,7 +155,7 @@ class PlanService:
         return result
 
     def _serve_live(self, item: _Live) -> None:
-        if self._on_live(self._solve("", item.context, item.weights, None)):
+        if self._on_live(self._solve("", item.context, item.weights, None), item.tag):
             with self._lock:
                 self._counts["live_plans"] += 1
 

@@ -208,20 +208,21 @@ class PlannerNode(Node):
             checked.append((key, result))
         self._pub_results.publish(encode_plan_results(checked, *self._result_args))
 
-    def _publish_live(self, result: Any) -> bool:
+    def _publish_live(self, result: Any, theta_id: str) -> bool:
         refusal = live_plan_refusal(result)
         if refusal is not None:
             self.get_logger().error(refusal)
             return False
         frame, names, types = self.config.world_frame, self.joint_names, self._types
+        # a joint trajectory has no spatial frame: its frame id names the θ that made it
         trajectory = trajectory_to_joint_trajectory(
-            result.trajectory, result.dt, names, types, frame_id=frame
+            result.trajectory, result.dt, names, types, frame_id=f"theta/{theta_id}"
         )
         self._pub_trajectory.publish(trajectory)
         ee = self.model.end_effector_positions(result.trajectory)
         self._pub_path.publish(points_to_path(ee, frame, types, stamp=self.get_clock().now().to_msg()))
         self.get_logger().info(
-            f"live plan: {result.status}, {1e3 * result.solve_time:.1f} ms, {len(ee)} points"
+            f"live plan (θ {theta_id}): {result.status}, {1e3 * result.solve_time:.1f} ms, {len(ee)} points"
         )
         return True
 

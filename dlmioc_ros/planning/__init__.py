@@ -10,6 +10,7 @@ from dlmioc_ros.planning.parameters import (
     ParameterSpec,
     default_exposed,
     parameter_registry,
+    theta_id,
 )
 from dlmioc_ros.planning.scene import (
     Cylinder,
@@ -23,6 +24,7 @@ from dlmioc_ros.planning.scene import (
 )
 
 __all__ = [
+    "theta_id",
     "DEFAULT_EXPOSED",
     "TERM_NAMES",
     "CostWeights",

@@ -10,6 +10,8 @@ The registry lists every weight the optimizer knows.  A ``ParameterSpace`` expos
 
 from __future__ import annotations
 
+import zlib
+
 from dataclasses import dataclass, field
 from typing import Mapping, Sequence, cast
 
@@ -26,6 +28,7 @@ __all__ = [
     "parameter_registry",
     "default_exposed",
     "DEFAULT_EXPOSED",
+    "theta_id",
 ]
 
 
@@ -322,3 +325,10 @@ class ParameterSpace:
             {"index": i, "name": n, "meaning": self.registry[n].meaning, "factor": self.registry[n].factor}
             for i, n in enumerate(self.names)
         ]
+
+
+def theta_id(theta: np.ndarray) -> str:
+    """A short id of a θ (CRC-32 of its float64 bytes, 8 hex digits): the tuner logs it when it
+    publishes θ and the planner stamps it on every live plan, so a robot log can tell which policy
+    produced a motion."""
+    return f"{zlib.crc32(np.ascontiguousarray(theta, dtype=np.float64).tobytes()):08x}"

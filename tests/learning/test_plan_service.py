@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
@@ -34,9 +34,11 @@ class Recorder:
         self.events: list[tuple[str, object]] = []
         self.chunks = threading.Semaphore(0)
         self.lives = threading.Semaphore(0)
+        self.tags: list[str] = []
 
-    def on_live(self, result) -> bool:
+    def on_live(self, result, tag: str = "") -> bool:
         self.events.append(("live", result))
+        self.tags.append(tag)
         self.lives.release()
         return bool(result.success)
 
@@ -130,4 +132,37 @@ def test_a_crashing_job_answers_exception_and_its_chunk_still_goes_out(setup) ->
         assert answers[1][0] == "good" and answers[1][1].success
         assert service.counts()["failed"] == 1 and service.counts()["pending"] == 0
     finally:
+        service.close()
+
+
+def test_a_live_goal_keeps_the_weights_it_was_submitted_with_and_hands_back_its_tag(setup) -> None:
+    optimizer, context, weights = setup
+    rec = Recorder()
+    gate = threading.Event()  # holds the worker in a chunk while the live goals queue up
+
+    def slow_chunk(answers) -> None:
+        rec.on_chunk(answers)
+        gate.wait(timeout=60)
+
+    other = replace(weights, task_velocity=weights.task_velocity * 20.0)
+    service = PlanService(optimizer, max_pending=5, on_live=rec.on_live, on_chunk=slow_chunk, log_error=print)
+    try:
+        service.submit_chunk([Request("first", context, weights)])
+        assert rec.chunks.acquire(timeout=60)
+        service.submit_live(context, weights, tag="theta-a")
+        service.submit_live(context, other, tag="theta-b")  # a new θ arrives meanwhile
+        gate.set()
+        assert rec.lives.acquire(timeout=60) and rec.lives.acquire(timeout=60)
+        # live goals are served newest first (front of the queue); each with its own weights and tag
+        lives = {
+            tag: result for (kind, result), tag in zip((e for e in rec.events if e[0] == "live"), rec.tags)
+        }
+        assert set(lives) == {"theta-a", "theta-b"}
+        np.testing.assert_array_equal(
+            lives["theta-a"].trajectory, optimizer.solve(context, weights).trajectory
+        )
+        np.testing.assert_array_equal(lives["theta-b"].trajectory, optimizer.solve(context, other).trajectory)
+        assert not np.array_equal(lives["theta-a"].trajectory, lives["theta-b"].trajectory)
+    finally:
+        gate.set()
         service.close()

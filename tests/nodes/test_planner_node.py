@@ -52,6 +52,7 @@ from dlmioc_ros.planning import (  # noqa: E402
     PlanningContext,
     PositionGoal,
     Sphere,
+    theta_id,
 )
 from dlmioc_ros.robot import ArmModel, bundled_urdf_path  # noqa: E402
 from ros_isolation import wait_until  # noqa: E402
@@ -256,7 +257,10 @@ def test_live_goal_pose_gives_trajectory_and_path(graph: Graph) -> None:
     graph.send_goal(GOAL)
     trajectory, path = graph.get("planned_trajectory"), graph.get("planned_path")
     times, q = ma.joint_trajectory_arrays(trajectory, graph.names)
-    assert q.shape == (21, 7) and trajectory.header.frame_id == "world"
+    # a live plan names the θ that made it (here the default θ) in its frame id
+    default_id = theta_id(graph.planner.space.default_theta())
+    assert q.shape == (21, 7) and trajectory.header.frame_id == f"theta/{default_id}"
+    assert path.header.frame_id == "world"
     np.testing.assert_array_equal(q[0], START)
     np.testing.assert_allclose(times, 0.1 * np.arange(21), atol=1e-9)
     np.testing.assert_array_equal(q, reference_plan(graph, graph.planner.space.default_theta()).trajectory)
@@ -318,7 +322,8 @@ def test_robot_description_parameter_gives_the_default_plan(ros_env: dict[str, s
 def test_theta_message_changes_the_plan(graph: Graph) -> None:
     graph.send_state(START)
     graph.send_goal(GOAL)
-    default = ma.joint_trajectory_arrays(graph.get("planned_trajectory"), graph.names)[1]
+    first = graph.get("planned_trajectory")
+    default = ma.joint_trajectory_arrays(first, graph.names)[1]
     space = graph.planner.space
     theta = np.full(space.dim, 9.0)
     reordered = list(reversed(space.names))  # the label order does not matter, the names do
@@ -326,11 +331,16 @@ def test_theta_message_changes_the_plan(graph: Graph) -> None:
     wait_until(lambda: graph.planner.session.theta_source == "topic", 10.0, "θ to arrive")
     np.testing.assert_array_equal(graph.planner.session.theta, theta)
     graph.send_goal(GOAL)
-    tuned = ma.joint_trajectory_arrays(graph.get("planned_trajectory"), graph.names)[1]
+    second = graph.get("planned_trajectory")
+    tuned = ma.joint_trajectory_arrays(second, graph.names)[1]
     assert np.max(np.abs(tuned - default)) > 1e-3
+    # each plan names its θ: a robot log can tell which policy produced a motion
+    assert first.header.frame_id == f"theta/{theta_id(space.default_theta())}"
+    assert second.header.frame_id == f"theta/{theta_id(theta)}" != first.header.frame_id
     np.testing.assert_array_equal(tuned, reference_plan(graph, theta, obstacles=()).trajectory)
     heartbeat = ma.diagnostic_status(graph.get("planner_heartbeat"), PLANNER_ID)
     assert heartbeat.values["theta_names"] == ",".join(space.names)
+    assert heartbeat.values["theta_id"] == theta_id(theta)
 
 
 def _marker(kind: int) -> MarkerArray:
