@@ -126,17 +126,15 @@ def best_advice_loss(
     return best
 
 
-def run_loop(
-    setup: Setup,
-    tuner: Tuner,
-    evaluator: Evaluator,
-    *,
-    converge: int,
-    after: int,
-    search_plans: int,
-    max_generations: int,
-) -> dict[str, Any]:
-    """Converge, give advice, follow it until ``after`` generations past the fade."""
+def run_loop(setup: Setup, tuner: Tuner, evaluator: Evaluator, args: argparse.Namespace) -> dict[str, Any]:
+    """Converge (``args.converge``), give advice, follow it until ``args.after`` generations past
+    the fade (at most ``args.max_generations`` in all); L_adv* from ``args.search_plans`` plans."""
+    converge, after, search_plans, max_generations = (
+        args.converge,
+        args.after,
+        args.search_plans,
+        args.max_generations,
+    )
     model, space = tuner.model, tuner.space
     started = time.perf_counter()
     tuner.run(max_generations=converge)
@@ -261,15 +259,7 @@ def run_mode(mode: str, args: argparse.Namespace) -> dict[str, Any]:
             checkpoint=None,
             log=lambda _line: None,
         )
-        return run_loop(
-            setup,
-            tuner,
-            evaluator,
-            converge=args.converge,
-            after=args.after,
-            search_plans=args.search_plans,
-            max_generations=args.max_generations,
-        )
+        return run_loop(setup, tuner, evaluator, args)
 
 
 def _cell(value: Any, spec: str) -> str:

@@ -40,7 +40,7 @@ import json
 import math
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -51,7 +51,6 @@ from dlmioc_ros.learning import (  # noqa: E402
     ProcessPoolEvaluator,
     SerialEvaluator,
     Tuner,
-    TunerOptions,
     evaluate_policies,
     imitation_loss,
 )
@@ -62,6 +61,7 @@ from dlmioc_ros.learning.synthetic import (  # noqa: E402
     sketch_demo,
 )
 from dlmioc_ros.planning import ParameterSpace, PlannerOptions  # noqa: E402
+from dlmioc_ros.training import TrainingConfig  # noqa: E402
 
 VARIANTS = ("full", "sketch", "final")
 
@@ -138,12 +138,15 @@ def run_variant(variant: str, setup: Setup, evaluator, model) -> dict:
         evaluator,
         model=model,
         rng=np.random.default_rng([setup.seed, 100 + VARIANTS.index(variant)]),
-        options=TunerOptions(
+        # the session's option mapping (TrainingConfig.tuner_options) plus the benchmark's warm start
+        options=replace(
+            TrainingConfig(
+                restarts=setup.restarts,
+                validation_share=setup.validation_share,
+                validation_min_demos=setup.validation_min_demos,
+                prior_weight=setup.prior_weight,
+            ).tuner_options(),
             warm_start=setup.warm_start,
-            restarts=setup.restarts,
-            validation_share=setup.validation_share,
-            validation_min_demos=setup.validation_min_demos,
-            prior_weight=setup.prior_weight,
         ),
         demos=train,
     )
@@ -322,26 +325,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.variant == "all":
             args.variant = "full"
     workers = args.workers if args.workers is not None else len(os.sched_getaffinity(0))
-    setups = [
-        Setup(
-            args.train,
-            args.test,
-            args.horizon,
-            args.noise,
-            args.max_time,
-            args.max_generations,
-            workers,
-            seed,
-            warm_start=args.warm_start,
-            correlation=args.correlation,
-            restarts=args.restarts,
-            validation_share=args.validation_share,
-            validation_patience=args.validation_patience,
-            validation_min_demos=args.validation_min_demos,
-            prior_weight=args.prior_weight,
-        )
-        for seed in args.seed
-    ]
+    # every Setup field but workers and seed is a flag of the same name
+    from_flags = {f.name: getattr(args, f.name) for f in fields(Setup) if f.name not in ("workers", "seed")}
+    setups = [Setup(**from_flags, workers=workers, seed=seed) for seed in args.seed]
     options = PlannerOptions(horizon=args.horizon, duration=2.0)
     spec = PlannerSpec.bundled_lwr(options)
     model = spec.build_model()

@@ -140,6 +140,14 @@ def result_document(result: TunerResult, space: ParameterSpace) -> dict[str, Any
     return document
 
 
+def _save_png(fig: Any, path: str | Path) -> None:
+    """Lay a figure out and write it as a PNG atomically (a reader never sees half a file)."""
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png")
+    atomic_write_bytes(path, buffer.getvalue())
+
+
 def plot_learning_curve(path: str | Path, history: Sequence[GenerationRecord], *, title: str = "") -> None:
     """Best, median and best-so-far loss per plan evaluation, log scale, failures marked."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -168,10 +176,7 @@ def plot_learning_curve(path: str | Path, history: Sequence[GenerationRecord], *
     ax.set_title(title or "learning curve")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper right", fontsize=8)
-    fig.tight_layout()
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png")
-    atomic_write_bytes(path, buffer.getvalue())
+    _save_png(fig, path)
 
 
 def write_results(
@@ -384,10 +389,7 @@ def plot_cross_validation(path: str | Path, table: CrossValidationTable, *, titl
     ax.set_ylabel("mean loss per demo")
     ax.set_title(title or "cross-validation", pad=18)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png")
-    atomic_write_bytes(path, buffer.getvalue())
+    _save_png(fig, path)
 
 
 # ---------------------------------------------------------------------- sensitivity
@@ -451,10 +453,7 @@ def plot_sensitivity(path: str | Path, report: SensitivityReport, *, title: str 
     scale = "the overall scale is free" if report.scale.classification == "free" else "see the scale's bar"
     ax.set_title(title or f"sensitivity of the loss to each θ entry ({scale})", pad=14)
     ax.grid(True, axis="x", alpha=0.3)
-    fig.tight_layout()
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png")
-    atomic_write_bytes(path, buffer.getvalue())
+    _save_png(fig, path)
 
 
 def write_sensitivity(

@@ -16,6 +16,7 @@ thread-safe) and a priority queue (live goals first, ``busy`` answers beyond ``m
 from __future__ import annotations
 
 import faulthandler
+import hashlib
 import math
 import os
 import signal
@@ -33,6 +34,7 @@ from rclpy.executors import ExternalShutdownException, Executor, MultiThreadedEx
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.serialization import serialize_message
 from rclpy.signals import SignalHandlerOptions
 
 from dlmioc_ros.errors import DlmiocError
@@ -47,6 +49,8 @@ from dlmioc_ros.robot.config import ROBOT_PARAMETERS, RobotConfig
 RCLError = _rclpy_impl.RCLError
 
 __all__ = [
+    "DEMO_HISTORY",
+    "DEMO_QOS",
     "LATCHED_QOS",
     "RELIABLE_QOS",
     "SENSOR_QOS",
@@ -58,6 +62,7 @@ __all__ = [
     "declare_options",
     "declare_model_parameters",
     "make_executor",
+    "message_digest",
     "option_checker",
     "read_model_config",
     "reject_non_finite",
@@ -73,6 +78,17 @@ LATCHED_QOS = QoSProfile(
 )
 # Requests, results and demos: nothing may be dropped; a deep queue absorbs a generation's burst.
 RELIABLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.RELIABLE)
+# Recorded demos (demos/trajectory): a tuner that (re)starts later still gets the publisher's last
+# DEMO_HISTORY demos and drops those it has by key (tuning_session.claim).  Both ends need it: a
+# transient-local subscription does not match a volatile publisher (``ros2 topic pub`` is
+# transient local by default; RViz's Publish Point is not, so demos/grasp stays RELIABLE_QOS).
+DEMO_HISTORY = 1000
+DEMO_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=DEMO_HISTORY,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 # Joint states: best-effort subscription matches both reliable and best-effort publishers.
 SENSOR_QOS = qos_profile_sensor_data
 
@@ -161,6 +177,70 @@ def option_checker(specs: Sequence[OptionSpec]) -> Callable[[Sequence[Parameter]
     return check
 
 
+_MODEL_PARAMETERS: tuple[tuple[str, object, str, dict[str, Any]], ...] = (
+    (
+        "robot_description",
+        "",
+        "URDF XML of the arm (robot_state_publisher convention); wins over urdf_path",
+        {},
+    ),
+    (
+        "urdf_path",
+        "",
+        "URDF file of the arm (a path or package://<pkg>/<path>); empty = the bundled KUKA LWR 4+",
+        {},
+    ),
+    ("end_effector", "lwr_palm", "end-effector frame (goal and sketch frame)", {}),
+    (
+        "planned_joints",
+        [],
+        "joints a plan moves; empty = the movable joints from the root to end_effector",
+        {"constraints": "movable joints of the URDF, no mimic joints"},
+    ),
+    (
+        "held_joints",
+        [],
+        "joints not planned held at held_positions (the others: mid-range; a mimic joint follows its leader)",
+        {"constraints": "movable joints of the URDF, not planned"},
+    ),
+    (
+        "held_positions",
+        [],
+        "position in rad or m of each held_joints entry",
+        {"constraints": "one per held joint, within its limits"},
+    ),
+    (
+        "key_points",
+        [kp.frame for kp in LWR_KEY_POINTS],
+        "key-point frames for costs, losses and obstacle checks",
+        {"constraints": "frames of the URDF", "dynamic": True},
+    ),
+    (
+        "key_point_radii",
+        [kp.radius for kp in LWR_KEY_POINTS],
+        "collision radius in m of each key point; empty = 0.05 each (the LWR's for its frames)",
+        {"constraints": "one per key point, >= 0, or empty", "dynamic": True},
+    ),
+    (
+        "default_posture",
+        list(LWR_DEFAULT_POSTURE),
+        "q_default in rad of the planned joints, model order; empty = mid-range (the default "
+        "applies to the LWR's joints only, mid-range elsewhere)",
+        {"constraints": "one per planned joint, within the limits, or empty", "dynamic": True},
+    ),
+    ("horizon", 20, "optimized steps T per plan", {"int_range": (3, 1000)}),
+    ("duration", 2.0, "motion duration in s", {"float_range": (0.1, 120.0)}),
+    (
+        "exposed_parameters",
+        [],
+        "θ entries the tuner searches, in order; empty = per-planned-joint velocity weights + "
+        "task/cylinder/posture weights",
+        {"constraints": "names of the θ registry (README), no repeats"},
+    ),
+)
+"""(name, default, description, descriptor options) of the read-only model parameters."""
+
+
 def declare_model_parameters(node: Node) -> None:
     """Robot model, key points, planner horizon and the θ layout (read-only: fixed at start).
 
@@ -168,84 +248,8 @@ def declare_model_parameters(node: Node) -> None:
     (``--ros-args --params-file robot.yaml``, README "Your robot"); their lists are dynamically
     typed, so an empty override (``-p default_posture:=[]``) means "the default for this robot".
     """
-    declare(
-        node,
-        "robot_description",
-        "",
-        "URDF XML of the arm (robot_state_publisher convention); wins over urdf_path",
-        read_only=True,
-    )
-    declare(
-        node,
-        "urdf_path",
-        "",
-        "URDF file of the arm (a path or package://<pkg>/<path>); empty = the bundled KUKA LWR 4+",
-        read_only=True,
-    )
-    declare(node, "end_effector", "lwr_palm", "end-effector frame (goal and sketch frame)", read_only=True)
-    declare(
-        node,
-        "planned_joints",
-        [],
-        "joints a plan moves; empty = the movable joints from the root to end_effector",
-        read_only=True,
-        constraints="movable joints of the URDF, no mimic joints",
-    )
-    declare(
-        node,
-        "held_joints",
-        [],
-        "joints not planned held at held_positions (the others: mid-range; a mimic joint follows its leader)",
-        read_only=True,
-        constraints="movable joints of the URDF, not planned",
-    )
-    declare(
-        node,
-        "held_positions",
-        [],
-        "position in rad or m of each held_joints entry",
-        read_only=True,
-        constraints="one per held joint, within its limits",
-    )
-    declare(
-        node,
-        "key_points",
-        [kp.frame for kp in LWR_KEY_POINTS],
-        "key-point frames for costs, losses and obstacle checks",
-        read_only=True,
-        constraints="frames of the URDF",
-        dynamic=True,
-    )
-    declare(
-        node,
-        "key_point_radii",
-        [kp.radius for kp in LWR_KEY_POINTS],
-        "collision radius in m of each key point; empty = 0.05 each (the LWR's for its frames)",
-        read_only=True,
-        constraints="one per key point, >= 0, or empty",
-        dynamic=True,
-    )
-    declare(
-        node,
-        "default_posture",
-        list(LWR_DEFAULT_POSTURE),
-        "q_default in rad of the planned joints, model order; empty = mid-range (the default "
-        "applies to the LWR's joints only, mid-range elsewhere)",
-        read_only=True,
-        constraints="one per planned joint, within the limits, or empty",
-        dynamic=True,
-    )
-    declare(node, "horizon", 20, "optimized steps T per plan", read_only=True, int_range=(3, 1000))
-    declare(node, "duration", 2.0, "motion duration in s", read_only=True, float_range=(0.1, 120.0))
-    declare(
-        node,
-        "exposed_parameters",
-        [],
-        "θ entries the tuner searches, in order; empty = per-planned-joint velocity weights + "
-        "task/cylinder/posture weights",
-        read_only=True,
-        constraints="names of the θ registry (README), no repeats",
-    )
+    for name, default, description, options in _MODEL_PARAMETERS:
+        declare(node, name, default, description, read_only=True, **options)
 
 
 EMPTY_DOUBLE_LISTS = ("held_positions",)
@@ -285,6 +289,11 @@ def read_model_config(node: Node) -> ModelConfig:
     except RobotModelError as err:
         raise NodeConfigError(str(err)) from err
     return ModelConfig(spec=spec, exposed=robot.exposed)
+
+
+def message_digest(msg: object) -> str:
+    """A digest of a message's serialized bytes: the same message met again (a replayed history)."""
+    return hashlib.sha1(serialize_message(msg), usedforsecurity=False).hexdigest()
 
 
 def reject_non_finite(params: Sequence[Parameter]) -> SetParametersResult:

@@ -244,6 +244,20 @@ class MotionOptimizer:
         value += 0.5 * mu * float(np.sum(shifted**2) - np.sum((lam_in / mu) ** 2))
         return value
 
+    def _newton_step(
+        self,
+        ev: Evaluation,
+        damping: float,
+        terms: tuple[np.ndarray, np.ndarray, np.ndarray | None],
+    ) -> np.ndarray | None:
+        """The damped Gauss-Newton step of the banded system plus the constraint terms (``None``
+        when the damped system is not positive definite)."""
+        assert ev.system is not None  # evaluated with derivatives
+        grad, blocks, sub = terms
+        return ev.system.solve(
+            self._index, damping, extra_grad=grad, extra_diagonal_blocks=blocks, extra_subdiagonal_blocks=sub
+        )
+
     def _constraint_terms(
         self,
         ev: Evaluation,
@@ -325,13 +339,7 @@ class MotionOptimizer:
                 break
             active = new_active
             grad, blocks, sub = self._constraint_terms(ev, lam_eq, lam_in, mu, active)
-            candidate = ev.system.solve(
-                self._index,
-                damping,
-                extra_grad=grad,
-                extra_diagonal_blocks=blocks,
-                extra_subdiagonal_blocks=sub,
-            )
+            candidate = self._newton_step(ev, damping, (grad, blocks, sub))
             if candidate is None:
                 return step
             refined = candidate
@@ -371,14 +379,9 @@ class MotionOptimizer:
                     ev = problem.evaluate(Q, derivatives=True)
                 assert ev.system is not None  # evaluated with derivatives
                 merit = self._merit(ev, lam_eq, lam_in, mu)
-                extra_grad, extra_blocks, extra_sub = self._constraint_terms(ev, lam_eq, lam_in, mu)
-                step = ev.system.solve(
-                    self._index,
-                    damping,
-                    extra_grad=extra_grad,
-                    extra_diagonal_blocks=extra_blocks,
-                    extra_subdiagonal_blocks=extra_sub,
-                )
+                terms = self._constraint_terms(ev, lam_eq, lam_in, mu)
+                extra_grad = terms[0]
+                step = self._newton_step(ev, damping, terms)
                 while step is None:
                     damping = max(damping * 10.0, 1e-6)
                     if damping > 1e6:
@@ -393,13 +396,7 @@ class MotionOptimizer:
                             start,
                             (lam_eq, lam_in, mu),
                         )
-                    step = ev.system.solve(
-                        self._index,
-                        damping,
-                        extra_grad=extra_grad,
-                        extra_diagonal_blocks=extra_blocks,
-                        extra_subdiagonal_blocks=extra_sub,
-                    )
+                    step = self._newton_step(ev, damping, terms)
                 if ev.ineq.size:
                     step = self._model_step(ev, lam_eq, lam_in, mu, damping, step, extra_grad)
                 slope = float(np.sum((ev.system.grad[1:] + extra_grad[1:]) * step))
