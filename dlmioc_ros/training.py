@@ -53,6 +53,7 @@ __all__ = [
     "open_tuner",
     "outlier_report",
     "split_for_session",
+    "write_current_results",
     "write_report",
 ]
 
@@ -334,6 +335,26 @@ def outlier_report(tuner: Tuner, threshold: float) -> OutlierReport:
     return find_outliers(losses, threshold=threshold)
 
 
+def _write_outliers(tuner: Tuner, config: TrainingConfig, output_dir: Path) -> None:
+    """The outliers under the published θ (``learning.outliers``), flagged in result.yaml."""
+    result_yaml = output_dir / "result.yaml"
+    if result_yaml.is_file():
+        document = yaml.safe_load(result_yaml.read_text()) or {}
+        document["outliers"] = {
+            "policy": config.outlier_policy,
+            **outlier_report(tuner, config.outlier_threshold).to_dict(),
+        }
+        atomic_write_text(result_yaml, yaml.safe_dump(document, sort_keys=False, allow_unicode=True))
+
+
+def write_current_results(tuner: Tuner, *, config: TrainingConfig, output_dir: Path) -> dict[str, Path]:
+    """What needs no planning (cheap enough for every few generations of a live tuner): result.yaml
+    with its outliers, history.csv and learning_curve.png."""
+    paths = write_results(output_dir, tuner.result(), tuner.space)
+    _write_outliers(tuner, config, output_dir)
+    return paths
+
+
 def write_report(
     tuner: Tuner,
     *,
@@ -359,14 +380,7 @@ def write_report(
             generation=tuner.generation,
         )
         paths.update(write_sensitivity(output_dir, report))
-    result_yaml = output_dir / "result.yaml"
-    if result_yaml.is_file():  # the outliers under the published θ, flagged (learning.outliers)
-        document = yaml.safe_load(result_yaml.read_text()) or {}
-        document["outliers"] = {
-            "policy": config.outlier_policy,
-            **outlier_report(tuner, config.outlier_threshold).to_dict(),
-        }
-        atomic_write_text(result_yaml, yaml.safe_dump(document, sort_keys=False, allow_unicode=True))
+    _write_outliers(tuner, config, output_dir)
     table = None
     if result.theta is not None and test_demos:
         initial = random_policy(tuner.space, np.random.default_rng(config.seed), config.domain)

@@ -4,6 +4,13 @@ Demos arrive at any time (``submit``, thread-safe) and are admitted between gene
 (``admit_queued``); generations run once ``min_demos`` are in and stop after ``max_generations``;
 ``finish`` writes the report; ``status_values`` / ``progress_values`` say what is going on.  The
 node (``dlmioc_ros.nodes.tuner``) converts messages to demos, calls these and publishes the results.
+
+Across restarts: the tuner checkpoint holds the demos, ``session_memory`` the drop counters and
+the inputs already seen (``claim``: a demo topic's history met again is taken in once).  A life-long
+session (no ``max_generations``) keeps its results current: every ``report_every`` generations and
+at shutdown (``close``) it writes result.yaml, history.csv and the learning curve, which need no
+planning (``training.write_current_results``); the full report (sensitivity, held-out table) is
+written at ``max_generations`` (``finish``).
 """
 
 from __future__ import annotations
@@ -11,7 +18,6 @@ from __future__ import annotations
 import math
 import queue
 import threading
-from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping, cast
@@ -25,12 +31,14 @@ from dlmioc_ros.learning.plausibility import DISCONTINUITY
 from dlmioc_ros.options import OptionError, OptionSpec, check_all
 from dlmioc_ros.planning import ParameterSpace
 from dlmioc_ros.robot import ArmModel
+from dlmioc_ros.session_memory import SessionMemory, sidecar_path
 from dlmioc_ros.training import (
     TrainingConfig,
     format_table,
     open_tuner,
     outlier_report,
     split_for_session,
+    write_current_results,
     write_report,
 )
 
@@ -77,6 +85,14 @@ TUNER_NODE_OPTIONS: tuple[OptionSpec, ...] = (
         "frame of sketches, grasp points, scene markers and best paths ('' is read as this frame)",
     ),
     OptionSpec("status_period", 1.0, "seconds between tuner/status messages", 0.05, 60.0),
+    OptionSpec(
+        "report_every",
+        10,
+        "write result.yaml, history.csv and learning_curve.png every this many generations and at "
+        "shutdown (the full report at max_generations); 0 = only at the end",
+        0,
+        1_000_000,
+    ),
 )
 """The tuner node's own parameters (the session's learning settings are ``training.TRAINING_OPTIONS``)."""
 
@@ -95,7 +111,7 @@ class SessionConfig:
         output_dir: results folder; None = no report.
         checkpoint: checkpoint file, resumed from when it exists; None = no checkpoints.
         max_generations, min_demos, evaluator, workers, job_timeout, heartbeat_timeout,
-        planner_wait, exit_when_done, world_frame, status_period: as the options say.
+        planner_wait, exit_when_done, world_frame, status_period, report_every: as the options say.
     """
 
     training: TrainingConfig
@@ -112,6 +128,7 @@ class SessionConfig:
     exit_when_done: bool
     world_frame: str = "world"
     status_period: float = 1.0
+    report_every: int = 10
 
     def __post_init__(self) -> None:
         scalars = {
@@ -174,39 +191,60 @@ class TuningSession:
         self.warn = warn or log
         self.outliers: OutlierReport = find_outliers({})  # under the published θ, after each generation
         self._warned_outliers: set[str] = set()
+        resuming = config.checkpoint is not None and config.checkpoint.is_file()
+        self.memory = SessionMemory.open(sidecar_path(config.checkpoint), resume=resuming)
         self.train, self.test = split_for_session(config.training, demos)
+        taken = self.memory.taken  # a bag demo removed since (an outlier) stays out
         self.tuner = open_tuner(
             config.training,
             model=model,
             space=space,
             evaluator=evaluator,
-            demos=self.train,
+            demos={k: d for k, d in self.train.items() if k not in taken},
             checkpoint=config.checkpoint,
             log=log,
         )
-        self._inbox: queue.Queue[tuple[str, str, Demonstration]] = queue.Queue()
-        self._lock = threading.Lock()
-        self._dropped: Counter[str] = Counter()
+        self.memory.take(self.tuner.demos)
+        self._reported_at: int | None = None  # the generation the results on disk are of
+        self._inbox: queue.Queue[tuple[str, str, Demonstration, str]] = queue.Queue()
         self.done = threading.Event()
         self.failure = ""  # why the loop died, if it did
 
     # ------------------------------------------------------------------ inputs (any thread)
-    def submit(self, key: str, demo: Demonstration, *, temporary: bool) -> None:
-        """Queue a demo for the next generation."""
-        self._inbox.put(("temporary" if temporary else "permanent", key, demo))
+    def claim(self, key: str, digest: str, *, temporary: bool) -> bool:
+        """Whether a live demo message (``digest``: of its bytes) is new; False for a permanent
+        demo whose key was taken in before (also by an earlier run) or the same message refused
+        before: the history of a transient-local topic after a restart, ignored (``repeated_demos``).
+        Temporary demos (volatile topics, keys in use are refused at admission) are always new."""
+        return temporary or self.memory.claim(key, digest)
 
-    def drop(self, reason: str, error: object = None) -> None:
+    def submit(self, key: str, demo: Demonstration, *, temporary: bool, digest: str = "") -> None:
+        """Queue a demo for the next generation (``digest``: remembered if the tuner refuses it)."""
+        self._inbox.put(("temporary" if temporary else "permanent", key, demo, digest))
+
+    def drop(self, reason: str, error: object = None, *, key: str = "", digest: str = "") -> bool:
         """Count an input that was dropped (the caller logs why); a demo rejected for a
-        discontinuity (``learning.plausibility``, ``error`` says so) also counts as ``discontinuity``."""
-        with self._lock:
-            self._dropped[reason] += 1
-            if error is not None and f"{DISCONTINUITY}:" in str(error):
-                self._dropped[DISCONTINUITY] += 1
+        discontinuity (``learning.plausibility``, ``error`` says so) also counts as ``discontinuity``.
+        With a ``digest`` the input is remembered (``claim``) and counted once across restarts:
+        False when it was refused before (not counted again)."""
+        if (key or digest) and not self.memory.refuse(key, digest):
+            return False
+        self.memory.count(reason)
+        if error is not None and f"{DISCONTINUITY}:" in str(error):
+            self.memory.count(DISCONTINUITY)
+        return True
 
     @property
     def dropped(self) -> dict[str, int]:
-        with self._lock:
-            return dict(self._dropped)
+        return self.memory.dropped
+
+    def persist(self) -> None:
+        """Write the session memory if it changed (the tuner checkpoints itself); a failure is
+        warned about and retried at the next call, the tuning goes on."""
+        try:
+            self.memory.save()
+        except OSError as err:
+            self.warn(f"could not write the session memory {self.memory.path}: {err}")
 
     # ------------------------------------------------------------------ the loop (tuning thread)
     def admit_queued(
@@ -223,8 +261,9 @@ class TuningSession:
         outcomes: list[tuple[str, str]] = []
         while True:
             try:
-                kind, key, demo = self._inbox.get_nowait()
+                kind, key, demo, digest = self._inbox.get_nowait()
             except queue.Empty:
+                self.persist()  # the keys taken in, after the tuner checkpointed their demos
                 return outcomes
             try:
                 if key in self.tuner.demos:
@@ -239,6 +278,7 @@ class TuningSession:
                     )
                 else:
                     self.tuner.add_demo(demo, key=key)
+                    self.memory.take([key])  # saved after the tuner's checkpoint holds the demo
                 outcomes.append((kind, ""))
                 self.log(f"added {kind} demo {key}; {len(self.tuner.demos)} demos in use")
                 if kind == "temporary":
@@ -249,7 +289,7 @@ class TuningSession:
                         f"{advice.remaining(self.tuner.generation, self.tuner.clock()):.3g} {unit}"
                     )
             except DlmiocError as err:
-                self.drop(kind)
+                self.drop(kind, key=key, digest=digest)
                 outcomes.append((kind, f"{key}: {err}"))
 
     @property
@@ -273,7 +313,34 @@ class TuningSession:
                 f"advice over: θ returns to the best permanent θ (loss {loss:.5g}, found in generation "
                 f"{'-' if best is None else best.generation}); the parked search resumes"
             )
+        every = self.config.report_every
+        if every and self.tuner.generation % every == 0 and not self.generations_done:  # finish reports
+            self.write_results()
+        self.persist()
         return record
+
+    def write_results(self) -> dict[str, Path]:
+        """The current result.yaml, history.csv and learning curve (no planning); a failure to
+        write them is warned about, the tuning goes on."""
+        if self.config.output_dir is None or self.tuner.generation == 0:
+            return {}
+        try:
+            paths = write_current_results(
+                self.tuner, config=self.config.training, output_dir=self.config.output_dir
+            )
+        except Exception as err:  # noqa: BLE001 - a full disk must not end a life-long tuner
+            self.warn(f"could not write the results of generation {self.tuner.generation}: {err}")
+            return {}
+        self._reported_at = self.tuner.generation
+        self.log(f"results of {self.tuner.generation} generations in {self.config.output_dir}")
+        return paths
+
+    def close(self) -> None:
+        """At shutdown, once no step runs: the current results (unless those on disk are of this
+        generation, e.g. the final report) and the session memory."""
+        if self._reported_at != self.tuner.generation:
+            self.write_results()
+        self.persist()
 
     def judge_outliers(self) -> OutlierReport:
         """Flag the permanent demos whose loss under the published θ is an outlier
@@ -327,6 +394,8 @@ class TuningSession:
                     self.log(line)
             for label, path in paths.items():
                 self.log(f"{label}: {path}")
+            self._reported_at = self.tuner.generation
+        self.persist()
         self.log("tuning finished")
 
     # ------------------------------------------------------------------ reports (any thread)
@@ -356,6 +425,7 @@ class TuningSession:
             "validation_demos": len(self.tuner.validation_keys),
             "outlier_policy": self.config.training.outlier_policy,
             "outliers": ",".join(self.outliers.flagged),
+            "repeated_demos": self.memory.repeated,
             **{f"outlier/{k}/z_score": self.outliers.scores[k] for k in self.outliers.flagged},
             **{f"dropped_{k}": v for k, v in sorted(self.dropped.items())},
             **self.advice_values(),
@@ -386,9 +456,6 @@ class TuningSession:
             f"best so far {record.best_so_far:.5g}, {record.evaluations} plans, {record.demos} demos "
             f"({record.advice} temporary), {record.failed_plans} failed, {record.wall_time:.2f} s"
         )
-        best = self.tuner.best
-        if record.best_changed and best is not None:
-            line += f"; θ published: {best.reason}"
         best = self.tuner.best
         if record.best_changed and best is not None:
             line += f"; θ published: {best.reason}"

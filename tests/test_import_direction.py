@@ -23,6 +23,8 @@ CORE = [
     "dlmioc_ros/training.py",
     "dlmioc_ros/planner_session.py",
     "dlmioc_ros/live_tuning.py",
+    "dlmioc_ros/tuning_session.py",
+    "dlmioc_ros/session_memory.py",
     "dlmioc_ros/resources.py",
 ]
 ADAPTERS = ["msg_adapters"]

@@ -7,7 +7,8 @@ demos rest-to-rest (``auto_segment``) or between the ``~/start_recording`` and
 ``~/stop_recording`` Trigger services (``recording.DemoSegmenter``).  Every finished demo is first
 written to its own rosbag2 directory ``<output_dir>/demo_NNNN/`` (``/scene`` +
 ``/demos/trajectory``, closed and fsynced: it survives a SIGKILL from then on), then published on
-``demos/trajectory`` (``header.stamp`` = its first sample's stamp, the demo key), then logged.
+``demos/trajectory`` (``header.stamp`` = its first sample's stamp, the demo key; transient local,
+the last ``DEMO_HISTORY`` demos, for a tuner that joins later), then logged.
 ``demo_recorder/status`` reports the state, demos saved, every dropped sample by reason and the
 matched ``joint_states`` publishers and ``demos/trajectory`` subscribers, every ``status_period``
 seconds and after each trigger.  Parameters: README "Node interfaces"; the rules (which samples
@@ -37,6 +38,7 @@ from visualization_msgs.msg import MarkerArray
 
 from dlmioc_ros.errors import DlmiocError
 from dlmioc_ros.nodes.common import (
+    DEMO_QOS,
     LATCHED_QOS,
     RELIABLE_QOS,
     SENSOR_QOS,
@@ -84,7 +86,8 @@ class DemoRecorderNode(Node):
         self.joint_names: tuple[str, ...] = model.joint_names
         self.writer = DemoBagWriter(self.config.output_dir, storage=self.config.storage)
         self._types = rclpy_types()
-        self.demo_pub = self.create_publisher(JointTrajectory, "demos/trajectory", RELIABLE_QOS)
+        # transient local: a tuner that was down when a demo went out still gets it (README)
+        self.demo_pub = self.create_publisher(JointTrajectory, "demos/trajectory", DEMO_QOS)
         self.status_pub = self.create_publisher(DiagnosticArray, "demo_recorder/status", RELIABLE_QOS)
         self.session = RecorderSession(
             self.joint_names,

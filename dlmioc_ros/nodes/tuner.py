@@ -5,6 +5,8 @@ Thin: parameters -> ``SessionConfig``; demo messages -> ``msg_adapters.demos`` -
 driven by ``live_tuning`` (the loop step, frames, live-demo preconditions); generations are
 planned by planner nodes (``RemotePlannerEvaluator``, in-process fallback) or in this process.
 Topics, parameters, frames, best plans and paths: README "Running the nodes", "Node interfaces".
+Recorded demos (``demos/trajectory``) are transient local (``DEMO_QOS``): a restarted tuner gets the
+recorder's history again and takes in only the demos it has not seen (``TuningSession.claim``).
 
 Threads (``nodes.common``): demo, scene and joint-state callbacks share the default callback
 group and only convert and queue; a timer in the tuning group runs one loop step at a time
@@ -33,16 +35,9 @@ from dlmioc_ros.learning import Demonstration, ProcessPoolEvaluator, SerialEvalu
 from dlmioc_ros.learning.dispatch import DispatchOptions
 from dlmioc_ros.live_tuning import LiveInputs, Step, ThetaLatch, TuningLoop
 from dlmioc_ros.live_tuning import best_plan_stamps, drop_reason, expected_frame, live_key
-from dlmioc_ros.nodes.common import (
-    LATCHED_QOS,
-    RELIABLE_QOS,
-    SENSOR_QOS,
-    declare_model_parameters,
-    declare_options,
-    option_checker,
-    read_model_config,
-    run_node,
-)
+from dlmioc_ros.nodes.common import DEMO_QOS, LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
+from dlmioc_ros.nodes.common import declare_model_parameters, declare_options, message_digest
+from dlmioc_ros.nodes.common import option_checker, read_model_config, run_node
 from dlmioc_ros.nodes.remote_evaluator import RemotePlannerEvaluator
 from dlmioc_ros.training import TRAINING_OPTIONS, TrainingConfig
 from dlmioc_ros.tuning_session import TUNER_NODE_OPTIONS, SessionConfig, TuningSession
@@ -96,8 +91,8 @@ class TunerNode(Node):
         kw = {"model": self.model, "space": self.space, "evaluator": self.evaluator, "log": log.info}
         self.session = TuningSession(cfg, demos=demos, warn=log.warning, **kw)
         self.tuner, self.done = self.session.tuner, self.session.done  # done: set when the loop ended
-        for error in errors:
-            self._drop("bag", error)
+        for error in errors:  # the digest: a bad bag is counted once across restarts
+            self._drop("bag", error, digest=f"bag:{error}")
         self.loop = TuningLoop(self.session, log=log.info, fatal=log.fatal)
         pub = self.create_publisher
         self.theta_pub = pub(Float64MultiArray, "theta", LATCHED_QOS)
@@ -112,7 +107,9 @@ class TunerNode(Node):
         for kind, msg_type in (("trajectory", JointTrajectory), ("sketch", PathMsg), ("grasp", PointStamped)):
             for temporary in (False, True):
                 topic = f"demos/{'temporary/' if temporary else ''}{kind}"
-                self.create_subscription(msg_type, topic, self._on_demo(kind, temporary), RELIABLE_QOS)
+                # kept by the recorder (a restarted tuner gets them); sketches, grasps, advice: volatile
+                qos = DEMO_QOS if kind == "trajectory" and not temporary else RELIABLE_QOS
+                self.create_subscription(msg_type, topic, self._on_demo(kind, temporary), qos)
         self._publish_theta()
         self.get_logger().info(
             f"tuner ready: d = {self.space.dim} ({', '.join(self.space.names)}), "
@@ -136,8 +133,8 @@ class TunerNode(Node):
         )
 
     # ------------------------------------------------------------------ inputs (default group)
-    def _drop(self, reason: str, error: str) -> None:
-        self.session.drop(reason, error)
+    def _drop(self, reason: str, error: str, *, key: str = "", digest: str = "") -> None:
+        self.session.drop(reason, error, key=key, digest=digest)
         self.get_logger().error(f"dropped {reason}: {error}")
 
     def _on_scene(self, msg: MarkerArray) -> None:
@@ -156,11 +153,13 @@ class TunerNode(Node):
 
     def _on_demo(self, kind: str, temporary: bool) -> Callable[[Any], None]:
         def callback(msg: Any) -> None:
+            key, digest = "", "" if temporary else message_digest(msg)
             try:
                 key = live_key(demo_key(msg), temporary=temporary)
-                self.session.submit(key, self._demo(kind, msg, key), temporary=temporary)
+                if self.session.claim(key, digest, temporary=temporary):  # else: seen (a replayed history)
+                    self.session.submit(key, self._demo(kind, msg, key), temporary=temporary, digest=digest)
             except DlmiocError as err:
-                self._drop(drop_reason(kind, temporary=temporary), str(err))
+                self._drop(drop_reason(kind, temporary=temporary), str(err), key=key, digest=digest)
 
         return callback
 
@@ -237,6 +236,7 @@ class TunerNode(Node):
             self.abandoned_work = True
             self.get_logger().error(f"the generation did not end within {STOP_GRACE} s; exiting without it")
         elif hasattr(self, "evaluator"):
+            self.session.close()  # no step runs: the current results and the session memory
             self.evaluator.close()
         super().destroy_node()
 

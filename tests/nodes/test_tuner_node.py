@@ -46,7 +46,7 @@ from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
 import msg_adapters as ma  # noqa: E402
-from dlmioc_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS, make_executor  # noqa: E402
+from dlmioc_ros.nodes.common import DEMO_QOS, LATCHED_QOS, RELIABLE_QOS, make_executor  # noqa: E402
 from dlmioc_ros.nodes.tuner import TunerNode  # noqa: E402
 from dlmioc_ros.planning import GraspObject, ParameterSpace, PlanningContext, Sphere  # noqa: E402
 from dlmioc_ros.learning import PlanJob  # noqa: E402
@@ -506,7 +506,7 @@ def test_two_planners_share_the_load_and_a_killed_one_does_not_stall(
             "min_demos": 7,
         },
     )
-    demo_pub = graph.node.create_publisher(JointTrajectory, "demos/trajectory", RELIABLE_QOS)
+    demo_pub = graph.node.create_publisher(JointTrajectory, "demos/trajectory", DEMO_QOS)
     graph.wait_tuner()
 
     def heard(planner: str) -> bool:  # the tuner opens plan_requests/<id> at the planner's first heartbeat
@@ -800,7 +800,7 @@ class InProcess:
             "joint_states": JointState,
             "scene": MarkerArray,
         }
-        qos = {"scene": LATCHED_QOS}
+        qos = {"scene": LATCHED_QOS, "demos/trajectory": DEMO_QOS}  # the tuner's QoS, as a recorder's
         self.pubs = {
             t: self.helper.create_publisher(k, t, qos.get(t, RELIABLE_QOS)) for t, k in kinds.items()
         }
@@ -963,9 +963,9 @@ def test_sketches_grasp_points_and_scenes_in_another_frame_are_dropped(
     errors: list[tuple[str, str]] = []
     drop = TunerNode._drop
 
-    def recording_drop(self: TunerNode, reason: str, error: str) -> None:
+    def recording_drop(self: TunerNode, reason: str, error: str, **kw: str) -> None:
         errors.append((reason, error))
-        drop(self, reason, error)
+        drop(self, reason, error, **kw)
 
     monkeypatch.setattr(TunerNode, "_drop", recording_drop)
     rng = np.random.default_rng(3)
