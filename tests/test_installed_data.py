@@ -1,5 +1,7 @@
 """Installed data: a non-editable wheel, installed into a temporary folder outside the source tree,
-finds its sample bags and robot files (``share/dlmioc_ros/...`` data files, robot package data)."""
+finds its sample bags and robot files (``share/dlmioc_ros/...`` data files, robot package data);
+its ``dlmioc_session`` and ``train_from_bags`` use the installed bags (the colcon install's twin
+check is in tests/test_package_build.py)."""
 
 from __future__ import annotations
 
@@ -9,6 +11,8 @@ import sys
 from pathlib import Path
 
 import pytest
+
+from installed_package import check_installed_finds_the_sample_bags, installed_env
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -23,22 +27,17 @@ def test_a_wheel_installed_outside_the_source_tree_finds_the_bags_and_robot_file
     install = [sys.executable, "-m", "pip", "install", "--no-deps", "--prefix", str(prefix), str(wheel)]
     subprocess.run(install, check=True, capture_output=True, timeout=600)
     (site,) = prefix.glob("lib/python*/site-packages")
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "AMENT_PREFIX_PATH")}
     # the installed copy, not the checkout; its share/ is found through AMENT_PREFIX_PATH
-    env.update(PYTHONPATH=str(site), AMENT_PREFIX_PATH=str(prefix))
+    env = installed_env(os.environ, prefix, site)
     probe = (
-        "import dlmioc_ros, sys; from dlmioc_ros.training import default_bag_path; "
-        "from dlmioc_ros.resources import resolve_uri; "
-        "print(dlmioc_ros.__file__); print(default_bag_path()); "
-        "print(resolve_uri('package://dlmioc_ros/robots/arm6_gripper.yaml'))"
+        "import dlmioc_ros, sys; from dlmioc_ros.resources import resolve_uri; "
+        "print(dlmioc_ros.__file__); print(resolve_uri('package://dlmioc_ros/robots/arm6_gripper.yaml'))"
     )
     out = subprocess.run(
         [sys.executable, "-c", probe], cwd=tmp_path, env=env, check=True, capture_output=True, text=True
     ).stdout.split()
     assert out[0].startswith(str(site))
-    assert Path(out[1]) == prefix / "share" / "dlmioc_ros" / "bags" / "sample"
-    assert sorted(p.name for p in Path(out[1]).iterdir() if p.is_dir())[:2] == ["demo_0001", "demo_0002"]
-    assert Path(out[2]).is_file()
+    assert Path(out[1]).is_file()
     helped = subprocess.run(
         [sys.executable, "-m", "dlmioc_ros.cli.train", "--help"],
         cwd=tmp_path,
@@ -47,3 +46,6 @@ def test_a_wheel_installed_outside_the_source_tree_finds_the_bags_and_robot_file
         text=True,
     )
     assert helped.returncode == 0 and "--robot" in helped.stdout
+    check_installed_finds_the_sample_bags(
+        prefix=prefix, site=site, scripts=prefix / "bin", env=env, cwd=tmp_path
+    )

@@ -1,4 +1,7 @@
 """The package builds with colcon the way a ROS 2 workspace builds it, and its executables run.
+From the install (its ``PYTHONPATH`` and ``AMENT_PREFIX_PATH``, as its ``setup.sh`` sets them, and
+a working directory outside the source tree) ``dlmioc_session`` and ``train_from_bags`` find the
+sample bags under ``share/dlmioc_ros/`` (tests/installed_package.py).
 
 The source is copied into ``<tmp>/ws/src/dlmioc_ros`` (without .git, .venv and build leftovers),
 built with the colcon of this interpreter's environment, and checked for what ``ros2 run`` and
@@ -17,6 +20,8 @@ import warnings
 from pathlib import Path
 
 import pytest
+
+from installed_package import check_installed_finds_the_sample_bags, installed_env
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGE = "dlmioc_ros"
@@ -172,3 +177,7 @@ def test_colcon_build_installs_package(tmp_path: Path) -> None:
     )
     assert help_run.returncode == 0, f"plan_demo --help failed:\n{help_run.stdout}\n{help_run.stderr}"
     assert "usage" in help_run.stdout.lower(), help_run.stdout
+
+    check_installed_finds_the_sample_bags(
+        prefix=prefix, site=site, scripts=lib, env=installed_env(env, prefix, site), cwd=tmp_path
+    )

@@ -1,7 +1,7 @@
 """dlmioc_session: the main job — planner nodes + a tuner replaying bags, then one live plan request.
 
     dlmioc_session [--bags DIR] [--robot robot.yaml] [--planners 2] [--generations 25] [--output DIR]
-                   [--domain-id N]
+                   [--domain-id N] [--dry-run]
 
 1. Starts ``--planners`` planner nodes and a tuner node (the real entry points, as processes) in an
    isolated ROS domain on this machine (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``).
@@ -9,8 +9,10 @@
    some out, runs the CMA-ES generations on the planners and prints progress per generation,
    then the learned θ, the held-out table and where the learning curve went; it publishes θ.
 3. This process then asks a planner for one live plan (a ``joint_states`` start and a
-   ``goal_pose``) and prints the answer, which the planner computed with the learned θ.
-Everything is stopped at the end; the exit code is 0 only if every step worked.
+   ``goal_pose``) and prints the answer, which the planner computed with the learned θ (and keeps
+   it in ``live_plan.yaml``: joints, start, end, goal error, θ id).
+Everything is stopped at the end; the exit code is 0 only if every step worked.  ``--dry-run``
+resolves the bags and the robot file, prints them and starts nothing (an installed package's check).
 """
 
 from __future__ import annotations
@@ -159,9 +161,13 @@ class SessionClient:
             got["summary"] = {
                 "points": len(times),
                 "duration_s": float(times[-1]),
+                "goal": goal.tolist(),
                 "goal_error_mm": float(1e3 * np.linalg.norm(end - goal)),
                 "path_points": int(len(path_points(got["path"]))) if "path" in got else 0,
                 "theta_id": str(got["trajectory"].header.frame_id).removeprefix("theta/"),
+                "joint_names": [str(n) for n in got["trajectory"].joint_names],
+                "start": positions[0].tolist(),
+                "end": positions[-1].tolist(),
             }
         return got
 
@@ -201,17 +207,26 @@ def main(args: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--static-peers", nargs="*", default=(), help="ROS_STATIC_PEERS: hosts of remote planners"
     )
+    parser.add_argument(
+        "--dry-run", action="store_true", help="resolve and print the bags and the robot file; start nothing"
+    )
     opts = parser.parse_args(args)
     try:
-        bags = opts.bags or default_bag_path()
+        bags = (opts.bags or default_bag_path()).resolve()
         robot = opts.robot.resolve() if opts.robot else None
         if robot is not None:
             robot_spec(robot)  # a bad robot file fails here, not in every node
     except DlmiocError as err:
         print(f"dlmioc_session: {err}", file=sys.stderr)
         return 2
+    if not bags.exists():
+        print(f"dlmioc_session: no bags at {bags}", file=sys.stderr)
+        return 2
     output = opts.output or Path("results") / f"session-{datetime.now():%Y%m%d-%H%M%S}"
     output = output.resolve()
+    if opts.dry_run:
+        print(f"dlmioc_session: bags {bags}, robot {robot or 'bundled LWR'}, results {output}")
+        return 0
     domain = (
         opts.domain_id if opts.domain_id is not None else 120 + int.from_bytes(os.urandom(2), "little") % 100
     )
@@ -245,7 +260,7 @@ def main(args: Sequence[str] | None = None) -> int:
         tuner_cmd = node_command(
             "tuner",
             {
-                "bags": [str(Path(bags).resolve())],
+                "bags": [str(bags)],
                 "output_dir": str(output),
                 "max_generations": opts.generations,
                 "seed": opts.seed,
@@ -281,8 +296,9 @@ def main(args: Sequence[str] | None = None) -> int:
         print(
             f"planned_trajectory: {summary['points']} points over {summary['duration_s']:.2f} s, "
             f"end-effector goal error {summary['goal_error_mm']:.2f} mm; "
-            f"planned_path with {summary['path_points']} poses"
+            f"planned_path with {summary['path_points']} poses; joints {','.join(summary['joint_names'])}"
         )
+        (output / "live_plan.yaml").write_text(yaml.safe_dump(summary, sort_keys=False))
         print(
             "θ in use by the planners: "
             + ", ".join(f"{n}={v:.3f}" for n, v in zip(theta_label.split(","), theta_values))
@@ -299,7 +315,13 @@ def main(args: Sequence[str] | None = None) -> int:
         )
         if not same:
             return 1
-        for name in ("result.yaml", "cross_validation.md", "learning_curve.png", "cross_validation.png"):
+        for name in (
+            "result.yaml",
+            "live_plan.yaml",
+            "cross_validation.md",
+            "learning_curve.png",
+            "cross_validation.png",
+        ):
             if (output / name).exists():
                 print(f"{name}: {output / name}")
         print(f"dlmioc_session: done in {time.monotonic() - started:.0f} s")

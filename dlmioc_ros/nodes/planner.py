@@ -170,7 +170,7 @@ class PlannerNode(Node):
 
     def _on_goal_joints(self, msg: JointState) -> None:
         try:
-            positions = joint_state_positions(msg, self.joint_names, allow_extra=False)
+            positions = joint_state_positions(msg, self.joint_names)  # extra joints ignored
             self.session.submit_live(self.session.joint_goal(positions))
         except DlmiocError as err:
             self._drop("goal", err)

@@ -1,17 +1,21 @@
 """A robot that is not bundled through the command-line tools, with ``--robot`` only.
 
 Bags recorded from the 6-DoF gripper arm (joint trajectories that also carry both finger joints)
-train offline with ``train_from_bags --robot``; ``plan_demo`` and ``benchmarks/plan_speed.py`` plan
-its six arm joints.
+train offline with ``train_from_bags --robot`` and go through the main job, ``dlmioc_session
+--bags --robot`` (planner and tuner processes, then a live plan of the six arm joints);
+``plan_demo`` and ``benchmarks/plan_speed.py`` plan its six arm joints.
 """
 
 from __future__ import annotations
 
+import csv
 import importlib.util
 import json
+import os
 from pathlib import Path
 
 import numpy as np
+import pytest
 import yaml
 
 from dlmioc_ros.cli import plan_demo, train
@@ -82,3 +86,43 @@ def test_plan_demo_and_plan_speed_plan_the_six_arm_joints(tmp_path, capsys):
     payload = json.loads(figures.read_text())
     assert payload["settings"]["robot"] == str(ROBOT_FILE)
     assert len(payload["settings"]["default_posture"]) == 6
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_the_main_job_learns_on_bags_of_the_gripper_robot_and_plans_its_arm_only(
+    ros_env: dict[str, str],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    pytest.importorskip("rclpy")
+    from dlmioc_ros.cli import session
+
+    # the node processes import this checkout; ros_env has confined os.environ to a private domain
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
+    write_gripper_bags(tmp_path / "bags", 6)
+    output = tmp_path / "session"
+    argv = ["--bags", str(tmp_path / "bags"), "--robot", str(ROBOT_FILE), "--output", str(output)]
+    argv += ["--planners", "1", "--generations", "3", "--domain-id", ros_env["ROS_DOMAIN_ID"]]
+    code = session.main([*argv, "--quiet-planners"])
+    out = capsys.readouterr().out
+    assert code == 0, out[-3000:]
+    assert "is the learned one in result.yaml" in out
+    result = yaml.safe_load((output / "result.yaml").read_text())
+    assert (result["generations"], result["failed_plans"]) == (3, 0)
+    with open(output / "cross_validation.csv", newline="") as handle:  # every bag's demo was used
+        demos = {(row["policy"], row["set"]): int(row["demos"]) for row in csv.DictReader(handle)}
+    assert (demos[("learned", "train")], demos[("learned", "test")]) == (4, 2)
+    assert [n for n in result["theta"] if n.startswith("joint_velocity/")] == [
+        f"joint_velocity/{n}" for n in ARM6
+    ]
+    # the live plan came back from the planner, planned with the learned θ: the six arm joints from
+    # the start the session sent to the goal; the fingers are not in it, so they never move
+    live = yaml.safe_load((output / "live_plan.yaml").read_text())
+    assert live["joint_names"] == list(ARM6)
+    model = PlannerSpec.from_robot(RobotConfig.from_file(ROBOT_FILE), PlannerOptions()).build_model()
+    np.testing.assert_allclose(live["start"], model.default_posture, atol=1e-9)
+    end = model.end_effector_positions(np.asarray(live["end"])[None])[0]
+    assert np.linalg.norm(end - np.asarray(live["goal"])) == pytest.approx(live["goal_error_mm"] / 1e3)
+    assert live["goal_error_mm"] < 2.0

@@ -37,7 +37,7 @@ def test_the_main_job_learns_from_the_sample_bags_and_plans_with_the_learned_the
     )
     out = capsys.readouterr().out
     assert code == 0, out[-3000:]
-    assert "that θ is the learned one in result.yaml" in out
+    assert "stamped on the plan) is the learned one in result.yaml" in out
     assert "end-effector goal error" in out
     result = yaml.safe_load((output / "result.yaml").read_text())
     assert result["generations"] == 5 and len(result["theta"]) == 12

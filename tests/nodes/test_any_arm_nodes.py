@@ -93,7 +93,8 @@ def test_the_planner_plans_only_the_arm_joints_of_the_robot_file_and_reaches_the
     helper.create_subscription(JointTrajectory, "planned_trajectory", got.put, RELIABLE_QOS)
     joints = helper.create_publisher(JointState, "joint_states", SENSOR_QOS)
     goals = helper.create_publisher(PoseStamped, "goal_pose", RELIABLE_QOS)
-    wait_until(lambda: joints.get_subscription_count() and goals.get_subscription_count(), 10.0, "planner")
+    joint_goals = helper.create_publisher(JointState, "goal_joints", RELIABLE_QOS)
+    wait_until(lambda: all(p.get_subscription_count() for p in (joints, goals, joint_goals)), 10.0, "planner")
     q_start = Q0 + np.array([0.1, -0.1, 0.1, 0.2, -0.1, 0.3])
     names, positions = arm_and_fingers(q_start, (0.03, 0.03))
     wait_until(
@@ -115,7 +116,17 @@ def test_the_planner_plans_only_the_arm_joints_of_the_robot_file_and_reaches_the
     _, q = ma.joint_trajectory_arrays(trajectory, ARM6)
     np.testing.assert_allclose(q[0], q_start, atol=1e-9)
     assert np.linalg.norm(MODEL.end_effector_positions(q[-1:])[0] - goal) < 2e-3
-    assert planner.session.counts()["dropped_joint_states"] == 0
+    # a joint goal that names the fingers too: they are ignored, the arm goes to its six values
+    q_goal = q_start + np.array([0.3, 0.2, -0.2, 0.1, 0.2, -0.3])
+    names, positions = arm_and_fingers(q_goal, (0.04, 0.04))
+    joint_goals.publish(JointState(name=names, position=positions))
+    trajectory = got.get(timeout=30.0)
+    assert tuple(trajectory.joint_names) == ARM6
+    _, q = ma.joint_trajectory_arrays(trajectory, ARM6)
+    np.testing.assert_allclose(q[0], q_start, atol=1e-9)
+    assert np.max(np.abs(q[-1] - q_goal)) < 2e-3
+    wait_until(lambda: planner.session.counts()["live_plans"] == 2, 10.0, "the second live plan counted")
+    assert planner.session.counts()["dropped"] == 0
 
 
 def test_the_recorder_segments_a_stream_that_also_carries_moving_fingers(graph, tmp_path):

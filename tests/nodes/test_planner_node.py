@@ -271,15 +271,15 @@ def test_live_goal_pose_gives_trajectory_and_path(graph: Graph) -> None:
 
 
 @pytest.mark.ros
-def test_live_goal_joints_plans_from_the_latest_state(graph: Graph) -> None:
+def test_live_goal_joints_plans_from_the_latest_state_ignoring_extra_joints(graph: Graph) -> None:
     q_goal = np.array([0.8, 0.2, -0.3, 1.0, 0.4, -0.8, 0.5])
     latest = START + np.array([0.1, 0.0, 0.0, -0.1, 0.0, 0.0, 0.2])
     graph.send_state(START)
     graph.send_state(latest)  # the plan must leave from this one, not the first
     order = [2, 0, 6, 1, 5, 3, 4]  # message order differs from the model's
-    graph.publish(
-        "goal_joints", JointState(name=[graph.names[i] for i in order], position=q_goal[order].tolist())
-    )
+    # joints the planner does not plan (a gripper's, any other) are ignored, NaN included
+    names = ["gripper", *(graph.names[i] for i in order), "other_joint"]
+    graph.publish("goal_joints", JointState(name=names, position=[0.02, *q_goal[order], math.nan]))
     trajectory, path = graph.get("planned_trajectory"), graph.get("planned_path")
     times, q = ma.joint_trajectory_arrays(trajectory, graph.names)
     assert q.shape == (21, 7)
@@ -377,14 +377,13 @@ def test_bad_inputs_are_dropped_and_the_node_keeps_serving(graph: Graph) -> None
     nan_pose.pose.position.y = math.nan
     graph.publish("goal_pose", nan_pose)
     graph.send_goal(GOAL, frame="map")  # unknown frame
-    graph.publish("goal_joints", JointState(name=["x1", *names[1:]], position=START.tolist()))
     graph.publish(
-        "goal_joints", JointState(name=[*names, "gripper"], position=[*START.tolist(), 0.0])
-    )  # unknown joint
+        "goal_joints", JointState(name=["x1", *names[1:]], position=START.tolist())
+    )  # a planned joint missing (the extra x1 does not stand in for it)
     graph.publish(
         "goal_joints", JointState(name=names, position=(START + 5.0).tolist())
     )  # outside the limits
-    graph.counts_reach(dropped_goal=5)
+    graph.counts_reach(dropped_goal=4)
     graph.send_goal((3.0, 0.0, 0.5))  # beyond the arm's reach: planned, fails, nothing published
     graph.counts_reach(served=1, failed=1)
     # (nothing published: the first trajectory and path received below are those of the good goal)
@@ -393,7 +392,7 @@ def test_bad_inputs_are_dropped_and_the_node_keeps_serving(graph: Graph) -> None
     graph.counts_reach(dropped_scene=1)
     assert not graph.planner.session.scene_ok
     graph.send_goal(GOAL)  # refused while the scene is invalid
-    graph.counts_reach(dropped_goal=6)
+    graph.counts_reach(dropped_goal=5)
 
     # a request for another arm (a joint name this planner does not have): answered "rejected"
     job = PlanJob(
@@ -430,7 +429,7 @@ def test_bad_inputs_are_dropped_and_the_node_keeps_serving(graph: Graph) -> None
     np.testing.assert_allclose(
         points, graph.model.end_effector_positions(q), atol=1e-9
     )  # this plan's path, not another's
-    graph.counts_reach(served=3, failed=1, live_plans=1, dropped=4 + 2 + 6 + 1 + 2)
+    graph.counts_reach(served=3, failed=1, live_plans=1, dropped=4 + 2 + 5 + 1 + 2)
     assert graph.inbox["planned_trajectory"].empty() and graph.inbox["planned_path"].empty()
     heartbeat = ma.diagnostic_status(graph.get("planner_heartbeat"), PLANNER_ID)
     assert {
