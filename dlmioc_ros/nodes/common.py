@@ -34,7 +34,6 @@ from rclpy.executors import ExternalShutdownException, Executor, MultiThreadedEx
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from rclpy.serialization import serialize_message
 from rclpy.signals import SignalHandlerOptions
 
 from dlmioc_ros.errors import DlmiocError
@@ -292,8 +291,12 @@ def read_model_config(node: Node) -> ModelConfig:
 
 
 def message_digest(msg: object) -> str:
-    """A digest of a message's serialized bytes: the same message met again (a replayed history)."""
-    return hashlib.sha1(serialize_message(msg), usedforsecurity=False).hexdigest()
+    """A digest of a message's field values: the same message met again (a replayed history).
+
+    From ``repr`` (every field, floats exactly, any NaN as ``nan``), not from the serialized
+    bytes: those differed between two processes for the same message with a NaN in it, so a
+    restarted tuner took a refused message for a new one."""
+    return hashlib.sha1(repr(msg).encode(), usedforsecurity=False).hexdigest()
 
 
 def reject_non_finite(params: Sequence[Parameter]) -> SetParametersResult:
