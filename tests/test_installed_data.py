@@ -24,7 +24,18 @@ def test_a_wheel_installed_outside_the_source_tree_finds_the_bags_and_robot_file
     subprocess.run([*build, str(ROOT)], check=True, capture_output=True, timeout=600)
     (wheel,) = wheels.glob("dlmioc_ros-*.whl")
     prefix = tmp_path / "prefix"
-    install = [sys.executable, "-m", "pip", "install", "--no-deps", "--prefix", str(prefix), str(wheel)]
+    # --ignore-installed: without it pip uninstalls the test venv's own (editable) dlmioc_ros first
+    install = [
+        sys.executable,
+        "-m",
+        "pip",
+        "install",
+        "--no-deps",
+        "--ignore-installed",
+        "--prefix",
+        str(prefix),
+    ]
+    install.append(str(wheel))
     subprocess.run(install, check=True, capture_output=True, timeout=600)
     (site,) = prefix.glob("lib/python*/site-packages")
     # the installed copy, not the checkout; its share/ is found through AMENT_PREFIX_PATH
