@@ -108,6 +108,7 @@ class SessionClient:
     def live_plan_request(self, *, timeout: float, robot: Path | None = None) -> dict[str, object]:
         """Publish a start joint state and a goal pose; wait for the planner's trajectory and θ."""
         rclpy, node = self._rclpy, self.node
+        from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PoseStamped
         from nav_msgs.msg import Path as PathMsg
         from sensor_msgs.msg import JointState
@@ -128,13 +129,27 @@ class SessionClient:
         node.create_subscription(
             Float64MultiArray, "theta", lambda m: got.__setitem__("theta", m), LATCHED_QOS
         )
+        ids: dict[str, str] = {}  # planner → id of the θ it plans with (its heartbeat)
+
+        def on_heartbeat(msg: DiagnosticArray) -> None:
+            for status in msg.status:
+                ids.update({status.name: kv.value for kv in status.values if kv.key == "theta_id"})
+
+        node.create_subscription(DiagnosticArray, "planner_heartbeat", on_heartbeat, RELIABLE_QOS)
         joint_pub = node.create_publisher(JointState, "joint_states", RELIABLE_QOS)
         goal_pub = node.create_publisher(PoseStamped, "goal_pose", RELIABLE_QOS)
         q_start = np.array(model.default_posture)
         goal = np.array([0.45, 0.40, 0.40])
         deadline = time.monotonic() + timeout
+
+        def theta_in_use() -> bool:  # every planner heard from plans with the latched θ
+            learned = theta_id(np.asarray(got["theta"].data, dtype=float)) if "theta" in got else None
+            return bool(ids) and all(v == learned for v in ids.values())
+
         while time.monotonic() < deadline and (
-            goal_pub.get_subscription_count() == 0 or joint_pub.get_subscription_count() == 0
+            goal_pub.get_subscription_count() == 0
+            or joint_pub.get_subscription_count() == 0
+            or not theta_in_use()
         ):
             rclpy.spin_once(node, timeout_sec=0.1)
         sent = False
