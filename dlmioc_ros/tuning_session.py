@@ -29,7 +29,7 @@ from dlmioc_ros.learning.dispatch import DispatchOptions
 from dlmioc_ros.learning.outliers import OutlierReport, find_outliers
 from dlmioc_ros.learning.plausibility import DISCONTINUITY
 from dlmioc_ros.options import OptionError, OptionSpec, check_all
-from dlmioc_ros.planning import ParameterSpace
+from dlmioc_ros.planning import ParameterSpace, theta_id
 from dlmioc_ros.robot import ArmModel
 from dlmioc_ros.session_memory import SessionMemory, sidecar_path
 from dlmioc_ros.training import (
@@ -458,7 +458,7 @@ class TuningSession:
         )
         best = self.tuner.best
         if record.best_changed and best is not None:
-            line += f"; θ published: {best.reason}"
+            line += f"; θ {theta_id(best.theta)} published: {best.reason}"
         for state in self.tuner.advice_status():
             line += (
                 f"; advice {state.key}: share {state.weight:.3g}, loss {state.loss:.4g}, "
