@@ -232,10 +232,7 @@ def advice_states(
     return states
 
 
-def shares_at(
-    temporary: Mapping[str, TemporaryDemo], generation: int, now: float, keys: Sequence[str] | None = None
-) -> dict[str, float]:
-    """Current share of every (or the given) advice demo that is still active."""
-    wanted = temporary if keys is None else {k: temporary[k] for k in keys if k in temporary}
-    shares = {k: t.weight_at(generation, now) for k, t in wanted.items()}
+def shares_at(temporary: Mapping[str, TemporaryDemo], generation: int, now: float) -> dict[str, float]:
+    """Current share of every advice demo that is still active."""
+    shares = {k: t.weight_at(generation, now) for k, t in temporary.items()}
     return {k: s for k, s in shares.items() if s > 0.0}
