@@ -210,6 +210,8 @@ class _Instrument:
         @functools.wraps(original)
         def wrapper(*args, **kwargs):
             key = label(args, kwargs)
+            if key == "kinematics" and instrument._inside and instrument._inside[-1].startswith("kinematics"):
+                return original(*args, **kwargs)  # kinematics -> frame_kinematics: counted once
             if key == "pinocchio":  # the per-configuration path (few configurations, other joints)
                 q = np.asarray(args[1])
                 rows = 1 if q.ndim == 1 else q.shape[0]
@@ -236,7 +238,8 @@ class _Instrument:
             lambda a, k: "evaluate with derivatives" if k.get("derivatives") else "evaluate, values only",
         )
         self._wrap(ArmModel, "kinematics", lambda a, k: "kinematics")
-        self._wrap(ArmModel, "kinematics_reference", lambda a, k: "pinocchio")
+        self._wrap(ArmModel, "frame_kinematics", lambda a, k: "kinematics")  # the planner's path
+        self._wrap(ArmModel, "_reference_spatial", lambda a, k: "pinocchio")  # per-configuration passes
         self._wrap(BlockSystem, "solve", lambda a, k: "banded GN solve")
         self._wrap(planning.MotionOptimizer, "_inverse_kinematics", lambda a, k: "IK initial guess")
         self._wrap(planning.MotionOptimizer, "_precheck", lambda a, k: "prechecks")

@@ -25,7 +25,7 @@ from dlmioc_ros.planning.geometry import cylindrical_coordinates, obstacle_axis_
 from dlmioc_ros.planning.options import PlannerOptions
 from dlmioc_ros.planning.parameters import TERM_NAMES, CostWeights
 from dlmioc_ros.planning.scene import GraspObject, JointGoal, PlanningContext, PlanningError, PositionGoal
-from dlmioc_ros.robot.model import ArmModel
+from dlmioc_ros.robot.model import ArmModel, FrameJacobians
 
 __all__ = ["Problem", "Evaluation", "TERM_NAMES", "GraspProfile"]
 
@@ -106,7 +106,8 @@ class Problem:
         self.weights = weights
         self.n = n
         self.T = options.horizon
-        self.dt = options.duration / options.horizon
+        # The context's own duration (a learned timing) wins over the planner's fixed one.
+        self.dt = (context.duration or options.duration) / options.horizon
         self.q_default = model.default_posture
 
         # Frames evaluated in one kinematics pass: key points, then goal / orientation / grasp frames.
@@ -200,19 +201,24 @@ class Problem:
             frac = self.interval_fractions[:, None, None]
             between = (1.0 - frac) * Q[None, :-1] + frac * Q[None, 1:]  # (S, T, n)
             configurations = np.concatenate([Q, between.reshape(-1, n)])
-        pos, rot, jac = self.model.kinematics(
+        # Jacobians stay factored (FrameJacobians): the terms expand the few they need densely,
+        # the obstacle rows contract theirs directly (``FrameJacobians.project``).
+        all_pos, rot, all_jac = self.model.frame_kinematics(
             configurations, self.frames, jacobians=derivatives, rotations=self.rotation_slots
         )
-        sub_pos, sub_jac = pos[T + 1 :], None if jac is None else jac[T + 1 :]
-        pos, rot, jac = pos[: T + 1], rot[: T + 1], None if jac is None else jac[: T + 1]
+        pos, rot = all_pos[: T + 1], rot[: T + 1]
+        jac = None if all_jac is None else all_jac.configurations(slice(0, T + 1))
         system = BlockSystem(T, n, blocks=self._smooth_blocks.copy()) if derivatives else None
         terms: dict[str, float] = {}
         rows = np.arange(1, T + 1)
 
+        # Terms whose weights are all zero are skipped (exactly 0, no derivatives): the tuner and
+        # vs_komo often zero most of them, and each costs a dozen small numpy calls.
         # Joint velocity: Σ_t w_j dt ((q_t − q_{t−1})/dt)²  -> residual sqrt(w_j/dt) Δq.
-        dq = np.diff(Q, axis=0)
-        c_vel = np.sqrt(w.joint_velocity / dt)
-        terms["joint_velocity"] = float(np.sum((c_vel * dq) ** 2))
+        terms["joint_velocity"] = 0.0
+        if np.any(w.joint_velocity):
+            c_vel = np.sqrt(w.joint_velocity / dt)
+            terms["joint_velocity"] = float(np.sum((c_vel * np.diff(Q, axis=0)) ** 2))
         # Joint acceleration with rest padding: Σ_{t=0..T} w_j dt (Δ²q_t / dt²)².
         padded = np.vstack([Q[:1], Q, Q[-1:]])
         ddq = padded[2:] - 2.0 * padded[1:-1] + padded[:-2]
@@ -222,34 +228,38 @@ class Problem:
             system.grad += self._smoothness_gradient(Q)
 
         # Joint-limit proximity: Σ_t w dt max(0, q − (q_max − ε), (q_min + ε) − q)².
-        eps = self.options.joint_limit_margin
-        over = Q[1:] - (self.model.upper - eps)
-        under = (self.model.lower + eps) - Q[1:]
-        viol = np.maximum(np.maximum(over, under), 0.0)
         c_jl = w.joint_limit * dt
-        terms["joint_limit"] = float(c_jl * np.sum(viol**2))
-        if system is not None and c_jl > 0:
-            sign = np.where(over > under, 1.0, -1.0) * (viol > 0)
-            grad = np.zeros_like(Q)
-            hdiag = np.zeros_like(Q)
-            grad[1:] = 2.0 * c_jl * viol * sign
-            hdiag[1:] = 2.0 * c_jl * (viol > 0)
-            system.add_diagonal(grad, hdiag)
+        terms["joint_limit"] = 0.0
+        if c_jl > 0:
+            eps = self.options.joint_limit_margin
+            over = Q[1:] - (self.model.upper - eps)
+            under = (self.model.lower + eps) - Q[1:]
+            viol = np.maximum(np.maximum(over, under), 0.0)
+            terms["joint_limit"] = float(c_jl * np.sum(viol**2))
+            if system is not None:
+                sign = np.where(over > under, 1.0, -1.0) * (viol > 0)
+                grad = np.zeros_like(Q)
+                hdiag = np.zeros_like(Q)
+                grad[1:] = 2.0 * c_jl * viol * sign
+                hdiag[1:] = 2.0 * c_jl * (viol > 0)
+                system.add_diagonal(grad, hdiag)
 
         # Running and terminal posture potentials.
-        dev = Q[1:] - self.q_default
         c_post = 0.5 * w.posture * dt
-        terms["posture"] = float(c_post * np.sum(dev**2))
-        dev_t = Q[-1] - self.q_default
-        terms["terminal_posture"] = float(0.5 * w.terminal_posture * np.sum(dev_t**2))
-        if system is not None:
-            grad = np.zeros_like(Q)
-            hdiag = np.zeros_like(Q)
-            grad[1:] = 2.0 * c_post * dev
-            hdiag[1:] = 2.0 * c_post
-            grad[-1] += w.terminal_posture * dev_t
-            hdiag[-1] += w.terminal_posture
-            system.add_diagonal(grad, hdiag)
+        terms["posture"] = terms["terminal_posture"] = 0.0
+        if c_post > 0 or w.terminal_posture > 0:
+            dev = Q[1:] - self.q_default
+            terms["posture"] = float(c_post * np.sum(dev**2))
+            dev_t = Q[-1] - self.q_default
+            terms["terminal_posture"] = float(0.5 * w.terminal_posture * np.sum(dev_t**2))
+            if system is not None:
+                grad = np.zeros_like(Q)
+                hdiag = np.zeros_like(Q)
+                grad[1:] = 2.0 * c_post * dev
+                hdiag[1:] = 2.0 * c_post
+                grad[-1] += w.terminal_posture * dev_t
+                hdiag[-1] += w.terminal_posture
+                system.add_diagonal(grad, hdiag)
 
         self._task_velocity(pos, jac, system, terms, rows)
         self._orientation(rot, jac, system, terms, rows)
@@ -261,7 +271,7 @@ class Problem:
                 system.grad *= self.cost_scale
                 system.blocks *= self.cost_scale
         eq, eq_jac = self._goal(Q, pos, rot, jac)
-        ineq, ineq_jac, ineq_jac_prev = self._inequalities(Q, pos, jac, sub_pos, sub_jac)
+        ineq, ineq_jac, ineq_jac_prev = self._inequalities(Q, all_pos, all_jac)
         return Evaluation(
             terms=terms,
             eq=eq,
@@ -285,16 +295,22 @@ class Problem:
     def _task_velocity(
         self,
         pos: np.ndarray,
-        jac: np.ndarray | None,
+        jac: FrameJacobians | None,
         system: BlockSystem | None,
         terms: dict[str, float],
         rows: np.ndarray,
     ) -> None:
         """½ Σ_t Σ_k ‖d/dt φ(x_k)‖² dt with φ = ambient coordinates ⊕ weighted cylindrical ones."""
         w, dt = self.weights, self.dt
-        X = pos[:, self.task_slots]  # (T+1, K, 3)
-        JX = jac[:, self.task_slots, :3] if jac is not None else None  # (T+1, K, 3, n)
         c_amb = np.sqrt(w.task_velocity / (2.0 * dt))
+        c_rad = np.sqrt(w.cylinder_radial / (2.0 * dt))
+        c_ang = np.sqrt(w.cylinder_angular / (2.0 * dt))
+        cylinder = bool(self.obstacles) and (c_rad > 0 or c_ang > 0)
+        if c_amb == 0 and not cylinder:  # no part has weight: skip (and the dense Jacobians)
+            terms["task_velocity"] = terms["cylinder_radial"] = terms["cylinder_angular"] = 0.0
+            return
+        X = pos[:, self.task_slots]  # (T+1, K, 3)
+        JX = jac[:, self.task_slots, :3] if jac is not None else None  # (T+1, K, 3, n), dense
         dX = X[1:] - X[:-1]
         terms["task_velocity"] = float(np.sum((c_amb * dX) ** 2))
         # Residuals of all parts are stacked and added to the system in one call (fewer, larger
@@ -311,11 +327,9 @@ class Problem:
             res_parts.append((c_amb * dX).reshape(S, K * 3))
             jt_parts.append((c_amb * JX[1:]).reshape(S, K * 3, -1))
             jp_parts.append((-c_amb * JX[:-1]).reshape(S, K * 3, -1))
-        c_rad = np.sqrt(w.cylinder_radial / (2.0 * dt))
-        c_ang = np.sqrt(w.cylinder_angular / (2.0 * dt))
         terms["cylinder_radial"] = 0.0
         terms["cylinder_angular"] = 0.0
-        if self.obstacles and (c_rad > 0 or c_ang > 0):
+        if cylinder:
             ell2 = self.options.obstacle_influence**2
             JX2 = np.concatenate([JX, JX], axis=1) if JX is not None else None  # radial and angular rows
             for obstacle, frame in zip(self.obstacles, self._obstacle_frames):
@@ -362,7 +376,7 @@ class Problem:
     def _orientation(
         self,
         rot: np.ndarray,
-        jac: np.ndarray | None,
+        jac: FrameJacobians | None,
         system: BlockSystem | None,
         terms: dict[str, float],
         rows: np.ndarray,
@@ -386,7 +400,7 @@ class Problem:
             system.add_residuals(rows, residual, [(0, j)])
 
     def _grasp(
-        self, pos: np.ndarray, jac: np.ndarray | None, system: BlockSystem | None, terms: dict[str, float]
+        self, pos: np.ndarray, jac: FrameJacobians | None, system: BlockSystem | None, terms: dict[str, float]
     ) -> None:
         """Terminal grasp potential of the palm against the object (paper V-E)."""
         if self.grasp is None:
@@ -433,7 +447,7 @@ class Problem:
         system.blocks[-1, 0] += w.grasp_axis * jh.T @ jh + max(g2, 0.0) * np.outer(jz, jz)
 
     def _goal(
-        self, Q: np.ndarray, pos: np.ndarray, rot: np.ndarray, jac: np.ndarray | None
+        self, Q: np.ndarray, pos: np.ndarray, rot: np.ndarray, jac: FrameJacobians | None
     ) -> tuple[np.ndarray, np.ndarray | None]:
         goal = self.context.goal
         if goal is None:
@@ -452,16 +466,12 @@ class Problem:
         return np.concatenate(h), (np.vstack(j) if jac is not None else None)
 
     def _inequalities(
-        self,
-        Q: np.ndarray,
-        pos: np.ndarray,
-        jac: np.ndarray | None,
-        sub_pos: np.ndarray,
-        sub_jac: np.ndarray | None,
+        self, Q: np.ndarray, pos: np.ndarray, jac: FrameJacobians | None
     ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
         """Per step t = 1..T: joint limits (2n), obstacle clearance per (key point, obstacle) at q_t,
         then (``n_interval`` columns) the same per interval sample between q_{t−1} and q_t.
 
+        ``pos`` / ``jac`` cover the waypoints q_0..q_T followed by the (S, T) interval samples.
         Returns the values, ∂/∂q_t of every column and ∂/∂q_{t−1} of the interval columns.
         """
         q = Q[1:]
@@ -473,12 +483,10 @@ class Problem:
             jparts = [self._limit_jacobian]
         if self.obstacles and self.collision_slots.size:
             S, K = self.interval_fractions.size, self.collision_slots.size
-            # Waypoints t = 1..T and interval samples (S, T) in one array per obstacle.
-            X = np.concatenate([pos[1:, self.collision_slots], sub_pos[:, self.collision_slots]])
-            JX = None
-            if jac is not None:
-                assert sub_jac is not None  # evaluated with derivatives
-                JX = np.concatenate([jac[1:, self.collision_slots, :3], sub_jac[:, self.collision_slots, :3]])
+            # Waypoints t = 1..T and interval samples (S, T) in one array per obstacle: rows 1.. of
+            # the evaluated configurations.
+            X = pos[1:, self.collision_slots]
+            sampled = None if jac is None else jac.configurations(slice(1, None))
             margin = self.options.obstacle_margin + self.collision_radii
             interval_values, interval_jac = [], []
             for obstacle in self.obstacles:
@@ -487,14 +495,15 @@ class Problem:
                 parts.append(values[:T])
                 if S:
                     interval_values.append(values[T:].reshape(S, T, K).transpose(1, 0, 2).reshape(T, S * K))
-                if JX is not None:
-                    dg = -_rows_times(g_s, JX)  # ((1 + S) T, K, n) ∂/∂ of the sampled configuration
+                if sampled is not None:
+                    # ((1 + S) T, K, n) ∂/∂ of the sampled configuration, without the dense Jacobians.
+                    dg = -sampled.project(g_s, self.collision_slots)
                     jparts.append(dg[:T])
                     if S:
                         interval_jac.append(dg[T:].reshape(S, T, K, -1).transpose(1, 0, 2, 3))
             if S:
                 parts.extend(interval_values)
-                if JX is not None:
+                if jac is not None:
                     # q(s) = (1 − s) q_{t−1} + s q_t: the chain rule splits each row's Jacobian.
                     frac = self.interval_fractions[None, :, None, None]
                     for dg_sub in interval_jac:  # (T, S, K, n)

@@ -6,9 +6,11 @@ The inner loop minimizes the augmented Lagrangian with Gauss-Newton steps on the
 system (banded Cholesky) and an Armijo backtracking line search; the outer loop updates the
 multipliers (PHR rule) and grows the penalty when the violation stalls.  Early outer iterations
 solve the inner problem inexactly (two steps), and each step's inequality active set is refined on
-the linearized PHR model, so that the full step is almost always accepted.  A ``WarmStart`` — the
-previous trajectory, its multipliers and penalty — lets a nearby problem (the tuner's next θ) start
-close to its solution.
+the linearized PHR model, so that the full step is almost always accepted.  The inner loop ends on
+a step below ``step_tolerance``, or on a full step after which the next one, predicted from the
+contraction of the last two, would be.  A ``WarmStart`` — the previous trajectory, its multipliers
+and penalty — lets a nearby problem (the tuner's next θ) start close to its solution; its first
+outer iteration is then an exact one.
 """
 
 from __future__ import annotations
@@ -135,7 +137,8 @@ class MotionOptimizer:
                 None,
             )
         Q, lam_eq, lam_in, mu = self._initial_state(problem, warm_start)
-        return self._augmented_lagrangian(problem, Q, lam_eq, lam_in, mu, start)
+        restarted = warm_start is not None and self._multipliers_fit(problem, warm_start)
+        return self._augmented_lagrangian(problem, Q, lam_eq, lam_in, mu, start, restarted=restarted)
 
     def make_problem(self, context: PlanningContext, weights: CostWeights) -> Problem:
         """The objective and constraints ``solve`` minimizes; a subclass returning a ``Problem``
@@ -198,7 +201,7 @@ class MotionOptimizer:
             Q += fade * (q0 - Q[0])
             Q = np.clip(Q, self.model.lower, self.model.upper)
             Q[0] = q0
-            if warm.eq_multipliers.shape == lam_eq.shape and warm.ineq_multipliers.shape == lam_in.shape:
+            if self._multipliers_fit(problem, warm):
                 lam_eq = warm.eq_multipliers.copy()
                 lam_in = warm.ineq_multipliers.copy()
                 mu = float(warm.penalty)
@@ -212,6 +215,16 @@ class MotionOptimizer:
             return np.tile(q0, (T + 1, 1)), lam_eq, lam_in, mu
         alpha = np.linspace(0.0, 1.0, T + 1)[:, None]
         return q0 + alpha * (q_end - q0), lam_eq, lam_in, mu
+
+    @staticmethod
+    def _multipliers_fit(problem: Problem, warm: WarmStart) -> bool:
+        """The warm start's trajectory and multipliers have this problem's shapes (so they are used)."""
+        return (
+            warm.trajectory.shape == (problem.T + 1, problem.n)
+            and bool(np.all(np.isfinite(warm.trajectory)))
+            and warm.eq_multipliers.shape == (problem.n_eq,)
+            and warm.ineq_multipliers.shape == (problem.T, problem.n_ineq)
+        )
 
     def _inverse_kinematics(self, problem: Problem, goal: PositionGoal) -> np.ndarray:
         """A few damped least-squares steps from q_0 towards the goal position (initial guess only).
@@ -284,20 +297,26 @@ class MotionOptimizer:
         shifted = ev.ineq + lam_in / mu  # (T, m_i)
         if active is None:
             active = shifted > 0.0
-        if np.any(active):
-            J = ev.ineq_jac  # (T, m_i, n); only active rows contribute
-            weighted = np.where(active, shifted, 0.0)
-            grad[1:] += mu * (weighted[:, None, :] @ J)[:, 0]
-            Jw = J * active[:, :, None]
+        # Only the columns active at some step enter the products (a column inactive at every step
+        # contributes exact zeros): a few of the (key point, obstacle) rows, rarely a joint limit.
+        columns = np.flatnonzero(active.any(axis=0))
+        if columns.size:
+            J = ev.ineq_jac[:, columns]  # (T, a, n)
+            on = active[:, columns]
+            w = np.where(on, shifted[:, columns], 0.0)
+            grad[1:] += mu * (w[:, None, :] @ J)[:, 0]
+            Jw = J * on[:, :, None]
             blocks[1:] += mu * (Jw.transpose(0, 2, 1) @ J)
             P = ev.ineq_jac_prev  # (T, m_c, n) of the last m_c columns: they also move q_{t−1}
-            if P is not None and P.shape[1]:
-                m_c = P.shape[1]
-                grad[:-1] += mu * (weighted[:, None, -m_c:] @ P)[:, 0]
-                Pw = P * active[:, -m_c:, None]
-                blocks[:-1] += mu * (Pw.transpose(0, 2, 1) @ P)
+            first = ev.ineq.shape[1] - (0 if P is None else P.shape[1])
+            interval = columns >= first
+            if P is not None and interval.any():
+                Pc = P[:, columns[interval] - first]
+                grad[:-1] += mu * (w[:, None, interval] @ Pc)[:, 0]
+                Pw = Pc * on[:, interval, None]
+                blocks[:-1] += mu * (Pw.transpose(0, 2, 1) @ Pc)
                 sub = np.zeros((T + 1, n, n))
-                sub[1:] = mu * (Jw[:, -m_c:].transpose(0, 2, 1) @ P)
+                sub[1:] = mu * (Jw[:, interval].transpose(0, 2, 1) @ Pc)
         return grad, blocks, sub
 
     def _predicted(self, ev: Evaluation, shifted: np.ndarray, step: np.ndarray) -> np.ndarray:
@@ -309,6 +328,13 @@ class MotionOptimizer:
             previous = np.concatenate([np.zeros((1, step.shape[1])), step[:-1]])  # q_0 stays put
             predicted[:, -P.shape[1] :] += (P @ previous[:, :, None])[..., 0]
         return predicted
+
+    def _predicted_violation(self, ev: Evaluation, step: np.ndarray) -> float:
+        """Largest constraint violation after ``step`` on the constraints' linearization at ``ev``."""
+        assert ev.eq_jac is not None  # ev carries derivatives
+        goal = float(np.max(np.abs(ev.eq + ev.eq_jac @ step[-1]))) if ev.eq.size else 0.0
+        ineq = float(np.max(self._predicted(ev, ev.ineq, step))) if ev.ineq.size else 0.0
+        return max(goal, ineq, 0.0)
 
     def _model_step(
         self,
@@ -355,6 +381,8 @@ class MotionOptimizer:
         lam_in: np.ndarray,
         mu: float,
         start: float,
+        *,
+        restarted: bool = False,
     ) -> PlanResult:
         opts = self.options
         total_steps = 0
@@ -366,6 +394,10 @@ class MotionOptimizer:
         )
         # ``ev`` always describes Q; it carries derivatives when the last accepted trial had them.
         ev = problem.evaluate(Q, derivatives=True)
+        if restarted:
+            # Multipliers and penalty of a nearby solve: they are not "far off", so the first outer
+            # iteration need not be an inexact one (that forced a second outer iteration).
+            prev_violation = max(_violations(ev, problem.n))
         outer = 0
         for outer in range(1, opts.max_outer_iterations + 1):
             inner_converged = False
@@ -374,6 +406,7 @@ class MotionOptimizer:
             inner_limit = opts.max_inner_iterations
             if prev_violation > _EARLY_VIOLATION * opts.constraint_tolerance:
                 inner_limit = min(inner_limit, _EARLY_INNER_STEPS)
+            previous_full = 0.0  # size of the last full (α = 1) step at these multipliers; 0: none
             for _ in range(inner_limit):
                 if ev.system is None:
                     ev = problem.evaluate(Q, derivatives=True)
@@ -401,13 +434,27 @@ class MotionOptimizer:
                     step = self._model_step(ev, lam_eq, lam_in, mu, damping, step, extra_grad)
                 slope = float(np.sum((ev.system.grad[1:] + extra_grad[1:]) * step))
                 total_steps += 1
-                # Backtracking (Armijo).  The full step is evaluated with derivatives: it is
-                # accepted almost always and then serves as the next linearization point.
+                # Backtracking (Armijo).  The full step is evaluated with derivatives (unless it is
+                # ``final``, below): it is accepted almost always and then serves as the next
+                # linearization point.
                 alpha, trial_ev, trial = 1.0, None, None
+                # Gauss-Newton on the AL converges linearly here: successive full steps shrink by a
+                # rate r.  Once the step the next iteration would take, r × this one, is below the
+                # tolerance, this full step ends the inner loop (the rule "stop after a step below
+                # the tolerance" would spend one more evaluation and step to find that out).
+                size = float(np.max(np.abs(step)))
+                rate = size / previous_full if previous_full > 0.0 else np.inf
+                contracted = rate <= _CONTRACTION_RATE and rate * size < opts.step_tolerance
+                # A step that ends the inner loop if accepted in full and meets the constraints on
+                # their linearization (so that the solve most likely ends too) needs no derivatives
+                # at its trial (re-evaluated at the loop top if the solve goes on after all).
+                final = (size < opts.step_tolerance or contracted) and self._predicted_violation(
+                    ev, step
+                ) <= opts.constraint_tolerance
                 for attempt in range(12):
                     trial = Q.copy()
                     trial[1:] += alpha * step
-                    trial_ev = problem.evaluate(trial, derivatives=attempt == 0)
+                    trial_ev = problem.evaluate(trial, derivatives=attempt == 0 and not final)
                     trial_merit = self._merit(trial_ev, lam_eq, lam_in, mu)
                     if np.isfinite(trial_merit) and trial_merit <= merit + 1e-4 * alpha * slope:
                         break
@@ -421,8 +468,9 @@ class MotionOptimizer:
                     continue
                 damping = max(damping / 3.0, 1e-9) if alpha == 1.0 else min(damping * 3.0, 1e6)
                 Q, ev = trial, trial_ev
-                small_step = alpha * float(np.max(np.abs(step))) < opts.step_tolerance
+                small_step = alpha * size < opts.step_tolerance or (alpha == 1.0 and contracted)
                 small_gain = merit - trial_merit < 1e-9 * (1.0 + abs(merit))
+                previous_full = size if alpha == 1.0 else 0.0
                 if small_step or small_gain:
                     inner_converged = True
                     break
@@ -494,6 +542,9 @@ class MotionOptimizer:
 # last multiplier update exceeds _EARLY_VIOLATION × constraint_tolerance (inexact early AL solves).
 _EARLY_INNER_STEPS = 2
 _EARLY_VIOLATION = 10.0
+# Inner loop: a full step ends it when it is at most this fraction of the previous full step and
+# the next one, predicted at the same rate, falls below ``step_tolerance``.
+_CONTRACTION_RATE = 0.5
 # Semismooth-Newton passes that refine a step's inequality active set (MotionOptimizer._model_step).
 _MODEL_PASSES = 5
 

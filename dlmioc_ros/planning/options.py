@@ -37,7 +37,8 @@ class PlannerOptions:
         max_inner_iterations: Gauss-Newton steps per outer iteration at most.
         constraint_tolerance: violation (m / rad) at which the outer loop stops.
         success_tolerance: violation (m / rad) up to which a plan counts as successful (goal 1 mm).
-        step_tolerance: inner loop stops when the largest joint step is below this (rad).
+        step_tolerance: inner loop stops when the largest joint step is below this (rad), or
+            when the next step, predicted from the contraction of the last two full steps, would be.
         penalty_initial: initial augmented-Lagrangian penalty μ.
         penalty_growth: factor by which μ grows when the violation does not shrink fast enough.
         penalty_max: cap on μ.

@@ -6,6 +6,7 @@ model's joint order (``ArmModel.joint_names``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Union
 
@@ -23,7 +24,11 @@ __all__ = [
     "PositionGoal",
     "Sphere",
     "Goal",
+    "MAX_DURATION",
 ]
+
+# Longest motion a context may ask for, in seconds (the nodes' ``duration`` parameter range).
+MAX_DURATION = 120.0
 
 
 class PlanningError(DlmiocError, ValueError):
@@ -205,12 +210,15 @@ class PlanningContext:
             whose terminal potential then decides where the hand ends.
         obstacles: spheres and capped cylinders the key points keep a margin from.
         grasp_object: optional object for the grasp terminal potential.
+        duration: motion duration in seconds (rest to rest; the time step is duration / T), e.g.
+            from a learned duration model; ``None`` = the planner's ``PlannerOptions.duration``.
     """
 
     q_start: np.ndarray
     goal: Goal | None
     obstacles: tuple[Obstacle, ...] = field(default=())
     grasp_object: GraspObject | None = None
+    duration: float | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "q_start", _vector(self.q_start, "PlanningContext.q_start"))
@@ -228,6 +236,13 @@ class PlanningContext:
                     f"got {type(obstacle).__name__}"
                 )
         object.__setattr__(self, "obstacles", obstacles)
+        if self.duration is not None:
+            duration = float(self.duration)
+            if not (math.isfinite(duration) and 0.0 < duration <= MAX_DURATION):
+                raise PlanningError(
+                    f"PlanningContext.duration must be in (0, {MAX_DURATION}] s, got {self.duration!r}"
+                )
+            object.__setattr__(self, "duration", duration)
         if isinstance(self.goal, JointGoal) and self.goal.positions.shape != self.q_start.shape:
             raise PlanningError(
                 f"JointGoal.positions shape {self.goal.positions.shape} does not match q_start "

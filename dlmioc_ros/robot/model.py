@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 import pinocchio as pin
@@ -17,6 +17,7 @@ from dlmioc_ros.errors import DlmiocError
 
 __all__ = [
     "ArmModel",
+    "FrameJacobians",
     "KeyPoint",
     "RobotModelError",
     "TrajectoryKinematics",
@@ -81,6 +82,85 @@ class TrajectoryKinematics:
 
     positions: np.ndarray
     jacobians: np.ndarray | None
+
+
+class FrameJacobians:
+    """Frame Jacobians of N configurations in factored form: what the planner's hot path needs.
+
+    Every frame Jacobian (LOCAL_WORLD_ALIGNED) of a chain of 1-DoF joints follows from one (6, n)
+    spatial Jacobian per configuration — the joints' twists at the world origin, rows (v; ω) —
+    and the frame's position p: linear part mask ⊙ (v + ω × p), angular part mask ⊙ ω, with mask
+    the joints that move the frame.  Keeping this form (N × 6 × n numbers instead of N × F × 6 × n)
+    makes the kinematics cheap, and ``project`` contracts row vectors with the linear parts without
+    ever forming them (obstacle-distance gradients of many key points).
+
+    Indexing ``jac[t, f]`` / ``jac[t, f, rows]`` (t, f: int, slice or index array, not both arrays)
+    expands those Jacobians densely, like the (N, F, 6, n) array ``ArmModel.kinematics`` returns.
+
+    Attributes:
+        positions: (N, F, 3) frame positions.
+        spatial: (N, 6, n) joint twists at the world origin (rows 0-2 v, 3-5 ω; world axes).
+        mask: (F, n) 1 where joint j moves frame f, else 0.
+    """
+
+    def __init__(self, positions: np.ndarray, spatial: np.ndarray, mask: np.ndarray) -> None:
+        self.positions, self.spatial, self.mask = positions, spatial, mask
+
+    @property
+    def shape(self) -> tuple[int, int, int, int]:
+        n_t, n_f = self.positions.shape[:2]
+        return n_t, n_f, 6, self.spatial.shape[-1]
+
+    def configurations(self, selection: slice) -> "FrameJacobians":
+        """The same frames at a slice of the configurations (views, no copies)."""
+        return FrameJacobians(self.positions[selection], self.spatial[selection], self.mask)
+
+    def __getitem__(self, key: tuple[Any, ...]) -> np.ndarray:
+        t, f, *rest = key
+        if np.ndim(t) and np.ndim(f):
+            raise IndexError("FrameJacobians: index configurations or frames with an array, not both")
+        spatial = self.spatial[t]
+        if not isinstance(f, (int, np.integer)):  # a frame axis remains: broadcast the twists over it
+            spatial = spatial[..., None, :, :]
+        jac = _expand(self.positions[t, f], spatial, self.mask[f])
+        if len(rest) > 2:
+            raise IndexError("FrameJacobians: at most four indices (configuration, frame, row, column)")
+        return jac[(Ellipsis, *rest, *[slice(None)] * (2 - len(rest)))] if rest else jac
+
+    def dense(self) -> np.ndarray:
+        """(N, F, 6, n) every frame Jacobian."""
+        return _expand(self.positions, self.spatial[:, None], self.mask)
+
+    def project(self, vectors: np.ndarray, frames: np.ndarray) -> np.ndarray:
+        """(N, K, n) rows uᵀ J_lin of vectors u (N, K, 3) with the linear Jacobians of ``frames``.
+
+        uᵀ (v + ω × p) = uᵀ v + (p × u)ᵀ ω: one (K, 6) × (6, n) product per configuration.
+        """
+        p = self.positions[:, frames]
+        coefficients = np.empty(vectors.shape[:-1] + (6,))
+        coefficients[..., :3] = vectors
+        px, py, pz = p[..., 0], p[..., 1], p[..., 2]
+        ux, uy, uz = vectors[..., 0], vectors[..., 1], vectors[..., 2]
+        coefficients[..., 3] = py * uz - pz * uy
+        coefficients[..., 4] = pz * ux - px * uz
+        coefficients[..., 5] = px * uy - py * ux
+        out: np.ndarray = coefficients @ self.spatial
+        out *= self.mask[frames]
+        return out
+
+
+def _expand(pos: np.ndarray, spatial: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Dense frame Jacobians (..., 6, n) from positions (..., 3), twists (..., 6, n), mask (..., n)."""
+    v, w = spatial[..., :3, :], spatial[..., 3:, :]
+    p = pos[..., :, None]
+    shape = np.broadcast_shapes(p.shape[:-2], spatial.shape[:-2], mask.shape[:-1])
+    jac = np.empty(shape + spatial.shape[-2:])
+    jac[..., 0, :] = v[..., 0, :] + w[..., 1, :] * p[..., 2, :] - w[..., 2, :] * p[..., 1, :]
+    jac[..., 1, :] = v[..., 1, :] + w[..., 2, :] * p[..., 0, :] - w[..., 0, :] * p[..., 2, :]
+    jac[..., 2, :] = v[..., 2, :] + w[..., 0, :] * p[..., 1, :] - w[..., 1, :] * p[..., 0, :]
+    jac[..., 3:, :] = w
+    jac *= mask[..., None, :]
+    return jac
 
 
 class ArmModel:
@@ -253,7 +333,47 @@ class ArmModel:
         traj = self._as_trajectory(q)
         if self._batch is None or traj.shape[0] < _BATCH_MIN_CONFIGURATIONS:
             return self.kinematics_reference(traj, frames, jacobians=jacobians, rotations=rotations)
-        return self._batch.kinematics(traj, frames, jacobians=jacobians, rotations=rotations)
+        pos, rot, factored = self.frame_kinematics(traj, frames, jacobians=jacobians, rotations=rotations)
+        return pos, rot, None if factored is None else factored.dense()
+
+    def frame_kinematics(
+        self, q: np.ndarray, frames: Sequence[int], *, jacobians: bool, rotations: Sequence[int] = ()
+    ) -> tuple[np.ndarray, np.ndarray, FrameJacobians | None]:
+        """``kinematics`` with the Jacobians in factored form (``FrameJacobians``): the same
+        positions and rotations, and the same Jacobians when expanded."""
+        traj = self._as_trajectory(q)
+        if self._batch is None or traj.shape[0] < _BATCH_MIN_CONFIGURATIONS:
+            pos, rot, spatial = self._reference_spatial(
+                traj, frames, jacobians=jacobians, rotations=rotations
+            )
+        else:
+            pos, rot, spatial = self._batch.kinematics(traj, frames, jacobians=jacobians, rotations=rotations)
+        if spatial is None:
+            return pos, rot, None
+        return pos, rot, FrameJacobians(pos, spatial, self._support_mask(tuple(frames)))
+
+    def _reference_spatial(
+        self, traj: np.ndarray, frames: Sequence[int], *, jacobians: bool, rotations: Sequence[int]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Positions, rotations and the (N, 6, n) WORLD joint Jacobians through Pinocchio."""
+        model, data = self.model, self.data
+        n_t = traj.shape[0]
+        pos = np.empty((n_t, len(frames), 3))
+        rot = np.empty((n_t, len(rotations), 3, 3))
+        rotation_slot = {f: r for r, f in enumerate(rotations)}
+        spatial = np.empty((n_t, 6, self.n_joints)) if jacobians else None
+        for t in range(n_t):
+            if spatial is not None:
+                pin.computeJointJacobians(model, data, traj[t])  # also runs forward kinematics
+                spatial[t] = data.J
+            else:
+                pin.forwardKinematics(model, data, traj[t])
+            for f, fid in enumerate(frames):
+                placement = pin.updateFramePlacement(model, data, fid)
+                pos[t, f] = placement.translation
+                if f in rotation_slot:
+                    rot[t, rotation_slot[f]] = placement.rotation
+        return pos, rot, spatial
 
     def kinematics_reference(
         self, q: np.ndarray, frames: Sequence[int], *, jacobians: bool, rotations: Sequence[int] = ()
@@ -265,23 +385,8 @@ class ArmModel:
         frame's supporting joints).
         """
         traj = self._as_trajectory(q)
-        model, data = self.model, self.data
         n_t, n_f = traj.shape[0], len(frames)
-        pos = np.empty((n_t, n_f, 3))
-        rot = np.empty((n_t, len(rotations), 3, 3))
-        rotation_slot = {f: r for r, f in enumerate(rotations)}
-        joint_jac = np.empty((n_t, 6, self.n_joints)) if jacobians else None
-        for t in range(n_t):
-            if joint_jac is not None:
-                pin.computeJointJacobians(model, data, traj[t])  # also runs forward kinematics
-                joint_jac[t] = data.J
-            else:
-                pin.forwardKinematics(model, data, traj[t])
-            for f, fid in enumerate(frames):
-                placement = pin.updateFramePlacement(model, data, fid)
-                pos[t, f] = placement.translation
-                if f in rotation_slot:
-                    rot[t, rotation_slot[f]] = placement.rotation
+        pos, rot, joint_jac = self._reference_spatial(traj, frames, jacobians=jacobians, rotations=rotations)
         if joint_jac is None:
             return pos, rot, None
         mask = self._support_mask(tuple(frames))  # (F, n)
@@ -364,7 +469,7 @@ class _BatchKinematics:
         self.frame_joint = frame_joint  # (nframes,) parent joint of every frame
         self.frame_rotation, self.frame_translation = frame_rotation, frame_translation
         self.support = support  # (J, n) 1 where velocity index i moves joint j
-        self._cache: dict[tuple[int, ...], np.ndarray] = {}
+        self._layouts: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # by frames
         # Local transform of joint j as 4×4: A_j + x_j B_j + y_j C_j with (x, y) = (cos q, sin q)
         # for a revolute joint (a rotation by θ about a is aaᵀ + cos θ (I − aaᵀ) + sin θ [a]x) and
         # (q, 0) for a prismatic one; all placements folded in, so one product per joint remains.
@@ -451,40 +556,41 @@ class _BatchKinematics:
         world[0] = np.eye(4)
         for j in range(1, len(self.parents)):
             np.matmul(world[self.parents[j]], local[:, j - 1], out=world[j])
-        fids = np.asarray(frames, dtype=int)
-        parent_world = world[self.frame_joint[fids], :, :3]  # (F, N, 3, 4)
-        # Positions need only the placement's homogeneous translation column; rotations where asked.
-        pos = (parent_world @ self._frame_placements[fids][:, None, :, 3:])[..., 0].transpose(1, 0, 2)
+        key = tuple(frames)
+        layout = self._layouts.get(key)
+        if layout is None:
+            fids = np.asarray(frames, dtype=int)
+            # Homogeneous frame origins in their parent joint's frame, one column per frame.
+            layout = self._layouts[key] = (
+                fids,
+                self.frame_joint[fids],
+                self._frame_placements[fids, :, 3].T.copy(),
+            )
+        fids, parent_joint, origins = layout
+        # Every frame origin in every joint frame with one matrix product, then each frame's own
+        # joint picked out: cheaper than a gather of F poses and F small products.
+        n_j = len(self.parents)
+        through = (world[:, :, :3].reshape(n_j * n_t * 3, 4) @ origins).reshape(n_j, n_t, 3, -1)
+        pos = through[parent_joint, :, :, np.arange(len(fids))].transpose(1, 0, 2)  # (N, F, 3)
         rot = np.empty((n_t, len(rotations), 3, 3))
         for r, f in enumerate(rotations):
-            rot[:, r] = parent_world[f, :, :, :3] @ self._frame_placements[fids[f], :3, :3]
+            rot[:, r] = world[parent_joint[f], :, :3, :3] @ self._frame_placements[fids[f], :3, :3]
         if not jacobians:
             return pos, rot, None
-        key = tuple(frames)
-        mask = self._cache.get(key)
-        if mask is None:
-            mask = self._cache[key] = self.support[self.frame_joint[fids]][None, :, None, :]  # (1, F, 1, n)
-        # Frame Jacobian columns: revolute (ω × (p − o), ω), prismatic (a, 0), world axes; the
-        # support mask goes on ω first, so every product below is already masked.
+        # Joint twists at the world origin: revolute (o × ω, ω), prismatic (a, 0), world axes.
         joints = world[self._order]  # (n, N, 4, 4) in velocity order
         axis_w = (joints[:, :, :3, :3] @ self._axes_v[:, None, :, None])[..., 0]  # (n, N, 3)
-        origin = joints[:, :, :3, 3].transpose(1, 2, 0)  # (N, 3, n) joint origins
-        jac = np.empty((n_t, len(fids), 6, n_v))
-        omega = jac[:, :, 3:]
-        np.multiply((axis_w * self._rev[:, None, None]).transpose(1, 2, 0)[:, None], mask, out=omega)
-        wx, wy, wz = omega[:, :, 0], omega[:, :, 1], omega[:, :, 2]  # (N, F, n)
-        lx = pos[..., 0, None] - origin[:, None, 0]  # (N, F, n) lever p − o
-        ly = pos[..., 1, None] - origin[:, None, 1]
-        lz = pos[..., 2, None] - origin[:, None, 2]
-        tmp = np.empty_like(lx)
-        for row, (a, b, c, d) in enumerate(((wy, lz, wz, ly), (wz, lx, wx, lz), (wx, ly, wy, lx))):
-            np.multiply(a, b, out=jac[:, :, row])
-            np.multiply(c, d, out=tmp)
-            jac[:, :, row] -= tmp
-        if not self._rev.all():  # prismatic columns: linear part a
-            slide = (axis_w * ~self._rev[:, None, None]).transpose(1, 2, 0)[:, None]  # (N, 1, 3, n)
-            jac[:, :, :3] += slide * mask
-        return pos, rot, jac
+        spatial = np.empty((n_t, 6, n_v))
+        omega = spatial[:, 3:].transpose(2, 0, 1)  # (n, N, 3) view
+        np.multiply(axis_w, self._rev[:, None, None], out=omega)
+        o = joints[:, :, :3, 3]
+        linear = spatial[:, :3].transpose(2, 0, 1)
+        linear[..., 0] = o[..., 1] * omega[..., 2] - o[..., 2] * omega[..., 1]
+        linear[..., 1] = o[..., 2] * omega[..., 0] - o[..., 0] * omega[..., 2]
+        linear[..., 2] = o[..., 0] * omega[..., 1] - o[..., 1] * omega[..., 0]
+        if not self._rev.all():
+            linear += axis_w * ~self._rev[:, None, None]
+        return pos, rot, spatial
 
 
 def _lock_joints(model: pin.Model, locked: Mapping[str, float]) -> pin.Model:

@@ -229,6 +229,17 @@ def test_warm_start_converges_in_fewer_iterations(optimizer, space, with_obstacl
         assert np.max(np.abs(warm.trajectory - cold.trajectory)) < 1e-2
 
 
+def test_warm_start_of_the_same_problem_is_a_single_exact_outer_iteration(optimizer, weights):
+    # Its multipliers are not "far off": no inexact first outer iteration forcing a second one,
+    # and at the old solution the first step is already below the tolerance.
+    context = PlanningContext(q_start=Q_START, goal=PositionGoal(position=GOAL), obstacles=(SPHERE,))
+    cold = optimizer.solve(context, weights)
+    again = optimizer.solve(context, weights, warm_start=cold.warm_start)
+    assert again.success and again.status == "converged"
+    assert (again.outer_iterations, again.iterations) == (1, 1)
+    assert np.max(np.abs(again.trajectory - cold.trajectory)) < optimizer.options.step_tolerance
+
+
 def test_same_input_gives_bitwise_identical_output(arm, options, weights):
     context = PlanningContext(q_start=Q_START, goal=PositionGoal(position=GOAL), obstacles=(SPHERE,))
     first = MotionOptimizer(arm, options).solve(context, weights)

@@ -423,7 +423,7 @@ def _komo_panda() -> ArmModel:
     return module.panda_model()
 
 
-@pytest.mark.parametrize(
+_EVERY_ROBOT = pytest.mark.parametrize(
     "build",
     [
         default_lwr_model,
@@ -435,6 +435,9 @@ def _komo_panda() -> ArmModel:
     ],
     ids=["lwr", "lwr_barrett", "panda_vs_komo", "mixed_prismatic_branch"],
 )
+
+
+@_EVERY_ROBOT
 def test_batch_kinematics_matches_pinocchio_to_1e12(build, rng):
     model = build()
     assert model._batch is not None  # every bundled and test robot takes the batch path
@@ -456,3 +459,38 @@ def test_batch_kinematics_matches_pinocchio_to_1e12(build, rng):
     for f, fid in enumerate(frames):
         J = pin.getFrameJacobian(model.model, model.data, fid, pin.LOCAL_WORLD_ALIGNED)
         np.testing.assert_allclose(batch[2][0, f], J, rtol=0, atol=1e-12)
+
+
+@_EVERY_ROBOT
+def test_factored_frame_jacobians_expand_and_project_like_the_dense_ones(build, rng):
+    # The planner's path: FrameJacobians (twists at the world origin + support mask), on the batch
+    # path (37 configurations) and the Pinocchio one (2 < _BATCH_MIN_CONFIGURATIONS).
+    model = build()
+    frames = list(range(model.model.nframes))
+    for count in (2, 37):
+        Q = random_configs(rng, model, count, shrink=1.0)
+        pos, rot, factored = model.frame_kinematics(Q, frames, jacobians=True, rotations=(0, 2))
+        ref_pos, ref_rot, dense = model.kinematics_reference(Q, frames, jacobians=True, rotations=(0, 2))
+        np.testing.assert_allclose(pos, ref_pos, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(rot, ref_rot, rtol=0, atol=1e-12)
+        assert factored is not None and factored.shape == dense.shape
+        np.testing.assert_allclose(factored.dense(), dense, rtol=0, atol=1e-12)
+        # Indexing expands exactly what the same index of the dense array holds.
+        some = np.array([len(frames) - 1, 0, len(frames) // 2])
+        for key in (
+            (-1, 3, slice(None, 3)),
+            (slice(1, None), some, slice(None, 3)),
+            (slice(None), 2, slice(3, None)),
+            (0, some),
+            (slice(None), slice(1, 4), 1, 0),
+        ):
+            np.testing.assert_allclose(factored[key], dense[key], rtol=0, atol=1e-12)
+        with pytest.raises(IndexError):
+            factored[np.array([0, 1]), some]
+        # project: uᵀ J_lin without the dense Jacobians.
+        u = rng.normal(size=(count, len(some), 3))
+        expected = np.einsum("tkr,tkrn->tkn", u, dense[:, some, :3])
+        np.testing.assert_allclose(factored.project(u, some), expected, rtol=0, atol=1e-12)
+        later = factored.configurations(slice(1, None))
+        np.testing.assert_allclose(later.dense(), dense[1:], rtol=0, atol=1e-12)
+    assert model.frame_kinematics(Q, frames, jacobians=False)[2] is None
