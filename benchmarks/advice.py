@@ -39,6 +39,7 @@ from typing import Any, Callable, Sequence
 import cma
 import numpy as np
 
+from dlmioc_ros.learning.timing import timed_context
 from dlmioc_ros.learning import (
     Evaluator,
     JointTrajectoryDemo,
@@ -107,6 +108,7 @@ def best_advice_loss(
             model=tuner.model,
             evaluator=tuner.evaluator,
             cold=[True] * len(thetas),
+            durations=tuner.durations,
         )
         return [r.total for r in reports]
 
@@ -141,7 +143,9 @@ def run_loop(setup: Setup, tuner: Tuner, evaluator: Evaluator, args: argparse.Na
     assert tuner.best is not None
     theta0 = tuner.best.theta.copy()
     loss0 = tuner.best.loss
-    original, dt = cold_plan(evaluator, space, setup.context, theta0)
+    # The live plan of the advice context, timed as the planner node times it (the learned model).
+    live_context = timed_context(setup.context, model, tuner.durations)
+    original, dt = cold_plan(evaluator, space, live_context, theta0)
     demo = JointTrajectoryDemo(
         setup.context, advice_trajectory(model, original, setup.bump), model.joint_names
     )
@@ -169,7 +173,7 @@ def run_loop(setup: Setup, tuner: Tuner, evaluator: Evaluator, args: argparse.Na
         share = tuner.advice_shares().get("advice/bench", 0.0)  # what this generation weighs it with
         record = tuner.run_generation()
         theta = tuner.best.theta
-        plan, step = cold_plan(evaluator, space, setup.context, theta)
+        plan, step = cold_plan(evaluator, space, timed_context(setup.context, model, tuner.durations), theta)
         l_live = advice_loss(plan, step)
         rows_out.append(
             {

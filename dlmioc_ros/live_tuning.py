@@ -96,12 +96,17 @@ class ThetaLatch:
 
     def __init__(self) -> None:
         self.published: np.ndarray | None = None
+        self.timing: Any = None
 
-    def take(self, best: Any) -> np.ndarray | None:
-        """``best.theta`` if it differs from the last θ taken (then it counts as published)."""
-        if best is None or (self.published is not None and np.array_equal(self.published, best.theta)):
+    def take(self, best: Any, timing: Any = None) -> np.ndarray | None:
+        """``best.theta`` if it or the duration model ``timing`` differs from the last taken
+        (then it counts as published): the planners must get a refitted timing too."""
+        if best is None:
             return None
-        self.published = np.array(best.theta, dtype=float)
+        unchanged = self.published is not None and np.array_equal(self.published, best.theta)
+        if unchanged and timing == self.timing:
+            return None
+        self.published, self.timing = np.array(best.theta, dtype=float), timing
         return self.published
 
 

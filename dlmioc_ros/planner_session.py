@@ -5,7 +5,9 @@ results to a :class:`PlannerSession`, which keeps the latest inputs and submits 
 its ``learning.plan_service.PlanService``.
 
 * θ: the latest valid ``theta`` (its labels name exactly the exposed entries); the default θ
-  until one arrives.
+  until one arrives.  The θ message may carry the tuner's learned duration model: live goals are
+  then planned with the duration it predicts for their context (the one their θ was scored
+  with), else with the planner's fixed ``duration``.
 * Live goals are planned cold from the latest valid joint state with the obstacles of the latest
   valid scene (none until one arrives).  No joint state yet, an invalid last scene (planning
   around a stale world is unsafe), a frame other than the world frame ('' is read as it) or an
@@ -37,6 +39,7 @@ import numpy as np
 from dlmioc_ros.errors import DlmiocError
 from dlmioc_ros.learning.evaluators import PlanResultLike
 from dlmioc_ros.learning.plan_service import PlanService, ServiceBusy
+from dlmioc_ros.learning.timing import DurationModel, timed_context
 from dlmioc_ros.options import OptionError, OptionSpec, check_all
 from dlmioc_ros.planning import JointGoal, MotionOptimizer, ParameterSpace, PlanningContext, theta_id
 from dlmioc_ros.robot import ArmModel
@@ -188,6 +191,7 @@ class PlannerSession:
         self.scene_ok = True
         self.theta = space.default_theta()
         self.theta_source = "default"
+        self.durations: DurationModel | None = None
         label = ",".join(space.names)
         self.static_values: dict[str, object] = {
             "horizon": optimizer.options.horizon,
@@ -239,9 +243,11 @@ class PlannerSession:
         self.scene_ok = False
         return PlannerInputError(f"{error}; live planning is off until a valid scene arrives")
 
-    def set_theta(self, theta: np.ndarray) -> None:
+    def set_theta(self, theta: np.ndarray, durations: DurationModel | None = None) -> None:
+        """A new θ and the duration model it came with (``None``: the planner's fixed duration)."""
         self.space.decode(theta)  # raises on a θ the space refuses
         self.theta, self.theta_source = np.array(theta, dtype=float), "topic"
+        self.durations = durations
 
     @property
     def theta_id(self) -> str:
@@ -269,7 +275,8 @@ class PlannerSession:
                 "the last scene message was invalid; live planning is off until a valid scene arrives"
             )
         self.check_goal_frame(goal)
-        return PlanningContext(q_start=self.q_latest, goal=goal, obstacles=self.obstacles)
+        context = PlanningContext(q_start=self.q_latest, goal=goal, obstacles=self.obstacles)
+        return timed_context(context, self.model, self.durations)
 
     def submit_live(self, goal: Any) -> None:
         """Queue a live goal with the current θ ahead of every request; ``PlannerInputError`` if refused."""
@@ -333,7 +340,17 @@ class PlannerSession:
             **self.static_values,
             "theta_source": self.theta_source,
             "theta_id": self.theta_id,
+            "timing": self.timing_text,
         }
+
+    @property
+    def timing_text(self) -> str:
+        """How live goals are timed, for the heartbeat."""
+        d = self.durations
+        if d is None:
+            return "fixed duration parameter"
+        bounds = f"in [{d.low:.3g}, {d.high:.3g}] s"
+        return f"learned: {d.intercept:.3g} s + {d.slope:.3g} s/m × distance, {bounds}"
 
     def heartbeat_level(self) -> tuple[int, str]:
         """Diagnostic level and message: a warning while live planning is off."""

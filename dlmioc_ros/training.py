@@ -59,6 +59,7 @@ __all__ = [
 
 _log = logging.getLogger(__name__)
 
+TIMING_MODES = ("learned", "fixed")
 TRAINING_OPTIONS: tuple[OptionSpec, ...] = (
     OptionSpec("seed", 1, "seed of x0, CMA sampling and the train/test split", 0, 2**31 - 1),
     OptionSpec(
@@ -150,6 +151,15 @@ TRAINING_OPTIONS: tuple[OptionSpec, ...] = (
         1e6,
     ),
     OptionSpec(
+        "timing",
+        "learned",
+        "motion durations: learned = a duration model fitted to the timed permanent demos "
+        "(intercept + slope x end-effector start-goal distance) times every plan, scored and live; "
+        "fixed = the planner's duration parameter for every context",
+        choices=TIMING_MODES,
+        constraints=" or ".join(TIMING_MODES),
+    ),
+    OptionSpec(
         "outlier_policy",
         "keep",
         "what happens to a demo whose loss under the published θ is an outlier (robust z-score above "
@@ -197,6 +207,7 @@ class TrainingConfig:
             (``TunerOptions``).
         prior_weight: the weak prior toward the default θ (``TunerOptions.prior_weight``).
         outlier_policy, outlier_threshold: outlier demos (``learning.outliers``).
+        timing: ``learned`` or ``fixed`` motion durations (``TunerOptions.timing``).
     """
 
     domain: tuple[float, float] = _default("domain")
@@ -222,6 +233,7 @@ class TrainingConfig:
     prior_weight: float = _default("prior_weight")
     outlier_policy: str = _default("outlier_policy")
     outlier_threshold: float = _default("outlier_threshold")
+    timing: str = _default("timing")
 
     def __post_init__(self) -> None:
         try:
@@ -257,6 +269,7 @@ class TrainingConfig:
             validation_min_demos=self.validation_min_demos,
             validation_margin=self.validation_margin,
             prior_weight=self.prior_weight,
+            timing="fixed" if self.timing == "fixed" else "learned",
         )
 
 
@@ -378,6 +391,7 @@ def write_report(
             model=tuner.model,
             evaluator=evaluator,
             generation=tuner.generation,
+            durations=tuner.durations,
         )
         paths.update(write_sensitivity(output_dir, report))
     _write_outliers(tuner, config, output_dir)
@@ -396,6 +410,7 @@ def write_report(
             loss=eval_loss,
             model=tuner.model,
             evaluator=evaluator,
+            durations=tuner.durations,
         )
         text = format_table(table)
         atomic_write_text(output_dir / "cross_validation.md", text + "\n")
@@ -422,12 +437,15 @@ def format_table(table: CrossValidationTable) -> str:
     """Markdown: mean loss per demo of each policy on each set, with per-term contributions."""
     terms = table.term_names
     lines = [
-        "| policy | demo set | demos | mean loss | " + " | ".join(terms) + " | failed plans |",
-        "|---|---|---|---|" + "---|" * len(terms) + "---|",
+        "| policy | demo set | demos | mean loss | "
+        + " | ".join(terms)
+        + " | key points, cm (path) | key points, cm (timed) | failed plans |",
+        "|---|---|---|---|" + "---|" * len(terms) + "---|---|---|",
     ]
     for row in table.rows:
         cells = " | ".join(f"{row.terms.get(t, 0.0):.4g}" for t in terms)
         lines.append(
-            f"| {row.policy} | {row.demo_set} | {row.demos} | {row.total:.4g} | {cells} | {row.failures} |"
+            f"| {row.policy} | {row.demo_set} | {row.demos} | {row.total:.4g} | {cells} | "
+            f"{row.timing_free_cm:.3g} | {row.time_aligned_cm:.3g} | {row.failures} |"
         )
     return "\n".join(lines)

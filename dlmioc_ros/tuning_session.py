@@ -425,10 +425,23 @@ class TuningSession:
             "validation_demos": len(self.tuner.validation_keys),
             "outlier_policy": self.config.training.outlier_policy,
             "outliers": ",".join(self.outliers.flagged),
+            **self.timing_values(),
             "repeated_demos": self.memory.repeated,
             **{f"outlier/{k}/z_score": self.outliers.scores[k] for k in self.outliers.flagged},
             **{f"dropped_{k}": v for k, v in sorted(self.dropped.items())},
             **self.advice_values(),
+        }
+
+    def timing_values(self) -> dict[str, object]:
+        """``timing`` (learned / fixed) and the duration model the plans are timed with."""
+        fit = self.tuner.durations
+        if fit is None:
+            return {"timing": "fixed"}
+        return {
+            "timing": "learned",
+            "duration_intercept_s": fit.intercept,
+            "duration_slope_s_per_m": fit.slope,
+            "duration_timed_demos": fit.demos,
         }
 
     def progress_values(self, record: GenerationRecord) -> dict[str, object]:

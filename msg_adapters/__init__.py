@@ -56,7 +56,7 @@ from msg_adapters.joints import (
     positions_to_joint_state,
     trajectory_to_joint_trajectory,
 )
-from msg_adapters.params import multiarray_theta, theta_to_multiarray
+from msg_adapters.params import multiarray_theta, multiarray_timing, theta_message, theta_to_multiarray
 from msg_adapters.requests import (
     PlanRequest,
     RecordError,
@@ -126,6 +126,7 @@ __all__ = [
     "marker_array_scene",
     "matrix_to_quaternion",
     "multiarray_theta",
+    "multiarray_timing",
     "obstacles_to_marker_array",
     "path_points",
     "peek_request_key",
@@ -142,6 +143,7 @@ __all__ = [
     "seconds_to_duration",
     "seconds_to_time",
     "sketch_demo",
+    "theta_message",
     "theta_to_multiarray",
     "time_to_seconds",
     "trajectory_to_joint_trajectory",

@@ -78,8 +78,8 @@ def joint_trajectory_demo(
 
     Args:
         msg: JointTrajectory (rclpy or rosbags) with ≥ 2 points naming every model joint;
-            extra joints (a gripper) are ignored; timing is ignored (demos are resampled along
-            their path).
+            extra joints (a gripper) are ignored; ``time_from_start`` becomes the demo's
+            ``times`` (the losses resample along the path; the duration model learns from it).
         model: the arm; gives the joint order and the end-effector position of the goal.
         obstacles: the scene of the demo (``marker_array_obstacles(scene)``).
         label: report label; default the demo key.
@@ -101,7 +101,11 @@ def joint_trajectory_demo(
     goal = PositionGoal(model.end_effector_positions(positions[-1])[0])
     context = PlanningContext(q_start=positions[0], goal=goal, obstacles=_obstacles(obstacles))
     demo = JointTrajectoryDemo(
-        context=context, positions=positions, joint_names=model.joint_names, label=label or demo_key(msg)
+        context=context,
+        positions=positions,
+        joint_names=model.joint_names,
+        label=label or demo_key(msg),
+        times=times,
     )
     demo = demo.conform(model, limit_tolerance=limit_tolerance)
     if velocity_margin is not None:

@@ -34,6 +34,7 @@ field                  meta                                  floats             
 ``sphere``             —                                     4: cx cy cz r       any
 ``cylinder``           —                                     8: c(3) axis(3) r h any (h = half length)
 ``grasp_object``       —                                     9 + 2M (see below)  ≤ 1
+``duration``           —                                     1 (s, rest to rest) ≤ 1 (absent: the planner's)
 ``warm_trajectory``    number of rows R (= T + 1)            R·n (rad, row-major) ≤ 1
 ``warm_eq``            —                                     m_e                 ≤ 1, with warm_trajectory
 ``warm_ineq``          number of rows T                      T·m_i (row-major)   ≤ 1, with warm_trajectory
@@ -166,6 +167,7 @@ REQUEST_FIELDS: dict[str, int | None] = {
     "sphere": 4,
     "cylinder": 8,
     "grasp_object": None,  # 9 + 2M
+    "duration": 1,
     "warm_trajectory": None,  # R·n
     "warm_eq": None,
     "warm_ineq": None,
@@ -193,6 +195,7 @@ _REQUEST_AT_MOST_ONCE = (
     "goal_rotation",
     "goal_joints",
     "grasp_object",
+    "duration",
     "warm_trajectory",
     "warm_eq",
     "warm_ineq",
@@ -636,6 +639,8 @@ def _request_fields(job: "PlanJob", request_key: str, j_names: list[str]) -> lis
             grasp.profile_radii,
         ]
         fields.append(("grasp_object", values))
+    if context.duration is not None:
+        fields.append(("duration", np.array([context.duration], dtype=np.float64)))
     if job.warm_start is not None:
         fields.extend(_warm_fields(job.warm_start, n))
     return fields
@@ -719,7 +724,10 @@ def _decode_request_record(record: list[_Field], j_wanted: list[str]) -> PlanReq
             )
         obstacles = [obstacle for _, obstacle in sorted(placed, key=lambda item: item[0])]
         grasp = _grasp_object(fields["grasp_object"][0]) if fields["grasp_object"] else None
-        context = PlanningContext(q_start=q_start, goal=goal, obstacles=tuple(obstacles), grasp_object=grasp)
+        duration = float(fields["duration"][0].values[0]) if fields["duration"] else None
+        context = PlanningContext(
+            q_start=q_start, goal=goal, obstacles=tuple(obstacles), grasp_object=grasp, duration=duration
+        )
         warm = None
         if fields["warm_trajectory"]:
             t_entry = fields["warm_trajectory"][0]

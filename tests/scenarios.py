@@ -31,6 +31,7 @@ from dlmioc_ros.learning import (
     random_policy,
 )
 from dlmioc_ros.learning.synthetic import SAMPLE_BAGS_THETA, random_reach_contexts, smooth_wobble
+from dlmioc_ros.learning.timing import fit_demo_durations
 from dlmioc_ros.planning import ParameterSpace, PlannerOptions, PlanningContext, PositionGoal
 from dlmioc_ros.recording import RecordedDemo
 from msg_adapters.bags import DemoBagWriter
@@ -177,8 +178,11 @@ class Teacher:
         thetas: Sequence[np.ndarray],
         demos: Mapping[str, Demonstration],
         config: TrainingConfig | None = None,
+        *,
+        timed_by: Mapping[str, Demonstration] | None = None,
     ) -> list[float]:
-        """Mean loss of each θ on ``demos`` (cold-started plans), with the tuner's loss."""
+        """Mean loss of each θ on ``demos`` (cold-started plans), with the tuner's loss; planned
+        with the duration model a tuner fits to ``timed_by`` (its permanent demos) when given."""
         config = config or TrainingConfig()
         reports, _ = evaluate_policies(
             [np.asarray(t, dtype=float) for t in thetas],
@@ -187,6 +191,7 @@ class Teacher:
             loss=build_loss(config, self.model),
             model=self.model,
             evaluator=self.evaluator,
+            durations=None if timed_by is None else fit_demo_durations(self.model, timed_by.values()),
         )
         return [r.total for r in reports]
 
@@ -213,5 +218,6 @@ def cold_initial_random_losses(seed: int = 1) -> dict[str, float]:
         loss=build_loss(config, model),
         model=model,
         evaluator=SerialEvaluator(optimizer),
+        durations=fit_demo_durations(model, train.values()),  # the tuner's timing: its permanent demos'
     )
     return {demo_set: table.row("initial random", demo_set).total for demo_set in ("train", "test")}

@@ -143,7 +143,9 @@ class SessionClient:
         deadline = time.monotonic() + timeout
 
         def theta_in_use() -> bool:  # every planner heard from plans with the latched θ
-            learned = theta_id(np.asarray(got["theta"].data, dtype=float)) if "theta" in got else None
+            # θ is the first dimension's values (a duration model may follow it)
+            msg = got.get("theta")
+            learned = theta_id(np.asarray(msg.data[: msg.layout.dim[0].size], dtype=float)) if msg else None
             return bool(ids) and all(v == learned for v in ids.values())
 
         while time.monotonic() < deadline and (
@@ -307,7 +309,10 @@ def main(args: Sequence[str] | None = None) -> int:
             return 1
         summary = answer["summary"]
         theta_label = answer["theta"].layout.dim[0].label if "theta" in answer else "(none)"
-        theta_values = list(answer["theta"].data) if "theta" in answer else []
+        # θ is the first dimension's values; the learned duration model follows them
+        theta_values = (
+            list(answer["theta"].data)[: answer["theta"].layout.dim[0].size] if "theta" in answer else []
+        )
         print(
             f"planned_trajectory: {summary['points']} points over {summary['duration_s']:.2f} s, "
             f"end-effector goal error {summary['goal_error_mm']:.2f} mm; "
@@ -318,7 +323,14 @@ def main(args: Sequence[str] | None = None) -> int:
             "θ in use by the planners: "
             + ", ".join(f"{n}={v:.3f}" for n, v in zip(theta_label.split(","), theta_values))
         )
-        learned = yaml.safe_load((output / "result.yaml").read_text()).get("theta") or {}
+        result = yaml.safe_load((output / "result.yaml").read_text()) or {}
+        timing = result.get("timing") or {}
+        if timing.get("model") == "learned":
+            print(
+                f"timed by the learned duration model: {timing['intercept']:.3f} s + "
+                f"{timing['slope']:.3f} s/m × end-effector distance (from {timing['demos']} demos)"
+            )
+        learned = result.get("theta") or {}
         same = bool(learned) and all(
             abs(learned.get(n, math.inf) - v) < 1e-9 for n, v in zip(theta_label.split(","), theta_values)
         )

@@ -322,9 +322,23 @@ class JointTrajectoryDemo(_JointSpaceDemo):
         positions: (M, n) joint values in radians, M >= 2, columns in ``joint_names`` order.
         joint_names: names of the M columns; ``None`` means the model's joint order.
         label: free text for reports (e.g. the bag it came from).
+        times: (M,) seconds of each sample (any origin, strictly increasing), or ``None`` for an
+            untimed demo; the losses ignore it, the duration model (``learning.timing``) learns
+            from it.
     """
 
+    times: np.ndarray | None = None
+
     _rows: ClassVar[bool] = True
+
+    def _check(self) -> None:
+        super()._check()
+        if self.times is not None:
+            where = "JointTrajectoryDemo.times"
+            times = _vector(self.times, where, self.positions.shape[0])
+            if np.any(np.diff(times) <= 0):
+                raise LearningError(f"{where} must increase strictly")
+            object.__setattr__(self, "times", _frozen(times))
 
     def reference(self, model: ArmModel, rows: int) -> DemoReference:
         q = joint_path_rows(self.conform(model).positions, rows)

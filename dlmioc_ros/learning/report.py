@@ -21,11 +21,12 @@ import numpy as np
 import yaml
 
 from dlmioc_ros.learning.checkpoint import atomic_write_bytes, atomic_write_text
-from dlmioc_ros.learning.demos import Demonstration
+from dlmioc_ros.learning.demos import Demonstration, JointTrajectoryDemo
 from dlmioc_ros.learning.errors import LearningError
-from dlmioc_ros.learning.evaluators import Evaluator
+from dlmioc_ros.learning.evaluators import Evaluator, PlanResultLike
 from dlmioc_ros.learning.losses import CompositeLoss
 from dlmioc_ros.learning.sensitivity import SensitivityReport
+from dlmioc_ros.learning.timing import DurationModel, time_aligned_error, timing_free_error
 from dlmioc_ros.learning.tuner import GenerationRecord, TunerResult, evaluate_policies
 from dlmioc_ros.planning import ParameterSpace
 from dlmioc_ros.robot import ArmModel
@@ -134,6 +135,12 @@ def result_document(result: TunerResult, space: ParameterSpace) -> dict[str, Any
             "cma_mean": dict(zip(result.names, np.asarray(result.mean, dtype=float).tolist())),
             "loss_terms": {k: float(v) for k, v in result.terms.items()},
             "per_demo_loss": {k: float(v) for k, v in sorted(result.per_demo.items())},
+            # duration(γ) = clip(intercept + slope · end-effector start→goal distance, low, high)
+            "timing": (
+                {"model": "fixed (the planner's duration)"}
+                if result.durations is None
+                else {"model": "learned", **result.durations.to_dict()}
+            ),
             "parameters": parameters,
         }
     )
@@ -239,6 +246,10 @@ class CrossValidationRow:
         terms: mean contribution of each term (sums to ``total``).
         failures: failed plans.
         demos: number of demos in the set.
+        timing_free_cm: mean key-point distance in cm between plan and demo along their paths
+            (``timing.timing_free_error``) over the set's joint-trajectory demos; NaN: none.
+        time_aligned_cm: the same at equal times (``timing.time_aligned_error``) over the timed
+            ones: what the robot's motion looks like next to the demo; NaN: none timed.
     """
 
     policy: str
@@ -247,6 +258,8 @@ class CrossValidationRow:
     terms: Mapping[str, float]
     failures: int
     demos: int
+    timing_free_cm: float = math.nan
+    time_aligned_cm: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -271,13 +284,15 @@ class CrossValidationTable:
     def format(self) -> str:
         """A fixed-width text table: policy, set, total, per-term contributions, failures."""
         terms = self.term_names
-        header = ["policy", "set", "total", *terms, "failed"]
+        header = ["policy", "set", "total", *terms, "path cm", "timed cm", "failed"]
         lines = [
             [
                 r.policy,
                 r.demo_set,
                 f"{r.total:.4g}",
                 *(f"{r.terms.get(t, 0.0):.4g}" for t in terms),
+                f"{r.timing_free_cm:.3g}",
+                f"{r.time_aligned_cm:.3g}",
                 str(r.failures),
             ]
             for r in self.rows
@@ -292,10 +307,21 @@ class CrossValidationTable:
         terms = self.term_names
         buffer = io.StringIO()
         writer = csv.writer(buffer, lineterminator="\n")
-        writer.writerow(["policy", "set", "total", *terms, "failures", "demos"])
+        writer.writerow(
+            ["policy", "set", "total", *terms, "failures", "demos", "timing_free_cm", "time_aligned_cm"]
+        )
         for r in self.rows:
             writer.writerow(
-                [r.policy, r.demo_set, r.total, *(r.terms.get(t, 0.0) for t in terms), r.failures, r.demos]
+                [
+                    r.policy,
+                    r.demo_set,
+                    r.total,
+                    *(r.terms.get(t, 0.0) for t in terms),
+                    r.failures,
+                    r.demos,
+                    r.timing_free_cm,
+                    r.time_aligned_cm,
+                ]
             )
         atomic_write_text(path, buffer.getvalue())
 
@@ -309,6 +335,8 @@ class CrossValidationTable:
                     "terms": dict(r.terms),
                     "failures": r.failures,
                     "demos": r.demos,
+                    "timing_free_cm": None if math.isnan(r.timing_free_cm) else r.timing_free_cm,
+                    "time_aligned_cm": None if math.isnan(r.time_aligned_cm) else r.time_aligned_cm,
                 }
             )
             for r in self.rows
@@ -323,31 +351,61 @@ def cross_validate(
     loss: CompositeLoss,
     model: ArmModel,
     evaluator: Evaluator,
+    durations: DurationModel | None = None,
 ) -> CrossValidationTable:
-    """Loss of every policy on every demo set, per term (the paper's Fig. 6).
+    """Loss of every policy on every demo set, per term (the paper's Fig. 6), and the key-point
+    errors in cm, timing-free and time-aligned, of the plans against the joint-trajectory demos.
 
     ``loss`` is the evaluation loss: it may contain terms a policy was not trained on (e.g. the
     elbow height for a pure-imitation policy) so that their contribution is shown too.
+    ``durations``: the duration model the tuner planned with (``None``: the planner's duration).
     """
     rows = []
     names = list(policies)
     for set_name, demos in demo_sets.items():
         model_demos = {k: d.conform(model) for k, d in demos.items()}
-        reports, _ = evaluate_policies(
+        reports, results = evaluate_policies(
             [policies[n] for n in names],
             model_demos,
             space=space,
             loss=loss,
             model=model,
             evaluator=evaluator,
+            durations=durations,
         )
-        for name, report in zip(names, reports):
+        for name, report, plans in zip(names, reports, results):
+            free, aligned = _key_point_errors(model, list(model_demos.values()), plans)
             rows.append(
                 CrossValidationRow(
-                    name, set_name, report.total, dict(report.terms), report.failures, len(demos)
+                    name,
+                    set_name,
+                    report.total,
+                    dict(report.terms),
+                    report.failures,
+                    len(demos),
+                    timing_free_cm=free,
+                    time_aligned_cm=aligned,
                 )
             )
     return CrossValidationTable(tuple(rows))
+
+
+def _key_point_errors(
+    model: ArmModel, demos: Sequence[Demonstration], plans: Sequence[PlanResultLike]
+) -> tuple[float, float]:
+    """Mean timing-free and time-aligned key-point errors in cm over the joint-trajectory demos
+    with a plan (NaN where there are none)."""
+    free, aligned = [], []
+    for demo, plan in zip(demos, plans):
+        if not isinstance(demo, JointTrajectoryDemo) or plan.trajectory is None:
+            continue
+        free.append(100.0 * timing_free_error(model, demo, plan.trajectory))
+        if demo.times is not None:
+            aligned.append(100.0 * time_aligned_error(model, demo, plan.trajectory, plan.dt))
+    return (
+        float(np.mean(free)) if free else math.nan,
+        float(np.mean(aligned)) if aligned else math.nan,
+    )
 
 
 def plot_cross_validation(path: str | Path, table: CrossValidationTable, *, title: str = "") -> None:

@@ -57,6 +57,7 @@ from dlmioc_ros.learning.demos import Demonstration
 from dlmioc_ros.learning.errors import LearningError
 from dlmioc_ros.learning.evaluators import Evaluator
 from dlmioc_ros.learning.losses import CompositeLoss
+from dlmioc_ros.learning.timing import DurationModel
 from dlmioc_ros.learning.tuner import ReferenceCache, evaluate_policies
 from dlmioc_ros.planning import ParameterSpace
 from dlmioc_ros.robot import ArmModel
@@ -407,6 +408,7 @@ def sensitivity_report(
     free_threshold: float = DEFAULT_FREE_THRESHOLD,
     generation: int = 0,
     references: ReferenceCache | None = None,
+    durations: DurationModel | None = None,
 ) -> SensitivityReport:
     """Curvature, loss changes and classes of the mean permanent loss per θ entry, one evaluator batch.
 
@@ -444,6 +446,7 @@ def sensitivity_report(
         cold=[True] * len(policies),
         generation=generation,
         references=references,
+        durations=durations,
     )
     keys = list(demos)
     # All demos are permanent here (no demo weights): LossReport.permanent is the mean of this row.

@@ -34,6 +34,7 @@ __all__ = [
     "sketch_demo",
     "smooth_noise",
     "smooth_wobble",
+    "timed_joint_demo",
 ]
 
 # The hidden policy of the bundled ``bags/sample`` demos (written by ``bags/make_sample_bags.py``,
@@ -257,3 +258,39 @@ def smooth_wobble(
         rms = float(np.sqrt(np.mean(np.sum(shift**2, axis=2))))
         noise *= rms_metres / max(rms, 1e-12)
     return noise
+
+
+def timed_joint_demo(
+    model: ArmModel,
+    context: PlanningContext,
+    trajectory: np.ndarray,
+    duration: float,
+    rng: np.random.Generator,
+    *,
+    sample_rate: float = 100.0,
+    rest: float = 0.5,
+    wobble: float = 0.0,
+    sensor_noise: float = 5e-5,
+) -> JointTrajectoryDemo:
+    """A recorded-looking demo of a plan (T + 1, n) executed in ``duration`` seconds: sampled at
+    ``sample_rate`` Hz (linear interpolation between the plan's rows), ``rest`` seconds at rest
+    before and after, a smooth hand wobble of ``wobble`` m RMS key-point shift during the motion
+    and white sensor noise of ``sensor_noise`` rad on every sample; times start at 0."""
+    if not (math.isfinite(duration) and duration > 0 and sample_rate > 0 and rest >= 0):
+        raise LearningError(
+            "timed_joint_demo needs duration, sample_rate > 0 and rest >= 0, "
+            f"got {duration}, {sample_rate}, {rest}"
+        )
+    trajectory = np.asarray(trajectory, dtype=float)
+    motion_t = np.linspace(0.0, duration, max(2, int(round(duration * sample_rate)) + 1))
+    rows_t = np.linspace(0.0, duration, trajectory.shape[0])
+    q = np.stack([np.interp(motion_t, rows_t, trajectory[:, j]) for j in range(trajectory.shape[1])], axis=1)
+    if wobble > 0:
+        q = q + smooth_wobble(model, q, rng, wobble, sample_rate=sample_rate)
+    pad = int(round(rest * sample_rate))
+    q = np.concatenate([np.repeat(q[:1], pad, axis=0), q, np.repeat(q[-1:], pad, axis=0)])
+    times = np.arange(q.shape[0]) / sample_rate
+    if sensor_noise > 0:
+        q = q + rng.normal(scale=sensor_noise, size=q.shape)
+    q = np.clip(q, model.lower, model.upper)
+    return JointTrajectoryDemo(context=context, positions=q, joint_names=model.joint_names, times=times)

@@ -43,7 +43,12 @@ from dlmioc_ros.learning.advice import (
     shares_at,
 )
 from dlmioc_ros.learning.checkpoint import load_checkpoint, save_checkpoint
-from dlmioc_ros.learning.demos import DEFAULT_LIMIT_TOLERANCE, DEMO_TYPES, DemoReference, Demonstration
+from dlmioc_ros.learning.demos import (
+    DEFAULT_LIMIT_TOLERANCE,
+    DEMO_TYPES,
+    DemoReference,
+    Demonstration,
+)
 from dlmioc_ros.learning.errors import LearningError
 from dlmioc_ros.learning.evaluators import Evaluator, PlanJob, PlanResultLike
 from dlmioc_ros.learning.losses import (
@@ -56,6 +61,7 @@ from dlmioc_ros.learning.losses import (
     PlanLoss,
     plan_distance,
 )
+from dlmioc_ros.learning.timing import DurationModel, fit_demo_durations, timed_context
 from dlmioc_ros.planning import ParameterSpace, WarmStart
 from dlmioc_ros.robot import ArmModel
 
@@ -124,6 +130,10 @@ class TunerOptions:
             loss CMA minimizes and the best θ is chosen by (>= 0; 0 = none).  It settles entries
             the demos do not determine (and the free overall scale) instead of leaving them wherever
             the training noise pulls them.
+        timing: ``"learned"`` (default): plans take the duration a ``timing.DurationModel``
+            fitted to the timed permanent demos predicts for their context (refitted when the
+            permanent demos change; none timed: the planner's fixed duration); ``"fixed"``: the
+            planner's own duration for every context.
     """
 
     domain: tuple[float, float] = (0.0, 10.0)
@@ -139,6 +149,7 @@ class TunerOptions:
     validation_min_demos: int = 16
     validation_margin: float = 0.01
     prior_weight: float = 0.0
+    timing: Literal["learned", "fixed"] = "learned"
 
     def __post_init__(self) -> None:
         low, high = (float(v) for v in self.domain)
@@ -192,6 +203,8 @@ class TunerOptions:
             raise LearningError(
                 f"TunerOptions.prior_weight must be finite and >= 0, got {self.prior_weight!r}"
             )
+        if self.timing not in ("learned", "fixed"):
+            raise LearningError(f"TunerOptions.timing must be 'learned' or 'fixed', got {self.timing!r}")
         reserved = sorted(_RESERVED_CMA_OPTIONS.intersection(self.cma_options))
         if reserved:
             raise LearningError(f"TunerOptions.cma_options must not set {reserved}; the tuner sets them")
@@ -317,6 +330,7 @@ class TunerResult:
         training_loss, validation_loss: its mean loss on the training and the validation demos.
         validation_demos: the demo keys the validation gate judged on (empty: no gate).
         reason: why θ is the published one.
+        durations: the duration model the plans were made with (``None``: the planner's fixed one).
     """
 
     theta: np.ndarray | None
@@ -336,6 +350,7 @@ class TunerResult:
     validation_loss: float = math.nan
     validation_demos: tuple[str, ...] = ()
     reason: str = ""
+    durations: DurationModel | None = None
 
 
 class ReferenceCache:
@@ -371,6 +386,7 @@ def evaluate_policies(
     generation: int = 0,
     references: ReferenceCache | None = None,
     subsets: Sequence[Sequence[str] | None] | None = None,
+    durations: DurationModel | None = None,
 ) -> tuple[list[LossReport], list[list[PlanResultLike]]]:
     """Plan every θ on every demo's context in one batch and score the plans.
 
@@ -379,6 +395,7 @@ def evaluate_policies(
         cold: per θ, True to plan it without warm start.
         demo_weights: weights of temporary demos (``LossReport.combine``).
         subsets: per θ, the demo keys to plan it on (in ``demos`` order); ``None`` = all.
+        durations: the duration model every context is planned with (``None``: the planner's).
 
     Returns one ``LossReport`` per θ and the plan results as ``results[i][j]`` for θ i and the
     j-th demo of its subset (of ``demos`` without subsets).
@@ -401,13 +418,14 @@ def evaluate_policies(
         if not keys or (subset is not None and len(keys) != len(set(subset))):
             raise LearningError(f"a policy's demo subset {subset} is empty or not within {list(demos)}")
         keys_of.append(keys)
+    contexts = {k: timed_context(d.context, model, durations) for k, d in demos.items()}
     jobs, job_keys = [], []
     for i, theta in enumerate(thetas):
         theta = np.asarray(theta, dtype=float)
         weights = space.decode(theta)
         for key in keys_of[i]:
             jobs.append(
-                PlanJob(key, i, demos[key].context, theta, weights, None if cold[i] else warm_starts.get(key))
+                PlanJob(key, i, contexts[key], theta, weights, None if cold[i] else warm_starts.get(key))
             )
             job_keys.append(key)
     scores: list[PlanLoss | None] = [None] * len(jobs)
@@ -508,6 +526,7 @@ class Tuner:
         self.demos: dict[str, Demonstration] = {}
         self.temporary_demos: dict[str, TemporaryDemo] = {}
         self.warm_starts: dict[str, WarmStart] = {}
+        self.durations: DurationModel | None = None
         self.pending: list[np.ndarray] | None = None
         self.generation = 0
         self.evaluations = 0
@@ -730,6 +749,7 @@ class Tuner:
         if self.best is not None:
             self._rescore = self.best.theta
         self.epoch += 1
+        self.durations = self._fit_durations()
         self.best = None
         self.validated = None
         self.validated_plans = {}
@@ -739,6 +759,15 @@ class Tuner:
         self.published = None
         if self.advice_episode is not None:
             self.advice_episode.forget_epochs_before(self.epoch)
+
+    def _fit_durations(self) -> DurationModel | None:
+        """The duration model of the timed permanent demos (``TunerOptions.timing``).  Advice
+        does not take part: permanent losses must stay comparable while it comes and goes."""
+        if getattr(self.options, "timing", "learned") != "learned":
+            return None
+        return fit_demo_durations(
+            self.model, (d for k, d in self.demos.items() if k not in self.temporary_demos)
+        )
 
     # ------------------------------------------------------------------ advice episodes
     @property
@@ -853,6 +882,7 @@ class Tuner:
             demo_weights={k: w for k, w in weights.items() if k in demos},
             generation=self.generation,
             references=self._references if own else None,
+            durations=self.durations,
         )
         return reports[0]
 
@@ -905,6 +935,7 @@ class Tuner:
             generation=generation,
             references=self._references,
             subsets=subsets,
+            durations=self.durations,
         )
         n = len(candidates)
         values = [r.total + self.prior(c) for r, c in zip(reports[:n], candidates)]
@@ -950,6 +981,7 @@ class Tuner:
                     demo_weights=demo_weights,
                     generation=generation,
                     references=self._references,
+                    durations=self.durations,
                 )
                 self.evaluations += len(self.demos)
                 failed += extra_reports[0].failures
@@ -1198,6 +1230,7 @@ class Tuner:
             validation_loss=math.nan if self.best is None else getattr(self.best, "validation", math.nan),
             validation_demos=self.validation_keys,
             reason="" if self.best is None else getattr(self.best, "reason", ""),
+            durations=self.durations,
         )
 
     # ------------------------------------------------------------------ checkpoints
@@ -1270,6 +1303,8 @@ class Tuner:
             tuner.temporary_demos = dict(state["temporary_demos"])
             tuner._next_id = int(state["next_id"])
             tuner.warm_starts = dict(state["warm_starts"])
+            # a pure function of the demos and options: refitted, never stored
+            tuner.durations = tuner._fit_durations()
             tuner.best = state["best"]
             # Checkpoints written before best plans were kept have none: shown after the next improvement.
             tuner.best_plans = dict(state.get("best_plans", {}))

@@ -203,9 +203,9 @@ class TunerNode(Node):
 
     # ------------------------------------------------------------------ outputs
     def _publish_theta(self) -> None:
-        theta = self.theta.take(self.tuner.best)
+        theta = self.theta.take(self.tuner.best, timing := self.tuner.durations)
         if theta is not None:
-            self.theta_pub.publish(theta_to_multiarray(theta, self.space.names, self.types))
+            self.theta_pub.publish(theta_to_multiarray(theta, self.space.names, self.types, timing=timing))
             best = self.tuner.best
             self.get_logger().info(f"published θ (loss {best.loss:.5g}, generation {best.generation})")
 

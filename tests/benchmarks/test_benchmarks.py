@@ -85,7 +85,8 @@ def test_plan_speed_profile_reports_where_the_cold_time_goes(plan_speed, tmp_pat
     assert _finite_positive(profile["plain_median_ms"]) and _finite_positive(profile["profiler_inflation"])
     assert profile["gn_steps_per_solve"]["median"] >= 1
     per_step = profile["evaluations_per_gn_step"]
-    assert per_step["with_derivatives"] >= 1.0  # every accepted full step is evaluated with derivatives
+    # The start and every accepted full step but a solve's last are evaluated with derivatives.
+    assert per_step["with_derivatives"] >= 1.0
     assert per_step["total"] == pytest.approx(per_step["with_derivatives"] + per_step["values_only"])
     assert _finite_positive(profile["ms_per_gn_step"])
     assert profile["blocks"][0]["block"] == "solve (total)" and profile["blocks"][0][
@@ -290,3 +291,21 @@ def test_advice_smallest_run_follows_the_advice_and_returns(tmp_path, capsys):
     assert back["to_original_cm"] == 0.0 or back["permanent_ratio"] < 1.0, back
     assert summary["permanent_ratio_at_fade"] == back["permanent_ratio"] <= 1.0
     assert max(r["gap_closed"] for r in active) > 0.0  # the published plan moved toward the advice
+
+
+def test_timing_benchmark_writes_its_figures(tmp_path, capsys):
+    timing = _load("timing")
+    out = tmp_path / "timing.json"
+    argv = ["--seed", "4", "--generations", "2", "--train", "4", "--test", "2", "--json", str(out)]
+    assert timing.main(argv) == 0
+    payload = json.loads(out.read_text())
+    rows = {r["timing"]: r for r in payload["rows"]}
+    assert set(rows) == {"learned", "fixed"}
+    assert rows["fixed"]["intercept_s"] is None
+    # 4 demos of a 0.6 s + 2.5 s/m teacher: the fit is close, and it times the held-out plans
+    assert rows["learned"]["intercept_s"] + 0.5 * rows["learned"]["slope_s_per_m"] == pytest.approx(
+        1.85, rel=0.1
+    )
+    assert rows["learned"]["test_timed_cm"] < rows["fixed"]["test_timed_cm"]
+    assert payload["summary"]["median_timed_over_path_learned"] == rows["learned"]["timed_over_path"]
+    assert "median timed/path, learned" in capsys.readouterr().out

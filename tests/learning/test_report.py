@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import math
 import json
 import os
 import pickle
@@ -147,7 +148,11 @@ def test_cross_validation_table_has_a_row_per_policy_and_set_with_term_contribut
     assert table.row("truth", "test").terms["key_points"] < 1e-5  # noise-free demos (resampling only)
     assert table.row("random", "test").terms["key_points"] > 1e-3
     text = table.format()
-    assert text.splitlines()[0].split() == ["policy", "set", "total", "key_points", "elbow_height", "failed"]
+    header = ["policy", "set", "total", "key_points", "elbow_height", "path", "cm", "timed", "cm", "failed"]
+    assert text.splitlines()[0].split() == header
+    # untimed demos: a path error in cm, no time-aligned one
+    assert table.row("truth", "test").timing_free_cm < 0.1 < table.row("random", "test").timing_free_cm
+    assert all(math.isnan(r.time_aligned_cm) for r in table.rows)
     assert len(text.splitlines()) == 2 + 4
     table.to_csv(tmp_path / "cv.csv")
     assert len(list(csv.reader((tmp_path / "cv.csv").open()))) == 5

@@ -8,6 +8,7 @@ is shown to produce a valid message and every reader to accept both kinds.
 from __future__ import annotations
 
 import importlib
+import math
 import os
 import subprocess
 import sys
@@ -20,6 +21,7 @@ import pytest
 from rosbags.typesys import Stores, get_typestore
 
 import msg_adapters as ma
+from dlmioc_ros.learning.timing import DurationModel
 from dlmioc_ros.planning.scene import Cylinder, GraspObject, PositionGoal, Sphere
 from msg_adapters import AdapterError
 from msg_adapters.geometry import ADD, DELETE, DELETEALL, LINE_STRIP, SPHERE
@@ -875,7 +877,7 @@ def fake_multiarray(label: str = "a,b", data: list[float] | None = None, **layou
         ),
         (fake_multiarray("a,b", size=3), r"dim\[0\] size 3, stride 2"),
         (fake_multiarray("a,b", [1.0, float("nan")]), r"Float64MultiArray.data .*NaN or inf.*\['b'\]"),
-        (fake_multiarray(dims=[]), r"must hold exactly 1 dimension, got 0"),
+        (fake_multiarray(dims=[]), r"must hold θ and at most a duration model, got 0 dimensions"),
         (fake_multiarray(data_offset=1), r"data_offset must be 0, got 1"),
         (
             fake_multiarray(data=[0.0] * 4097, label=",".join(f"p{i}" for i in range(4097))),
@@ -886,6 +888,48 @@ def fake_multiarray(label: str = "a,b", data: list[float] | None = None, **layou
 def test_multiarray_theta_errors(msg: Any, match: str) -> None:
     with raises(match):
         ma.multiarray_theta(msg, ("a", "b"))
+
+
+def test_theta_carries_its_duration_model(types: ma.MessageTypes, rng: np.random.Generator) -> None:
+    theta = rng.uniform(0, 10, len(THETA_NAMES))
+    timing = DurationModel(intercept=0.6 + 1e-13, slope=2.5, low=0.4, high=6.0, demos=12, spread=0.01)
+    msg = ma.theta_to_multiarray(theta, THETA_NAMES, types, timing=timing)
+    assert [(d.label, d.size) for d in msg.layout.dim][1] == (
+        "duration_model:intercept,slope,low,high,demos,spread",
+        6,
+    )
+    for copy in wire_copies(msg):
+        got_theta, got_timing = ma.theta_message(copy, THETA_NAMES)
+        np.testing.assert_array_equal(got_theta, theta)
+        assert got_timing == timing  # bit for bit: the planner times live goals as the tuner scored
+    plain = ma.theta_to_multiarray(theta, THETA_NAMES, types)
+    assert ma.multiarray_timing(plain) is None
+
+
+@pytest.mark.parametrize(
+    ("label", "values", "size", "match"),
+    [
+        ("timing:intercept,slope", [1.0, 2.0], 2, r"dim\[1\].label must be 'duration_model:<fields>'"),
+        ("duration_model:intercept,slope", [1.0], 2, r"2 fields, size 2, and 1 values after θ"),
+        (
+            "duration_model:intercept,slope,low,high,demos",
+            [1.0, -2.0, 0.5, 4.0, 3.0],
+            5,
+            r"slope must be >= 0",
+        ),
+        ("duration_model:intercept,slope,low,high,demos", [1.0, 2.0, 5.0, 4.0, 3.0], 5, r"low <= high"),
+        ("duration_model:intercept,slope,low,high,demos", [1.0, math.nan, 0.5, 4.0, 3.0], 5, r"NaN or inf"),
+    ],
+)
+def test_bad_duration_model_is_refused(label: str, values: list[float], size: int, match: str) -> None:
+    timing = SimpleNamespace(label=label, size=size, stride=size)
+    msg = fake_multiarray(
+        data=[1.0, 2.0, *values], dims=[SimpleNamespace(label="a,b", size=2, stride=2), timing]
+    )
+    if "after θ" not in match:  # θ itself stays readable
+        np.testing.assert_array_equal(ma.multiarray_theta(msg, ("a", "b")), [1.0, 2.0])
+    with raises(match):
+        ma.multiarray_timing(msg)
 
 
 def test_theta_builder_errors(types: ma.MessageTypes) -> None:

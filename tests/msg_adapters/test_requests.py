@@ -121,10 +121,14 @@ def contexts(rng: np.random.Generator) -> dict[str, PlanningContext]:
         "grasp_and_goal": PlanningContext(
             q_start=q, goal=PositionGoal(position=[0.4, 0.0, 0.3]), grasp_object=grasp()
         ),
+        # a learned duration, an awkward float that must come back bit for bit
+        "timed": PlanningContext(
+            q_start=q, goal=PositionGoal(position=rng.normal(size=3)), duration=1 / 3 + 1e-13
+        ),
     }
 
 
-KINDS = ("position", "pose_in_frame", "pose_of_ee", "joints", "grasp_only", "grasp_and_goal")
+KINDS = ("position", "pose_in_frame", "pose_of_ee", "joints", "grasp_only", "grasp_and_goal", "timed")
 
 
 def warm_start(
@@ -163,6 +167,7 @@ def assert_same_context(got: PlanningContext, want: PlanningContext) -> None:
     """Every array of the context bit for bit equal, every scalar equal."""
     assert isinstance(got, PlanningContext)
     assert_bits(got.q_start, want.q_start)
+    assert got.duration == want.duration  # None stays None: the planner's own duration
     assert type(got.goal) is type(want.goal)
     if isinstance(want.goal, PositionGoal):
         assert_bits(got.goal.position, want.goal.position)
@@ -1265,7 +1270,7 @@ def test_request_batch_round_trip(types: ma.MessageTypes, rng: np.random.Generat
             assert_same_weights(got.weights, want.weights)
             assert_same_context(got.context, want.context)  # obstacles stay with their own record
             assert_same_warm(got.warm_start, want.warm_start)
-        with raises(r"plan request message holds 6 requests, expected 1"):
+        with raises(rf"plan request message holds {len(KINDS)} requests, expected 1"):
             ma.decode_plan_request(wire, JOINTS)
     single = ma.encode_plan_request(jobs[1][1], jobs[1][0], JOINTS, types)
     assert labels(single) == labels(ma.encode_plan_requests(jobs[1:2], JOINTS, types))

@@ -751,7 +751,12 @@ def test_advice_moves_the_published_plan_toward_it_within_bounds_and_returns(
         published = list(graph.thetas)  # (θ, progress messages seen when it arrived)
     during = [theta for theta, seen in published if 7 < seen <= 12]  # after generations 7..11
     assert during, "no θ was published while the advice was active"
-    l_star, l_before, *l_during = teacher.losses([teacher.theta(THETA_B), before, *during], {"B": demo_b})
+    # planned as the planner node plans the advice's context: timed by the permanent demos' model
+    permanent_demos, errors = load_bag_demos([tmp_path / "bags"], teacher.model)
+    assert not errors, errors
+    l_star, l_before, *l_during = teacher.losses(
+        [teacher.theta(THETA_B), before, *during], {"B": demo_b}, timed_by=permanent_demos
+    )
     closed = [(l_before - v) / (l_before - l_star) for v in l_during]
     print(f"advice loss: before {l_before:.5f}, reachable {l_star:.5f}, gap closed {closed}")
     print(f"published permanent loss per generation: {permanent}")
