@@ -14,6 +14,9 @@
    generation the benchmark plans the context with the published θ (cold, as the live planner
    does) and reports the advice's own loss, the share of the gap closed, the key-point distance
    (cm) to the advice and to the original plan, and the published θ's permanent loss / before.
+5. What the bound allows: the same CMA search for the lowest advice loss among θ whose permanent
+   loss stays ≤ 3 × the pre-advice loss (``--bounded-generations``); its share of the gap is the
+   most that the first two targets allow together ("reachable within 3×").
 
 Modes: ``inprocess`` (one process plans) and ``planners`` (the tuner's evaluator sends every
 plan to 2 planner node processes over ROS; needs the ROS wheels).  Both use the same seed, so their
@@ -128,6 +131,53 @@ def best_advice_loss(
     return best
 
 
+def best_bounded_closure(
+    tuner: Tuner,
+    demo: JointTrajectoryDemo,
+    theta0: np.ndarray,
+    bound: float,
+    generations: int,
+    rng: np.random.Generator,
+) -> float:
+    """The advice loss reachable *within the regression bound*: a CMA search (the tuner's setup,
+    σ = advice_sigma × σ0 from θ₀, cold plans on the permanent demos and the advice) for the lowest
+    advice loss among θ whose mean permanent loss stays ≤ ``bound``.  Where the bound binds, this
+    is below what the unconstrained L_adv* promises: no θ closes more of the gap within 3×."""
+    loss = build_loss(TrainingConfig(), tuner.model)
+    demos = {**{k: d for k, d in tuner.demos.items() if k not in tuner.temporary_demos}, "advice": demo}
+    low, high = tuner.options.domain
+
+    def scored(thetas: Sequence[np.ndarray]) -> list[tuple[float, float]]:
+        reports, _ = evaluate_policies(
+            [np.abs(t) for t in thetas],
+            demos,
+            space=tuner.space,
+            loss=loss,
+            model=tuner.model,
+            evaluator=tuner.evaluator,
+            cold=[True] * len(thetas),
+            durations=tuner.durations,
+        )
+        return [
+            (
+                r.per_demo["advice"].permanent,
+                float(np.mean([r.per_demo[k].permanent for k in demos if k != "advice"])),
+            )
+            for r in reports
+        ]
+
+    best = scored([theta0])[0][0]
+    opts = {"randn": lambda *shape: rng.standard_normal(shape), "seed": np.nan, "verbose": -9}
+    es = cma.CMAEvolutionStrategy(theta0, tuner.options.advice_sigma * (high - low) / 5.0, opts)
+    for _ in range(generations):
+        xs = es.ask()
+        values = scored(xs)
+        # infeasible candidates rank after every feasible one, by how far they are over the bound
+        es.tell(xs, [a if p <= bound else 1e6 * (1.0 + p / bound) for a, p in values])
+        best = min([best, *(a for a, p in values if p <= bound)])
+    return best
+
+
 def run_loop(setup: Setup, tuner: Tuner, evaluator: Evaluator, args: argparse.Namespace) -> dict[str, Any]:
     """Converge (``args.converge``), give advice, follow it until ``args.after`` generations past
     the fade (at most ``args.max_generations`` in all); L_adv* from ``args.search_plans`` plans."""
@@ -158,7 +208,18 @@ def run_loop(setup: Setup, tuner: Tuner, evaluator: Evaluator, args: argparse.Na
 
     l_orig = advice_loss(original, dt)
     l_star, _ = best_advice_loss(tuner, demo, theta0, search_plans, np.random.default_rng(setup.seed + 7))
-    l_star = min(l_star, l_orig)
+    l_bounded = math.nan
+    if args.bounded_generations > 0:
+        l_bounded = best_bounded_closure(
+            tuner,
+            demo,
+            theta0,
+            TARGET_REGRESSION * loss0,
+            args.bounded_generations,
+            np.random.default_rng(setup.seed + 11),
+        )
+    # the best advice loss either direct search found (the bounded one may find a lower one too)
+    l_star = min(l_star, l_orig, l_bounded) if not math.isnan(l_bounded) else min(l_star, l_orig)
     gap = l_orig - l_star
     tuner.add_temporary_demo(
         demo,
@@ -205,6 +266,9 @@ def run_loop(setup: Setup, tuner: Tuner, evaluator: Evaluator, args: argparse.Na
         "advice_loss_original": l_orig,
         "advice_loss_best": l_star,
         "reachable_gap": gap,
+        # the share of the gap any θ closes within 3× the pre-advice permanent loss (a search of
+        # --bounded-generations): the most the first two targets allow together
+        "bounded_closure": (l_orig - l_bounded) / gap if gap > 0 else math.nan,
         "original_to_advice_cm": 100.0 * plan_distance(reference, PlanFeatures(model, original, dt)),
         "entered_generation": active[0]["generation"] if active else None,
         "faded_after_generation": faded_at,
@@ -294,14 +358,15 @@ def print_tables(results: dict[str, dict[str, Any]], out: Callable[[str], None] 
                 f"{r['to_original_cm']:.2f} | {r['permanent_ratio']:.2f} |"
             )
     out(
-        "\n| mode | gap closed ≤ 5 gens (≥ 60 %) | max perm ratio active (≤ 3) "
+        "\n| mode | gap closed ≤ 5 gens (≥ 60 %) | reachable within 3× | max perm ratio active (≤ 3) "
         "| gens back ≤ 0.5 cm (≤ 5) | perm / before at the fade | s |"
     )
-    out("|---|---|---|---|---|---|")
+    out("|---|---|---|---|---|---|---|")
     for mode, res in results.items():
         s = res["summary"]
         out(
             f"| {mode} | {_cell(100 * s['gap_closed_within_5'], '.0f')} % | "
+            f"{_cell(100 * s.get('bounded_closure', math.nan), '.0f')} % | "
             f"{s['max_permanent_ratio_active']:.2f} | {_cell(s['generations_to_return'], 'd')} | "
             f"{s['permanent_ratio_at_fade']:.2f} | {s['seconds']:.0f} |"
         )
@@ -313,7 +378,7 @@ def print_tables(results: dict[str, dict[str, Any]], out: Callable[[str], None] 
             ratio = statistics.median(r["max_permanent_ratio_active"] for r in runs)
             back = sum(r["generations_to_return"] is not None for r in runs)
             out(
-                f"| {mode}, median of {len(runs)} seeds | {100 * gap:.0f} % | {ratio:.2f} | "
+                f"| {mode}, median of {len(runs)} seeds | {100 * gap:.0f} % | - | {ratio:.2f} | "
                 f"{back} of {len(runs)} back | - | - |"
             )
     for seed in sorted({name.split("/")[1] for name in results}):
@@ -335,6 +400,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--after", type=int, default=8, help="generations to follow after the fade")
     parser.add_argument("--max-generations", type=int, default=80)
     parser.add_argument("--search-plans", type=int, default=200, help="plans of the L_adv* search")
+    parser.add_argument(
+        "--bounded-generations",
+        type=int,
+        default=15,
+        help="generations of the search for the closure reachable within 3x (0 = skip)",
+    )
     parser.add_argument("--bump", type=float, default=1.0, help="scale of the advice's elbow bump")
     parser.add_argument("--weight", type=float, default=None, help="advice share (default: the session's)")
     parser.add_argument("--half-life", type=float, default=None, help="generations (default: the session's)")

@@ -107,7 +107,7 @@ TRAINING_OPTIONS: tuple[OptionSpec, ...] = (
     ),
     OptionSpec(
         "advice_sigma",
-        2.0,
+        1.0,
         "CMA step size of the search an advice starts at the published θ, × σ0 (domain range / 5)",
         0.01,
         10.0,

@@ -124,7 +124,9 @@ class TunerOptions:
             the published θ (every ⌈1/share⌉-th demo by arrival; 0 = no validation).
         validation_min_demos: validation starts once this many permanent demos are in (>= 2).
         validation_margin: a policy replaces the published one only if its validation loss is
-            below ``(1 − margin) ×`` the published one's (in [0, 1)).
+            below ``(1 − margin) ×`` the published one's (in [0, 1)); a policy planned under
+            advice replaces the best permanent θ (what the robot gets after the fade) only if its
+            training loss is that much lower.
         prior_weight: weight of a weak prior toward the registry's default θ,
             ``prior_weight × mean_i ((|θ_i| − default_i) / (high − low))²``, added to the training
             loss CMA minimizes and the best θ is chosen by (>= 0; 0 = none).  It settles entries
@@ -143,7 +145,7 @@ class TunerOptions:
     warm_start: Literal["anchored", "chained", "none"] = "anchored"
     limit_tolerance: float = DEFAULT_LIMIT_TOLERANCE
     cma_options: Mapping[str, Any] = field(default_factory=dict)
-    advice_sigma: float = 2.0
+    advice_sigma: float = 1.0
     advice_max_regression: float = 3.0
     validation_share: float = 0.25
     validation_min_demos: int = 16
@@ -908,8 +910,13 @@ class Tuner:
         validation = set(self.validation_keys)
         fitted = [k for k in self.demos if k not in validation]
         thetas = list(candidates)
-        cold = [False] * len(candidates)
-        subsets: list[Sequence[str] | None] = [fitted if validation else None] * len(candidates)
+        episode = self.advice_episode
+        # Under advice every candidate is planned cold on every demo: each one is then a policy
+        # that can be published as it was scored, so the few generations an advice lasts choose
+        # among λ exact candidates each instead of one (the warm-started ranking's best, re-planned).
+        exact = episode is not None
+        cold = [exact] * len(candidates)
+        subsets: list[Sequence[str] | None] = [fitted if validation and not exact else None] * len(candidates)
         rescore = self._rescore
         self._rescore = None
         if rescore is not None:
@@ -939,7 +946,6 @@ class Tuner:
         )
         n = len(candidates)
         values = [r.total + self.prior(c) for r, c in zip(reports[:n], candidates)]
-        episode = self.advice_episode
         if episode is not None:
             values = episode.constrained(values, [r.permanent for r in reports[:n]])
         self._tell(values)
@@ -962,12 +968,15 @@ class Tuner:
             self._update_warm_starts(results[-1])
         if mode == "chained":
             self._update_warm_starts(results[i_best])
-        if mode != "anchored" or episode is not None:
-            # The best candidate, planned cold on every demo: what is published must be what a
-            # cold-started planner makes of it (under advice the search moves fast and its best
-            # candidate may be published; without an anchor it is the policy).
+        if exact:
+            policies.extend(
+                (np.abs(candidates[i]), reports[i], results[i], "candidate") for i in np.argsort(values)
+            )
+        elif mode != "anchored":
+            # Without an anchor the best candidate is the policy, planned cold on every demo: what
+            # is published must be what a cold-started planner makes of it.
             best_theta = np.abs(candidates[i_best])
-            if episode is None and not validation:  # its own plans are on every demo: as they are
+            if not validation:  # its own plans are on every demo: as they are
                 extra_reports, extra_results = [best_report], [results[i_best]]
             else:
                 extra_reports, extra_results = evaluate_policies(
@@ -1060,10 +1069,13 @@ class Tuner:
             )
 
         # Every cold plan scores the permanent loss, also under advice: the best of them is what
-        # the robot gets once the advice has faded, never a θ worse than before the advice.
+        # the robot gets once the advice has faded, never a θ worse than before the advice.  A
+        # policy planned under advice must beat it by the gate's margin: a tie found while
+        # following the advice would leave the robot's motion bent toward it after the fade.
         prior = self.prior(theta)
-        if self.permanent_best is None or training + prior < self.permanent_best.training + self.prior(
-            self.permanent_best.theta
+        keep = 1.0 - self.options.validation_margin if self.advice_episode is not None else 1.0
+        if self.permanent_best is None or training + prior < keep * (
+            self.permanent_best.training + self.prior(self.permanent_best.theta)
         ):
             self.permanent_best, self.permanent_plans = policy(f"{origin}: lowest training loss"), plans
         if not validation:

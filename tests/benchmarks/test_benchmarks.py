@@ -273,7 +273,16 @@ def test_advice_smallest_run_follows_the_advice_and_returns(tmp_path, capsys):
     advice = _load("advice")
     out = tmp_path / "advice.json"
     argv = ["--horizon", "10", "--converge", "3", "--half-life", "1", "--after", "2"]
-    argv += ["--search-plans", "30", "--max-generations", "30", "--json", str(out)]
+    argv += [
+        "--search-plans",
+        "30",
+        "--bounded-generations",
+        "2",
+        "--max-generations",
+        "30",
+        "--json",
+        str(out),
+    ]
     assert advice.main(argv) in (0, 1)  # 1 = a target missed, which tiny settings may do
     assert "gap closed" in capsys.readouterr().out
     payload = json.loads(out.read_text())
@@ -291,6 +300,8 @@ def test_advice_smallest_run_follows_the_advice_and_returns(tmp_path, capsys):
     assert back["to_original_cm"] == 0.0 or back["permanent_ratio"] < 1.0, back
     assert summary["permanent_ratio_at_fade"] == back["permanent_ratio"] <= 1.0
     assert max(r["gap_closed"] for r in active) > 0.0  # the published plan moved toward the advice
+    # within the 3x bound no θ closes more than the unbounded search's gap, and θ0 itself is feasible
+    assert 0.0 <= summary["bounded_closure"] <= 1.0 + 1e-9
 
 
 def test_timing_benchmark_writes_its_figures(tmp_path, capsys):

@@ -758,12 +758,46 @@ def test_advice_moves_the_published_plan_toward_it_within_bounds_and_returns(
         [teacher.theta(THETA_B), before, *during], {"B": demo_b}, timed_by=permanent_demos
     )
     closed = [(l_before - v) / (l_before - l_star) for v in l_during]
-    print(f"advice loss: before {l_before:.5f}, reachable {l_star:.5f}, gap closed {closed}")
+    # θ_B plans the advice exactly but is ~40× worse on the permanent demos: what the 3× bound lets
+    # any θ reach is less.  A direct search for the lowest advice loss within the bound gives it.
+    l_bounded = bounded_advice_loss(teacher, before, {"B": demo_b}, permanent_demos, 3.0 * permanent[6])
+    assert l_bounded < l_before  # the bound leaves room to follow the advice
+    within = [(l_before - v) / (l_before - l_bounded) for v in l_during]
+    print(
+        f"advice loss: before {l_before:.5f}, reachable {l_star:.5f}, within 3× {l_bounded:.5f}; "
+        f"gap closed {closed}, of the bounded gap {within}"
+    )
     print(f"published permanent loss per generation: {permanent}")
-    assert max(closed) >= 0.6  # within 5 generations of entering
+    assert max(within) >= 0.6  # within 5 generations of entering, of what the bound allows
     assert max(permanent[7:27]) <= 3.0 * permanent[6]  # never 3× worse on the permanent demos
     # After the fade: the best permanent θ, never worse than before the advice.
     assert permanent[26] <= permanent[6] and permanent[-1] <= permanent[26]
+
+
+def bounded_advice_loss(
+    teacher: Teacher,
+    start: np.ndarray,
+    advice: dict[str, Any],
+    permanent: dict[str, Any],
+    bound: float,
+    generations: int = 8,
+) -> float:
+    """The lowest advice loss a CMA search from ``start`` (σ = 2 σ0, seeded) finds among θ whose
+    permanent loss stays ≤ ``bound`` (cold plans, timed by the permanent demos)."""
+    import cma
+
+    rng = np.random.default_rng(5)
+    opts = {"randn": lambda *shape: rng.standard_normal(shape), "seed": np.nan, "verbose": -9}
+    es = cma.CMAEvolutionStrategy(start, 4.0, opts)
+    best = teacher.losses([start], advice, timed_by=permanent)[0]
+    for _ in range(generations):
+        asked = es.ask()
+        xs = [np.abs(x) for x in asked]  # the cost uses |θ|
+        on_advice = teacher.losses(xs, advice, timed_by=permanent)
+        on_permanent = teacher.losses(xs, permanent, timed_by=permanent)
+        es.tell(asked, [a if p <= bound else 1e6 * (1 + p / bound) for a, p in zip(on_advice, on_permanent)])
+        best = min([best, *(a for a, p in zip(on_advice, on_permanent) if p <= bound)])
+    return best
 
 
 # -- 6. bad input, in-process -------------------------------------------------------------------------------
