@@ -15,9 +15,11 @@ generations and ``exit_when_done``; its ``history.csv`` gives each generation's 
 All configurations run in one invocation, alternating round by round; the table gives the median
 per-generation wall time over all rounds, the ratio of each configuration's rate to the baselines'
 (> 1 = faster), and whether every configuration produced the same history (best, median and CMA-mean
-loss per generation, bit for bit: the evaluation contract).  ROS traffic stays in its own domain on
-localhost.  Targets (issue 8, 2-core machine): planners_1 ≥ 0.9 × inprocess_1; planners_2 ≥ 1.6 ×
-inprocess_1 and ≥ 0.9 × inprocess_2.
+loss per generation, bit for bit: the evaluation contract).  The last column is the median CPU
+time of a run's processes (start-up and report included): other jobs on a shared machine stretch
+the wall times, hardly the CPU time, so it shows what a configuration costs.  ROS traffic stays in
+its own domain on localhost.  Targets (issue 8, 2-core machine): planners_1 ≥ 0.9 × inprocess_1;
+planners_2 ≥ 1.6 × inprocess_1 and ≥ 0.9 × inprocess_2.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import csv
 import json
 import os
 import platform
+import resource
 import signal
 import statistics
 import subprocess
@@ -55,7 +58,7 @@ _HISTORY_KEYS = ("generation", "best_loss", "median_loss", "mean_loss", "best_so
 def run_config(
     name: str, *, bags: Path, generations: int, seed: int, env: dict[str, str], workdir: Path, timeout: float
 ) -> dict:
-    """One tuner run (plus its planners); returns the history rows and exit codes."""
+    """One tuner run (plus its planners); returns the history rows, exit codes and CPU seconds."""
     cfg = CONFIGS[name]
     out = workdir / name
     out.mkdir(parents=True, exist_ok=True)
@@ -63,6 +66,7 @@ def run_config(
         stale.unlink()
     procs: list[subprocess.Popen] = []
     logs = []
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     try:
         for k in range(cfg["planners"]):
             log = open(out / f"planner_{k}.log", "w")  # noqa: SIM115 - closed below
@@ -95,13 +99,15 @@ def run_config(
         codes = stop_node_processes(list(reversed(procs)), sig=signal.SIGINT)
         for log in logs:
             log.close()
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)  # of the processes waited for above
+    cpu = after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
     with open(out / "history.csv", newline="") as handle:
         rows = list(csv.DictReader(handle))
     if len(rows) != generations:
         raise RuntimeError(
             f"{name}: {len(rows)} generations in {out / 'history.csv'}, expected {generations}"
         )
-    return {"rows": rows, "exit_codes": codes, "process_s": total}
+    return {"rows": rows, "exit_codes": codes, "process_s": total, "cpu_s": cpu}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -122,6 +128,9 @@ def main(argv: list[str] | None = None) -> int:
     walls: dict[str, list[float]] = {name: [] for name in args.configs}
     histories: dict[str, list[tuple]] = {}
     codes: dict[str, list[int]] = {name: [] for name in args.configs}
+    # CPU seconds of all processes of a run (start-up, generations, report): unlike wall time
+    # hardly affected by other jobs on the machine, so it tells overhead from load
+    cpus: dict[str, list[float]] = {name: [] for name in args.configs}
     with tempfile.TemporaryDirectory(prefix="tuning_throughput_") as tmp:
         for round_ in range(args.rounds):
             order = args.configs if round_ % 2 == 0 else list(reversed(args.configs))
@@ -141,9 +150,11 @@ def main(argv: list[str] | None = None) -> int:
                 if histories[name] != history:
                     histories[name] = []  # not reproducible within one configuration: flagged below
                 codes[name].extend(run["exit_codes"])
+                cpus[name].append(run["cpu_s"])
                 print(
                     f"round {round_ + 1}: {name:<12} median "
-                    f"{statistics.median(walls[name][-args.generations :]):.3f} s/generation",
+                    f"{statistics.median(walls[name][-args.generations :]):.3f} s/generation, "
+                    f"{run['cpu_s']:.1f} CPU-s, load {os.getloadavg()[0]:.2f}",
                     flush=True,
                 )
     reference = histories[args.configs[0]]
@@ -155,10 +166,11 @@ def main(argv: list[str] | None = None) -> int:
         f"{os.cpu_count()} CPUs, load {load:.2f}"
     )
     base = [b for b in ("inprocess_1", "inprocess_2") if b in medians]
-    print(f"{'configuration':<14} {'s / generation':>15} " + " ".join(f"{'× ' + b:>15}" for b in base))
+    header = f"{'configuration':<14} {'s / generation':>15} " + " ".join(f"{'× ' + b:>15}" for b in base)
+    print(header + f" {'CPU-s / run':>12}")
     for name in args.configs:
         ratios = " ".join(f"{medians[b] / medians[name]:15.2f}" for b in base)
-        print(f"{name:<14} {medians[name]:15.3f} {ratios}")
+        print(f"{name:<14} {medians[name]:15.3f} {ratios} {statistics.median(cpus[name]):12.1f}")
     print(f"identical histories in every configuration: {'yes' if identical else 'NO'}")
     targets = []
     for config, baseline, want in TARGETS:
@@ -180,6 +192,7 @@ def main(argv: list[str] | None = None) -> int:
             "python": platform.python_version(),
             "median_s_per_generation": medians,
             "wall_times": walls,
+            "cpu_s_per_run": cpus,
             "identical_histories": identical,
             "targets": targets,
             "exit_codes": codes,

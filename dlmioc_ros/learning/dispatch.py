@@ -21,9 +21,11 @@ The policy lives here and is unit-tested with a fake transport and a fake clock;
   used) and ready (the transport can reach it).
 * **Dispatch.**  Jobs go in chunks to the usable planner with the fewest jobs in flight,
   preferring planners the chunk's first job has not been sent to (ties: round robin), at most
-  ``max_in_flight`` jobs per planner.  A chunk holds up to ``max_batch`` jobs while many are
-  queued and shrinks to one job as the queue empties (guided scheduling): fewer messages, and no
-  planner ends the batch with a long private queue.
+  ``max_in_flight`` jobs and ``max_chunks`` chunks per planner (a planner answers a chunk as a
+  whole: two keep it busy while the next is on its way).  A chunk holds up to ``max_batch`` jobs
+  while many are queued and shrinks to one job as the queue empties (guided scheduling): fewer
+  messages, and no planner ends the batch with a long private queue while another is idle.
+* **Scoring** (``on_result``) runs after the new chunks are sent: planners do not wait for it.
 * **Answers** are matched by request key ``"<tuner id>/<batch>/<job>"``; the first result wins,
   later ones and answers for keys not in flight are counted as stale.
 * **Re-dispatch.**  A job whose planner is gone, that was not answered within ``job_timeout`` or
@@ -85,6 +87,9 @@ class DispatchOptions:
         max_in_flight: jobs sent to one planner and not yet answered, at most.
         max_batch: jobs in one request message at most (``transport.send`` gets one chunk per
             message; a planner answers a chunk with one message once all its jobs are solved).
+        max_chunks: chunks sent to one planner and not yet answered, at most.  Jobs sent are
+            committed to that planner: more chunks in flight than it takes to hide the round
+            trip only leave one planner working at the end of a batch while another idles.
         heartbeat_timeout: s of silence (no heartbeat, no answer) after which a planner counts as
             gone — the floor; see ``silence_factor``.
         silence_factor: a planner's timeout is at least this many times the longest gap between
@@ -98,6 +103,7 @@ class DispatchOptions:
     job_timeout: float = 30.0
     max_in_flight: int = 16
     max_batch: int = 8
+    max_chunks: int = 2
     heartbeat_timeout: float = 5.0
     silence_factor: float = 4.0
     max_attempts: int = 3
@@ -118,7 +124,7 @@ class DispatchOptions:
             raise LearningError(
                 f"DispatchOptions.planner_wait must be finite and >= 0, got {self.planner_wait!r}"
             )
-        for name in ("max_in_flight", "max_attempts", "max_batch"):
+        for name in ("max_in_flight", "max_attempts", "max_batch", "max_chunks"):
             value = getattr(self, name)
             if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
                 raise LearningError(f"DispatchOptions.{name} must be an int >= 1, got {value!r}")
@@ -436,6 +442,10 @@ class _Batch:
         self.suspect: set[str] = set()  # planners that let a job of this batch time out
         self.in_flight: dict[int, tuple[str, float, int]] = {}  # job -> (planner, deadline, incarnation)
         self.load: collections.Counter[str] = collections.Counter()
+        self.chunk_of: dict[int, int] = {}  # job in flight -> its chunk
+        self.chunks: dict[str, collections.Counter[int]] = collections.defaultdict(collections.Counter)
+        self._chunk_ids = itertools.count()  # per planner: chunk -> its jobs still in flight
+        self._done: collections.deque[tuple[int, PlanResultLike]] = collections.deque()  # to score
         # Cold jobs first: they take longest (no warm start), and a long job at the end of the
         # batch leaves the other planners idle (longest-processing-time-first scheduling).
         self.queue: collections.deque[int] = collections.deque(
@@ -464,7 +474,7 @@ class _Batch:
                 if remaining <= 0:
                     break
                 answers += owner._drain(min(remaining, opts.poll_period))
-        while self.open:
+        while self.open or self._done:
             self._check_cancelled()
             for answer in answers:
                 self._take(answer)
@@ -474,8 +484,14 @@ class _Batch:
                 self._solve_in_process(sorted(to_fallback))
                 answers = owner._drain(0.0)
                 continue
-            if not self.open:
-                break
+            if self._done:
+                # Scoring comes after the sends, one plan at a time with the new answers taken in
+                # between: a planner that finishes a chunk meanwhile gets its next one at once.
+                i, result = self._done.popleft()
+                if self.on_result is not None:
+                    self.on_result(i, result)
+                answers = owner._drain(0.0)
+                continue
             next_deadline = min((d for _, d, _ in self.in_flight.values()), default=math.inf)
             timeout = max(0.0, min(opts.poll_period, next_deadline - owner.transport.now()))
             answers = owner._drain(timeout)
@@ -492,6 +508,10 @@ class _Batch:
     def _release(self, i: int) -> str:
         pid = self.in_flight.pop(i)[0]
         self.load[pid] -= 1
+        chunks, chunk = self.chunks[pid], self.chunk_of.pop(i)
+        chunks[chunk] -= 1
+        if chunks[chunk] <= 0:
+            del chunks[chunk]
         return pid
 
     def _finish(self, i: int, result: PlanResultLike, planner_id: str | None) -> None:
@@ -501,8 +521,7 @@ class _Batch:
         if planner_id is not None:
             self.per_planner[planner_id] += 1
             self.stats["remote"] += 1
-        if self.on_result is not None:
-            self.on_result(i, result)
+        self._done.append((i, result))
 
     def _take(self, answer: JobAnswer) -> None:
         i = self.owner._open.get(answer.key)
@@ -581,7 +600,11 @@ class _Batch:
         trusted = [pid for pid in usable if pid not in self.suspect] or usable
         sends: list[tuple[str, list[tuple[str, PlanJob]]]] = []
         while self.queue and trusted:
-            free = [pid for pid in trusted if self.load[pid] < opts.max_in_flight]
+            free = [
+                pid
+                for pid in trusted
+                if self.load[pid] < opts.max_in_flight and len(self.chunks[pid]) < opts.max_chunks
+            ]
             if not free:
                 break
             turn = next(owner._rr)
@@ -600,6 +623,7 @@ class _Batch:
                 opts.max_batch, opts.max_in_flight - self.load[pid], -(-len(self.queue) // (2 * len(trusted)))
             )
             chunk: list[tuple[str, PlanJob]] = []
+            chunk_id = next(self._chunk_ids)
             while self.queue and len(chunk) < max(1, size):
                 i = self.queue.popleft()
                 if self.attempts[i] >= opts.max_attempts:
@@ -609,6 +633,8 @@ class _Batch:
                 self.tried[i].add(pid)
                 self.in_flight[i] = (pid, now + opts.job_timeout, owner._planners[pid].incarnation)
                 self.load[pid] += 1
+                self.chunk_of[i] = chunk_id
+                self.chunks[pid][chunk_id] += 1
                 chunk.append((self.keys[i], self.jobs[i]))
             if chunk:
                 sends.append((pid, chunk))

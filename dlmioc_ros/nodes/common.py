@@ -3,14 +3,15 @@
 Nodes are thin: parameters -> a frozen config -> core objects; messages -> ``msg_adapters`` -> core.
 
 Threads (the one scheme of every node; README "Threads"): ``run_node`` spins the node in one
-``MultiThreadedExecutor`` of ``NODE_THREADS`` threads.  A node's input callbacks, services and
-parameter callbacks share its default (mutually exclusive) callback group, so the state they
-touch has one writer at a time; work that blocks for long gets a ``MutuallyExclusiveCallbackGroup``
-of its own (the tuner's generations, the recorder's bag writes, the remote evaluator's
-subscriptions), driven by a timer or a guard condition, so inputs, heartbeats and status stay on
-time.  No node starts threads, queues or pools of its own; the one worker outside the executor is
-the ROS-free ``learning.plan_service.PlanService`` of the planner, which owns the optimizer (not
-thread-safe) and a priority queue (live goals first, ``busy`` answers beyond ``max_pending``).
+``NodeExecutor`` (rclpy's ``MultiThreadedExecutor`` without its busy loop) of ``NODE_THREADS``
+threads. A node's input callbacks, services and parameter callbacks share its default (mutually
+exclusive) callback group, so the state they touch has one writer at a time; work that blocks for
+long gets a ``MutuallyExclusiveCallbackGroup`` of its own (the tuner's generations, the recorder's
+bag writes, the remote evaluator's subscriptions), driven by a timer or a guard condition, so
+inputs, heartbeats and status stay on time. No node starts threads, queues or pools of its own; the
+one worker outside the executor is the ROS-free ``learning.plan_service.PlanService`` of the
+planner, which owns the optimizer (not thread-safe) and a priority queue (live goals first, ``busy``
+answers beyond ``max_pending``).
 """
 
 from __future__ import annotations
@@ -30,19 +31,29 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.exceptions import ParameterException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy_impl
 from rclpy.context import Context
-from rclpy.executors import ExternalShutdownException, Executor, MultiThreadedExecutor
+from rclpy.executors import (
+    ConditionReachedException,
+    Executor,
+    ExternalShutdownException,
+    MultiThreadedExecutor,
+    ShutdownException,
+    TimeoutException,
+)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Task
 
 from dlmioc_ros.errors import DlmiocError
 from dlmioc_ros.nodes.errors import NodeConfigError
 from dlmioc_ros.learning import PlannerSpec
+from dlmioc_ros.learning.evaluators import FailedPlan
 from dlmioc_ros.options import OptionError, OptionSpec
 from dlmioc_ros.planning import ParameterSpace, PlannerOptions
 from dlmioc_ros.robot import LWR_DEFAULT_POSTURE, LWR_KEY_POINTS, RobotModelError
 from dlmioc_ros.robot.config import ROBOT_PARAMETERS, RobotConfig
+from msg_adapters import encode_plan_result
 
 # The C layer's error, through rclpy's implementation module (no private import).
 RCLError = _rclpy_impl.RCLError
@@ -56,10 +67,12 @@ __all__ = [
     "NODE_THREADS",
     "EMPTY_DOUBLE_LISTS",
     "ModelConfig",
+    "NodeExecutor",
     "declare",
     "declare_option",
     "declare_options",
     "declare_model_parameters",
+    "encodable_result",
     "make_executor",
     "message_digest",
     "option_checker",
@@ -228,7 +241,12 @@ _MODEL_PARAMETERS: tuple[tuple[str, object, str, dict[str, Any]], ...] = (
         {"constraints": "one per planned joint, within the limits, or empty", "dynamic": True},
     ),
     ("horizon", 20, "optimized steps T per plan", {"int_range": (3, 1000)}),
-    ("duration", 2.0, "motion duration in s", {"float_range": (0.1, 120.0)}),
+    (
+        "duration",
+        2.0,
+        "motion duration in s where no learned duration model times the plan (the tuner's timing)",
+        {"float_range": (0.1, 120.0)},
+    ),
     (
         "exposed_parameters",
         [],
@@ -299,6 +317,16 @@ def message_digest(msg: object) -> str:
     return hashlib.sha1(repr(msg).encode(), usedforsecurity=False).hexdigest()
 
 
+def encodable_result(result: Any, key: str, result_args: Sequence[Any]) -> Any:
+    """``result``, or a ``FailedPlan`` saying why it cannot be encoded as the answer to ``key``
+    (``result_args``: ``encode_plan_result``'s planner id, joint names and message types)."""
+    try:
+        encode_plan_result(result, key, *result_args)
+    except DlmiocError as err:
+        return FailedPlan(status="numerical_failure", message=str(err))
+    return result
+
+
 def reject_non_finite(params: Sequence[Parameter]) -> SetParametersResult:
     """On-set callback part: reject NaN / inf for double parameters (a range alone lets NaN in)."""
     for param in params:
@@ -321,9 +349,53 @@ STOP_POLL_PERIOD = 0.1  # s
 NODE_THREADS = 4
 
 
+_START_WAIT = 0.02  # s the spinning thread waits for a pool thread to start a submitted callback
+
+
+class NodeExecutor(MultiThreadedExecutor):
+    """rclpy's ``MultiThreadedExecutor`` without its busy loop while a callback waits for a thread.
+
+    rclpy (Jazzy) yields a task again from every ``spin_once`` until a pool thread has started it,
+    and each time rebuilds the wait set and submits the task once more.  The pool thread needs the
+    GIL the spinning thread holds, so every message cost ~5 ms (the GIL switch interval) of such
+    spinning: measured in the tuner, ~11 wait sets per message and ~0.1 CPU-s per generation taken
+    from the planners on a 2-core machine.  Here a task is submitted once; while it has not started,
+    ``spin_once`` blocks on its start (releasing the GIL) instead.  A started coroutine that is
+    yielded again (it awaits a future) is resubmitted as rclpy does.
+    """
+
+    def __init__(self, num_threads: int, *, context: Context | None = None) -> None:
+        super().__init__(num_threads=num_threads, context=context)
+        self._queued: dict[Task, threading.Event] = {}  # submitted, not started yet
+
+    def _run(self, task: Task, started: threading.Event) -> None:
+        self._queued.pop(task, None)
+        started.set()
+        task()
+
+    def _spin_once_impl(
+        self, timeout_sec: Any = None, wait_condition: Callable[[], bool] = lambda: False
+    ) -> None:
+        try:
+            task, _, _ = self.wait_for_ready_callbacks(timeout_sec, None, wait_condition)
+        except (ExternalShutdownException, ShutdownException, TimeoutException, ConditionReachedException):
+            return
+        started = self._queued.get(task)
+        if started is not None:
+            started.wait(_START_WAIT)  # then look again: other work may be ready meanwhile
+            return
+        started = self._queued[task] = threading.Event()
+        self._executor.submit(self._run, task, started)
+        self._futures.append(task)
+        for future in self._futures[:]:
+            if future.done():
+                self._futures.remove(future)
+                future.result()  # raise any exceptions, as rclpy does
+
+
 def make_executor(context: Context | None = None) -> MultiThreadedExecutor:
     """The executor every node runs in (see the module docstring); tests spin nodes in it too."""
-    return MultiThreadedExecutor(num_threads=NODE_THREADS, context=context)
+    return NodeExecutor(num_threads=NODE_THREADS, context=context)
 
 
 def run_node(

@@ -41,6 +41,7 @@ from dlmioc_ros.nodes.common import (
     SENSOR_QOS,
     declare_model_parameters,
     declare_options,
+    encodable_result,
     option_checker,
     read_model_config,
     run_node,
@@ -54,11 +55,11 @@ from msg_adapters import (
     encode_plan_results,
     joint_state_positions,
     marker_array_obstacles,
-    multiarray_theta,
     peek_request_key,
     points_to_path,
     pose_goal,
     rclpy_types,
+    theta_message,
     trajectory_to_joint_trajectory,
 )
 from msg_adapters.geometry import ADD
@@ -155,7 +156,7 @@ class PlannerNode(Node):
 
     def _on_theta(self, msg: Float64MultiArray) -> None:
         try:
-            self.session.set_theta(multiarray_theta(msg, self.space.names))
+            self.session.set_theta(*theta_message(msg, self.space.names))
         except DlmiocError as err:
             self._drop("theta", err)
             return
@@ -197,16 +198,14 @@ class PlannerNode(Node):
 
     # ------------------------------------------------------------------ answers (PlanService worker)
     def _answer_chunk(self, answers: list[tuple[str, Any]]) -> None:
-        """One result message per chunk; a result that cannot be encoded (e.g. a non-finite
-        trajectory) goes out as a failure without its trajectory."""
-        checked = []
-        for key, result in answers:
-            try:
-                encode_plan_result(result, key, *self._result_args)
-            except DlmiocError as err:
-                result = FailedPlan(status="numerical_failure", message=str(err))
-            checked.append((key, result))
-        self._pub_results.publish(encode_plan_results(checked, *self._result_args))
+        """One result message per chunk, encoded once (on the solver's thread); when that fails, a
+        result that cannot be encoded (e.g. a non-finite trajectory) goes out as a failure."""
+        args = self._result_args
+        try:
+            msg = encode_plan_results(answers, *args)
+        except DlmiocError:  # rare: find the culprits
+            msg = encode_plan_results([(k, encodable_result(r, k, args)) for k, r in answers], *args)
+        self._pub_results.publish(msg)
 
     def _publish_live(self, result: Any, theta_id: str) -> bool:
         refusal = live_plan_refusal(result)

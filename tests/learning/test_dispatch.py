@@ -371,7 +371,7 @@ def test_results_in_job_order_and_on_result_once_per_job() -> None:
 
 
 def test_load_is_balanced_and_in_flight_is_capped() -> None:
-    r = rig(SimPlanner("a"), SimPlanner("b"), max_in_flight=3)
+    r = rig(SimPlanner("a"), SimPlanner("b"), max_in_flight=3, max_chunks=64)  # only the job cap
     jobs = make_jobs(12)
     assert_results_match(jobs, r.run(jobs))
     assert r.last["per_planner"] == {"a": 6, "b": 6}
@@ -383,13 +383,56 @@ def test_load_is_balanced_and_in_flight_is_capped() -> None:
 
 
 def test_chunks_are_capped_by_max_batch_and_shrink_as_the_queue_empties() -> None:
-    r = rig(SimPlanner("p"), max_in_flight=16, max_batch=4)
+    r = rig(SimPlanner("p"), max_in_flight=16, max_batch=4, max_chunks=64)
     jobs = make_jobs(20)
     assert_results_match(jobs, r.run(jobs))
     # t = 0: 4 full chunks fill the 16 slots; t = 1: the last 4 jobs in chunks of ceil(queue / 2)
     assert [(round(t), n) for t, _, n in r.transport.chunks] == [(0, 4)] * 4 + [(1, 2), (1, 1), (1, 1)]
     assert r.transport.max_outstanding["p"] == 16
     assert len(r.transport.sends) == 20 and r.last["per_planner"] == {"p": 20}
+
+
+def test_chunks_in_flight_per_planner_are_capped_by_max_chunks() -> None:
+    r = rig(SimPlanner("p"), max_in_flight=16, max_batch=4, max_chunks=2)
+    jobs = make_jobs(20)
+    assert_results_match(jobs, r.run(jobs))
+    # two chunks at a time, however many job slots are free: the queue stays with the dispatcher
+    assert [(round(t), n) for t, _, n in r.transport.chunks] == [
+        (0, 4),
+        (0, 4),
+        (1, 4),
+        (1, 4),
+        (2, 2),
+        (2, 1),
+        (3, 1),
+    ]
+    assert r.transport.max_outstanding["p"] == 8
+    assert len(r.transport.sends) == 20 and r.last["redispatched"] == 0
+
+
+def test_scoring_comes_after_the_next_sends_one_plan_at_a_time() -> None:
+    r = rig(
+        SimPlanner("a", solve_time=1.0),
+        SimPlanner("b", solve_time=1.5),
+        max_in_flight=4,
+        max_batch=4,
+        max_chunks=1,
+    )
+    jobs = make_jobs(12)
+    seen: list[tuple[float, int]] = []
+
+    def on_result(i: int, _result: Any) -> None:
+        seen.append((r.transport.now(), len(r.transport.chunks)))
+        r.transport.advance(0.3)  # scoring takes time; answers due meanwhile wait in the transport
+
+    assert_results_match(jobs, r.run(jobs, on_result=on_result))
+    # t = 0: a gets 3 jobs, b 3; a answers at 1 and gets its next chunk before any plan is scored
+    assert seen[0] == (pytest.approx(1.0, abs=1e-3), 3)
+    # b answers at 1.5, while a's 3 plans are scored (1.0-1.9): b's next chunk goes out after
+    # the plan being scored then (1.6), not after all three
+    b_sends = [t for t, pid, _ in r.transport.chunks if pid == "b"]
+    assert b_sends[1] == pytest.approx(1.6, abs=1e-3)
+    assert len(seen) == 12 and r.last["redispatched"] == 0
 
 
 def test_chunks_spread_over_planners_and_end_with_single_jobs() -> None:
@@ -540,7 +583,9 @@ def test_planner_no_longer_ready_gets_no_new_jobs() -> None:
 
 
 def test_busy_answer_is_redispatched_to_another_planner() -> None:
-    r = rig(SimPlanner("busy", behaviour="busy", solve_time=0.2), SimPlanner("ok"), max_in_flight=4)
+    r = rig(
+        SimPlanner("busy", behaviour="busy", solve_time=0.2), SimPlanner("ok"), max_in_flight=4, max_chunks=64
+    )
     jobs = make_jobs(4)
     results = r.run(jobs)
     assert_results_match(jobs, results)
