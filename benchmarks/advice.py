@@ -315,7 +315,11 @@ def run_mode(mode: str, args: argparse.Namespace) -> dict[str, Any]:
         if mode == "inprocess":
             evaluator: Evaluator = SerialEvaluator(setup.spec.build_optimizer())
         else:
-            from benchmarks.advice_planners import remote_evaluator  # ROS only in this mode
+            # ROS only in this mode; the sibling module, run as a script or imported as benchmarks.*
+            try:
+                from benchmarks.advice_planners import remote_evaluator
+            except ModuleNotFoundError:
+                from advice_planners import remote_evaluator  # type: ignore[no-redef]
 
             evaluator = stack.enter_context(remote_evaluator(setup.spec, model, planners=2))
         tuner = open_tuner(
