@@ -189,6 +189,12 @@ class Graph:
     def stop(self, name: str, timeout: float = 15.0) -> int:
         return stop_node_process(self.procs[name], timeout=timeout)
 
+    def retire(self, name: str, timeout: float = 15.0) -> int:
+        """Stop a node that has done its part; it is no longer watched (its log stays)."""
+        code = self.stop(name, timeout)
+        del self.procs[name]
+        return code
+
     def wait_tuner(self, timeout: float = 60.0) -> None:
         """The tuner's progress publisher matched the helper and it logged that it is ready."""
         wait_until(lambda: self.subs[0].get_publisher_count() > 0, timeout, "tuner/progress to match")
@@ -700,10 +706,14 @@ def test_advice_moves_the_published_plan_toward_it_within_bounds_and_returns(
         "test_fraction": 0.0,
         "status_period": 0.2,
     }  # advice with the defaults: share 1 of the permanent demos, half-life 3 generations
-    # 1. Converge in-process for 6 generations.
-    first = graph.start("tuner", "tuner", {**params, "evaluator": "inprocess", "max_generations": 6})
+    # 1. Converge for 6 generations. Generation 0 waits for a first planner (planner_wait), which
+    # starts once the helper hears the tuner: no progress message goes out before it listens.
+    first = graph.start("tuner", "tuner", {**params, "max_generations": 6})
+    graph.wait_tuner()
+    graph.planner("planner_0")
     graph.wait_log("tuner", "tuning finished", 120.0)
     assert graph.stop("tuner") == 0
+    assert graph.retire("planner_0") == 0
     wait_until(lambda: len(graph.progress) == 6, 10.0, "the first 6 progress messages")
     assert first.returncode == 0
     with graph.lock:
