@@ -25,7 +25,11 @@ Protocol (per variant):
    (its plans are the noise-free oracle plans, so its loss is the demos' noise floor); the same for
    the random initial policy; plans and tuner seconds until the training loss first came within
    1.1× the oracle's; the RMS key-point distance of the learned plans from the oracle plans on the
-   held-out contexts; and the per-parameter error.  Every held-out plan is cold-started.
+   held-out contexts; the per-parameter error; and the ratio per held-out context (one context
+   whose oracle plan lies next to a switch between local optima, e.g. the side the arm passes
+   the sphere on, can dominate the mean).  ``--trace-means`` also scores every generation's CMA
+   mean on the held-out contexts: the best any choice among the run's policies (selection by a
+   criterion, early stopping) could have published.  Every held-out plan is cold-started.
 
 Scale: the goal and obstacles are hard constraints, so scaling every weight together leaves the
 plan unchanged (exactly, up to the fixed non-exposed weights: accelerations and the joint-limit
@@ -83,6 +87,7 @@ class Setup:
     validation_patience: int | None = None
     prior_weight: float = 0.0
     validation_min_demos: int = 16
+    trace_means: bool = False
 
 
 def _make_demo(variant, model, context, trajectory, rng, noise, correlation):
@@ -153,12 +158,15 @@ def run_variant(variant: str, setup: Setup, evaluator, model) -> dict:
     x0 = np.abs(np.asarray(tuner.es.mean, dtype=float))  # the random initial policy
     threshold = 1.1 * oracle_train.total
     reached: dict = {}
+    means = [x0]  # the CMA mean each generation was sampled around (--trace-means)
 
     def watch(record):
         if not reached and record.best_so_far <= threshold:
             reached.update(
                 generation=record.generation, evaluations=record.evaluations, elapsed=record.elapsed
             )
+        if setup.trace_means:
+            means.append(np.abs(np.asarray(tuner.es.mean, dtype=float)))
         return None
 
     started = time.perf_counter()
@@ -172,6 +180,17 @@ def run_variant(variant: str, setup: Setup, evaluator, model) -> dict:
 
     (learned_test, random_test, mean_test), results = losses([result.theta, x0, result.mean], test)
     (learned_train,), _ = losses([result.theta], train)
+    trace: dict = {}
+    if setup.trace_means:
+        # Every generation's CMA mean on the held-out contexts: the best any choice among the
+        # run's policies (selection, early stopping) could have published.
+        mean_reports, _ = losses(means[: result.generations], test)
+        ratios = [r.total / oracle_test.total for r in mean_reports]
+        trace = {
+            "heldout_ratio_of_means": ratios,
+            "heldout_ratio_best_mean": min(ratios),
+            "best_mean_generation": int(np.argmin(ratios)),
+        }
     # Noise-free check: distance of the learned plans' key points from the oracle plans'.
     kp_err = []
     for res, oracle_plan in zip(results[0], oracle_test_plans):
@@ -195,6 +214,13 @@ def run_variant(variant: str, setup: Setup, evaluator, model) -> dict:
         "random_test_loss": random_test.total,
         "heldout_ratio": learned_test.total / oracle_test.total,
         "heldout_ratio_cma_mean": mean_test.total / oracle_test.total,
+        # per held-out context: one context near a bifurcation of the plan can dominate the ratio
+        "heldout_ratio_per_demo": {
+            k: learned_test.per_demo[k].total / oracle_test.per_demo[k].total
+            if oracle_test.per_demo[k].total > 0
+            else math.nan
+            for k in test
+        },
         "random_heldout_ratio": random_test.total / oracle_test.total,
         "train_ratio": learned_train.total / oracle_train.total,
         "reached_1.1x": bool(reached),
@@ -216,6 +242,7 @@ def run_variant(variant: str, setup: Setup, evaluator, model) -> dict:
         "random_start_rms_error": float(
             np.sqrt(np.mean((float(x0 @ theta_star / (x0 @ x0)) * x0 - theta_star) ** 2))
         ),
+        **trace,
     }
 
 
@@ -262,7 +289,14 @@ def print_table(rows: list[dict]) -> None:
         "(θ0: the random start)."
     )
     for r in rows:
-        print(f"\n{r['variant']} (seed {r['seed']}): per-parameter |s·θ̂ − θ*| (s = {r['scale']:.3f})")
+        per_demo = " ".join(f"{v:.2f}" for v in r["heldout_ratio_per_demo"].values())
+        print(f"\n{r['variant']} (seed {r['seed']}): held-out ratio per context: {per_demo}")
+        if "heldout_ratio_best_mean" in r:
+            print(
+                f"  best CMA mean of the run on the held-out contexts: {r['heldout_ratio_best_mean']:.3f} "
+                f"(generation {r['best_mean_generation']})"
+            )
+        print(f"  per-parameter |s·θ̂ − θ*| (s = {r['scale']:.3f})")
         for name in r["theta_star"]:
             print(
                 f"  {name:<28} θ* {r['theta_star'][name]:6.2f}   s·θ̂ "
@@ -305,6 +339,12 @@ def main(argv: list[str] | None = None) -> int:
         type=int,
         default=None,
         help="stop once the validated θ has not changed for this many generations",
+    )
+    parser.add_argument(
+        "--trace-means",
+        action="store_true",
+        help="also score every generation's CMA mean on the held-out contexts (the best any "
+        "selection among the run's policies could do; ~1 extra plan per held-out context and generation)",
     )
     parser.add_argument(
         "--correlation",

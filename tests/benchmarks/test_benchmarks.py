@@ -261,6 +261,25 @@ def test_recover_smallest_run_writes_its_figures(recover, variant, tmp_path, cap
     assert all(1.0 <= v <= 9.0 for v in row["theta_star"].values())
     assert isinstance(row["reached_1.1x"], bool)
     assert (row["evaluations_to_1.1x"] is None) == (not row["reached_1.1x"])
+    # one held-out context: its own ratio is the held-out ratio
+    (per_demo,) = row["heldout_ratio_per_demo"].values()
+    assert per_demo == pytest.approx(row["heldout_ratio"])
+    assert "heldout_ratio_best_mean" not in row  # only with --trace-means
+
+
+def test_recover_trace_means_scores_every_generations_mean(recover, tmp_path, capsys):
+    out = tmp_path / "recover_trace.json"
+    argv = ["--variant", "full", "--train", "1", "--test", "2", "--horizon", "3"]
+    argv += ["--max-generations", "2", "--workers", "0", "--trace-means", "--json", str(out)]
+    assert recover.main(argv) == 0
+    assert "best CMA mean of the run" in capsys.readouterr().out
+    (row,) = json.loads(out.read_text())["results"]
+    ratios = row["heldout_ratio_of_means"]
+    assert len(ratios) == 2 and all(_finite_positive(r) for r in ratios)
+    # generation 0's mean is the random initial policy
+    assert ratios[0] == pytest.approx(row["random_heldout_ratio"])
+    assert row["heldout_ratio_best_mean"] == min(ratios) == ratios[row["best_mean_generation"]]
+    assert len(row["heldout_ratio_per_demo"]) == 2
 
 
 def test_recover_rejects_an_empty_training_set(recover):
