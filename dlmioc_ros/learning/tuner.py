@@ -945,7 +945,16 @@ class Tuner:
             durations=self.durations,
         )
         n = len(candidates)
-        values = [r.total + self.prior(c) for r, c in zip(reports[:n], candidates)]
+        fitted_reports = reports[:n]
+        if exact and validation:  # planned on every demo to be publishable, fitted without the held-out ones
+            fitted_reports = [
+                LossReport.combine(
+                    {k: v for k, v in r.per_demo.items() if k not in validation},
+                    {k: w for k, w in demo_weights.items() if k not in validation},
+                )
+                for r in fitted_reports
+            ]
+        values = [r.total + self.prior(c) for r, c in zip(fitted_reports, candidates)]
         if episode is not None:
             values = episode.constrained(values, [r.permanent for r in reports[:n]])
         self._tell(values)

@@ -26,6 +26,7 @@ from dlmioc_ros.learning import (
     SketchDemo,
     Tuner,
     TunerOptions,
+    evaluate_policies,
     imitation_loss,
     load_checkpoint,
 )
@@ -611,7 +612,31 @@ def test_the_validation_gate_never_publishes_a_worse_validation_loss_except_for_
         JointTrajectoryDemo(demos[0].context, plan.trajectory + bump), weight=1.0, half_life=1.0
     )
     assert tuner.validation_keys == ("demo003", "demo007")  # advice is never a validation demo
-    during = []
+    # Under advice every candidate is planned cold on all 9 demos (so it can be published as
+    # scored), but CMA is told its loss on the training demos and the advice only.
+    told: list[list[float]] = []
+    tell = tuner._tell
+    tuner._tell = lambda values: (told.append(list(values)), tell(values))[1]  # type: ignore[method-assign]
+    asked = [np.abs(c) for c in tuner.ask()]
+    first = tuner.run_generation()
+    fitted = {k: d for k, d in tuner.demos.items() if k not in tuner.validation_keys}
+    expected, _ = evaluate_policies(
+        asked,
+        fitted,
+        space=space,
+        loss=imitation_loss(),
+        model=model,
+        evaluator=evaluator,
+        cold=[True] * len(asked),
+        demo_weights=tuner._demo_weights(first.generation),
+    )
+    values = [r.total for r in expected]
+    matched = [v == pytest.approx(e, rel=1e-12) for v, e in zip(told[0], values)]
+    # a candidate over the regression limit is ranked after all others instead
+    assert all(m or v >= max(values) for m, v in zip(matched, told[0])) and any(matched), (told, values)
+    assert first.evaluations - records[-1].evaluations >= len(asked) * 9
+    tuner._tell = tell  # type: ignore[method-assign]
+    during = [first]
     while True:
         record = tuner.run_generation()
         if record.advice_ended:
