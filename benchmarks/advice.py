@@ -95,6 +95,21 @@ def cold_plan(evaluator: Evaluator, space: ParameterSpace, context: PlanningCont
     return np.asarray(res.trajectory, dtype=float), float(res.dt)
 
 
+def cold_reports(tuner: Tuner, thetas: Sequence[np.ndarray], demos: dict, loss: Any) -> list:
+    """Loss reports of |θ| for each θ on ``demos``, cold plans timed as the tuner times them."""
+    reports, _ = evaluate_policies(
+        [np.abs(t) for t in thetas],
+        demos,
+        space=tuner.space,
+        loss=loss,
+        model=tuner.model,
+        evaluator=tuner.evaluator,
+        cold=[True] * len(thetas),
+        durations=tuner.durations,
+    )
+    return reports
+
+
 def best_advice_loss(
     tuner: Tuner, demo: JointTrajectoryDemo, theta0: np.ndarray, plans: int, rng: np.random.Generator
 ) -> tuple[float, np.ndarray]:
@@ -103,17 +118,7 @@ def best_advice_loss(
     low, high = tuner.options.domain
 
     def losses(thetas: Sequence[np.ndarray]) -> list[float]:
-        reports, _ = evaluate_policies(
-            [np.abs(t) for t in thetas],
-            {"advice": demo},
-            space=tuner.space,
-            loss=loss,
-            model=tuner.model,
-            evaluator=tuner.evaluator,
-            cold=[True] * len(thetas),
-            durations=tuner.durations,
-        )
-        return [r.total for r in reports]
+        return [r.total for r in cold_reports(tuner, thetas, {"advice": demo}, loss)]
 
     best = (losses([theta0])[0], theta0.copy())
     # The tuner's own search setup: σ0 = range / 5, |θ|, samples from our Generator (no global seed).
@@ -148,16 +153,7 @@ def best_bounded_closure(
     low, high = tuner.options.domain
 
     def scored(thetas: Sequence[np.ndarray]) -> list[tuple[float, float]]:
-        reports, _ = evaluate_policies(
-            [np.abs(t) for t in thetas],
-            demos,
-            space=tuner.space,
-            loss=loss,
-            model=tuner.model,
-            evaluator=tuner.evaluator,
-            cold=[True] * len(thetas),
-            durations=tuner.durations,
-        )
+        reports = cold_reports(tuner, thetas, demos, loss)
         return [
             (
                 r.per_demo["advice"].permanent,

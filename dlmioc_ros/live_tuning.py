@@ -30,6 +30,7 @@ import numpy as np
 from dlmioc_ros.errors import DlmiocError
 from dlmioc_ros.learning import GenerationRecord
 from dlmioc_ros.learning.dispatch import EvaluationCancelled
+from dlmioc_ros.learning.timing import DurationModel
 from dlmioc_ros.tuning_session import TuningSession
 
 __all__ = [
@@ -96,9 +97,9 @@ class ThetaLatch:
 
     def __init__(self) -> None:
         self.published: np.ndarray | None = None
-        self.timing: Any = None
+        self.timing: DurationModel | None = None
 
-    def take(self, best: Any, timing: Any = None) -> np.ndarray | None:
+    def take(self, best: Any, timing: DurationModel | None = None) -> np.ndarray | None:
         """``best.theta`` if it or the duration model ``timing`` differs from the last taken
         (then it counts as published): the planners must get a refitted timing too."""
         if best is None:
