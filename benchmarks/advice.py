@@ -271,7 +271,7 @@ def run_loop(setup: Setup, tuner: Tuner, evaluator: Evaluator, args: argparse.Na
         "gap_closed_within_5": max((r["gap_closed"] for r in first), default=math.nan),
         "max_permanent_ratio_active": max((r["permanent_ratio"] for r in active), default=math.nan),
         "generations_to_return": returned,
-        # the θ published at the fade: the pre-advice one (1.0) or a better one the advice search found
+        # the θ published at the fade: the pre-advice one, so 1.0 (advice leaves no trace)
         "permanent_ratio_at_fade": next(
             (r["permanent_ratio"] for r in rows_out if r["generation"] == faded_at), math.nan
         ),

@@ -310,7 +310,7 @@ class TuningSession:
             best = self.tuner.best
             loss = math.inf if best is None else best.loss
             self.log(
-                f"advice over: θ returns to the best permanent θ (loss {loss:.5g}, found in generation "
+                f"advice over: θ returns to the pre-advice θ (loss {loss:.5g}, found in generation "
                 f"{'-' if best is None else best.generation}); the parked search resumes"
             )
         every = self.config.report_every

@@ -11,7 +11,9 @@ aside and a fresh one starts at the published θ with a re-inflated step size, o
 ``AdviceCandidate``; the published θ is the candidate with the lowest combined loss at the
 *current* weights (so it slides back as the advice fades) whose permanent loss stays within
 ``max_regression`` × the best permanent loss of the episode.  When the last advice is gone the
-put-aside CMA run resumes and the published θ is the best permanent θ again.
+put-aside CMA run resumes and the published θ is the pre-advice θ again: no policy planned under
+advice becomes the permanent θ, even one that happens to be better on the permanent demos, so
+advice leaves no trace in the robot's motion or in the permanent search.
 """
 
 from __future__ import annotations

@@ -748,8 +748,10 @@ class Tuner:
         # Losses of different objectives are not comparable: the best θ restarts with the epoch.
         # The robot keeps the published θ meanwhile: it is re-scored in the next generation and a
         # new θ must beat it there.
-        if self.best is not None:
-            self._rescore = self.best.theta
+        # Under advice that is the pre-advice θ, the one the robot returns to after the fade.
+        base = self.validated if self.advice_episode is not None and self.validated is not None else self.best
+        if base is not None:
+            self._rescore = base.theta
         self.epoch += 1
         self.durations = self._fit_durations()
         self.best = None
@@ -820,8 +822,7 @@ class Tuner:
         self._start_cma(int(self.es.popsize), self.options.advice_sigma * self.options.sigma0, start.copy())
 
     def _end_advice(self) -> None:
-        """Resume the parked CMA run; publish the best permanent θ (the pre-advice one, or a better
-        one the episode planned)."""
+        """Resume the parked CMA run; publish the pre-advice θ (``_consider`` kept it)."""
         episode = self.advice_episode
         assert episode is not None  # the caller checks
         self.es = pickle.loads(episode.parked_es)
@@ -1077,13 +1078,15 @@ class Tuner:
                 theta, report.permanent, generation, terms, per_demo, training, held_out, reason
             )
 
-        # Every cold plan scores the permanent loss, also under advice: the best of them is what
-        # the robot gets once the advice has faded, never a θ worse than before the advice.  A
-        # policy planned under advice must beat it by the gate's margin: a tie found while
-        # following the advice would leave the robot's motion bent toward it after the fade.
+        # Advice leaves no trace: a policy the episode planned never becomes the permanent θ, so
+        # after the fade the robot gets back exactly the pre-advice θ and the parked search goes
+        # on from where it was.  A policy the episode found better on the permanent demos was
+        # still found by following the advice; the permanent search must find it on its own.
+        # Only the published θ re-scored after the demos changed (a new epoch) counts meanwhile.
+        if self.advice_episode is not None and self.permanent_best is not None:
+            return
         prior = self.prior(theta)
-        keep = 1.0 - self.options.validation_margin if self.advice_episode is not None else 1.0
-        if self.permanent_best is None or training + prior < keep * (
+        if self.permanent_best is None or training + prior < (
             self.permanent_best.training + self.prior(self.permanent_best.theta)
         ):
             self.permanent_best, self.permanent_plans = policy(f"{origin}: lowest training loss"), plans

@@ -425,12 +425,11 @@ def test_a_temporary_demo_runs_an_advice_episode_that_moves_toward_it_and_return
     )
     assert min(published_losses) < 0.9 * own  # as far as the regression limit lets it go here
     assert max(r.best_so_far for r in during) <= 3.0 * before.loss
-    # Afterwards: the best permanent θ (the pre-advice one unless the episode planned a better
-    # one), the parked CMA run resumed, the same objective.
-    assert tuner.advice_episode is None and tuner.best is tuner.permanent_best
-    assert tuner.best.loss <= before.loss and records[-1].best_so_far == tuner.best.loss
-    if tuner.best.loss == before.loss:
-        np.testing.assert_array_equal(tuner.best.theta, before.theta)
+    # Afterwards: exactly the pre-advice θ (advice leaves no trace, even where the episode planned
+    # a θ better on the permanent demos), the parked CMA run resumed, the same objective.
+    assert tuner.advice_episode is None and tuner.best is tuner.permanent_best  # (resumed: a copy)
+    np.testing.assert_array_equal(tuner.best.theta, before.theta)
+    assert tuner.best.loss == records[-1].best_so_far == before.loss
     np.testing.assert_array_equal(tuner.es.mean, parked_mean)
     assert tuner.epoch == epoch
 

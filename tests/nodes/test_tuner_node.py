@@ -688,7 +688,7 @@ def test_advice_moves_the_published_plan_toward_it_within_bounds_and_returns(
 ) -> None:
     """Issue 10 through the nodes, small: a tuner that has converged for 6 generations gets advice;
     within 5 generations the published θ closes most of the advice's reachable gap, its permanent
-    loss stays ≤ 3× the pre-advice one, and after the fade it is the permanent best again."""
+    loss stays ≤ 3× the pre-advice one, and after the fade it is the pre-advice θ again."""
     demo_bags(teacher, tmp_path / "bags", 5)  # style A: permanent
     rng = np.random.default_rng(11)
     (context,), (plan,) = teacher.contexts(rng, 1, teacher.theta(THETA_B), obstacle=False)
@@ -748,7 +748,7 @@ def test_advice_moves_the_published_plan_toward_it_within_bounds_and_returns(
     wait_until(lambda: len(graph.progress) == generations, 10.0, "every progress message")
     log = graph.log("tuner")
     assert f"advice {key} faded and was dropped after generation 26" in log, log[-3000:]
-    assert "advice over: θ returns to the best permanent θ" in log, log[-3000:]
+    assert "advice over: θ returns to the pre-advice θ" in log, log[-3000:]
 
     temporary = graph.progress_values("temporary_demos")
     assert temporary == ["0"] * 7 + ["1"] * 20 + ["0"] * 4, temporary
@@ -780,8 +780,9 @@ def test_advice_moves_the_published_plan_toward_it_within_bounds_and_returns(
     print(f"published permanent loss per generation: {permanent}")
     assert max(within) >= 0.6  # within 5 generations of entering, of what the bound allows
     assert max(permanent[7:27]) <= 3.0 * permanent[6]  # never 3× worse on the permanent demos
-    # After the fade: the best permanent θ, never worse than before the advice.
-    assert permanent[26] <= permanent[6] and permanent[-1] <= permanent[26]
+    # After the fade: exactly the pre-advice θ again (advice leaves no trace), then the parked search.
+    assert permanent[26] == permanent[6] and permanent[-1] <= permanent[26]
+    assert any(np.array_equal(theta, before) for theta, seen in published if seen >= 26)
 
 
 def bounded_advice_loss(
