@@ -18,7 +18,8 @@ Protocol (per variant):
      mapped back by joint name);
    * ``sketch``: 12 end-effector points along the oracle trace, 1 cm isotropic noise;
    * ``final``: the oracle's final configuration, key points moved 2 cm RMS by joint noise.
-4. Learn from a random start (x0 ~ U(0, 10)^d, σ0 = 2, Hansen's λ) on a process pool over the
+4. Learn from a random start (x0 ~ U(0, 10)^d; ``--start oracle``: from θ* itself, a diagnostic of
+   where the noisy demos pull the truth; σ0 = 2, Hansen's λ) on a process pool over the
    cores, with anchored warm starts (``TunerOptions.warm_start``), for ``--max-time`` tuner seconds.
 5. Report the held-out loss of the learned θ (the tuner's best: the CMA mean with the lowest
    cold-start training loss) and of the final CMA mean, as ratios to the oracle θ*'s held-out loss
@@ -88,6 +89,7 @@ class Setup:
     prior_weight: float = 0.0
     validation_min_demos: int = 16
     trace_means: bool = False
+    start: str = "random"
 
 
 def _make_demo(variant, model, context, trajectory, rng, noise, correlation):
@@ -155,7 +157,11 @@ def run_variant(variant: str, setup: Setup, evaluator, model) -> dict:
         ),
         demos=train,
     )
-    x0 = np.abs(np.asarray(tuner.es.mean, dtype=float))  # the random initial policy
+    if setup.start == "oracle":
+        # Diagnostic: the search starts at the truth (σ0 as usual); where the training demos pull
+        # it is what their noise lets any training-loss search reach.
+        tuner._start_cma(None, tuner.options.sigma0, theta_star.copy())
+    x0 = np.abs(np.asarray(tuner.es.mean, dtype=float))  # the initial policy (random, or θ*)
     threshold = 1.1 * oracle_train.total
     reached: dict = {}
     means = [x0]  # the CMA mean each generation was sampled around (--trace-means)
@@ -351,6 +357,12 @@ def main(argv: list[str] | None = None) -> int:
         type=float,
         default=0.0,
         help="noise correlation length of full demos as a fraction of the motion (0: white)",
+    )
+    parser.add_argument(
+        "--start",
+        choices=("random", "oracle"),
+        default="random",
+        help="where the search starts: x0 ~ U(0, 10) or, as a diagnostic, θ* itself",
     )
     parser.add_argument("--json", type=Path, default=None, help="write the results to this file")
     args = parser.parse_args(argv)

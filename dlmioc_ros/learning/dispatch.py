@@ -565,14 +565,14 @@ class _Batch:
     def _expire(self, now: float) -> list[int]:
         """Re-queue jobs of gone planners and timed-out jobs; returns the jobs rejected so far."""
         owner = self.owner
+        # Called after every answer: judge each planner once, not once per job in flight.
+        serving: dict[str, int | None] = {}  # planner -> its incarnation, None if it is gone
         for i, (pid, deadline, incarnation) in list(self.in_flight.items()):
-            planner = owner._planners.get(pid)
-            gone = (
-                planner is None
-                or not owner._alive(planner, now)
-                or not planner.compatible
-                or planner.incarnation != incarnation
-            )
+            if pid not in serving:
+                planner = owner._planners.get(pid)
+                alive = planner is not None and planner.compatible and owner._alive(planner, now)
+                serving[pid] = planner.incarnation if alive and planner is not None else None
+            gone = serving[pid] != incarnation
             if gone or now > deadline:
                 self._release(i)
                 if not gone:
