@@ -4,14 +4,15 @@ Nodes are thin: parameters -> a frozen config -> core objects; messages -> ``msg
 
 Threads (the one scheme of every node; README "Threads"): ``run_node`` spins the node in one
 ``NodeExecutor`` (rclpy's ``MultiThreadedExecutor`` without its busy loop) of ``NODE_THREADS``
-threads. A node's input callbacks, services and parameter callbacks share its default (mutually
-exclusive) callback group, so the state they touch has one writer at a time; work that blocks for
-long gets a ``MutuallyExclusiveCallbackGroup`` of its own (the tuner's generations, the recorder's
-bag writes, the remote evaluator's subscriptions), driven by a timer or a guard condition, so
-inputs, heartbeats and status stay on time. No node starts threads, queues or pools of its own; the
-one worker outside the executor is the ROS-free ``learning.plan_service.PlanService`` of the
-planner, which owns the optimizer (not thread-safe) and a priority queue (live goals first, ``busy``
-answers beyond ``max_pending``).
+threads; the planner, whose callbacks all return at once, in rclpy's single-threaded C++
+``EventsExecutor`` (``make_short_callback_executor``). A node's input callbacks, services and
+parameter callbacks share its default (mutually exclusive) callback group, so the state they touch
+has one writer at a time; work that blocks for long gets a ``MutuallyExclusiveCallbackGroup`` of its
+own (the tuner's generations, the recorder's bag writes, the remote evaluator's subscriptions),
+driven by a timer or a guard condition, so inputs, heartbeats and status stay on time. No node
+starts threads, queues or pools of its own; the one worker outside the executor is the ROS-free
+``learning.plan_service.PlanService`` of the planner, which owns the optimizer (not thread-safe) and
+a priority queue (live goals first, ``busy`` answers beyond ``max_pending``).
 """
 
 from __future__ import annotations
@@ -74,6 +75,7 @@ __all__ = [
     "declare_model_parameters",
     "encodable_result",
     "make_executor",
+    "make_short_callback_executor",
     "message_digest",
     "option_checker",
     "read_model_config",
@@ -394,17 +396,35 @@ class NodeExecutor(MultiThreadedExecutor):
 
 
 def make_executor(context: Context | None = None) -> MultiThreadedExecutor:
-    """The executor every node runs in (see the module docstring); tests spin nodes in it too."""
+    """The executor the tuner and the recorder run in (see the module docstring); tests spin
+    nodes in it too."""
     return NodeExecutor(num_threads=NODE_THREADS, context=context)
 
 
+def make_short_callback_executor(context: Context | None = None) -> Executor:
+    """The executor of a node whose callbacks all return at once (the planner: its solves run on
+    ``PlanService``'s worker): rclpy's C++ ``EventsExecutor``, one thread that never rebuilds a wait
+    set.  Measured in a 2-planner tuning run it halves the planners' CPU outside the solver
+    (~10 ms per generation and planner), CPU the solvers share the cores with.  ``NodeExecutor``
+    where the rclpy build has no ``EventsExecutor``."""
+    try:
+        from rclpy.experimental import EventsExecutor
+    except ImportError:  # an rclpy without the experimental executors
+        return make_executor(context)
+    return EventsExecutor(context=context)
+
+
 def run_node(
-    make_node: Callable[[], Node], args: Sequence[str] | None = None, *, executor: Executor | None = None
+    make_node: Callable[[], Node],
+    args: Sequence[str] | None = None,
+    *,
+    make_runner: Callable[[Context], Executor] = make_executor,
 ) -> int:
     """Jazzy lifecycle: init, build, spin until Ctrl-C / SIGTERM / shutdown, destroy, try_shutdown.
 
-    The node is spun by ``executor`` (default ``make_executor()``); its ``destroy_node`` ends the
-    long work of its own callback groups (the executor no longer hands out callbacks then).  A
+    The node is spun by ``make_runner(node.context)`` (default ``make_executor``); its
+    ``destroy_node`` ends the long work of its own callback groups (the executor no longer hands
+    out callbacks then).  A
     node that reports ``abandoned_work`` (a callback that outlived its grace, e.g. an in-process
     generation of the tuner) ends the process at once instead of waiting for that thread.
 
@@ -428,7 +448,7 @@ def run_node(
     node: Node | None = None
     try:
         node = make_node()
-        runner = executor or make_executor()
+        runner = make_runner(node.context)
         runner.add_node(node)
         while not stop.is_set() and node.context.ok():
             runner.spin_once(timeout_sec=STOP_POLL_PERIOD)

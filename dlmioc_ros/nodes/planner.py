@@ -44,6 +44,7 @@ from dlmioc_ros.nodes.common import (
     encodable_result,
     option_checker,
     read_model_config,
+    make_short_callback_executor,
     run_node,
 )
 from dlmioc_ros.nodes.errors import NodeConfigError
@@ -242,7 +243,7 @@ class PlannerNode(Node):
 
 def main(args: Sequence[str] | None = None) -> int:
     """Entry point of the ``planner`` executable."""
-    return run_node(PlannerNode, args)
+    return run_node(PlannerNode, args, make_runner=make_short_callback_executor)
 
 
 if __name__ == "__main__":

@@ -22,7 +22,13 @@ from rclpy.node import Node  # noqa: E402
 from rclpy.task import Future  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
-from dlmioc_ros.nodes.common import NODE_THREADS, RELIABLE_QOS, NodeExecutor, make_executor  # noqa: E402
+from dlmioc_ros.nodes.common import (  # noqa: E402
+    NODE_THREADS,
+    RELIABLE_QOS,
+    NodeExecutor,
+    make_executor,
+    make_short_callback_executor,
+)
 from ros_isolation import wait_until  # noqa: E402
 
 
@@ -134,3 +140,37 @@ def test_a_coroutine_awaiting_a_future_is_resumed(context: Context) -> None:
         executor.shutdown()
         spinner.join(timeout=5.0)
         node.destroy_node()
+
+
+def test_the_planner_spins_in_rclpys_events_executor_and_it_serves_its_callbacks(context: Context) -> None:
+    """The planner's callbacks all return at once (solves run on PlanService's worker), so it runs
+    in rclpy's single-threaded C++ EventsExecutor; a subscription and a timer on it are served
+    in the spin_once slices run_node spins, counted and in order, and the node is removed cleanly."""
+    from pathlib import Path
+
+    from dlmioc_ros.nodes import planner
+
+    assert (
+        "run_node(PlannerNode, args, make_runner=make_short_callback_executor)"
+        in Path(planner.__file__).read_text()
+    )
+    executor = make_short_callback_executor(context)
+    assert type(executor).__name__ == "EventsExecutor"
+    node = Node("short_callbacks", context=context)
+    got: list[float] = []
+    ticks: list[int] = []
+    topic = "short_callbacks"
+    node.create_subscription(Float64MultiArray, topic, lambda m: got.append(m.data[0]), RELIABLE_QOS)
+    node.create_timer(0.01, lambda: ticks.append(1))
+    pub = node.create_publisher(Float64MultiArray, topic, RELIABLE_QOS)
+    executor.add_node(node)
+    deadline = time.monotonic() + 10.0
+    while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+    for value in (1.0, 2.0, 3.0):
+        pub.publish(Float64MultiArray(data=[value]))
+    while (len(got) < 3 or len(ticks) < 5) and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+    assert got == [1.0, 2.0, 3.0] and len(ticks) >= 5
+    executor.remove_node(node)
+    node.destroy_node()
