@@ -404,8 +404,8 @@ def make_executor(context: Context | None = None) -> MultiThreadedExecutor:
 def make_short_callback_executor(context: Context | None = None) -> Executor:
     """The executor of a node whose callbacks all return at once (the planner: its solves run on
     ``PlanService``'s worker): rclpy's C++ ``EventsExecutor``, one thread that never rebuilds a wait
-    set.  Measured in a 2-planner tuning run it halves the planners' CPU outside the solver
-    (~10 ms per generation and planner), CPU the solvers share the cores with.  ``NodeExecutor``
+    set.  Measured in a 2-planner tuning run it cuts the planners' CPU outside the solver by about
+    a third (~10 ms per generation and planner), CPU the solvers share the cores with.  ``NodeExecutor``
     where the rclpy build has no ``EventsExecutor``."""
     try:
         from rclpy.experimental import EventsExecutor
@@ -424,9 +424,9 @@ def run_node(
 
     The node is spun by ``make_runner(node.context)`` (default ``make_executor``); its
     ``destroy_node`` ends the long work of its own callback groups (the executor no longer hands
-    out callbacks then).  A
-    node that reports ``abandoned_work`` (a callback that outlived its grace, e.g. an in-process
-    generation of the tuner) ends the process at once instead of waiting for that thread.
+    out callbacks then).  A node that reports ``abandoned_work`` (a callback that outlived its
+    grace, e.g. an in-process generation of the tuner) ends the process at once instead of
+    waiting for that thread.
 
     SIGINT and SIGTERM are handled here, not by rclpy: rclpy's deferred handler thread now and
     then lost a SIGTERM (about 1 run in 7 of the bag-replay test: the handler was installed, the

@@ -42,9 +42,9 @@ from dlmioc_ros.nodes.common import (
     declare_model_parameters,
     declare_options,
     encodable_result,
+    make_short_callback_executor,
     option_checker,
     read_model_config,
-    make_short_callback_executor,
     run_node,
 )
 from dlmioc_ros.nodes.errors import NodeConfigError
