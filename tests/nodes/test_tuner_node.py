@@ -15,10 +15,12 @@ hidden θ* plus a small wobble).
 
 from __future__ import annotations
 
+import collections
 import csv
 import math
 import os
 import queue
+import re
 import signal
 import subprocess
 import threading
@@ -552,7 +554,13 @@ def test_two_planners_share_the_load_and_a_killed_one_does_not_stall(
     # the survivor took over: every later generation was answered by planner_1 alone
     assert all(set(served[g]) == {"planner_1"} for g in range(killed_after + 1, generations)), served
     assert redispatched >= 1  # planner_2's jobs in flight were sent again
-    assert sum(int(p["remote_redispatched"]) for p in after) == redispatched, after
+    # every re-dispatch the progress counts is one of these log lines (any reason: say which)
+    reasons = collections.Counter(
+        re.sub(r"job \S+ \(.*?\): ", "", line.split("]: ", 1)[-1])
+        for line in log.splitlines()
+        if "re-dispatching" in line
+    )
+    assert sum(int(p["remote_redispatched"]) for p in after) == redispatched, (reasons, after)
     # ... because planner_2 fell silent (heartbeat_timeout 1 s), not because they waited out their
     # job_timeout (10 s): no job timed out, none went to the in-process fallback
     assert all(p["remote_timeouts"] == "0" and p["remote_fallback"] == "0" for p in graph.progress), (
