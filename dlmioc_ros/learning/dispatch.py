@@ -443,8 +443,9 @@ class _Batch:
         self.in_flight: dict[int, tuple[str, float, int]] = {}  # job -> (planner, deadline, incarnation)
         self.load: collections.Counter[str] = collections.Counter()
         self.chunk_of: dict[int, int] = {}  # job in flight -> its chunk
+        # per planner: chunk -> its jobs still in flight
         self.chunks: dict[str, collections.Counter[int]] = collections.defaultdict(collections.Counter)
-        self._chunk_ids = itertools.count()  # per planner: chunk -> its jobs still in flight
+        self._chunk_ids = itertools.count()
         self._done: collections.deque[tuple[int, PlanResultLike]] = collections.deque()  # to score
         # Cold jobs first: they take longest (no warm start), and a long job at the end of the
         # batch leaves the other planners idle (longest-processing-time-first scheduling).
@@ -571,7 +572,7 @@ class _Batch:
             if pid not in serving:
                 planner = owner._planners.get(pid)
                 alive = planner is not None and planner.compatible and owner._alive(planner, now)
-                serving[pid] = planner.incarnation if alive and planner is not None else None
+                serving[pid] = planner.incarnation if planner is not None and alive else None
             gone = serving[pid] != incarnation
             if gone or now > deadline:
                 self._release(i)

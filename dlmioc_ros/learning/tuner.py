@@ -124,9 +124,7 @@ class TunerOptions:
             the published θ (every ⌈1/share⌉-th demo by arrival; 0 = no validation).
         validation_min_demos: validation starts once this many permanent demos are in (>= 2).
         validation_margin: a policy replaces the published one only if its validation loss is
-            below ``(1 − margin) ×`` the published one's (in [0, 1)); a policy planned under
-            advice replaces the best permanent θ (what the robot gets after the fade) only if its
-            training loss is that much lower.
+            below ``(1 − margin) ×`` the published one's (in [0, 1)).
         prior_weight: weight of a weak prior toward the registry's default θ,
             ``prior_weight × mean_i ((|θ_i| − default_i) / (high − low))²``, added to the training
             loss CMA minimizes and the best θ is chosen by (>= 0; 0 = none).  It settles entries

@@ -4,12 +4,14 @@ rclpy (Jazzy) yields a submitted callback again from every ``spin_once`` until a
 started it, rebuilding the wait set each time; while another thread holds the GIL (a solve, the
 tuner's scoring) that is a busy loop of ~5 ms per callback.  These tests count wait sets per
 callback under such GIL load and check that callbacks, coroutines and the shutdown still work.
+The planner, whose callbacks all return at once, spins in rclpy's ``EventsExecutor`` instead.
 """
 
 from __future__ import annotations
 
 import threading
 import time
+from pathlib import Path
 from typing import Any, Iterator
 
 import pytest
@@ -142,12 +144,11 @@ def test_a_coroutine_awaiting_a_future_is_resumed(context: Context) -> None:
         node.destroy_node()
 
 
+@pytest.mark.ros
 def test_the_planner_spins_in_rclpys_events_executor_and_it_serves_its_callbacks(context: Context) -> None:
     """The planner's callbacks all return at once (solves run on PlanService's worker), so it runs
     in rclpy's single-threaded C++ EventsExecutor; a subscription and a timer on it are served
     in the spin_once slices run_node spins, counted and in order, and the node is removed cleanly."""
-    from pathlib import Path
-
     from dlmioc_ros.nodes import planner
 
     assert (
