@@ -52,18 +52,27 @@ def _value(value: object) -> str:
     return f"`{value}`"
 
 
+def _helper_nodes(node: Node) -> list[Node]:
+    """Nodes a node runs part of its interface on: the tuner's remote-evaluator transport
+    (``remote_evaluator.TopicTransport.node``, ``<tuner name>_transport``)."""
+    transport = getattr(getattr(node, "evaluator", None), "transport", None)
+    helper = getattr(transport, "node", None)
+    return [helper] if isinstance(helper, Node) else []
+
+
 def node_tables(name: str, node: Node) -> str:
-    """The README block of one node: topics, services, parameters."""
+    """The README block of one node (its helper nodes' topics included): topics, services, parameters."""
     lines = [f"#### `{name}`", "", "| topic | type | QoS | direction |", "|---|---|---|---|"]
     rows = []
-    for pub in node.publishers:
-        if pub.topic_name.endswith(("/rosout", "/parameter_events")):
-            continue
-        rows.append((pub.topic_name, _type_name(pub.msg_type), _qos(pub.qos_profile), "publishes"))
-    for sub in node.subscriptions:
-        if sub.topic_name.endswith("/parameter_events"):
-            continue
-        rows.append((sub.topic_name, _type_name(sub.msg_type), _qos(sub.qos_profile), "subscribes"))
+    for each in (node, *_helper_nodes(node)):
+        for pub in each.publishers:
+            if pub.topic_name.endswith(("/rosout", "/parameter_events")):
+                continue
+            rows.append((pub.topic_name, _type_name(pub.msg_type), _qos(pub.qos_profile), "publishes"))
+        for sub in each.subscriptions:
+            if sub.topic_name.endswith("/parameter_events"):
+                continue
+            rows.append((sub.topic_name, _type_name(sub.msg_type), _qos(sub.qos_profile), "subscribes"))
     for topic, kind, qos, direction in sorted(set(rows)):
         lines.append(f"| `{topic}` | {kind} | {qos} | {direction} |")
     services = sorted(

@@ -12,8 +12,14 @@ The policy (liveness, load balance, re-dispatch, fallback) is ROS-free, in
   record: a result, a ``rejected`` / ``busy`` hand-back, or ``malformed`` when the record cannot be
   decoded (then the dispatcher re-sends the job).
 
-Threads: subscription callbacks run in the executor that spins the tuner node (another thread than
-``evaluate()``'s) and only decode and queue; ``wait()`` blocks the tuner thread on a condition.
+Threads: the transport has a node of its own, ``<tuner node name>_transport`` in the tuner's
+namespace, spun by rclpy's C++ ``EventsExecutor`` (``make_short_callback_executor``) in a thread of
+its own.  Its callbacks only decode and queue; ``wait()`` blocks the tuner thread on a condition.
+Answers then cost no wait-set rebuild of the tuner node's multi-threaded executor (~30 entities
+with parameter services), the tuner's largest CPU cost outside scoring in a 2-planner run.  Its
+topic names are resolved by the tuner node (``resolve_topic_name``: the tuner's namespace and
+remaps apply), and it takes no command-line arguments, so a ``__node:=`` remap renames the tuner
+only.
 """
 
 from __future__ import annotations
@@ -27,7 +33,6 @@ import time
 from typing import Any, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.callback_groups import CallbackGroup, MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
@@ -39,7 +44,7 @@ from dlmioc_ros.learning.dispatch import (
     PlannerHeard,
 )
 from dlmioc_ros.learning.evaluators import Evaluator, PlanJob, PlannerSpec
-from dlmioc_ros.nodes.common import RELIABLE_QOS
+from dlmioc_ros.nodes.common import RELIABLE_QOS, STOP_POLL_PERIOD, make_short_callback_executor
 from msg_adapters import (
     AdapterError,
     RecordError,
@@ -70,18 +75,23 @@ class TopicTransport:
     """``DispatchTransport`` over the tuner node's topics (see the module docstring).
 
     Args:
-        node: the tuner's node, spun by an executor in another thread than the dispatcher's.
+        node: the tuner's node: it names the transport's node and resolves its topic names.
         joint_names: the model's joint names (requests and results are mapped by name).
-        callback_group: for the two subscriptions; default a new mutually exclusive group.
     """
 
-    def __init__(
-        self, node: Node, *, joint_names: Sequence[str], callback_group: CallbackGroup | None = None
-    ) -> None:
-        self.node = node
+    def __init__(self, node: Node, *, joint_names: Sequence[str]) -> None:
+        self.tuner_node = node
         self.joint_names = tuple(joint_names)
         self._types = rclpy_types()
         self._log = node.get_logger()
+        self.node = Node(
+            f"{node.get_name()}_transport",
+            namespace=node.get_namespace(),
+            context=node.context,
+            use_global_arguments=False,
+            start_parameter_services=False,
+            enable_rosout=False,
+        )
         self._cond = threading.Condition()
         # Between batches heartbeats pile up: the oldest beyond the cap are dropped, never the newest.
         self._heartbeats: collections.deque[PlannerHeard] = collections.deque(maxlen=_MAX_QUEUED_HEARTBEATS)
@@ -89,15 +99,29 @@ class TopicTransport:
         self._publishers: dict[str, Any] = {}
         self._woken = False
         self._closed = False
-        group = callback_group or MutuallyExclusiveCallbackGroup()
+        resolve = node.resolve_topic_name
         self._subscriptions = [
-            node.create_subscription(
-                DiagnosticArray, "planner_heartbeat", self._on_heartbeat, RELIABLE_QOS, callback_group=group
+            self.node.create_subscription(
+                DiagnosticArray, resolve("planner_heartbeat"), self._on_heartbeat, RELIABLE_QOS
             ),
-            node.create_subscription(
-                Float64MultiArray, "plan_results", self._on_result, RELIABLE_QOS, callback_group=group
+            self.node.create_subscription(
+                Float64MultiArray, resolve("plan_results"), self._on_result, RELIABLE_QOS
             ),
         ]
+        self._executor = make_short_callback_executor(node.context)
+        self._executor.add_node(self.node)
+        self._spinner = threading.Thread(target=self._spin, name="plan_transport", daemon=True)
+        self._spinner.start()
+
+    def _spin(self) -> None:
+        context = self.node.context
+        while not self._closed and context.ok():
+            try:
+                self._executor.spin_once(timeout_sec=STOP_POLL_PERIOD)
+            except Exception as err:  # noqa: BLE001 - the context shut down under the wait, or a bug
+                if self._closed or not context.ok():
+                    return
+                self._log.error(f"plan transport: {type(err).__name__}: {err}", throttle_duration_sec=5.0)
 
     def now(self) -> float:
         return time.monotonic()
@@ -131,7 +155,9 @@ class TopicTransport:
             publisher = self._publishers.get(pid)
             if publisher is None and not self._closed:
                 publisher = self._publishers[pid] = self.node.create_publisher(
-                    Float64MultiArray, f"plan_requests/{pid}", RELIABLE_QOS
+                    Float64MultiArray,
+                    self.tuner_node.resolve_topic_name(f"plan_requests/{pid}"),
+                    RELIABLE_QOS,
                 )
             ready = publisher is not None and publisher.get_subscription_count() > 0
             self._push(PlannerHeard(pid, now, dict(reading.values), ready))
@@ -193,18 +219,21 @@ class TopicTransport:
                 return
             self._closed = True
             self._cond.notify_all()
-        for sub in self._subscriptions:
-            self.node.destroy_subscription(sub)
-        for pub in self._publishers.values():
-            self.node.destroy_publisher(pub)
+        self._executor.wake()
+        self._spinner.join(timeout=5.0)
+        if self._spinner.is_alive():  # a callback hangs: leave the node to the process's exit
+            self._log.error("plan transport: its executor thread did not stop within 5 s")
+            return
+        self._executor.shutdown()
         self._publishers.clear()
+        self.node.destroy_node()
 
 
 class RemotePlannerEvaluator(Dispatcher):
     """A ``Dispatcher`` over a ``TopicTransport`` on ``node``: the tuner's remote evaluator.
 
     Args:
-        node: the tuner's node; spun by an executor in another thread than ``evaluate()``'s.
+        node: the tuner's node (the transport's node is named after it, ``TopicTransport``).
         spec: this process's planner specification: planners must announce the same
             (``planner_announcement``), so that their plans equal the fallback's.
         joint_names: the n model joint names of the contexts and trajectories.
@@ -222,10 +251,9 @@ class RemotePlannerEvaluator(Dispatcher):
         fallback: Evaluator,
         options: DispatchOptions | None = None,
         tuner_id: str | None = None,
-        callback_group: CallbackGroup | None = None,
     ) -> None:
         super().__init__(
-            TopicTransport(node, joint_names=joint_names, callback_group=callback_group),
+            TopicTransport(node, joint_names=joint_names),
             horizon=spec.options.horizon,
             fallback=fallback,
             expected=planner_announcement(spec, joint_names),

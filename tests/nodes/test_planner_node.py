@@ -697,6 +697,54 @@ def test_remote_evaluator_without_planners_uses_the_fallback(ros_env: dict[str, 
         rclpy.shutdown(context=context)
 
 
+@pytest.mark.ros
+def test_the_transport_node_follows_the_tuners_name_namespace_and_remaps(ros_env: dict[str, str]) -> None:
+    """The transport's own node: named after the tuner (a global ``__node:=`` renames the tuner
+    only), in its namespace, topics resolved with the tuner's remaps; its callbacks run without
+    the tuner node being spun."""
+    context = Context()
+    rclpy.init(context=context, args=["--ros-args", "-r", "__node:=my_tuner"])
+    tuner = Node(
+        "tuner",
+        namespace="/robot1",
+        context=context,
+        cli_args=["--ros-args", "-r", "plan_results:=/elsewhere/results"],
+    )
+    optimizer = SPEC.build_optimizer()
+    evaluator = RemotePlannerEvaluator(
+        tuner, spec=SPEC, joint_names=optimizer.model.joint_names, fallback=SerialEvaluator(optimizer)
+    )
+    helper = Node("helper", context=context)
+    try:
+        assert tuner.get_name() == "my_tuner"
+        assert (evaluator.transport.node.get_name(), evaluator.transport.node.get_namespace()) == (
+            "my_tuner_transport",
+            "/robot1",
+        )
+
+        def subscribed() -> set[str]:
+            found = helper.get_subscriber_names_and_types_by_node("my_tuner_transport", "/robot1")
+            return {name for name, _ in found}
+
+        wait_until(lambda: {"/elsewhere/results", "/robot1/planner_heartbeat"} <= subscribed(), 5.0, "topics")
+        # a planner heard on the resolved heartbeat topic gets a request publisher in the namespace,
+        # created by the transport's callback: nothing spins the tuner node here
+        beat = helper.create_publisher(DiagnosticArray, "/robot1/planner_heartbeat", RELIABLE_QOS)
+        wait_until(lambda: beat.get_subscription_count() == 1, 5.0, "the heartbeat subscription")
+        beat.publish(ma.diagnostics("p_1", {"horizon": "20"}, TYPES))
+
+        def published() -> set[str]:
+            found = helper.get_publisher_names_and_types_by_node("my_tuner_transport", "/robot1")
+            return {name for name, _ in found}
+
+        wait_until(lambda: "/robot1/plan_requests/p_1" in published(), 5.0, "the request publisher")
+    finally:
+        evaluator.close()
+        helper.destroy_node()
+        tuner.destroy_node()
+        rclpy.shutdown(context=context)
+
+
 # -- multi-process tests -----------------------------------------------------------------------
 
 

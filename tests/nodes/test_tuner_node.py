@@ -519,7 +519,7 @@ def test_two_planners_share_the_load_and_a_killed_one_does_not_stall(
 
     def heard(planner: str) -> bool:  # the tuner opens plan_requests/<id> at the planner's first heartbeat
         return any(
-            i.node_name == "tuner"
+            i.node_name == "tuner_transport"  # the remote evaluator's node
             for i in graph.node.get_publishers_info_by_topic(f"/plan_requests/{planner}")
         )
 
