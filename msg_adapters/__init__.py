@@ -71,6 +71,8 @@ from msg_adapters.requests import (
     encode_plan_result,
     encode_plan_results,
     peek_request_key,
+    serialize_plan_requests,
+    serialize_plan_results,
 )
 from msg_adapters.stamps import (
     duration_to_seconds,
@@ -141,6 +143,8 @@ __all__ = [
     "rosbags_types",
     "scene_to_marker_array",
     "seconds_to_duration",
+    "serialize_plan_requests",
+    "serialize_plan_results",
     "seconds_to_time",
     "sketch_demo",
     "theta_message",

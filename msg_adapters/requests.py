@@ -93,6 +93,7 @@ from dlmioc_ros.planning.scene import (
     PositionGoal,
     Sphere,
 )
+from msg_adapters.cdr import read_float64_multiarray, write_float64_multiarray
 from msg_adapters.errors import (
     MAX_JOINTS,
     MAX_MARKERS,
@@ -129,6 +130,8 @@ __all__ = [
     "encode_plan_result",
     "encode_plan_results",
     "peek_request_key",
+    "serialize_plan_requests",
+    "serialize_plan_results",
 ]
 
 MAX_KEY_LENGTH = 256
@@ -243,7 +246,8 @@ def _vec(values: Any, size: int, where: str) -> np.ndarray:
     return arr
 
 
-def _pack(fields: list[tuple[str, np.ndarray]], types: MessageTypes) -> Any:
+def _packed(fields: list[tuple[str, np.ndarray]]) -> tuple[list[tuple[str, int, int]], np.ndarray]:
+    """The ``(label, size, stride)`` dimensions and the data of a labelled array."""
     # What the builder makes, the reader must accept: check the whole-message caps here too.
     if len(fields) > _MAX_DIMS or sum(len(label) for label, _ in fields) > _MAX_LABEL:
         raise AdapterError(
@@ -251,16 +255,25 @@ def _pack(fields: list[tuple[str, np.ndarray]], types: MessageTypes) -> Any:
         )
     if sum(int(np.size(v)) for _, v in fields) > _MAX_VALUES:
         raise AdapterError(f"message would carry more than {_MAX_VALUES} values, the readers' cap")
-    dims = [
-        types.MultiArrayDimension(label=label, size=int(v.shape[0]), stride=int(v.shape[0]))
-        for label, v in fields
-    ]
-    data: Any = np.concatenate([np.ravel(v) for _, v in fields]).astype(np.float64, copy=False)
+    dims = [(label, int(v.shape[0]), int(v.shape[0])) for label, v in fields]
+    data = np.concatenate([np.ravel(v) for _, v in fields]).astype(np.float64, copy=False)
+    return dims, data
+
+
+def _pack(fields: list[tuple[str, np.ndarray]], types: MessageTypes) -> Any:
+    dims, data = _packed(fields)
+    made = [types.MultiArrayDimension(label=label, size=size, stride=stride) for label, size, stride in dims]
+    layout = types.MultiArrayLayout(dim=made, data_offset=0)
+    values: Any = data
     if types.flavor == "rclpy":  # rclpy's setter copies an array.array at C speed, a numpy array element-wise
-        packed = array.array("d")
-        packed.frombytes(data.tobytes())
-        data = packed
-    return types.Float64MultiArray(layout=types.MultiArrayLayout(dim=dims, data_offset=0), data=data)
+        values = array.array("d")
+        values.frombytes(data.tobytes())
+    return types.Float64MultiArray(layout=layout, data=values)
+
+
+def _serialized(fields: list[tuple[str, np.ndarray]]) -> bytes:
+    """The CDR bytes of ``_pack(fields, ...)``'s message, built without message objects."""
+    return write_float64_multiarray(*_packed(fields))
 
 
 @dataclass(frozen=True)
@@ -274,7 +287,10 @@ class _Field:
 
 
 def _parse(msg: Any, what: str, known: dict[str, int | None]) -> list[_Field]:
-    """Every field of a labelled array, in message order, checked against the layout and sizes."""
+    """Every field of a labelled array (a message, or its serialized bytes from a raw
+    subscription), in message order, checked against the layout and sizes."""
+    if isinstance(msg, (bytes, bytearray, memoryview)):
+        msg = read_float64_multiarray(msg)
     layout = _get(msg, "layout", what)
     dims = list(_get(layout, "dim", f"{what}.layout"))
     if not dims:
@@ -568,13 +584,25 @@ def encode_plan_requests(
 
     A planner answers such a message with one result message holding a record per request.
     """
+    return _pack(_requests_fields(requests, joint_names), types)
+
+
+def serialize_plan_requests(requests: Sequence[tuple[str, "PlanJob"]], joint_names: Sequence[str]) -> bytes:
+    """The serialized (CDR) bytes of :func:`encode_plan_requests`'s message, for
+    ``Publisher.publish(bytes)``: the same wire message without building message objects."""
+    return _serialized(_requests_fields(requests, joint_names))
+
+
+def _requests_fields(
+    requests: Sequence[tuple[str, "PlanJob"]], joint_names: Sequence[str]
+) -> list[tuple[str, np.ndarray]]:
     j_names = _joinable_names(joint_names, "joint_names", maximum=MAX_JOINTS)
     if not 1 <= len(requests) <= MAX_RECORDS:
         raise AdapterError(f"a plan request message holds 1..{MAX_RECORDS} requests, got {len(requests)}")
     fields: list[tuple[str, np.ndarray]] = []
     for key, job in requests:
         fields.extend(_request_fields(job, key, j_names))
-    return _pack(fields, types)
+    return fields
 
 
 def _request_fields(job: "PlanJob", request_key: str, j_names: list[str]) -> list[tuple[str, np.ndarray]]:
@@ -754,8 +782,10 @@ def peek_request_key(msg: Any, *, field: str = "request") -> str | None:
     """
     prefix = f"{field}:"
     try:
+        if isinstance(msg, (bytes, bytearray, memoryview)):
+            msg = read_float64_multiarray(msg)
         dims = list(msg.layout.dim)
-    except (AttributeError, TypeError):
+    except (AdapterError, AttributeError, TypeError):
         return None
     for dim in dims[:_MAX_DIMS]:
         label = getattr(dim, "label", None)
@@ -849,13 +879,27 @@ def encode_plan_results(
 ) -> Any:
     """One ``Float64MultiArray`` with a ``(request key, result)`` record per solve
     (``planning.PlanResult`` or ``learning.FailedPlan``), back to back."""
+    return _pack(_results_fields(results, planner_id, joint_names), types)
+
+
+def serialize_plan_results(
+    results: Sequence[tuple[str, "PlanResultLike"]], planner_id: str, joint_names: Sequence[str]
+) -> bytes:
+    """The serialized (CDR) bytes of :func:`encode_plan_results`'s message (see
+    :func:`serialize_plan_requests`)."""
+    return _serialized(_results_fields(results, planner_id, joint_names))
+
+
+def _results_fields(
+    results: Sequence[tuple[str, "PlanResultLike"]], planner_id: str, joint_names: Sequence[str]
+) -> list[tuple[str, np.ndarray]]:
     names = _joinable_names(joint_names, "joint_names", maximum=MAX_JOINTS)
     if not 1 <= len(results) <= MAX_RECORDS:
         raise AdapterError(f"a plan result message holds 1..{MAX_RECORDS} results, got {len(results)}")
     fields: list[tuple[str, np.ndarray]] = []
     for key, result in results:
         fields.extend(_result_fields(result, key, planner_id, names))
-    return _pack(fields, types)
+    return fields
 
 
 def _result_fields(

@@ -53,13 +53,13 @@ from msg_adapters import (
     decode_plan_requests,
     diagnostics,
     encode_plan_result,
-    encode_plan_results,
     joint_state_positions,
     marker_array_obstacles,
     peek_request_key,
     points_to_path,
     pose_goal,
     rclpy_types,
+    serialize_plan_results,
     theta_message,
     trajectory_to_joint_trajectory,
 )
@@ -110,11 +110,11 @@ class PlannerNode(Node):
         if self.config.live_requests:  # with several planners on one graph, only one answers live goals
             sub(PoseStamped, "goal_pose", self._on_goal_pose, RELIABLE_QOS)
             sub(JointState, "goal_joints", self._on_goal_joints, RELIABLE_QOS)
-        sub(Float64MultiArray, f"plan_requests/{self.config.planner_id}", self._on_request, RELIABLE_QOS)
+        requests = f"plan_requests/{self.config.planner_id}"  # taken as bytes: no message objects
+        sub(Float64MultiArray, requests, self._on_request, RELIABLE_QOS, raw=True)
+        beat = self.config.heartbeat_period
         self._heartbeat_timer = self.create_timer(
-            self.config.heartbeat_period,
-            self._publish_heartbeat,
-            callback_group=MutuallyExclusiveCallbackGroup(),
+            beat, self._publish_heartbeat, callback_group=MutuallyExclusiveCallbackGroup()
         )
         self.get_logger().info(
             f"planner {self.config.planner_id}: {len(self.joint_names)} joints, "
@@ -177,7 +177,7 @@ class PlannerNode(Node):
         except DlmiocError as err:
             self._drop("goal", err)
 
-    def _on_request(self, msg: Float64MultiArray) -> None:
+    def _on_request(self, msg: bytes) -> None:  # serialized (raw subscription): decoded by name
         try:
             refusals = self.session.submit_requests(decode_plan_requests(msg, self.joint_names))
         except DlmiocError as err:
@@ -203,9 +203,9 @@ class PlannerNode(Node):
         result that cannot be encoded (e.g. a non-finite trajectory) goes out as a failure."""
         args = self._result_args
         try:
-            msg = encode_plan_results(answers, *args)
+            msg = serialize_plan_results(answers, *args[:2])  # the wire bytes: no message objects
         except DlmiocError:  # rare: find the culprits
-            msg = encode_plan_results([(k, encodable_result(r, k, args)) for k, r in answers], *args)
+            msg = serialize_plan_results([(k, encodable_result(r, k, args)) for k, r in answers], *args[:2])
         self._pub_results.publish(msg)
 
     def _publish_live(self, result: Any, theta_id: str) -> bool:

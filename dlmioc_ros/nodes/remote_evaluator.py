@@ -12,6 +12,10 @@ The policy (liveness, load balance, re-dispatch, fallback) is ROS-free, in
   record: a result, a ``rejected`` / ``busy`` hand-back, or ``malformed`` when the record cannot be
   decoded (then the dispatcher re-sends the job).
 
+Requests go out and results come in as serialized bytes (``Publisher.publish(bytes)``, a raw
+subscription; ``msg_adapters.cdr``): the same wire messages, without the ~85 rclpy message objects
+per message that building and reading them took.
+
 Threads: the transport has a node of its own, ``<tuner node name>_transport`` in the tuner's
 namespace, spun by rclpy's C++ ``EventsExecutor`` (``make_short_callback_executor``) in a thread of
 its own.  Its callbacks only decode and queue; ``wait()`` blocks the tuner thread on a condition.
@@ -50,8 +54,7 @@ from msg_adapters import (
     RecordError,
     decode_plan_results,
     diagnostic_status,
-    encode_plan_requests,
-    rclpy_types,
+    serialize_plan_requests,
 )
 
 __all__ = ["EvaluationCancelled", "RemotePlannerEvaluator", "TopicTransport", "planner_announcement"]
@@ -82,7 +85,6 @@ class TopicTransport:
     def __init__(self, node: Node, *, joint_names: Sequence[str]) -> None:
         self.tuner_node = node
         self.joint_names = tuple(joint_names)
-        self._types = rclpy_types()
         self._log = node.get_logger()
         self.node = Node(
             f"{node.get_name()}_transport",
@@ -105,7 +107,7 @@ class TopicTransport:
                 DiagnosticArray, resolve("planner_heartbeat"), self._on_heartbeat, RELIABLE_QOS
             ),
             self.node.create_subscription(
-                Float64MultiArray, resolve("plan_results"), self._on_result, RELIABLE_QOS
+                Float64MultiArray, resolve("plan_results"), self._on_result, RELIABLE_QOS, raw=True
             ),
         ]
         self._executor = make_short_callback_executor(node.context)
@@ -162,7 +164,7 @@ class TopicTransport:
             ready = publisher is not None and publisher.get_subscription_count() > 0
             self._push(PlannerHeard(pid, now, dict(reading.values), ready))
 
-    def _on_result(self, msg: Float64MultiArray) -> None:
+    def _on_result(self, msg: bytes) -> None:  # serialized (raw subscription): decoded by name
         now = self.now()
         try:
             decoded = decode_plan_results(msg, self.joint_names)
@@ -196,7 +198,7 @@ class TopicTransport:
         publisher = self._publishers.get(planner_id)
         if publisher is None:
             return  # closed meanwhile: the dispatcher times the jobs out
-        publisher.publish(encode_plan_requests(requests, self.joint_names, self._types))
+        publisher.publish(serialize_plan_requests(requests, self.joint_names))  # no message objects
 
     def wait(self, timeout: float) -> list[Any]:
         with self._cond:

@@ -22,6 +22,7 @@ from dlmioc_ros.planning import CostWeights, ParameterSpace, PlannerOptions, War
 from dlmioc_ros.planning.parameters import COST_WEIGHT_SCALARS
 from dlmioc_ros.planning.scene import Cylinder, GraspObject, JointGoal, PlanningContext, PositionGoal, Sphere
 from msg_adapters import AdapterError
+from msg_adapters.cdr import write_float64_multiarray
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 JOINTS = ("a1", "a2", "a3", "a4")
@@ -42,7 +43,9 @@ def types(request: pytest.FixtureRequest, all_types: dict[str, ma.MessageTypes])
 
 
 def wire_copies(msg: Any) -> list[Any]:
-    """``msg`` and its CDR round trips read by rosbags and by rclpy."""
+    """``msg``, its CDR round trips read by rosbags and by rclpy, and for a Float64MultiArray its
+    serialized bytes as a raw subscription hands them over: rmw's (padding bytes as they come) and
+    ``msg_adapters.cdr``'s."""
     from rclpy.serialization import deserialize_message, serialize_message
 
     if hasattr(type(msg), "__msgtype__"):
@@ -57,7 +60,12 @@ def wire_copies(msg: Any) -> list[Any]:
     # rclpy may append a few padding bytes that rosbags' deserialize_cdr rejects (see test_msg_adapters).
     from_rosbags, end = msgdef.deserialize_cdr_le(raw[4:], 0, msgdef.cls, TYPESTORE)
     assert end <= len(raw) - 4
-    return [msg, from_rosbags, deserialize_message(raw, rclpy_cls)]
+    from_rclpy = deserialize_message(raw, rclpy_cls)
+    copies = [msg, from_rosbags, from_rclpy]
+    if typename == "std_msgs/msg/Float64MultiArray":
+        dims = [(d.label, d.size, d.stride) for d in from_rclpy.layout.dim]
+        copies += [raw, write_float64_multiarray(dims, np.asarray(from_rclpy.data))]
+    return copies
 
 
 def raises(match: str):
