@@ -19,7 +19,9 @@ loss per generation, bit for bit: the evaluation contract).  The last column is 
 time of a run's processes (start-up and report included): other jobs on a shared machine stretch
 the wall times, hardly the CPU time, so it shows what a configuration costs.  ROS traffic stays in
 its own domain on localhost.  Targets (issue 8, 2-core machine): planners_1 ≥ 0.9 × inprocess_1;
-planners_2 ≥ 1.6 × inprocess_1 and ≥ 0.9 × inprocess_2.
+planners_2 ≥ 1.6 × inprocess_1 and ≥ 0.9 × inprocess_2.  Each target line also gives the ratio
+within every round (the two runs of a round are minutes apart; this VM's speed drifts by tens of
+per cent within an hour) and the median of those paired ratios.
 """
 
 from __future__ import annotations
@@ -131,6 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     # CPU seconds of all processes of a run (start-up, generations, report): unlike wall time
     # hardly affected by other jobs on the machine, so it tells overhead from load
     cpus: dict[str, list[float]] = {name: [] for name in args.configs}
+    round_medians: dict[str, list[float]] = {name: [] for name in args.configs}
     with tempfile.TemporaryDirectory(prefix="tuning_throughput_") as tmp:
         for round_ in range(args.rounds):
             order = args.configs if round_ % 2 == 0 else list(reversed(args.configs))
@@ -145,6 +148,7 @@ def main(argv: list[str] | None = None) -> int:
                     timeout=args.timeout,
                 )
                 walls[name].extend(float(row["wall_time"]) for row in run["rows"])
+                round_medians[name].append(statistics.median(float(row["wall_time"]) for row in run["rows"]))
                 history = [tuple(row[k] for k in _HISTORY_KEYS) for row in run["rows"]]
                 histories.setdefault(name, history)
                 if histories[name] != history:
@@ -176,10 +180,22 @@ def main(argv: list[str] | None = None) -> int:
     for config, baseline, want in TARGETS:
         if config in medians and baseline in medians:
             got = medians[baseline] / medians[config]
+            paired = [b / c for b, c in zip(round_medians[baseline], round_medians[config])]
             targets.append(
-                {"config": config, "baseline": baseline, "ratio": got, "target": want, "met": got >= want}
+                {
+                    "config": config,
+                    "baseline": baseline,
+                    "ratio": got,
+                    "target": want,
+                    "met": got >= want,
+                    "per_round": paired,
+                    "median_per_round": statistics.median(paired),
+                }
             )
-            print(f"target {config} ≥ {want} × {baseline}: {got:.2f} {'met' if got >= want else 'NOT met'}")
+            print(
+                f"target {config} ≥ {want} × {baseline}: {got:.2f} {'met' if got >= want else 'NOT met'}; "
+                f"per round {' '.join(f'{r:.2f}' for r in paired)} (median {statistics.median(paired):.2f})"
+            )
     if args.json:
         payload = {
             "benchmark": "tuning_throughput",
@@ -193,6 +209,7 @@ def main(argv: list[str] | None = None) -> int:
             "median_s_per_generation": medians,
             "wall_times": walls,
             "cpu_s_per_run": cpus,
+            "round_medians": round_medians,
             "identical_histories": identical,
             "targets": targets,
             "exit_codes": codes,

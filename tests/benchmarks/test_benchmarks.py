@@ -1,6 +1,7 @@
-"""Smoke tests of the ROS-free benchmarks: main() with tiny settings writes a sane --json file.
+"""Smoke tests of the benchmarks: main() with tiny settings writes a sane --json file.
 
-planner_throughput.py starts planner nodes (ROS) and is not run here.
+tuning_throughput.py runs tuner and planner node processes (marked ros and slow);
+planner_throughput.py starts planner nodes too and is not run here.
 """
 
 from __future__ import annotations
@@ -339,3 +340,30 @@ def test_timing_benchmark_writes_its_figures(tmp_path, capsys):
     assert rows["learned"]["test_timed_cm"] < rows["fixed"]["test_timed_cm"]
     assert payload["summary"]["median_timed_over_path_learned"] == rows["learned"]["timed_over_path"]
     assert "median timed/path, learned" in capsys.readouterr().out
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_tuning_throughput_runs_the_tuner_in_process_and_with_a_planner_node(
+    ros_env, ros_domain_id, tmp_path, capsys
+):
+    """The real tuner loop (node processes), 2 generations: identical histories, sane figures."""
+    throughput = _load("tuning_throughput")
+    out = tmp_path / "throughput.json"
+    argv = ["--generations", "2", "--configs", "inprocess_1", "planners_1", "--domain-id", str(ros_domain_id)]
+    assert throughput.main([*argv, "--json", str(out)]) == 0  # 0: identical histories, clean exits
+    assert "identical histories in every configuration: yes" in capsys.readouterr().out
+    payload = json.loads(out.read_text())
+    assert payload["identical_histories"] is True
+    assert set(payload["exit_codes"]) == {"inprocess_1", "planners_1"}
+    assert all(code == 0 for codes in payload["exit_codes"].values() for code in codes)
+    assert all(
+        len(walls) == 2 and all(_finite_positive(w) for w in walls)
+        for walls in payload["wall_times"].values()
+    )
+    (target,) = payload["targets"]  # only planners_1 vs inprocess_1 of the three can be judged here
+    assert (target["config"], target["baseline"], target["target"]) == ("planners_1", "inprocess_1", 0.9)
+    assert target["ratio"] == pytest.approx(
+        payload["median_s_per_generation"]["inprocess_1"] / payload["median_s_per_generation"]["planners_1"]
+    )
+    assert len(target["per_round"]) == 1 and target["median_per_round"] == target["per_round"][0]
