@@ -629,6 +629,46 @@ def _request_fields(job: "PlanJob", request_key: str, j_names: list[str]) -> lis
         (f"request:{key}", np.zeros(0)),
         (f"demo:{demo}", np.zeros(0)),
         (f"weights:{label}", _vec(weights.to_vector(), 2 * n + _N_WEIGHT_EXTRA, "PlanJob.weights")),
+    ]
+    fields += _ENCODED.fields(context, label, lambda: _context_fields(context, j_names, label))
+    if job.warm_start is not None:
+        warm = job.warm_start
+        fields += _ENCODED.fields(warm, n, lambda: _warm_fields(warm, n))
+    return fields
+
+
+class _EncodedFields:
+    """The fields of contexts and warm starts met again, by identity.
+
+    A generation sends each demo's context, and its warm start, with every candidate: ~12 times.
+    Both are frozen, and the context's arrays are read-only.  An entry holds its object, so the id
+    cannot be reused while the entry lives.  The cache is bounded: it is cleared when full."""
+
+    def __init__(self, size: int = 256) -> None:
+        self._size = size
+        self._items: dict[tuple[int, object], tuple[object, list[tuple[str, np.ndarray]]]] = {}
+
+    def fields(
+        self, obj: object, variant: object, make: Callable[[], list[tuple[str, np.ndarray]]]
+    ) -> list[tuple[str, np.ndarray]]:
+        key = (id(obj), variant)
+        hit = self._items.get(key)
+        if hit is not None and hit[0] is obj:
+            return hit[1]
+        made = make()
+        if len(self._items) >= self._size:
+            self._items.clear()
+        self._items[key] = (obj, made)
+        return made
+
+
+_ENCODED = _EncodedFields()
+
+
+def _context_fields(context: PlanningContext, j_names: list[str], label: str) -> list[tuple[str, np.ndarray]]:
+    """The context's fields of a request record: start, goal, obstacles, grasp object, duration."""
+    n = len(j_names)
+    fields: list[tuple[str, np.ndarray]] = [
         (f"q_start:{label}", _vec(context.q_start, n, "PlanJob.context.q_start")),
     ]
     goal = context.goal
@@ -669,8 +709,6 @@ def _request_fields(job: "PlanJob", request_key: str, j_names: list[str]) -> lis
         fields.append(("grasp_object", values))
     if context.duration is not None:
         fields.append(("duration", np.array([context.duration], dtype=np.float64)))
-    if job.warm_start is not None:
-        fields.extend(_warm_fields(job.warm_start, n))
     return fields
 
 

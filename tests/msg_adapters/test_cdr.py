@@ -4,6 +4,8 @@ and corrupt bytes raise AdapterError (never another exception).  No ROS graph.""
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import struct
 from types import SimpleNamespace
 
@@ -176,3 +178,26 @@ def test_serialized_requests_and_results_are_the_encoded_messages(rng: np.random
     assert decoded[1].trajectory.tobytes() == warm.trajectory.tobytes()
     assert decoded[1].warm_start.ineq_multipliers.tobytes() == warm.ineq_multipliers.tobytes()
     assert decoded[1].warm_start.penalty == warm.penalty and decoded[0].trajectory is None
+
+
+def test_contexts_and_warm_starts_met_again_are_encoded_as_the_first_time(rng: np.random.Generator) -> None:
+    """The encoder reuses the fields of a context or warm start it has seen (by identity): the
+    bytes equal those of fresh copies, and other objects get their own fields."""
+    jobs = plan_jobs(rng)  # two contexts and one warm start, each in two jobs
+    first = ma.serialize_plan_requests(jobs, JOINTS)
+    fresh = [(key, copy.deepcopy(job)) for key, job in jobs]
+    assert ma.serialize_plan_requests(fresh, JOINTS) == first == ma.serialize_plan_requests(jobs, JOINTS)
+    moved = [
+        (
+            key,
+            dataclasses.replace(
+                job, context=dataclasses.replace(job.context, q_start=job.context.q_start + 0.5)
+            ),
+        )
+        for key, job in jobs
+    ]
+    for got, (_, want) in zip(
+        ma.decode_plan_requests(ma.serialize_plan_requests(moved, JOINTS), JOINTS), moved
+    ):
+        assert got.context.q_start.tobytes() == want.context.q_start.tobytes()
+    assert ma.serialize_plan_requests(jobs, JOINTS) == first
