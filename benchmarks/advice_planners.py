@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 import subprocess
-import threading
 import time
 from contextlib import contextmanager
 from typing import Iterator
@@ -28,7 +27,6 @@ def remote_evaluator(spec: PlannerSpec, model: ArmModel, *, planners: int) -> It
     """A ``RemotePlannerEvaluator`` with ``planners`` planner nodes up and announced."""
     os.environ.update(isolated_environment(DOMAIN_ID))  # before rclpy.init: this process joins the domain
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
 
     from dlmioc_ros.nodes.remote_evaluator import RemotePlannerEvaluator
 
@@ -43,11 +41,7 @@ def remote_evaluator(spec: PlannerSpec, model: ArmModel, *, planners: int) -> It
         for k in range(planners)
     ]
     rclpy.init()
-    node = rclpy.create_node("advice_bench_tuner")
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
+    node = rclpy.create_node("advice_bench_tuner")  # the evaluator's transport spins a node of its own
     evaluator = RemotePlannerEvaluator(
         node,
         spec=spec,
@@ -64,8 +58,6 @@ def remote_evaluator(spec: PlannerSpec, model: ArmModel, *, planners: int) -> It
         yield evaluator
     finally:
         evaluator.close()
-        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
-        spinner.join(timeout=5.0)
         stop_node_processes(procs)

@@ -1,7 +1,7 @@
 """Planner throughput: plans per second for one tuner generation, in-process vs planner nodes.
 
     python benchmarks/planner_throughput.py [--contexts 8] [--candidates 6] [--repeats 5]
-                                            [--horizon 20] [--executor single|multi] [--domain-id N]
+                                            [--horizon 20] [--domain-id N]
                                             [--max-in-flight 16] [--max-batch 8] [--json FILE]
 
 A batch is ``candidates × contexts`` cold plans (θ scattered ±20 % around the default; reaches
@@ -17,9 +17,9 @@ planners keep no state between requests, so every configuration solves the same 
 (results are checked to be identical, bit for bit).  The dispatcher uses the tuner node's
 defaults (``DispatchOptions``: up to ``max_in_flight`` jobs per planner, sent in chunks of up to
 ``max_batch``).  ROS traffic stays in its own domain (default 101 + pid % 100, above
-the test range 1..100) on localhost.  The tuner-side node spins in a thread of this process, so
-with N planners there are N + 1 busy processes: on a 2-core machine two planners cannot double
-the rate.
+the test range 1..100) on localhost.  The evaluator's transport spins its own node in a thread
+of this process, so with N planners there are N + 1 busy processes: on a 2-core machine two
+planners cannot double the rate.
 """
 
 from __future__ import annotations
@@ -33,7 +33,6 @@ import shutil
 import statistics
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -87,13 +86,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--domain-id", type=int, default=101 + os.getpid() % 100)
     parser.add_argument(
-        "--executor",
-        choices=("single", "multi"),
-        default="single",
-        help="executor spinning the tuner-side node in its thread (default single: rclpy's "
-        "MultiThreadedExecutor costs CPU the planners need on a small machine)",
-    )
-    parser.add_argument(
         "--max-in-flight", type=int, default=16, help="jobs sent to one planner and not yet answered, at most"
     )
     parser.add_argument("--max-batch", type=int, default=8, help="jobs per request message, at most")
@@ -113,7 +105,6 @@ def main(argv: list[str] | None = None) -> int:
 
     import rclpy
     from rclpy.context import Context
-    from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
     from rclpy.node import Node
 
     from dlmioc_ros.learning import LearningError, PlannerSpec, SerialEvaluator
@@ -136,8 +127,8 @@ def main(argv: list[str] | None = None) -> int:
 
     procs: list[subprocess.Popen] = []
     codes: list[int] = []
-    # Everything acquired here is released in reverse order even if a step fails: the spinning
-    # executor first, then the evaluator, the node, rclpy and last the planner processes.
+    # Everything acquired here is released in reverse order even if a step fails: the evaluator
+    # (its transport's executor thread) first, then the node, rclpy and last the planner processes.
     with contextlib.ExitStack() as stack:
         stack.callback(lambda: codes.extend(stop_node_processes(procs)))
         context = Context()
@@ -145,12 +136,6 @@ def main(argv: list[str] | None = None) -> int:
         stack.callback(rclpy.try_shutdown, context=context)
         node = Node("throughput_tuner", context=context)
         stack.callback(node.destroy_node)
-        executor = (
-            MultiThreadedExecutor(num_threads=2, context=context)
-            if args.executor == "multi"
-            else SingleThreadedExecutor(context=context)
-        )
-        executor.add_node(node)
         evaluator = RemotePlannerEvaluator(
             node,
             spec=spec,
@@ -165,10 +150,6 @@ def main(argv: list[str] | None = None) -> int:
             ),
         )
         stack.callback(evaluator.close)
-        spinner = threading.Thread(target=executor.spin, daemon=True)
-        spinner.start()
-        stack.callback(spinner.join, timeout=5.0)
-        stack.callback(executor.shutdown, timeout_sec=5.0)
         log_dir = Path(os.environ.get("TMPDIR", "/tmp")) / f"planner_throughput_{os.getpid()}"
         log_dir.mkdir(parents=True, exist_ok=True)
         for count in (1, 2):
@@ -211,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"{len(jobs)} plans per batch ({args.candidates} candidates × {args.contexts} contexts), "
         f"T = {args.horizon}, median of {args.repeats} batches; {os.cpu_count()} CPUs; "
-        f"tuner executor {args.executor}; planner exit codes {codes}"
+        f"planner exit codes {codes}"
     )
     print(
         f"{'configuration':<28} {'batch s':>8} {'plans/s':>8} {'× in-proc':>9}  jobs per planner "
@@ -236,7 +217,6 @@ def main(argv: list[str] | None = None) -> int:
             "candidates": args.candidates,
             "horizon": args.horizon,
             "repeats": args.repeats,
-            "executor": args.executor,
             "cpus": os.cpu_count(),
             "python": platform.python_version(),
             "rows": rows,
