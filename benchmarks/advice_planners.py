@@ -3,7 +3,7 @@
 Kept apart so that the in-process mode needs no ROS.  The planners run as ``python -m
 dlmioc_ros.nodes.planner`` processes with their default parameters (which must describe the same
 planner as ``spec``: the evaluator ignores planners whose announcement differs), in a ROS domain of
-their own on localhost; this process spins one node for the evaluator in a background thread.
+their own on localhost; the evaluator's transport spins a node of its own in this process.
 """
 
 from __future__ import annotations
