@@ -124,6 +124,7 @@ class TopicTransport:
                 if self._closed or not context.ok():
                     return
                 self._log.error(f"plan transport: {type(err).__name__}: {err}", throttle_duration_sec=5.0)
+                time.sleep(STOP_POLL_PERIOD)  # an error that repeats must not turn into a busy loop
 
     def now(self) -> float:
         return time.monotonic()
