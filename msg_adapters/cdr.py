@@ -5,8 +5,9 @@ one Float64MultiArray with one ``MultiArrayDimension`` per field, ~85 per messag
 Python object per dimension on both sides (constructor, validating setters, C conversion), which
 cost more CPU than the rest of the codec.  Planner and tuner therefore publish the serialized bytes
 (``Publisher.publish(bytes)``) and take them from raw subscriptions (``raw=True``); the bytes are
-exactly what rmw serializes for the same message (XCDR1, little endian: a 4-byte encapsulation
-header, then the fields with alignment counted from the end of the header), so any other
+what rmw serializes for the same message (XCDR1, little endian: a 4-byte encapsulation header, then
+the fields with alignment counted from the end of the header), of the same length and equal but for
+the alignment padding, which rmw leaves uninitialized and this writer zeroes.  So any other
 subscriber — an rclpy one, a bag recorder — sees an ordinary Float64MultiArray.
 
 :func:`read_float64_multiarray` returns a light, read-only stand-in with the message's field
@@ -63,6 +64,8 @@ def write_float64_multiarray(dims: Sequence[tuple[str, int, int]], data: np.ndar
         out += bytes(-(len(out) - 4) % 4)  # align 4 (offsets count from the body)
         out += u32x2.pack(size, stride)
     values = np.ascontiguousarray(data, dtype="<f8")
+    if values.ndim != 1:
+        raise AdapterError(f"Float64MultiArray data must be 1-D, got shape {values.shape}")
     out += u32x2.pack(0, values.shape[0])  # data_offset, then the sequence length
     out += bytes(-(len(out) - 4) % 8)  # align 8
     out += values.tobytes()

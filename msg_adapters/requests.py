@@ -76,6 +76,7 @@ from __future__ import annotations
 import array
 import math
 import re
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Callable, TypeVar
@@ -641,11 +642,14 @@ class _EncodedFields:
     """The fields of contexts and warm starts met again, by identity.
 
     A generation sends each demo's context, and its warm start, with every candidate: ~12 times.
-    Both are frozen, and the context's arrays are read-only.  An entry holds its object, so the id
-    cannot be reused while the entry lives.  The cache is bounded: it is cleared when full."""
+    Both are frozen dataclasses; the context's arrays are read-only, the warm start's are not but
+    nothing changes them after the solve that made them (an in-place change would go out stale).
+    An entry holds its object, so the id cannot be reused while the entry lives.  Bounded: the
+    oldest entry goes when it is full (2048: two entries per demo and generation)."""
 
-    def __init__(self, size: int = 256) -> None:
+    def __init__(self, size: int = 2048) -> None:
         self._size = size
+        self._lock = threading.Lock()
         self._items: dict[tuple[int, object], tuple[object, list[tuple[str, np.ndarray]]]] = {}
 
     def fields(
@@ -656,9 +660,10 @@ class _EncodedFields:
         if hit is not None and hit[0] is obj:
             return hit[1]
         made = make()
-        if len(self._items) >= self._size:
-            self._items.clear()
-        self._items[key] = (obj, made)
+        with self._lock:  # encoders in several threads (two evaluators in one process)
+            if len(self._items) >= self._size:
+                self._items.pop(next(iter(self._items)), None)  # the oldest (dicts keep insertion order)
+            self._items[key] = (obj, made)
         return made
 
 

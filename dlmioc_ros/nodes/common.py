@@ -8,11 +8,13 @@ threads; the planner, whose callbacks all return at once, in rclpy's single-thre
 ``EventsExecutor`` (``make_short_callback_executor``). A node's input callbacks, services and
 parameter callbacks share its default (mutually exclusive) callback group, so the state they touch
 has one writer at a time; work that blocks for long gets a ``MutuallyExclusiveCallbackGroup`` of its
-own (the tuner's generations, the recorder's bag writes, the remote evaluator's subscriptions),
-driven by a timer or a guard condition, so inputs, heartbeats and status stay on time. No node
-starts threads, queues or pools of its own; the one worker outside the executor is the ROS-free
-``learning.plan_service.PlanService`` of the planner, which owns the optimizer (not thread-safe) and
-a priority queue (live goals first, ``busy`` answers beyond ``max_pending``).
+own (the tuner's generations, the recorder's bag writes), driven by a timer or a guard condition,
+so inputs, heartbeats and status stay on time. The node modules start no threads, queues or pools
+of their own. Two workers run outside the executor: the ROS-free ``learning.plan_service.PlanService``
+of the planner, which owns the optimizer (not thread-safe) and a priority queue (live goals first,
+``busy`` answers beyond ``max_pending``); and the tuner's remote-evaluator transport
+(``nodes.remote_evaluator.TopicTransport``), a node of its own spun by an ``EventsExecutor`` in one
+thread, so that planner answers are taken in while a generation waits for them.
 """
 
 from __future__ import annotations
@@ -347,7 +349,7 @@ def reject_non_finite(params: Sequence[Parameter]) -> SetParametersResult:
 # How long the main thread may sit in one wait before it looks at the stop flag again.
 STOP_POLL_PERIOD = 0.1  # s
 # Executor threads: one may block in a long callback (a generation, a bag write) while the input
-# group, a remote evaluator's subscriptions and the status timer each still get one.
+# group and the status timer each still get one; one is spare.
 NODE_THREADS = 4
 
 

@@ -22,12 +22,15 @@ its own.  Its callbacks only decode and queue; ``wait()`` blocks the tuner threa
 Answers then cost no wait-set rebuild of the tuner node's multi-threaded executor (~30 entities
 with parameter services), the tuner's largest CPU cost outside scoring in a 2-planner run.  Its
 topic names are resolved by the tuner node (``resolve_topic_name``: the tuner's namespace and
-remaps apply), and it takes no command-line arguments, so a ``__node:=`` remap renames the tuner
-only.
+remaps apply).  It takes no command-line arguments of its own (a global ``__node:=`` remap would
+give both nodes one name); its name follows the tuner's: ``__node:=my_tuner`` gives ``my_tuner``
+and ``my_tuner_transport``.  It is closed with the evaluator, or at interpreter exit (an
+``EventsExecutor`` still spinning then aborts the process).
 """
 
 from __future__ import annotations
 
+import atexit
 import collections
 import os
 import re
@@ -114,6 +117,10 @@ class TopicTransport:
         self._executor.add_node(self.node)
         self._spinner = threading.Thread(target=self._spin, name="plan_transport", daemon=True)
         self._spinner.start()
+        # An EventsExecutor still spinning when the interpreter exits aborts the process (SIGABRT,
+        # std::terminate): a transport its owner never closed (a node whose construction failed
+        # after this point) is closed at exit.
+        atexit.register(self.close)
 
     def _spin(self) -> None:
         context = self.node.context
@@ -222,6 +229,7 @@ class TopicTransport:
                 return
             self._closed = True
             self._cond.notify_all()
+        atexit.unregister(self.close)
         self._executor.wake()
         self._spinner.join(timeout=5.0)
         if self._spinner.is_alive():  # a callback hangs: leave the node to the process's exit
@@ -255,12 +263,17 @@ class RemotePlannerEvaluator(Dispatcher):
         options: DispatchOptions | None = None,
         tuner_id: str | None = None,
     ) -> None:
-        super().__init__(
-            TopicTransport(node, joint_names=joint_names),
-            horizon=spec.options.horizon,
-            fallback=fallback,
-            expected=planner_announcement(spec, joint_names),
-            options=options,
-            tuner_id=tuner_id or f"{node.get_name()}_{os.getpid()}_{secrets.token_hex(3)}",
-            log=node.get_logger(),
-        )
+        transport = TopicTransport(node, joint_names=joint_names)
+        try:
+            super().__init__(
+                transport,
+                horizon=spec.options.horizon,
+                fallback=fallback,
+                expected=planner_announcement(spec, joint_names),
+                options=options,
+                tuner_id=tuner_id or f"{node.get_name()}_{os.getpid()}_{secrets.token_hex(3)}",
+                log=node.get_logger(),
+            )
+        except BaseException:
+            transport.close()  # its executor thread must not outlive a dispatcher that never was
+            raise

@@ -10,8 +10,8 @@ recorder's history again and takes in only the demos it has not seen (``TuningSe
 
 Threads (``nodes.common``): demo, scene and joint-state callbacks share the default callback
 group and only convert and queue; a timer in the tuning group runs one loop step at a time
-(a generation blocks until the planners have answered, whose results the remote evaluator's own
-group takes in meanwhile); the status timer has a group of its own.
+(a generation blocks until the planners have answered, whose results the remote evaluator's
+transport takes in meanwhile, on a node and thread of its own); the status timer has a group of its own.
 """
 
 from __future__ import annotations
@@ -231,7 +231,7 @@ class TunerNode(Node):
         if hasattr(self, "loop"):
             self.loop.stopping.set()  # before the cancel: a cancelled generation ends the loop quietly
         if hasattr(self, "evaluator") and hasattr(self.evaluator, "cancel"):
-            self.evaluator.cancel()  # the executor no longer spins: no planner answer can arrive
+            self.evaluator.cancel()  # a generation waiting for planners ends now; answers are dropped
         if hasattr(self, "loop") and not self.loop.stop(timeout=STOP_GRACE):
             self.abandoned_work = True
             self.get_logger().error(f"the generation did not end within {STOP_GRACE} s; exiting without it")

@@ -86,6 +86,8 @@ def test_big_endian_bytes_are_read_too() -> None:
 
 
 def test_corrupt_bytes_raise_adapter_errors_only() -> None:
+    with pytest.raises(AdapterError, match="1-D"):  # the writer writes what its reader takes
+        write_float64_multiarray([("a", 4, 4)], np.zeros((2, 2)))
     raw = write_float64_multiarray(CASES[-1][0], CASES[-1][1])
     for cut in range(len(raw)):  # every truncation
         with pytest.raises(AdapterError):
@@ -201,3 +203,23 @@ def test_contexts_and_warm_starts_met_again_are_encoded_as_the_first_time(rng: n
     ):
         assert got.context.q_start.tobytes() == want.context.q_start.tobytes()
     assert ma.serialize_plan_requests(jobs, JOINTS) == first
+
+
+def test_the_encoded_fields_cache_is_bounded_and_keeps_the_newest() -> None:
+    from msg_adapters.requests import _EncodedFields
+
+    cache = _EncodedFields(size=2)
+    made: list[str] = []
+
+    def maker(name: str):
+        return lambda: made.append(name) or [(name, np.zeros(0))]
+
+    a, b, c = object(), object(), object()
+    first = cache.fields(a, 7, maker("a"))
+    assert cache.fields(a, 7, maker("a again")) is first and made == ["a"]  # a hit makes nothing
+    cache.fields(a, 8, maker("a/8"))  # another variant is another entry
+    cache.fields(b, 7, maker("b"))  # full: the oldest (a/7) goes
+    cache.fields(c, 7, maker("c"))
+    assert made == ["a", "a/8", "b", "c"]
+    cache.fields(a, 7, maker("a made again"))
+    assert made[-1] == "a made again"

@@ -1,7 +1,9 @@
-"""One concurrency scheme (README "Threads"): the nodes run in run_node's executor, nothing of their own.
+"""One concurrency scheme (README "Threads"): the nodes run in run_node's executor.
 
 The three node modules start no threads, queues or pools (their long work has callback groups of
-its own, ``dlmioc_ros.nodes.common``), and nothing in the package imports a private rclpy module.
+its own, ``dlmioc_ros.nodes.common``; the two workers outside the executor live in
+``learning.plan_service`` and ``nodes.remote_evaluator``), and nothing in the package imports a
+private rclpy module.
 """
 
 from __future__ import annotations

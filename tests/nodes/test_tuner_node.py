@@ -1359,3 +1359,24 @@ def test_bad_start_parameters_exit_2_with_a_message_naming_them(
     assert done.returncode == 2, (done.returncode, done.stdout[-2000:], done.stderr[-2000:])
     assert message in done.stdout + done.stderr, (done.stdout + done.stderr)[-2000:]
     assert "Traceback" not in done.stdout + done.stderr
+
+
+@pytest.mark.ros
+def test_a_failed_start_after_the_remote_transport_is_up_still_exits_2(
+    ros_env: dict[str, str], tmp_path: Path
+) -> None:
+    """The remote evaluator's transport thread is up before the checkpoint is read: a bad
+    checkpoint must end in the same clean exit 2, not in a SIGABRT of its still spinning executor."""
+    checkpoint = tmp_path / "checkpoint.pkl"
+    checkpoint.write_bytes(b"not a pickle")
+    done = subprocess.run(
+        node_command("tuner", {"evaluator": "remote", "checkpoint": str(checkpoint)}),
+        env={**ros_env, "PYTHONPATH": str(ROOT)},
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+    )
+    out = done.stdout + done.stderr
+    assert done.returncode == 2, (done.returncode, out[-2000:])  # was -6 (SIGABRT)
+    assert f"checkpoint {checkpoint} is unreadable" in out and "Traceback" not in out, out[-2000:]
