@@ -104,15 +104,13 @@ class TopicTransport:
         self._publishers: dict[str, Any] = {}
         self._woken = False
         self._closed = False
-        resolve = node.resolve_topic_name
-        self._subscriptions = [
-            self.node.create_subscription(
-                DiagnosticArray, resolve("planner_heartbeat"), self._on_heartbeat, RELIABLE_QOS
-            ),
-            self.node.create_subscription(
-                Float64MultiArray, resolve("plan_results"), self._on_result, RELIABLE_QOS, raw=True
-            ),
-        ]
+        resolve = node.resolve_topic_name  # the node keeps its subscriptions; destroy_node ends them
+        self.node.create_subscription(
+            DiagnosticArray, resolve("planner_heartbeat"), self._on_heartbeat, RELIABLE_QOS
+        )
+        self.node.create_subscription(
+            Float64MultiArray, resolve("plan_results"), self._on_result, RELIABLE_QOS, raw=True
+        )
         self._executor = make_short_callback_executor(node.context)
         self._executor.add_node(self.node)
         self._spinner = threading.Thread(target=self._spin, name="plan_transport", daemon=True)
